@@ -1,0 +1,109 @@
+"""Throughput benchmark: ``python -m warp_pf.bench --B 1 8 64 256 --n 10``.
+
+Prints cell-site updates per second (B·N·L²·steps / s) of the confluent
+monolayer at the paper's defaults, and the memory bandwidth that implies against
+a device-to-device copy measured in the same run.  The minimal traffic of one
+cell-site update is one read and one write of φ (the stencil re-reads hit cache);
+the h field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+import warp as wp
+
+from .params import Numerics
+from .simulator import Simulator, resolve_device
+
+
+def copy_bandwidth(device: str, nbytes: int = 1 << 30, reps: int = 10) -> float:
+    """Device-to-device copy rate [bytes/s], counting bytes read plus bytes written."""
+    n = nbytes // 4
+    a = wp.zeros(n, dtype=wp.float32, device=device)
+    b = wp.empty(n, dtype=wp.float32, device=device)
+    wp.copy(b, a)
+    wp.synchronize_device(device)
+    t = time.perf_counter()
+    for _ in range(reps):
+        wp.copy(b, a)
+    wp.synchronize_device(device)
+    return 2.0 * n * 4 * reps / (time.perf_counter() - t)
+
+
+def bench_one(B: int, n: int, device: str, precision: str, steps: int, block_dim: int, relax: int) -> dict:
+    nm = Numerics(precision=precision)
+    pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
+    sim = Simulator.lattice(pts, n=n, seeds=list(range(B)), numerics=nm, device=device, block_dim=block_dim)
+    sim.relax(relax)
+    chunk = min(steps, 100)
+    sim.advance(chunk, chunk=chunk)  # capture + warm-up
+    wp.synchronize_device(sim.device)
+    t = time.perf_counter()
+    sim.advance(steps, chunk=chunk)
+    wp.synchronize_device(sim.device)
+    dt = time.perf_counter() - t
+    sites = B * sim.N * sim.L**2
+    rate = sites * steps / dt
+    itemsize = np.dtype(nm.np_dtype).itemsize
+    h_bytes = 4 * B * sim.box.Lx * sim.box.Ly * itemsize  # read h, zero h_next, scatter (≈2 per site)
+    bytes_per_step = 2 * sites * itemsize + h_bytes
+    return {
+        "B": B,
+        "N": sim.N,
+        "L": sim.L,
+        "device": sim.device,
+        "precision": precision,
+        "block_dim": sim.block_dim,
+        "steps": steps,
+        "seconds": dt,
+        "steps_per_s": steps / dt,
+        "site_updates_per_s": rate,
+        "implied_bytes_per_s": bytes_per_step * steps / dt,
+        "status_ok": bool(np.all(sim.status == "ok")),
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--B", type=int, nargs="+", default=[1, 8, 64, 256], help="replicas per batch")
+    p.add_argument("--n", type=int, default=10, help="cells per row (N = n²)")
+    p.add_argument("--device", default="auto")
+    p.add_argument("--precision", nargs="+", default=["float32"], choices=["float32", "float64"])
+    p.add_argument("--steps", type=int, default=None, help="timed steps (default: 2000 on CUDA, 50 on CPU)")
+    p.add_argument("--relax", type=int, default=200, help="untimed relaxation steps first")
+    p.add_argument("--block-dim", type=int, nargs="+", default=[256])
+    p.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    a = p.parse_args(argv)
+    device = resolve_device(a.device)
+    steps = a.steps or (2000 if device.startswith("cuda") else 50)
+    bw = copy_bandwidth(device, 1 << 30 if device.startswith("cuda") else 1 << 26, 10 if device != "cpu" else 3)
+    print(f"device {device} ({wp.get_device(device).name}); copy bandwidth {bw / 1e9:.0f} GB/s (read + write)")
+    rows = []
+    hdr = f"{'B':>5} {'N':>5} {'prec':>8} {'blk':>4} {'steps/s':>9} {'site-upd/s':>11} {'GB/s':>7} {'%copy':>6}"
+    print(hdr)
+    for prec in a.precision:
+        for bd in a.block_dim:
+            for B in a.B:
+                r = bench_one(B, a.n, device, prec, steps, bd, a.relax)
+                r["copy_bytes_per_s"] = bw
+                r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
+                rows.append(r)
+                print(
+                    f"{B:>5} {r['N']:>5} {prec:>8} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
+                    f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
+                    f"{100 * r['bandwidth_fraction']:>5.1f}%",
+                    flush=True,
+                )
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,386 @@
+"""Warp kernels of one time step, written once for float32 and float64.
+
+Layout (B replicas, N cells, subdomains of L × L sites, box Ly × Lx):
+
+* ``phi[b, n, i, j]``: cell n of replica b at subdomain row i (y), column j (x);
+  the buffer is in the frame ``offset - shift``: a pending integer ``shift``
+  (re-centring) is applied by the next update, which reads ``phi`` at
+  ``(i + shift_y, j + shift_x)``.  Translating while updating costs no extra pass.
+* ``h[b, y, x] = Σ_n φ_n²``: one global field per replica.
+* ``sums[b, n, :]``: per-cell reductions of the latest fields, made by one
+  thread block per cell (no per-site atomics on a per-cell address).
+
+Each step is ``zero(h_next)`` → :func:`update_cells` → :func:`post_cells` →
+:func:`advance_clock`; all of it is captured in one graph.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+from .params import ALPHA, AREA0, DR, DT, EPS, INV_GAMMA, KAPPA, LAMBDA, PHI0, V0
+
+# per-cell reductions
+S_AREA, S_MASS, S_MX, S_MY, S_BORDER, S_BAD = 0, 1, 2, 3, 4, 5
+N_SUMS = 6
+
+# replica status codes (the highest code wins when several cells fail at once)
+OK, AREA_RUNAWAY, LEFT_SUBDOMAIN, NON_FINITE = 0, 1, 2, 3
+
+# Floats below this are flushed to zero: subnormals made CPU kernels ~24× slower.
+FLUSH = 1.0e-30
+
+
+@wp.func
+def load(phi: wp.array4d(dtype=Any), b: int, n: int, i: int, j: int, L: int):
+    # Sites outside the subdomain read as 0 (Dirichlet border, and the zero fill of a shift).
+    if i < 0 or j < 0 or i >= L or j >= L:
+        return phi.dtype(0.0)
+    return phi[b, n, i, j]
+
+
+@wp.func
+def is_interior(i: int, j: int, L: int):
+    # The two outermost rings are held at φ = 0.
+    return i >= 2 and j >= 2 and i < L - 2 and j < L - 2
+
+
+@wp.func
+def is_last_ring(i: int, j: int, L: int):
+    return is_interior(i, j, L) and (i == 2 or j == 2 or i == L - 3 or j == L - 3)
+
+
+@wp.func
+def wrap(x: int, n: int):
+    r = x % n
+    if r < 0:
+        r += n
+    return r
+
+
+@wp.func
+def upwind_x(phi: wp.array4d(dtype=Any), b: int, n: int, i: int, j: int, L: int, v: Any):
+    # Third-order upwind-biased derivative ∂φ/∂x, biased against the flow direction.
+    p = load(phi, b, n, i, j, L)
+    t = phi.dtype(1.0 / 6.0)
+    if v >= phi.dtype(0.0):
+        return t * (
+            phi.dtype(2.0) * load(phi, b, n, i, j + 1, L)
+            + phi.dtype(3.0) * p
+            - phi.dtype(6.0) * load(phi, b, n, i, j - 1, L)
+            + load(phi, b, n, i, j - 2, L)
+        )
+    return -t * (
+        phi.dtype(2.0) * load(phi, b, n, i, j - 1, L)
+        + phi.dtype(3.0) * p
+        - phi.dtype(6.0) * load(phi, b, n, i, j + 1, L)
+        + load(phi, b, n, i, j + 2, L)
+    )
+
+
+@wp.func
+def upwind_y(phi: wp.array4d(dtype=Any), b: int, n: int, i: int, j: int, L: int, v: Any):
+    p = load(phi, b, n, i, j, L)
+    t = phi.dtype(1.0 / 6.0)
+    if v >= phi.dtype(0.0):
+        return t * (
+            phi.dtype(2.0) * load(phi, b, n, i + 1, j, L)
+            + phi.dtype(3.0) * p
+            - phi.dtype(6.0) * load(phi, b, n, i - 1, j, L)
+            + load(phi, b, n, i - 2, j, L)
+        )
+    return -t * (
+        phi.dtype(2.0) * load(phi, b, n, i - 1, j, L)
+        + phi.dtype(3.0) * p
+        - phi.dtype(6.0) * load(phi, b, n, i + 1, j, L)
+        + load(phi, b, n, i + 2, j, L)
+    )
+
+
+@wp.func
+def site_update(
+    phi: wp.array4d(dtype=Any),
+    h: wp.array3d(dtype=Any),
+    prm: wp.array2d(dtype=Any),
+    b: int,
+    n: int,
+    i: int,
+    j: int,
+    si: int,
+    sj: int,
+    L: int,
+    gy: int,
+    gx: int,
+    dV: Any,
+    vx: Any,
+    vy: Any,
+    lap_kind: int,
+    adv_kind: int,
+):
+    """φ at new-frame site (i, j) after one forward-Euler step."""
+    ii = i + si
+    jj = j + sj
+    p = load(phi, b, n, ii, jj, L)
+    nsum = (
+        load(phi, b, n, ii - 1, jj, L)
+        + load(phi, b, n, ii + 1, jj, L)
+        + load(phi, b, n, ii, jj - 1, L)
+        + load(phi, b, n, ii, jj + 1, L)
+    )
+    if lap_kind == 9:
+        dsum = (
+            load(phi, b, n, ii - 1, jj - 1, L)
+            + load(phi, b, n, ii - 1, jj + 1, L)
+            + load(phi, b, n, ii + 1, jj - 1, L)
+            + load(phi, b, n, ii + 1, jj + 1, L)
+        )
+        lap = (phi.dtype(4.0) * nsum + dsum - phi.dtype(20.0) * p) * phi.dtype(1.0 / 6.0)
+    else:
+        lap = nsum - phi.dtype(4.0) * p
+    if adv_kind == 3:
+        gxv = upwind_x(phi, b, n, ii, jj, L, vx)
+        gyv = upwind_y(phi, b, n, ii, jj, L, vy)
+    else:
+        gxv = phi.dtype(0.5) * (load(phi, b, n, ii, jj + 1, L) - load(phi, b, n, ii, jj - 1, L))
+        gyv = phi.dtype(0.5) * (load(phi, b, n, ii + 1, jj, L) - load(phi, b, n, ii - 1, jj, L))
+    alpha = prm[b, ALPHA]
+    phi0 = prm[b, PHI0]
+    hh = h[b, gy, gx]
+    mu = (
+        alpha * p * (p * p - phi.dtype(1.5) * phi0 * p + phi.dtype(0.5) * phi0 * phi0)
+        - prm[b, KAPPA] * lap
+        - phi.dtype(4.0) * prm[b, LAMBDA] / prm[b, AREA0] * p * dV
+        + phi.dtype(2.0) * prm[b, EPS] * p * (hh - p * p)
+    )
+    out = p - prm[b, DT] * (vx * gxv + vy * gyv + prm[b, INV_GAMMA] * mu)
+    if wp.abs(out) < phi.dtype(FLUSH):
+        out = phi.dtype(0.0)
+    return out
+
+
+@wp.func
+def write_sums(
+    sums: wp.array3d(dtype=Any),
+    b: int,
+    n: int,
+    lane: int,
+    frozen: bool,
+    area: Any,
+    mass: Any,
+    mx: Any,
+    my: Any,
+    border: Any,
+    bad: Any,
+):
+    t_area = wp.tile_sum(wp.tile(area))
+    t_mass = wp.tile_sum(wp.tile(mass))
+    t_mx = wp.tile_sum(wp.tile(mx))
+    t_my = wp.tile_sum(wp.tile(my))
+    t_border = wp.tile_max(wp.tile(border))
+    t_bad = wp.tile_sum(wp.tile(bad))
+    if lane == 0 and not frozen:
+        sums[b, n, S_AREA] = t_area[0]
+        sums[b, n, S_MASS] = t_mass[0]
+        sums[b, n, S_MX] = t_mx[0]
+        sums[b, n, S_MY] = t_my[0]
+        sums[b, n, S_BORDER] = t_border[0]
+        sums[b, n, S_BAD] = t_bad[0]
+
+
+@wp.kernel
+def update_cells(
+    phi: wp.array4d(dtype=Any),
+    h: wp.array3d(dtype=Any),
+    prm: wp.array2d(dtype=Any),
+    theta: wp.array2d(dtype=Any),
+    offset: wp.array3d(dtype=wp.int32),
+    shift: wp.array3d(dtype=wp.int32),
+    status: wp.array(dtype=wp.int32),
+    lap_kind: int,
+    adv_kind: int,
+    phi_out: wp.array4d(dtype=Any),
+    h_out: wp.array3d(dtype=Any),
+    sums: wp.array3d(dtype=Any),
+):
+    """One thread block per cell: Euler update, scatter of φ² into ``h_out``, reductions.
+
+    Every term uses the previous step's fields (``phi``, ``h``, the area in ``sums``).
+    """
+    b, n, lane = wp.tid()
+    L = phi.shape[2]
+    nb = wp.block_dim()
+    Ly = h.shape[1]
+    Lx = h.shape[2]
+    frozen = status[b] != 0
+    si = shift[b, n, 1]
+    sj = shift[b, n, 0]
+    ox = offset[b, n, 0]
+    oy = offset[b, n, 1]
+    dV = phi.dtype(1.0) - sums[b, n, S_AREA] / prm[b, AREA0]
+    v0 = prm[b, V0]
+    vx = v0 * wp.cos(theta[b, n])
+    vy = v0 * wp.sin(theta[b, n])
+
+    area = phi.dtype(0.0)
+    mass = phi.dtype(0.0)
+    mx = phi.dtype(0.0)
+    my = phi.dtype(0.0)
+    border = phi.dtype(0.0)
+    bad = phi.dtype(0.0)
+    k = lane
+    while k < L * L:
+        i = k / L
+        j = k - i * L
+        if frozen:
+            phi_out[b, n, i, j] = phi[b, n, i, j]
+        elif is_interior(i, j, L):
+            gy = wrap(oy + i, Ly)
+            gx = wrap(ox + j, Lx)
+            v = site_update(phi, h, prm, b, n, i, j, si, sj, L, gy, gx, dV, vx, vy, lap_kind, adv_kind)
+            phi_out[b, n, i, j] = v
+            v2 = v * v
+            wp.atomic_add(h_out, b, gy, gx, v2)
+            area += v2
+            mass += v
+            mx += phi.dtype(float(j)) * v
+            my += phi.dtype(float(i)) * v
+            if not wp.isfinite(v):
+                bad += phi.dtype(1.0)
+            if is_last_ring(i, j, L):
+                border = wp.max(border, wp.abs(v))
+        else:
+            phi_out[b, n, i, j] = phi.dtype(0.0)
+        k += nb
+    write_sums(sums, b, n, lane, frozen, area, mass, mx, my, border, bad)
+
+
+@wp.kernel
+def measure_cells(
+    phi: wp.array4d(dtype=Any),
+    offset: wp.array3d(dtype=wp.int32),
+    h_out: wp.array3d(dtype=Any),
+    sums: wp.array3d(dtype=Any),
+):
+    """Reductions and ``h`` of a given state, without updating it (initialisation)."""
+    b, n, lane = wp.tid()
+    L = phi.shape[2]
+    nb = wp.block_dim()
+    Ly = h_out.shape[1]
+    Lx = h_out.shape[2]
+    ox = offset[b, n, 0]
+    oy = offset[b, n, 1]
+    area = phi.dtype(0.0)
+    mass = phi.dtype(0.0)
+    mx = phi.dtype(0.0)
+    my = phi.dtype(0.0)
+    border = phi.dtype(0.0)
+    bad = phi.dtype(0.0)
+    k = lane
+    while k < L * L:
+        i = k / L
+        j = k - i * L
+        if is_interior(i, j, L):
+            v = phi[b, n, i, j]
+            gy = wrap(oy + i, Ly)
+            gx = wrap(ox + j, Lx)
+            v2 = v * v
+            wp.atomic_add(h_out, b, gy, gx, v2)
+            area += v2
+            mass += v
+            mx += phi.dtype(float(j)) * v
+            my += phi.dtype(float(i)) * v
+            if not wp.isfinite(v):
+                bad += phi.dtype(1.0)
+            if is_last_ring(i, j, L):
+                border = wp.max(border, wp.abs(v))
+        k += nb
+    write_sums(sums, b, n, lane, False, area, mass, mx, my, border, bad)
+
+
+@wp.kernel
+def post_cells(
+    sums: wp.array3d(dtype=Any),
+    prm: wp.array2d(dtype=Any),
+    cell_seed: wp.array2d(dtype=wp.int32),
+    clock: wp.array(dtype=wp.int32),
+    centre: float,
+    recentre: float,
+    border_tol: float,
+    area_lo: float,
+    area_hi: float,
+    advance: int,
+    offset: wp.array3d(dtype=wp.int32),
+    shift: wp.array3d(dtype=wp.int32),
+    com: wp.array3d(dtype=Any),
+    theta: wp.array2d(dtype=Any),
+    status: wp.array(dtype=wp.int32),
+    fail_step: wp.array(dtype=wp.int32),
+):
+    """Per cell, on the new fields: health check, centre of mass, re-centring, angle noise."""
+    b, n = wp.tid()
+    if status[b] != 0:
+        return
+    zero = com.dtype(0.0)
+    area = sums[b, n, S_AREA]
+    mass = sums[b, n, S_MASS]
+    ratio = area / prm[b, AREA0]
+    code = OK
+    if sums[b, n, S_BAD] > zero or not wp.isfinite(mass) or not wp.isfinite(area):
+        code = NON_FINITE
+    elif sums[b, n, S_BORDER] > com.dtype(border_tol):
+        code = LEFT_SUBDOMAIN
+    elif ratio < com.dtype(area_lo) or ratio > com.dtype(area_hi):
+        code = AREA_RUNAWAY
+    step = clock[0]
+    if code != OK:
+        wp.atomic_max(status, b, code)
+        wp.atomic_min(fail_step, b, step)
+        shift[b, n, 0] = 0
+        shift[b, n, 1] = 0
+        return
+    cx = sums[b, n, S_MX] / mass
+    cy = sums[b, n, S_MY] / mass
+    mid = com.dtype(centre)
+    sx = int(0)
+    sy = int(0)
+    dx = cx - mid
+    dy = cy - mid
+    if wp.abs(dx) > com.dtype(recentre):
+        sx = int(wp.round(dx))
+    if wp.abs(dy) > com.dtype(recentre):
+        sy = int(wp.round(dy))
+    shift[b, n, 0] = sx
+    shift[b, n, 1] = sy
+    offset[b, n, 0] = offset[b, n, 0] + sx
+    offset[b, n, 1] = offset[b, n, 1] + sy
+    com[b, n, 0] = cx - com.dtype(float(sx))
+    com[b, n, 1] = cy - com.dtype(float(sy))
+    if advance != 0:
+        state = wp.rand_init(cell_seed[b, n], step)
+        noise = com.dtype(wp.randn(state))
+        theta[b, n] = theta[b, n] + wp.sqrt(com.dtype(2.0) * prm[b, DR] * prm[b, DT]) * noise
+
+
+@wp.kernel
+def advance_clock(clock: wp.array(dtype=wp.int32)):
+    clock[0] = clock[0] + 1
+
+
+def dtype_overloads(scalar) -> None:
+    """Register the float32 or float64 overloads of every generic kernel."""
+    a2 = wp.array2d(dtype=scalar)
+    a3 = wp.array3d(dtype=scalar)
+    a4 = wp.array4d(dtype=scalar)
+    i3 = wp.array3d(dtype=wp.int32)
+    wp.overload(
+        update_cells,
+        {"phi": a4, "h": a3, "prm": a2, "theta": a2, "phi_out": a4, "h_out": a3, "sums": a3},
+    )
+    wp.overload(measure_cells, {"phi": a4, "offset": i3, "h_out": a3, "sums": a3})
+    wp.overload(post_cells, {"sums": a3, "prm": a2, "com": a3, "theta": a2})
+
+
+dtype_overloads(wp.float32)
+dtype_overloads(wp.float64)

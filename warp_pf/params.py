@@ -1,0 +1,239 @@
+"""Model constants, numerical settings and their validation.
+
+All quantities are in simulation units: lattice spacing δx = 1, time unit δt = 1
+(SPEC §2).  The two control parameters of the phase diagram are the deformability
+``d = ε/α`` and the Péclet number ``Pe = v0/(D_r R)``; the interface width
+``ξ = sqrt(2K/α)`` is held fixed, so ``α = ε/d`` and ``K = α ξ²/2``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+# Column layout of the per-replica parameter table that the kernels read.
+ALPHA, KAPPA, EPS, PHI0, LAMBDA, AREA0, INV_GAMMA, V0, DR, DT = range(10)
+N_PARAMS = 10
+
+LAPLACIANS = {"9pt": 9, "5pt": 5}
+ADVECTIONS = {"upwind3": 3, "central": 2}
+PRECISIONS = ("float32", "float64")
+INTEGRATORS = ("euler",)
+
+
+class ConfigError(ValueError):
+    """A setting is out of its allowed range; the message names field, value and range."""
+
+
+def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> None:
+    """Raise :class:`ConfigError` unless ``lo <= value <= hi`` (bounds optional)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {value!r}: expected a number") from None
+    if not math.isfinite(v):
+        raise ConfigError(f"{name} = {value!r}: must be finite")
+    bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
+    bad_hi = hi is not None and (v >= hi if hi_open else v > hi)
+    if bad_lo or bad_hi:
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise ConfigError(f"{name} = {value!r} is out of range; allowed {lb}{lo_s}, {hi_s}{rb}")
+
+
+def check_choice(name: str, value, choices) -> None:
+    if value not in choices:
+        raise ConfigError(f"{name} = {value!r}: allowed values are {sorted(choices)}")
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Physical constants shared by all cells (SPEC §2).
+
+    Parameters
+    ----------
+    eps : repulsion strength ε [energy / length²]
+    phi0 : bulk value of φ inside a cell [-]
+    R : target radius [δx]
+    lam : area stiffness λ [energy]
+    gamma : friction γ [energy·time / length²]
+    Dr : rotational diffusion D_r [1/δt]
+    xi : interface width ξ = sqrt(2K/α) [δx], held fixed across d
+    """
+
+    eps: float = 0.1
+    phi0: float = 2.0
+    R: float = 12.0
+    lam: float = 6000.0
+    gamma: float = 10.0
+    Dr: float = 1e-4
+    xi: float = 2.0
+
+    def __post_init__(self):
+        check_range("model.eps", self.eps, 0.0, None)
+        check_range("model.phi0", self.phi0, 0.0, None, lo_open=True)
+        check_range("model.R", self.R, 1.0, None)
+        check_range("model.lam", self.lam, 0.0, None)
+        check_range("model.gamma", self.gamma, 0.0, None, lo_open=True)
+        check_range("model.Dr", self.Dr, 0.0, None)
+        check_range("model.xi", self.xi, 0.0, None, lo_open=True)
+
+    @property
+    def area0(self) -> float:
+        """π R² φ0²: the value of ∫φ² of a cell at its target area."""
+        return math.pi * self.R**2 * self.phi0**2
+
+    def alpha(self, d: float) -> float:
+        """Bulk stiffness α = ε/d."""
+        if self.eps == 0.0:
+            raise ConfigError("model.eps = 0 leaves α = ε/d undefined")
+        return self.eps / d
+
+    def K(self, d: float) -> float:
+        """Gradient stiffness K = α ξ²/2 (keeps ξ fixed)."""
+        return self.alpha(d) * self.xi**2 / 2.0
+
+    def v0(self, Pe: float) -> float:
+        """Self-propulsion speed v0 = Pe · D_r · R [δx/δt]."""
+        return Pe * self.Dr * self.R
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Discretisation choices (SPEC §4 defaults).
+
+    Parameters
+    ----------
+    dt : time step Δt [δt]
+    precision : "float32" (default) or "float64"
+    laplacian : "9pt" isotropic stencil (default) or "5pt"
+    advection : "upwind3" third-order upwind (default) or "central"
+    L : side of each cell's square subdomain [sites]; the two outer rings stay 0
+    recentre : re-centre a subdomain when the centre of mass drifts more than this [δx]
+    border_tol : a cell is flagged when |φ| exceeds this on the outermost evolving ring
+    area_range : a cell is flagged when ∫φ²/(πR²φ0²) leaves this interval
+    integrator : time integrator; "euler" (forward Euler)
+    """
+
+    dt: float = 0.5
+    precision: str = "float32"
+    laplacian: str = "9pt"
+    advection: str = "upwind3"
+    L: int = 41
+    recentre: float = 2.0
+    border_tol: float = 0.1
+    area_range: tuple[float, float] = field(default=(0.05, 2.0))
+    integrator: str = "euler"
+
+    def __post_init__(self):
+        check_range("numerics.dt", self.dt, 0.0, None, lo_open=True)
+        check_choice("numerics.precision", self.precision, PRECISIONS)
+        check_choice("numerics.laplacian", self.laplacian, LAPLACIANS)
+        check_choice("numerics.advection", self.advection, ADVECTIONS)
+        check_choice("numerics.integrator", self.integrator, INTEGRATORS)
+        if int(self.L) != self.L:
+            raise ConfigError(f"numerics.L = {self.L!r}: must be an integer")
+        check_range("numerics.L", self.L, 9, 255)
+        check_range("numerics.recentre", self.recentre, 0.5, self.L / 4)
+        check_range("numerics.border_tol", self.border_tol, 0.0, None, lo_open=True)
+        lo, hi = self.area_range
+        check_range("numerics.area_range[0]", lo, 0.0, 1.0)
+        check_range("numerics.area_range[1]", hi, 1.0, None)
+
+    @property
+    def np_dtype(self):
+        return np.float32 if self.precision == "float32" else np.float64
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["area_range"] = list(self.area_range)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Numerics:
+        names = {f.name for f in fields(cls)}
+        unknown = set(d) - names
+        if unknown:
+            raise ConfigError(f"numerics: unknown keys {sorted(unknown)}; allowed {sorted(names)}")
+        d = dict(d)
+        if "area_range" in d:
+            d["area_range"] = tuple(d["area_range"])
+        return cls(**d)
+
+
+@dataclass(frozen=True)
+class StabilityReport:
+    """Forward-Euler stability numbers of SPEC §4 for one (d, Δt); each must be < 2."""
+
+    diffusion: float
+    area: float
+    reaction: float
+
+    @property
+    def worst(self) -> float:
+        return max(self.diffusion, self.area, self.reaction)
+
+    @property
+    def stable(self) -> bool:
+        return self.worst < 2.0
+
+
+def stability(model: ModelParams, numerics: Numerics, d: float) -> StabilityReport:
+    """Linear stability numbers of forward Euler for deformability ``d``.
+
+    diffusion: Δt·K/γ·λ_max(−∇²), with λ_max = 16/3 (9-point) or 8 (5-point);
+    area: Δt·8λ/(γ π R² φ0²), the stiff per-cell area mode of an isolated cell;
+    reaction: Δt·α φ0²/(2γ), the curvature of the double well at φ = 0 and φ0.
+    """
+    lam_max = 16.0 / 3.0 if numerics.laplacian == "9pt" else 8.0
+    a, K = model.alpha(d), model.K(d)
+    dt, g = numerics.dt, model.gamma
+    return StabilityReport(
+        diffusion=dt * K / g * lam_max,
+        area=dt * 8.0 * model.lam / (g * model.area0),
+        reaction=dt * a * model.phi0**2 / (2.0 * g),
+    )
+
+
+def check_stability(model: ModelParams, numerics: Numerics, d: float, *, force: bool = False) -> None:
+    """Refuse a (d, Δt) past the forward-Euler bound unless ``force``."""
+    rep = stability(model, numerics, d)
+    if rep.stable or force:
+        return
+    parts = [f"{k} number {getattr(rep, k):.3g}" for k in ("diffusion", "area", "reaction")]
+    max_dt = numerics.dt * 2.0 / rep.worst
+    raise ConfigError(
+        f"numerics.dt = {numerics.dt:g} is past the forward-Euler stability bound at d = {d:g} "
+        f"({', '.join(parts)}; each must be < 2). Use dt < {max_dt:.3g}, or force=True "
+        "(sweep: numerics.force_unstable = true) to run it anyway."
+    )
+
+
+def check_point(d: float, Pe: float) -> None:
+    check_range("d", d, 0.0, None, lo_open=True)
+    check_range("Pe", Pe, 0.0, None)
+
+
+def param_table(model: ModelParams, numerics: Numerics, d: np.ndarray, Pe: np.ndarray) -> np.ndarray:
+    """Per-replica parameter table (B, N_PARAMS) in the column layout of the kernels."""
+    d = np.asarray(d, dtype=np.float64)
+    Pe = np.asarray(Pe, dtype=np.float64)
+    t = np.zeros((d.size, N_PARAMS), dtype=np.float64)
+    t[:, ALPHA] = model.eps / d
+    t[:, KAPPA] = model.eps / d * model.xi**2 / 2.0
+    t[:, EPS] = model.eps
+    t[:, PHI0] = model.phi0
+    t[:, LAMBDA] = model.lam
+    t[:, AREA0] = model.area0
+    t[:, INV_GAMMA] = 1.0 / model.gamma
+    t[:, V0] = Pe * model.Dr * model.R
+    t[:, DR] = model.Dr
+    t[:, DT] = numerics.dt
+    return t

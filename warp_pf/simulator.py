@@ -1,0 +1,521 @@
+"""Batched simulator: state on the device, steps in captured graphs, samples to NumPy.
+
+A :class:`Simulator` advances ``B`` independent replicas of ``N`` cells in one
+set of launches.  Replicas may differ in every per-replica parameter (d, Pe,
+seed), never in N, box or subdomain size.
+
+Example
+-------
+>>> from warp_pf import Simulator
+>>> sim = Simulator.lattice([(0.1, 1.0), (2.0, 1.0)], n=6, seeds=[1, 2], device="cpu")
+>>> sim.relax(1000)
+>>> traj = sim.run(2000, sample_every=100)
+>>> traj["position"].shape     # (samples, B, N, 2), unwrapped centres of mass
+(20, 2, 36, 2)
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import tempfile
+from dataclasses import asdict
+
+import numpy as np
+import warp as wp
+
+from . import kernels as K
+from .geometry import Box, initial_disks, paper_box, triangular_lattice
+from .params import (
+    ADVECTIONS,
+    LAPLACIANS,
+    V0,
+    ConfigError,
+    ModelParams,
+    Numerics,
+    check_point,
+    check_stability,
+    param_table,
+)
+
+STATUS_NAMES = {
+    K.OK: "ok",
+    K.AREA_RUNAWAY: "area_runaway",
+    K.LEFT_SUBDOMAIN: "left_subdomain",
+    K.NON_FINITE: "non_finite",
+}
+NO_FAIL = np.iinfo(np.int32).max
+MAX_STEPS = np.iinfo(np.int32).max - 1
+_initialised = False
+
+
+def init_warp() -> None:
+    """Initialise Warp once, quietly."""
+    global _initialised
+    if not _initialised:
+        wp.config.log_level = wp.LOG_WARNING
+        wp.init()
+        _initialised = True
+
+
+def resolve_device(device: str = "auto") -> str:
+    """``"auto"`` picks the first CUDA device when one is present, else the CPU."""
+    init_warp()
+    if device == "auto":
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    if device.startswith("cuda") and not wp.is_cuda_available():
+        raise ConfigError(f"device = {device!r}: no CUDA device is available; use 'cpu' or 'auto'")
+    if device != "cpu" and not device.startswith("cuda"):
+        raise ConfigError(f"device = {device!r}: allowed 'auto', 'cpu', 'cuda' or 'cuda:N'")
+    return device
+
+
+def cell_seeds(seed: int, n_cells: int) -> np.ndarray:
+    """Per-cell int32 noise keys hashed from a replica's seed (independent of the batch)."""
+    ss = np.random.SeedSequence([int(seed), 0x5EED])
+    return ss.generate_state(n_cells, dtype=np.uint32).view(np.int32)
+
+
+def replica_rng(seed: int) -> np.random.Generator:
+    """Generator for a replica's initial jitter and angles."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 0x1417]))
+
+
+def atomic_save_npz(path: str | os.PathLike, **arrays) -> None:
+    """Write an ``.npz`` so that a crash never leaves a half-written file behind."""
+    path = os.fspath(path)
+    d = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class Simulator:
+    """B replicas of the multi-phase-field model, advanced together.
+
+    Parameters
+    ----------
+    phi : (B, N, L, L) initial fields in per-cell subdomains
+    offsets : (B, N, 2) int, global (x, y) of each subdomain's site (0, 0)
+    theta : (B, N) initial propulsion angles [rad]
+    d, Pe : (B,) deformability and Péclet number of each replica
+    seeds : (B,) integer seeds (noise keys; a replica's noise depends on its seed only)
+    box : periodic box
+    model, numerics : constants and discretisation
+    device : "auto", "cpu" or "cuda[:N]"
+    force : run settings past the stability bound (for stability studies)
+    step : value of the step counter (resumed runs)
+    shift : (B, N, 2) pending re-centring shifts (resumed runs)
+    h : (B, Ly, Lx) h field consistent with ``phi`` (resumed runs; rebuilt if None)
+    block_dim : threads per cell block on CUDA
+    """
+
+    def __init__(
+        self,
+        phi: np.ndarray,
+        offsets: np.ndarray,
+        theta: np.ndarray,
+        d,
+        Pe,
+        seeds,
+        box: Box,
+        model: ModelParams | None = None,
+        numerics: Numerics | None = None,
+        device: str = "auto",
+        force: bool = False,
+        step: int = 0,
+        shift: np.ndarray | None = None,
+        h: np.ndarray | None = None,
+        sums: np.ndarray | None = None,
+        com: np.ndarray | None = None,
+        status: np.ndarray | None = None,
+        fail_step: np.ndarray | None = None,
+        block_dim: int = 256,
+    ):
+        self.model = model or ModelParams()
+        self.numerics = numerics or Numerics()
+        self.box = box
+        nm = self.numerics
+        dtype = nm.np_dtype
+        phi = np.asarray(phi)
+        if phi.ndim != 4 or phi.shape[2] != phi.shape[3]:
+            raise ConfigError(f"phi has shape {phi.shape}; expected (B, N, L, L)")
+        B, N, L, _ = phi.shape
+        if L != nm.L:
+            raise ConfigError(f"phi subdomain side {L} differs from numerics.L = {nm.L}")
+        if box.Lx < L or box.Ly < L:
+            raise ConfigError(
+                f"box {box.Lx}×{box.Ly} is smaller than the subdomain L = {L}: a cell would overlap itself"
+            )
+        self.d = np.broadcast_to(np.asarray(d, dtype=np.float64), (B,)).copy()
+        self.Pe = np.broadcast_to(np.asarray(Pe, dtype=np.float64), (B,)).copy()
+        self.seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (B,)).copy()
+        for b in range(B):
+            check_point(self.d[b], self.Pe[b])
+            check_stability(self.model, nm, self.d[b], force=force)
+        offsets = np.asarray(offsets)
+        theta = np.asarray(theta)
+        if offsets.shape != (B, N, 2) or theta.shape != (B, N):
+            raise ConfigError(f"offsets {offsets.shape} / theta {theta.shape} do not match phi {phi.shape}")
+        if not np.all(np.isfinite(phi)):
+            raise ConfigError("phi contains non-finite values")
+        if not 0 <= step <= MAX_STEPS:
+            raise ConfigError(f"step = {step}: allowed [0, {MAX_STEPS}]")
+
+        self.B, self.N, self.L = B, N, L
+        self.device = resolve_device(device)
+        self.block_dim = int(block_dim) if self.device != "cpu" else 1
+        self._table = param_table(self.model, nm, self.d, self.Pe)
+        self._motile = True
+        dev = self.device
+        wdt = wp.float32 if dtype == np.float32 else wp.float64
+        self.wdtype = wdt
+
+        self.phi = [wp.array(phi.astype(dtype), dtype=wdt, device=dev), wp.zeros(phi.shape, dtype=wdt, device=dev)]
+        self.h = [wp.zeros((B, box.Ly, box.Lx), dtype=wdt, device=dev) for _ in range(2)]
+        self.prm = wp.array(self._table.astype(dtype), dtype=wdt, device=dev)
+        self.theta = wp.array(theta.astype(dtype), dtype=wdt, device=dev)
+        self.offset = wp.array(offsets.astype(np.int32), dtype=wp.int32, device=dev)
+        sh = np.zeros((B, N, 2), np.int32) if shift is None else np.asarray(shift, np.int32)
+        self.shift = wp.array(sh, dtype=wp.int32, device=dev)
+        self.com = wp.zeros((B, N, 2), dtype=wdt, device=dev)
+        self.sums = wp.zeros((B, N, K.N_SUMS), dtype=wdt, device=dev)
+        st = np.zeros(B, np.int32) if status is None else np.asarray(status, np.int32)
+        fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
+        self.status_arr = wp.array(st, dtype=wp.int32, device=dev)
+        self.fail_step_arr = wp.array(fs, dtype=wp.int32, device=dev)
+        seeds_arr = np.stack([cell_seeds(s, N) for s in self.seeds])
+        self.cell_seed = wp.array(seeds_arr, dtype=wp.int32, device=dev)
+        self.clock = wp.array(np.array([step], np.int32), dtype=wp.int32, device=dev)
+        self._cur = 0
+        self._graphs: dict[tuple[int, int], object] = {}
+        self._lap = LAPLACIANS[nm.laplacian]
+        self._adv = ADVECTIONS[nm.advection]
+
+        if h is None or sums is None or com is None:
+            if shift is not None and np.any(sh):
+                raise ConfigError("a state with pending shifts needs its saved h, sums and com")
+            self._measure()
+        else:
+            self.h[0].assign(np.asarray(h, dtype))
+            self.sums.assign(np.asarray(sums, dtype))
+            self.com.assign(np.asarray(com, dtype))
+
+    # ------------------------------------------------------------------ builders
+    @classmethod
+    def lattice(
+        cls,
+        points,
+        n: int = 6,
+        seeds=None,
+        model: ModelParams | None = None,
+        numerics: Numerics | None = None,
+        spacing: float = 16.0,
+        init_radius: float = 7.0,
+        jitter: float = 0.5,
+        **kw,
+    ) -> Simulator:
+        """Replicas of ``n × n`` cells on the paper's triangular lattice (SPEC §3).
+
+        Parameters
+        ----------
+        points : sequence of (d, Pe), one per replica
+        seeds : one integer per replica (default 0, 1, 2, …)
+        """
+        box = paper_box(n, spacing)
+        centres = triangular_lattice(n, box)
+        return cls.from_centres(centres, box, points, seeds, model, numerics, init_radius, jitter, **kw)
+
+    @classmethod
+    def from_centres(
+        cls,
+        centres: np.ndarray,
+        box: Box,
+        points,
+        seeds=None,
+        model: ModelParams | None = None,
+        numerics: Numerics | None = None,
+        init_radius: float = 7.0,
+        jitter: float = 0.5,
+        **kw,
+    ) -> Simulator:
+        """Replicas with disks of ``init_radius`` at ``centres`` (N, 2) in ``box``."""
+        model = model or ModelParams()
+        numerics = numerics or Numerics()
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        B = len(pts)
+        if B == 0:
+            raise ConfigError("points: need at least one (d, Pe) point")
+        seeds = np.arange(B) if seeds is None else np.asarray(seeds, dtype=np.int64)
+        if seeds.shape != (B,):
+            raise ConfigError(f"seeds: need one seed per point ({B}), got {seeds.shape}")
+        for b in range(B):
+            check_point(*pts[b])
+            check_stability(model, numerics, pts[b, 0], force=kw.get("force", False))
+        phis, offs, ths = [], [], []
+        for s in seeds:
+            rng = replica_rng(s)
+            phi, off = initial_disks(centres, numerics.L, init_radius, model.phi0, jitter, rng, numerics.np_dtype)
+            phis.append(phi)
+            offs.append(off)
+            ths.append(rng.uniform(-np.pi, np.pi, size=len(centres)))
+        return cls(np.stack(phis), np.stack(offs), np.stack(ths), pts[:, 0], pts[:, 1], seeds, box, model, numerics, **kw)
+
+    # ------------------------------------------------------------------ kernels
+    def _post(self, advance: int) -> None:
+        nm = self.numerics
+        wp.launch(
+            K.post_cells,
+            dim=(self.B, self.N),
+            inputs=[
+                self.sums,
+                self.prm,
+                self.cell_seed,
+                self.clock,
+                float((self.L - 1) / 2),
+                float(nm.recentre),
+                float(nm.border_tol),
+                float(nm.area_range[0]),
+                float(nm.area_range[1]),
+                int(advance),
+            ],
+            outputs=[self.offset, self.shift, self.com, self.theta, self.status_arr, self.fail_step_arr],
+            device=self.device,
+        )
+
+    def _measure(self) -> None:
+        """Rebuild h, reductions and centres from the current fields (no time step)."""
+        h = self.h[self._cur]
+        h.zero_()
+        wp.launch_tiled(
+            K.measure_cells,
+            dim=(self.B, self.N),
+            inputs=[self.phi[self._cur], self.offset],
+            outputs=[h, self.sums],
+            block_dim=self.block_dim,
+            device=self.device,
+        )
+        self._post(advance=0)
+
+    def _step(self, src: int) -> None:
+        dst = 1 - src
+        self.h[dst].zero_()
+        wp.launch_tiled(
+            K.update_cells,
+            dim=(self.B, self.N),
+            inputs=[
+                self.phi[src],
+                self.h[src],
+                self.prm,
+                self.theta,
+                self.offset,
+                self.shift,
+                self.status_arr,
+                self._lap,
+                self._adv,
+            ],
+            outputs=[self.phi[dst], self.h[dst], self.sums],
+            block_dim=self.block_dim,
+            device=self.device,
+        )
+        self._post(advance=1)
+        wp.launch(K.advance_clock, dim=1, inputs=[self.clock], device=self.device)
+
+    def _graph(self, n_steps: int, start: int):
+        key = (n_steps, start)
+        if key not in self._graphs:
+            gc.collect()
+            with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
+                src = start
+                for _ in range(n_steps):
+                    self._step(src)
+                    src = 1 - src
+            self._graphs[key] = cap.graph
+        return self._graphs[key]
+
+    def advance(self, steps: int, chunk: int = 100) -> None:
+        """Advance every replica by ``steps`` time steps (replayed graphs, no host work per step)."""
+        steps = int(steps)
+        if steps < 0:
+            raise ConfigError(f"steps = {steps}: must be ≥ 0")
+        if self.step + steps > MAX_STEPS:
+            raise ConfigError(f"step counter would pass {MAX_STEPS}")
+        chunk = max(1, min(int(chunk), steps)) if steps else 1
+        done = 0
+        while done < steps:
+            k = min(chunk, steps - done)
+            wp.capture_launch(self._graph(k, self._cur))
+            if k % 2:
+                self._cur = 1 - self._cur
+            done += k
+
+    # ------------------------------------------------------------------ protocol
+    def set_motility(self, on: bool) -> None:
+        """Switch self-propulsion on (each replica's v0) or off (v0 = 0, relaxation)."""
+        t = self._table.copy()
+        if not on:
+            t[:, V0] = 0.0
+        self.prm.assign(t.astype(self.numerics.np_dtype))
+        self._motile = bool(on)
+
+    def relax(self, steps: int) -> None:
+        """Passive relaxation at Pe = 0 (SPEC §3: cells grow to confluence)."""
+        self.set_motility(False)
+        try:
+            self.advance(steps)
+        finally:
+            self.set_motility(True)
+
+    def run(self, steps: int, sample_every: int, record_fields_every: int | None = None) -> dict:
+        """Advance ``steps`` and sample every ``sample_every`` steps.
+
+        Returns
+        -------
+        dict of NumPy arrays, S = steps // sample_every samples taken after each interval:
+        ``step`` (S,), ``time`` (S,) [δt], ``position`` (S, B, N, 2) unwrapped centres of
+        mass [δx] (float64), ``theta`` (S, B, N) [rad], ``area`` (S, B, N) ∫φ²/(πR²φ0²),
+        ``status`` (B,) at the end; with ``record_fields_every`` also ``fields`` (F, B, N, L, L),
+        ``field_offsets`` (F, B, N, 2) and ``field_step`` (F,).
+        """
+        steps, sample_every = int(steps), int(sample_every)
+        if sample_every <= 0 or steps % sample_every:
+            raise ConfigError(f"steps = {steps} must be a positive multiple of sample_every = {sample_every}")
+        if record_fields_every is not None and record_fields_every % sample_every:
+            raise ConfigError("record_fields_every must be a multiple of sample_every")
+        out: dict[str, list] = {"step": [], "position": [], "theta": [], "area": []}
+        fields: dict[str, list] = {"fields": [], "field_offsets": [], "field_step": []}
+        for _ in range(steps // sample_every):
+            self.advance(sample_every)
+            s = self.sample()
+            for k in out:
+                out[k].append(s[k])
+            if record_fields_every and s["step"] % record_fields_every == 0:
+                phi, off = self.fields()
+                fields["fields"].append(phi)
+                fields["field_offsets"].append(off)
+                fields["field_step"].append(s["step"])
+        res = {k: np.asarray(v) for k, v in out.items()}
+        res["time"] = res["step"] * self.numerics.dt
+        res["status"] = self.status
+        if record_fields_every:
+            res.update({k: np.asarray(v) for k, v in fields.items()})
+        return res
+
+    # ------------------------------------------------------------------ read-out
+    @property
+    def step(self) -> int:
+        return int(self.clock.numpy()[0])
+
+    def sample(self) -> dict:
+        """The recorded quantities now (one small device-to-host copy)."""
+        off = self.offset.numpy().astype(np.float64)
+        pos = off + self.com.numpy().astype(np.float64)
+        sums = self.sums.numpy()
+        return {
+            "step": self.step,
+            "position": pos,
+            "theta": self.theta.numpy().astype(np.float64),
+            "area": sums[:, :, K.S_AREA].astype(np.float64) / self.model.area0,
+        }
+
+    def fields(self) -> tuple[np.ndarray, np.ndarray]:
+        """Current fields (B, N, L, L) and the (x, y) offsets of the frame they are in."""
+        phi = self.phi[self._cur].numpy().copy()
+        off = self.offset.numpy() - self.shift.numpy()
+        return phi, off
+
+    def global_h(self) -> np.ndarray:
+        """h(r) = Σ φ² of the current fields, (B, Ly, Lx)."""
+        return self.h[self._cur].numpy().copy()
+
+    @property
+    def status(self) -> np.ndarray:
+        """Per-replica status names ('ok', 'non_finite', 'left_subdomain', 'area_runaway')."""
+        return np.array([STATUS_NAMES[int(c)] for c in self.status_arr.numpy()])
+
+    @property
+    def fail_step(self) -> np.ndarray:
+        """Step at which each replica was stopped (-1 if it is healthy)."""
+        fs = self.fail_step_arr.numpy().astype(np.int64)
+        return np.where(fs == NO_FAIL, -1, fs)
+
+    def health_report(self) -> list[str]:
+        """One line per stopped replica, for logs."""
+        lines = []
+        for b, (st, fs) in enumerate(zip(self.status, self.fail_step)):
+            if st != "ok":
+                lines.append(f"replica {b} (d={self.d[b]:g}, Pe={self.Pe[b]:g}, seed={self.seeds[b]}): {st} at step {fs}")
+        return lines
+
+    # ------------------------------------------------------------------ checkpoints
+    def state_dict(self) -> dict:
+        """Everything the next step reads, as NumPy arrays (for checkpoints)."""
+        meta = {
+            "model": self.model.to_dict(),
+            "numerics": self.numerics.to_dict(),
+            "box": [self.box.Lx, self.box.Ly],
+            "motile": self._motile,
+        }
+        return {
+            "phi": self.phi[self._cur].numpy(),
+            "h": self.h[self._cur].numpy(),
+            "sums": self.sums.numpy(),
+            "com": self.com.numpy(),
+            "offsets": self.offset.numpy(),
+            "shift": self.shift.numpy(),
+            "theta": self.theta.numpy(),
+            "status": self.status_arr.numpy(),
+            "fail_step": self.fail_step_arr.numpy(),
+            "step": np.array(self.step),
+            "d": self.d,
+            "Pe": self.Pe,
+            "seeds": self.seeds,
+            "meta": np.array(json.dumps(meta)),
+        }
+
+    def save_checkpoint(self, path: str | os.PathLike) -> None:
+        """Write the full state atomically; :meth:`load_checkpoint` resumes it exactly."""
+        atomic_save_npz(path, **self.state_dict())
+
+    @classmethod
+    def load_checkpoint(cls, path: str | os.PathLike, device: str = "auto", **kw) -> Simulator:
+        with np.load(path) as z:
+            s = {k: z[k] for k in z.files}
+        meta = json.loads(str(s["meta"]))
+        model = ModelParams(**meta["model"])
+        numerics = Numerics.from_dict(meta["numerics"])
+        sim = cls(
+            s["phi"], s["offsets"], s["theta"], s["d"], s["Pe"], s["seeds"], Box(*meta["box"]), model, numerics,
+            device=device, force=True, step=int(s["step"]), shift=s["shift"], h=s["h"], sums=s["sums"], com=s["com"],
+            status=s["status"], fail_step=s["fail_step"], **kw,
+        )
+        sim.set_motility(meta["motile"])
+        return sim
+
+    def __repr__(self) -> str:
+        return (
+            f"Simulator(B={self.B}, N={self.N}, L={self.L}, box={self.box.Lx}×{self.box.Ly}, "
+            f"device={self.device!r}, precision={self.numerics.precision!r}, step={self.step})"
+        )
+
+
+def describe(sim: Simulator) -> dict:
+    """Plain-dict description of a batch (for logs and result files)."""
+    return {
+        "B": sim.B,
+        "N": sim.N,
+        "L": sim.L,
+        "box": asdict(sim.box),
+        "device": sim.device,
+        "model": sim.model.to_dict(),
+        "numerics": sim.numerics.to_dict(),
+    }
