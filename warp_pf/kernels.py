@@ -64,38 +64,44 @@ def wrap(x: int, n: int):
 def upwind_x(phi: wp.array4d(dtype=Any), b: int, n: int, i: int, j: int, L: int, v: Any):
     # Third-order upwind-biased derivative ∂φ/∂x, biased against the flow direction.
     p = load(phi, b, n, i, j, L)
-    t = phi.dtype(1.0 / 6.0)
+    six = phi.dtype(6.0)
     if v >= phi.dtype(0.0):
-        return t * (
+        return (
             phi.dtype(2.0) * load(phi, b, n, i, j + 1, L)
             + phi.dtype(3.0) * p
             - phi.dtype(6.0) * load(phi, b, n, i, j - 1, L)
             + load(phi, b, n, i, j - 2, L)
+        ) / six
+    return (
+        -(
+            phi.dtype(2.0) * load(phi, b, n, i, j - 1, L)
+            + phi.dtype(3.0) * p
+            - phi.dtype(6.0) * load(phi, b, n, i, j + 1, L)
+            + load(phi, b, n, i, j + 2, L)
         )
-    return -t * (
-        phi.dtype(2.0) * load(phi, b, n, i, j - 1, L)
-        + phi.dtype(3.0) * p
-        - phi.dtype(6.0) * load(phi, b, n, i, j + 1, L)
-        + load(phi, b, n, i, j + 2, L)
+        / six
     )
 
 
 @wp.func
 def upwind_y(phi: wp.array4d(dtype=Any), b: int, n: int, i: int, j: int, L: int, v: Any):
     p = load(phi, b, n, i, j, L)
-    t = phi.dtype(1.0 / 6.0)
+    six = phi.dtype(6.0)
     if v >= phi.dtype(0.0):
-        return t * (
+        return (
             phi.dtype(2.0) * load(phi, b, n, i + 1, j, L)
             + phi.dtype(3.0) * p
             - phi.dtype(6.0) * load(phi, b, n, i - 1, j, L)
             + load(phi, b, n, i - 2, j, L)
+        ) / six
+    return (
+        -(
+            phi.dtype(2.0) * load(phi, b, n, i - 1, j, L)
+            + phi.dtype(3.0) * p
+            - phi.dtype(6.0) * load(phi, b, n, i + 1, j, L)
+            + load(phi, b, n, i + 2, j, L)
         )
-    return -t * (
-        phi.dtype(2.0) * load(phi, b, n, i - 1, j, L)
-        + phi.dtype(3.0) * p
-        - phi.dtype(6.0) * load(phi, b, n, i + 1, j, L)
-        + load(phi, b, n, i + 2, j, L)
+        / six
     )
 
 
@@ -136,7 +142,8 @@ def site_update(
             + load(phi, b, n, ii + 1, jj - 1, L)
             + load(phi, b, n, ii + 1, jj + 1, L)
         )
-        lap = (phi.dtype(4.0) * nsum + dsum - phi.dtype(20.0) * p) * phi.dtype(1.0 / 6.0)
+        # literals are float32 in Warp: divide by 6 rather than multiply by a rounded 1/6
+        lap = (phi.dtype(4.0) * nsum + dsum - phi.dtype(20.0) * p) / phi.dtype(6.0)
     else:
         lap = nsum - phi.dtype(4.0) * p
     if adv_kind == 3:
@@ -299,6 +306,21 @@ def measure_cells(
     write_sums(sums, b, n, lane, False, area, mass, mx, my, border, bad)
 
 
+@wp.func
+def gauss(seed: wp.int32, step: wp.int32, like: Any):
+    """Standard normal keyed by (cell seed, step): Box-Muller on two PCG uniforms.
+
+    Written out (not ``wp.randn``) so that the two uniforms are drawn in a fixed
+    order on every device and a NumPy mirror can reproduce it.
+    """
+    state = wp.rand_init(seed, step)
+    u1 = wp.randf(state)
+    u2 = wp.randf(state)
+    r = wp.sqrt(type(like)(-2.0) * wp.log(type(like)(1.0) - type(like)(u1)))
+    two_pi = type(like)(2.0) * wp.acos(type(like)(-1.0))  # a float literal would be float32
+    return r * wp.cos(two_pi * type(like)(u2))
+
+
 @wp.kernel
 def post_cells(
     sums: wp.array3d(dtype=Any),
@@ -343,8 +365,8 @@ def post_cells(
     cx = sums[b, n, S_MX] / mass
     cy = sums[b, n, S_MY] / mass
     mid = com.dtype(centre)
-    sx = int(0)
-    sy = int(0)
+    sx = 0
+    sy = 0
     dx = cx - mid
     dy = cy - mid
     if wp.abs(dx) > com.dtype(recentre):
@@ -358,8 +380,7 @@ def post_cells(
     com[b, n, 0] = cx - com.dtype(float(sx))
     com[b, n, 1] = cy - com.dtype(float(sy))
     if advance != 0:
-        state = wp.rand_init(cell_seed[b, n], step)
-        noise = com.dtype(wp.randn(state))
+        noise = gauss(cell_seed[b, n], step, com.dtype(0.0))
         theta[b, n] = theta[b, n] + wp.sqrt(com.dtype(2.0) * prm[b, DR] * prm[b, DT]) * noise
 
 

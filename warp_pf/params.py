@@ -38,11 +38,11 @@ def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=Fa
     bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
     bad_hi = hi is not None and (v >= hi if hi_open else v > hi)
     if bad_lo or bad_hi:
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
+        lb = "(" if lo_open or lo is None else "["
+        rb = ")" if hi_open or hi is None else "]"
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
-        raise ConfigError(f"{name} = {value!r} is out of range; allowed {lb}{lo_s}, {hi_s}{rb}")
+        raise ConfigError(f"{name} = {v:g} is out of range; allowed {lb}{lo_s}, {hi_s}{rb}")
 
 
 def check_choice(name: str, value, choices) -> None:
@@ -170,15 +170,24 @@ class Numerics:
 
 @dataclass(frozen=True)
 class StabilityReport:
-    """Forward-Euler stability numbers of SPEC §4 for one (d, Δt); each must be < 2."""
+    """Forward-Euler stability numbers of SPEC §4 for one (d, Δt).
+
+    The local (site-wise) modes add: Δt/γ·(K λ_max + f''_max + 2ε h_max) must stay
+    below 2; the per-cell area mode is a separate, rank-one mode that must too.
+    """
 
     diffusion: float
-    area: float
     reaction: float
+    interaction: float
+    area: float
+
+    @property
+    def local(self) -> float:
+        return self.diffusion + self.reaction + self.interaction
 
     @property
     def worst(self) -> float:
-        return max(self.diffusion, self.area, self.reaction)
+        return max(self.local, self.area)
 
     @property
     def stable(self) -> bool:
@@ -188,17 +197,19 @@ class StabilityReport:
 def stability(model: ModelParams, numerics: Numerics, d: float) -> StabilityReport:
     """Linear stability numbers of forward Euler for deformability ``d``.
 
-    diffusion: Δt·K/γ·λ_max(−∇²), with λ_max = 16/3 (9-point) or 8 (5-point);
-    area: Δt·8λ/(γ π R² φ0²), the stiff per-cell area mode of an isolated cell;
-    reaction: Δt·α φ0²/(2γ), the curvature of the double well at φ = 0 and φ0.
+    diffusion: Δt·K/γ·λ_max(−∇²), λ_max = 16/3 (9-point) or 8 (5-point);
+    reaction: Δt·f''/γ with f'' = α φ0²/2, the double well's curvature at φ = 0 and φ0;
+    interaction: Δt·2ε h_max/γ with h_max = 2 φ0² (two cells fully overlapping);
+    area: Δt·8λ/(γ π R² φ0²), the stiff per-cell area mode of an isolated cell.
     """
     lam_max = 16.0 / 3.0 if numerics.laplacian == "9pt" else 8.0
     a, K = model.alpha(d), model.K(d)
     dt, g = numerics.dt, model.gamma
     return StabilityReport(
         diffusion=dt * K / g * lam_max,
-        area=dt * 8.0 * model.lam / (g * model.area0),
         reaction=dt * a * model.phi0**2 / (2.0 * g),
+        interaction=dt * 2.0 * model.eps * 2.0 * model.phi0**2 / g,
+        area=dt * 8.0 * model.lam / (g * model.area0),
     )
 
 
@@ -207,7 +218,11 @@ def check_stability(model: ModelParams, numerics: Numerics, d: float, *, force: 
     rep = stability(model, numerics, d)
     if rep.stable or force:
         return
-    parts = [f"{k} number {getattr(rep, k):.3g}" for k in ("diffusion", "area", "reaction")]
+    parts = [
+        f"local number {rep.local:.3g} (diffusion {rep.diffusion:.3g} + reaction {rep.reaction:.3g} + "
+        f"interaction {rep.interaction:.3g})",
+        f"area number {rep.area:.3g}",
+    ]
     max_dt = numerics.dt * 2.0 / rep.worst
     raise ConfigError(
         f"numerics.dt = {numerics.dt:g} is past the forward-Euler stability bound at d = {d:g} "

@@ -268,7 +268,8 @@ class Simulator:
             phis.append(phi)
             offs.append(off)
             ths.append(rng.uniform(-np.pi, np.pi, size=len(centres)))
-        return cls(np.stack(phis), np.stack(offs), np.stack(ths), pts[:, 0], pts[:, 1], seeds, box, model, numerics, **kw)
+        phi, off, th = np.stack(phis), np.stack(offs), np.stack(ths)
+        return cls(phi, off, th, pts[:, 0], pts[:, 1], seeds, box, model, numerics, **kw)
 
     # ------------------------------------------------------------------ kernels
     def _post(self, advance: int) -> None:
@@ -451,9 +452,10 @@ class Simulator:
     def health_report(self) -> list[str]:
         """One line per stopped replica, for logs."""
         lines = []
-        for b, (st, fs) in enumerate(zip(self.status, self.fail_step)):
+        for b, (st, fs) in enumerate(zip(self.status, self.fail_step, strict=True)):
             if st != "ok":
-                lines.append(f"replica {b} (d={self.d[b]:g}, Pe={self.Pe[b]:g}, seed={self.seeds[b]}): {st} at step {fs}")
+                who = f"replica {b} (d={self.d[b]:g}, Pe={self.Pe[b]:g}, seed={self.seeds[b]})"
+                lines.append(f"{who}: {st} at step {fs}")
         return lines
 
     # ------------------------------------------------------------------ checkpoints
@@ -494,9 +496,25 @@ class Simulator:
         model = ModelParams(**meta["model"])
         numerics = Numerics.from_dict(meta["numerics"])
         sim = cls(
-            s["phi"], s["offsets"], s["theta"], s["d"], s["Pe"], s["seeds"], Box(*meta["box"]), model, numerics,
-            device=device, force=True, step=int(s["step"]), shift=s["shift"], h=s["h"], sums=s["sums"], com=s["com"],
-            status=s["status"], fail_step=s["fail_step"], **kw,
+            s["phi"],
+            s["offsets"],
+            s["theta"],
+            s["d"],
+            s["Pe"],
+            s["seeds"],
+            Box(*meta["box"]),
+            model,
+            numerics,
+            device=device,
+            force=True,
+            step=int(s["step"]),
+            shift=s["shift"],
+            h=s["h"],
+            sums=s["sums"],
+            com=s["com"],
+            status=s["status"],
+            fail_step=s["fail_step"],
+            **kw,
         )
         sim.set_motility(meta["motile"])
         return sim

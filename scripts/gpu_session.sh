@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# One device call: unpack Warp (staged by ../shared/device/stage-warp.sh, chunk a copied
+# to $HOME/wstage by the previous call), then run the given steps, logging under $OUT.
+#   bash scripts/gpu_session.sh bench tests accuracy
+set -uo pipefail
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+if [ ! -d "$HOME/site/warp" ]; then
+  mkdir -p "$HOME/site" && cat "$HOME"/wstage/part.* .devwarp/b/part.* | xz -d | tar x -C "$HOME/site" \
+    && xz -dc .devwarp/b/clang.xz > "$HOME/site/warp/bin/warp-clang.so" || { echo "warp unpack failed"; exit 3; }
+fi
+export PYTHONPATH=$HOME/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warpcache
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
+for step in "$@"; do
+  case $step in
+    bench)
+      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 128 256 --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 64 256 --n 10 --precision float64 --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
+    tests)
+      WARP_PF_TEST_CUDA=1 python3 -m pytest -q -x tests 2>&1 | tail -40 | tee "$OUT/pytest_cuda.log" ;;
+    accuracy)
+      python3 -m analysis.accuracy_speed --device cuda:0 --out "$OUT/accuracy" 2>&1 | tail -60 | tee "$OUT/accuracy.log" ;;
+    sweep)
+      python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out "$OUT/demo" 2>&1 | tail -30 | tee "$OUT/sweep.log" ;;
+    *) echo "unknown step $step" ;;
+  esac
+done

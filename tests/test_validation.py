@@ -1,0 +1,90 @@
+"""Bad input is refused before any compute; a blow-up stops only its own replica."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warp_pf import Box, ConfigError, ModelParams, Numerics, Simulator, stability
+
+
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"dt": -0.1}, r"numerics\.dt = -0\.1 is out of range; allowed \(0, inf\)"),
+        ({"precision": "float16"}, r"numerics\.precision = 'float16': allowed values are"),
+        ({"laplacian": "13pt"}, r"numerics\.laplacian"),
+        ({"L": 5}, r"numerics\.L = 5 is out of range; allowed \[9, 255\]"),
+    ],
+)
+def test_numerics_out_of_range_names_field_and_range(kw, match):
+    with pytest.raises(ConfigError, match=match):
+        Numerics(**kw)
+
+
+def test_model_and_point_validation():
+    with pytest.raises(ConfigError, match=r"model\.gamma"):
+        ModelParams(gamma=0.0)
+    with pytest.raises(ConfigError, match=r"^d = -1"):
+        Simulator.lattice([(-1.0, 1.0)], n=3, device="cpu")
+    with pytest.raises(ConfigError, match=r"^Pe = -2"):
+        Simulator.lattice([(1.0, -2.0)], n=3, device="cpu")
+    with pytest.raises(ConfigError, match="smaller than the subdomain"):
+        Simulator.from_centres(np.array([[10.0, 10.0]]), Box(32, 32), [(1.0, 0.0)], device="cpu")
+    with pytest.raises(ConfigError, match="seeds"):
+        Simulator.lattice([(1.0, 0.0), (1.0, 1.0)], seeds=[1], n=3, device="cpu")
+
+
+def test_stability_bound_refuses_and_force_overrides():
+    m = ModelParams()
+    # d = 0.031: local number 0.05·(K·16/3 + 2α + 1.6) = 2.12 > 2
+    rep = stability(m, Numerics(), 0.031)
+    assert rep.diffusion == pytest.approx(0.5 * m.K(0.031) / 10 * 16 / 3)
+    assert rep.local == pytest.approx(0.05 * (m.K(0.031) * 16 / 3 + 2 * m.alpha(0.031) + 1.6))
+    assert not rep.stable
+    msg = r"numerics\.dt = 0\.5 is past the forward-Euler stability bound at d = 0\.031"
+    with pytest.raises(ConfigError, match=msg):
+        Simulator.lattice([(0.031, 0.0)], n=3, device="cpu")
+    # area mode alone: Δt·8λ/(γπR²φ0²) = 1.33 at the paper's values, 2.65 at Δt = 1
+    assert stability(m, Numerics(dt=1.0), 1.0).area == pytest.approx(8 * 6000 / (10 * m.area0))
+    assert not stability(m, Numerics(dt=1.0), 1.0).stable
+
+
+@pytest.mark.parametrize("d,healthy", [(0.034, True), (0.031, False)])
+def test_bound_is_sharp_inside_stays_finite_outside_blows_up(device, d, healthy):
+    # local number 1.94 (inside) and 2.12 (outside): forward Euler's bound is sharp here
+    sim = Simulator.lattice([(d, 0.0)], n=3, device=device, force=not healthy)
+    sim.relax(1000)
+    assert (sim.status[0] == "ok") == healthy
+    if healthy:
+        assert np.all(np.isfinite(sim.fields()[0]))
+
+
+def test_forced_blow_up_is_reported_for_that_replica_only(device):
+    pts = [(0.5, 1.0), (0.005, 1.0), (0.5, 1.0)]
+    sim = Simulator.lattice(pts, n=3, seeds=[1, 2, 3], device=device, force=True)
+    sim.relax(300)
+    st = sim.status
+    assert st[0] == "ok" and st[2] == "ok"
+    assert st[1] in ("non_finite", "left_subdomain", "area_runaway")
+    assert 0 <= sim.fail_step[1] < 300
+    assert sim.fail_step[0] == -1
+    lines = sim.health_report()
+    assert len(lines) == 1 and lines[0].startswith("replica 1 (d=0.005")
+    # the healthy replicas are untouched by their neighbour's failure
+    alone = Simulator.lattice([pts[2]], n=3, seeds=[3], device=device)
+    alone.relax(300)
+    tol = 0 if device == "cpu" else 1e-3
+    np.testing.assert_allclose(alone.sample()["position"][0], sim.sample()["position"][2], atol=tol)
+    # the stopped replica is frozen, not advanced further
+    frozen = sim.fields()[0][1].copy()
+    sim.advance(10)
+    np.testing.assert_array_equal(frozen, sim.fields()[0][1])
+
+
+def test_nonfinite_input_is_refused():
+    sim = Simulator.lattice([(1.0, 0.0)], n=3, device="cpu")
+    phi, off = sim.fields()
+    phi[0, 0, 20, 20] = np.nan
+    with pytest.raises(ConfigError, match="non-finite"):
+        Simulator(phi, off, np.zeros((1, 9)), [1.0], [0.0], [0], sim.box, device="cpu")
