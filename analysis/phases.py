@@ -1,0 +1,146 @@
+"""Standard errors of |Ψ6|, intermittency (method B) and the phase labels of SPEC §5."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Psi6Stats:
+    """|Ψ6| statistics of one grid point (all replicas pooled).
+
+    mean : mean of the pooled |Ψ6| time series
+    sem : SPEC §5 estimator: std of the pooled series / √(number of samples)
+    replica_spread : std of the replica means / √(number of replicas) (ddof=1; NaN for one)
+    """
+
+    mean: float
+    sem: float
+    replica_spread: float
+    n_samples: int
+
+
+def psi6_stats(series: list[np.ndarray] | np.ndarray) -> Psi6Stats:
+    """Pool the |Ψ6|(t) series of a point's replicas (list of 1-D arrays)."""
+    ser = [np.asarray(s, dtype=np.float64).ravel() for s in series]
+    ser = [s[np.isfinite(s)] for s in ser]
+    ser = [s for s in ser if s.size]
+    if not ser:
+        return Psi6Stats(np.nan, np.nan, np.nan, 0)
+    pooled = np.concatenate(ser)
+    means = np.array([s.mean() for s in ser])
+    spread = means.std(ddof=1) / np.sqrt(len(means)) if len(means) > 1 else np.nan
+    return Psi6Stats(float(pooled.mean()), float(pooled.std() / np.sqrt(pooled.size)), float(spread), int(pooled.size))
+
+
+def bimodality_coefficient(x: np.ndarray) -> float:
+    """Sarle's b = (γ1² + 1)/(γ2 + 3(n−1)²/((n−2)(n−3))); above 5/9 ≈ 0.555 suggests bimodality."""
+    x = np.asarray(x, dtype=np.float64)
+    n = x.size
+    if n < 4 or x.std() == 0:
+        return np.nan
+    z = (x - x.mean()) / x.std()
+    g1 = (z**3).mean() * np.sqrt(n * (n - 1)) / (n - 2)
+    g2 = ((n + 1) * ((z**4).mean() - 3.0) + 6.0) * (n - 1) / ((n - 2) * (n - 3))
+    return float((g1**2 + 1) / (g2 + 3 * (n - 1) ** 2 / ((n - 2) * (n - 3))))
+
+
+def pdf(x: np.ndarray, bins: int = 40, range_=(0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised histogram of |Ψ6|: (bin centres, density)."""
+    h, e = np.histogram(np.asarray(x).ravel(), bins=bins, range=range_, density=True)
+    return 0.5 * (e[1:] + e[:-1]), h
+
+
+@dataclass
+class Intermittency:
+    """Method B on one ⟨|ΔN_nn|⟩(t) series: binarised signal, jumps, time fraction liquid."""
+
+    binary: np.ndarray
+    n_jumps: int
+    fraction_liquid: float
+
+
+def remove_short_excursions(binary: np.ndarray, min_len: int) -> np.ndarray:
+    """Delete runs shorter than ``min_len`` samples by giving them their neighbour's state.
+
+    Runs are removed shortest first, so a short blip inside a long state vanishes
+    before it can split that state; a short run at either end takes the state of
+    the run next to it.  A signal that is one run stays as it is.
+    """
+    b = np.asarray(binary, dtype=np.int8).copy()
+    if b.size == 0 or min_len <= 1:
+        return b
+    while True:
+        edges = np.flatnonzero(np.diff(b)) + 1
+        if edges.size == 0:
+            return b
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [b.size]])
+        lens = ends - starts
+        short = np.flatnonzero(lens < min_len)
+        if short.size == 0:
+            return b
+        k = short[np.argmin(lens[short])]
+        b[starts[k] : ends[k]] = b[starts[k] - 1] if k > 0 else b[ends[k]]
+
+
+def intermittency(
+    defects: np.ndarray, sample_dt: float, Dr: float, threshold: float = 0.05, min_duration: float = 5.0
+) -> Intermittency:
+    """Binarise ⟨|ΔN_nn|⟩(t) at ``threshold`` (1 = liquid), delete excursions shorter than
+    ``min_duration``/D_r, count the remaining jumps and the fraction of time liquid.
+
+    Parameters
+    ----------
+    defects : (T,) ⟨|ΔN_nn|⟩ samples
+    sample_dt : time between samples [δt]
+    Dr : rotational diffusion [1/δt]
+    """
+    b = (np.asarray(defects) > threshold).astype(np.int8)
+    min_len = int(np.ceil(min_duration / Dr / sample_dt)) if Dr > 0 else 1
+    b = remove_short_excursions(b, min_len)
+    jumps = int(np.count_nonzero(np.diff(b)))
+    return Intermittency(b, jumps, float(b.mean()) if b.size else np.nan)
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Thresholds of the phase labels (SPEC §5 defaults)."""
+
+    d_eff: float = 5e-4
+    psi6_sem: float = 5e-4
+    defects: float = 0.05
+    min_duration: float = 5.0
+    min_jumps: int = 2
+
+
+def dynamical_label(d_eff: float, t: Thresholds = Thresholds()) -> str:
+    """'liquid' if D̄_eff > threshold, 'solid' if not, 'undefined' if D̄_eff is NaN (Pe = 0)."""
+    if not np.isfinite(d_eff):
+        return "undefined"
+    return "liquid" if d_eff > t.d_eff else "solid"
+
+
+def label_method_a(d_eff: float, psi6_sem: float, t: Thresholds = Thresholds()) -> str:
+    """SL where D̄_eff and the standard error of |Ψ6| are both above their thresholds."""
+    base = dynamical_label(d_eff, t)
+    if base == "liquid" and np.isfinite(psi6_sem) and psi6_sem > t.psi6_sem:
+        return "SL"
+    return base
+
+
+def label_method_b(d_eff: float, n_jumps: int, t: Thresholds = Thresholds()) -> str:
+    """SL where the cleaned defect signal jumps at least ``min_jumps`` times and D̄_eff > threshold."""
+    base = dynamical_label(d_eff, t)
+    if base == "liquid" and n_jumps >= t.min_jumps:
+        return "SL"
+    return base
+
+
+def structural_label(psi6_mean: float, threshold: float = 0.5) -> str:
+    """Fallback label at Pe = 0 where D̄_eff is undefined: ordered if ⟨|Ψ6|⟩ > threshold."""
+    if not np.isfinite(psi6_mean):
+        return "undefined"
+    return "solid" if psi6_mean > threshold else "liquid"

@@ -1,0 +1,280 @@
+"""Analysis observables on inputs whose answers are known exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.fss import fit_fss
+from analysis.msd import MSD, d_eff, msd_fft
+from analysis.neighbors import BondOrder, bond_order, periodic_delaunay_bonds
+from analysis.phases import (
+    Thresholds,
+    bimodality_coefficient,
+    intermittency,
+    label_method_a,
+    label_method_b,
+    psi6_stats,
+)
+from analysis.structure import (
+    allowed_wavevectors,
+    eccentricity,
+    ks_thinned,
+    local_overlap,
+    reciprocal_vectors,
+    shape_index,
+    structure_factor,
+)
+
+
+def tri_lattice(n=10, a=16.0, angle=0.0, shift=(0.0, 0.0)):
+    """Perfect triangular lattice commensurate with its box (Lx = n a, Ly = n a √3/2)."""
+    box = (n * a, n * a * np.sqrt(3) / 2)
+    pts = np.array([((k + 0.5 * (r % 2)) * a, r * a * np.sqrt(3) / 2) for r in range(n) for k in range(n)])
+    return pts + shift, box
+
+
+# ------------------------------------------------------------------ neighbours and Ψ6
+@pytest.mark.parametrize("shift", [(0.0, 0.0), (7.3, -3.1), (150.0, 130.0)])
+def test_perfect_lattice_has_psi6_one_and_six_neighbours(shift):
+    pts, box = tri_lattice(shift=shift)
+    f = bond_order(pts, box)
+    assert np.all(f.n_nn == 6)
+    assert abs(f.psi6_global) == pytest.approx(1.0, abs=1e-12)
+    assert f.mean_abs_dnn == 0.0
+    assert np.allclose(f.d_nn, 16.0)
+
+
+def test_rotated_lattice_keeps_psi6_modulus():
+    # a lattice rotated by 60° maps onto itself in a commensurate box; |Ψ6| is rotation-invariant
+    # and a rotation by φ multiplies Ψ6 by exp(6iφ): check with an infinite-plane patch
+    pts, box = tri_lattice(n=12)
+    c = pts.mean(axis=0)
+    phi = 0.3
+    R = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    big_box = (1e4, 1e4)
+    f0 = bond_order(pts + 5000, big_box)
+    f1 = bond_order((pts - c) @ R.T + c + 5000, big_box)
+    inner = np.linalg.norm(pts - c, axis=1) < 50  # away from the patch edge
+    assert np.allclose(np.abs(f1.psi6_local[inner]), 1.0)
+    assert np.allclose(f1.psi6_local[inner], f0.psi6_local[inner] * np.exp(6j * phi))
+
+
+def test_random_points_psi6_scale_and_defects():
+    rng = np.random.default_rng(0)
+    N, box = 400, (100.0, 100.0)
+    vals, defects = [], []
+    for _ in range(20):
+        f = bond_order(rng.uniform(0, 100, (N, 2)), box)
+        vals.append(abs(f.psi6_global))
+        defects.append(np.mean(f.n_nn != 6))
+        assert f.n_nn.mean() == pytest.approx(6.0, abs=1e-9)  # Euler: mean coordination 6 on a torus
+    # Ψ6 of random points is a sum of N weakly correlated unit-order phases: |Ψ6| ~ 1/√N
+    assert 0.2 / np.sqrt(N) < np.mean(vals) < 3 / np.sqrt(N)
+    # Poisson–Voronoi cells: P(6 sides) ≈ 0.295, so ≈ 70 % of points are defects
+    assert np.mean(defects) == pytest.approx(0.705, abs=0.03)
+
+
+def test_neighbours_agree_with_freud():
+    freud = pytest.importorskip("freud")
+    rng = np.random.default_rng(1)
+    L = 60.0
+    pts = rng.uniform(0, L, (150, 2))
+    ours = {tuple(p) for p in periodic_delaunay_bonds(pts, (L, L))}
+    fbox = freud.box.Box.square(L)
+    p3 = np.column_stack([pts - L / 2, np.zeros(len(pts))])
+    vor = freud.locality.Voronoi()
+    vor.compute((fbox, p3))
+    nl = vor.nlist
+    theirs = {(min(i, j), max(i, j)) for i, j in zip(nl.query_point_indices, nl.point_indices, strict=True) if i != j}
+    assert ours == theirs
+
+
+def test_bond_order_time_series_object():
+    pts, box = tri_lattice()
+    traj = np.stack([pts, pts + 1.0, pts + [500.0, -300.0]])
+    bo = BondOrder(box).compute(traj)
+    assert bo.psi6.shape == (3,) and np.allclose(bo.psi6, 1.0)
+    assert np.all(bo.defects == 0)
+
+
+# ------------------------------------------------------------------ MSD and D_eff
+def test_msd_of_ballistic_motion_is_v2_t2_with_drift_removed():
+    T, N = 200, 50
+    rng = np.random.default_rng(2)
+    v = rng.normal(size=(N, 2))
+    v -= v.mean(axis=0)  # rest frame: no net motion
+    t = np.arange(T)[:, None, None]
+    drift = np.array([3.0, -1.0]) * t  # a common drift, removed by the rest frame
+    x = 1e6 + v[None] * t + drift  # large unwrapped coordinates
+    m = msd_fft(x)
+    expected = (v**2).sum(axis=1).mean() * np.arange(T) ** 2
+    np.testing.assert_allclose(m, expected, rtol=1e-9, atol=1e-6)
+
+
+def test_msd_fft_equals_brute_force_average_over_origins():
+    rng = np.random.default_rng(7)
+    x = np.cumsum(rng.normal(size=(64, 5, 2)), axis=0) + 1e5
+    xr = x - x.mean(axis=1, keepdims=True)
+    brute = [np.mean(((xr[t:] - xr[: len(xr) - t]) ** 2).sum(-1)) for t in range(64)]
+    np.testing.assert_allclose(msd_fft(x), brute, rtol=1e-9, atol=1e-9)
+
+
+def test_msd_of_diffusion_gives_the_built_in_D_eff():
+    rng = np.random.default_rng(3)
+    T, N, dt, D = 2000, 1000, 1.0, 0.25
+    x = np.cumsum(rng.normal(scale=np.sqrt(2 * D * dt), size=(T, N, 2)), axis=0)
+    ms = MSD().compute(x, dt)
+    # choose v0, Dr with D0 = v0²/(2Dr) = D, so D_eff = 1 (less the 1/N of the rest frame)
+    Dr = 0.1
+    v0 = np.sqrt(2 * D * Dr)
+    r = d_eff(ms.msd[:200], ms.lag_time[:200], v0, Dr)
+    # fit window lags 50–150 of T = 2000 over 1000 walkers: statistical error ≈ 1 %
+    assert r.slope == pytest.approx(4 * D * (1 - 1 / N), rel=0.05)
+    assert r.value == pytest.approx(1 - 1 / N, rel=0.05)
+    assert np.isnan(d_eff(ms.msd, ms.lag_time, 0.0, Dr).value)
+
+
+# ------------------------------------------------------------------ phases
+def telegraph(rng, dwells, low=0.01, high=0.2):
+    """Solid/liquid telegraph signal with the given dwell lengths, plus noise and short blips."""
+    truth = np.concatenate([np.full(n, k % 2) for k, n in enumerate(dwells)])
+    sig = np.where(truth == 1, high, low) + rng.normal(scale=0.005, size=truth.size)
+    # one-sample blips of the other state, far shorter than 5/D_r: must be ignored
+    blips = rng.choice(truth.size, size=truth.size // 100, replace=False)
+    sig[blips] = np.where(truth[blips] == 1, low, high)
+    return sig, truth
+
+
+def test_intermittency_detector_on_telegraph_signals():
+    rng = np.random.default_rng(4)
+    Dr, dt = 1e-4, 500.0  # sample every 500 δt → 5/D_r = 100 samples
+    dwells = rng.integers(300, 1000, size=8)
+    slow, truth = telegraph(rng, dwells)
+    r = intermittency(slow, dt, Dr)
+    assert r.n_jumps == len(dwells) - 1
+    # a blip on the first sample of a run moves that switch by one sample, nothing more
+    wrong = np.flatnonzero(r.binary != truth)
+    switches = np.cumsum(dwells)[:-1]
+    assert all(np.min(np.abs(switches - w)) <= 1 for w in wrong)
+    assert r.fraction_liquid == pytest.approx(truth.mean(), abs=len(dwells) / truth.size)
+    flicker, _ = telegraph(rng, [5000])
+    assert intermittency(flicker, dt, Dr).n_jumps == 0
+    assert intermittency(np.full(5000, 0.01), dt, Dr).fraction_liquid == 0
+    assert intermittency(np.full(5000, 0.2), dt, Dr).fraction_liquid == 1
+    t = Thresholds()
+    assert label_method_b(0.01, r.n_jumps, t) == "SL"
+    assert label_method_b(1e-4, r.n_jumps, t) == "solid"
+    assert label_method_b(0.01, 0, t) == "liquid"
+    assert label_method_a(0.01, 1e-3, t) == "SL" and label_method_a(0.01, 1e-4, t) == "liquid"
+    assert label_method_a(np.nan, 1e-3, t) == "undefined"
+
+
+def test_psi6_standard_error_and_bimodality():
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(0.8, 0.01, 1000), rng.normal(0.8, 0.01, 1000)
+    st = psi6_stats([a, b])
+    assert st.sem == pytest.approx(np.concatenate([a, b]).std() / np.sqrt(2000))
+    assert st.n_samples == 2000
+    assert bimodality_coefficient(rng.normal(size=5000)) == pytest.approx(1 / 3, abs=0.03)
+    two = np.concatenate([rng.normal(0.2, 0.03, 2500), rng.normal(0.8, 0.03, 2500)])
+    assert bimodality_coefficient(two) > 5 / 9
+
+
+# ------------------------------------------------------------------ structure and shape
+def test_structure_factor_of_lattice_peaks_at_reciprocal_vectors():
+    pts, box = tri_lattice(n=10)
+    q = allowed_wavevectors(box, 1.0)
+    S = structure_factor(pts, q)
+    N = len(pts)
+    for bvec in reciprocal_vectors(16.0):
+        k = np.argmin(np.linalg.norm(q - bvec, axis=1))
+        assert np.linalg.norm(q[k] - bvec) < 1e-9  # the box admits the lattice's reciprocal vectors
+        assert S[k] == pytest.approx(N, rel=1e-9)
+    # away from the reciprocal lattice, S vanishes for a perfect crystal
+    far = np.min([np.linalg.norm(q - g, axis=1) for g in _recip_points(16.0, 1.0)], axis=0) > 1e-6
+    assert np.all(S[far] < 1e-9)
+
+
+def _recip_points(a, qmax):
+    b = reciprocal_vectors(a)
+    pts = [i * b[0] + j * b[1] for i in range(-5, 6) for j in range(-5, 6)]
+    return [p for p in pts if 0 < np.linalg.norm(p) <= qmax + 1e-9]
+
+
+def _disk_field(L, R, sx=1.0, sy=1.0, hexagon=False):
+    yy, xx = np.mgrid[0:L, 0:L].astype(float)
+    c = (L - 1) / 2
+    x, y = (xx - c) / sx, (yy - c) / sy
+    if hexagon:
+        # signed "distance" of a regular hexagon of circumradius R (flat-top)
+        ang = np.arctan2(y, x)
+        r = np.hypot(x, y)
+        sector = np.mod(ang, np.pi / 3) - np.pi / 6
+        apothem = R * np.cos(np.pi / 6)
+        dist = r * np.cos(sector) - apothem
+        return 2.0 / (1 + np.exp(np.clip(dist, -50, 50)))
+    return 2.0 / (1 + np.exp((np.hypot(x, y) - R) / 0.5))
+
+
+def test_shape_index_circle_and_hexagon():
+    circ = shape_index(_disk_field(161, 60))
+    assert circ.shape_index == pytest.approx(2 * np.sqrt(np.pi), rel=2e-3)
+    hexa = shape_index(_disk_field(161, 60, hexagon=True))
+    assert hexa.shape_index == pytest.approx(2**1.5 * 3**0.25, rel=3e-3)
+    # a contour that leaves the subdomain is reported, not measured
+    assert np.isnan(shape_index(_disk_field(41, 30)).shape_index)
+
+
+def test_eccentricity_of_an_ellipse():
+    a, b = 2.0, 1.0
+    e = eccentricity(_disk_field(201, 40, sx=a, sy=b))
+    # gyration tensor eigenvalues ∝ a², b² → (a² − b²)/(a² + b²)
+    assert e == pytest.approx((a**2 - b**2) / (a**2 + b**2), abs=0.01)
+    assert eccentricity(_disk_field(201, 40)) < 0.01
+
+
+def test_local_overlap_counts_shared_sites_across_the_periodic_edge():
+    L = 11
+    f = np.zeros((2, L, L))
+    f[0, 2:9, 2:9] = 2.0  # 7×7 square
+    f[1, 2:9, 2:9] = 2.0
+    box = (30, 30)
+    off = np.array([[25, 0], [29, 0]])  # cell 1 is 4 sites right of cell 0, wrapping at x = 30
+    chi = local_overlap(f, off, box)
+    assert np.all(chi == 3 * 7)
+
+
+def test_ks_thinning_makes_p_values_honest():
+    rng = np.random.default_rng(6)
+
+    # two independent AR(1) series of the same law, strongly correlated in time
+    def ar1(T, N):
+        x = np.zeros((T, N))
+        for t in range(1, T):
+            x[t] = 0.98 * x[t - 1] + rng.normal(size=N)
+        return x
+
+    ps = [ks_thinned(ar1(2000, 5), ar1(2000, 5)).pvalue for _ in range(20)]
+    # without thinning, such tests reject far too often; thinned, p-values look uniform-ish
+    assert np.mean(np.array(ps) < 0.05) < 0.25
+    shifted = ks_thinned(ar1(2000, 5), ar1(2000, 5) + 15.0)
+    assert shifted.pvalue < 1e-3
+
+
+# ------------------------------------------------------------------ finite-size scaling
+def test_fss_fit_recovers_synthetic_exponents():
+    pe_star, nu, zeta = 1.967, 0.75, -0.044
+    sizes = [36, 100, 256, 400, 900]
+    # dense enough that every N has several points inside its transition window |p N^ν| < 2
+    pe = np.linspace(1.85, 2.1, 26)
+
+    def f(x):
+        return 0.05 + 0.8 / (1 + np.exp(2.0 * x))
+
+    psi = [N**zeta * f((pe / pe_star - 1) * N**nu) for N in sizes]
+    fit = fit_fss(sizes, [pe] * len(sizes), psi)
+    assert fit.pe_star == pytest.approx(pe_star, abs=0.005)
+    assert fit.nu == pytest.approx(nu, abs=0.03)
+    assert fit.zeta == pytest.approx(zeta, abs=0.01)
+    assert all(e > 0 for e in fit.errors)
