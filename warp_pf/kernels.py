@@ -339,11 +339,13 @@ def post_cells(
     theta: wp.array2d(dtype=Any),
     status: wp.array(dtype=wp.int32),
     fail_step: wp.array(dtype=wp.int32),
+    border_max: wp.array(dtype=Any),
 ):
     """Per cell, on the new fields: health check, centre of mass, re-centring, angle noise."""
     b, n = wp.tid()
     if status[b] != 0:
         return
+    wp.atomic_max(border_max, b, sums[b, n, S_BORDER])
     zero = com.dtype(0.0)
     area = sums[b, n, S_AREA]
     mass = sums[b, n, S_MASS]
@@ -400,7 +402,7 @@ def dtype_overloads(scalar) -> None:
         {"phi": a4, "h": a3, "prm": a2, "theta": a2, "phi_out": a4, "h_out": a3, "sums": a3},
     )
     wp.overload(measure_cells, {"phi": a4, "offset": i3, "h_out": a3, "sums": a3})
-    wp.overload(post_cells, {"sums": a3, "prm": a2, "com": a3, "theta": a2})
+    wp.overload(post_cells, {"sums": a3, "prm": a2, "com": a3, "theta": a2, "border_max": wp.array(dtype=scalar)})
 
 
 dtype_overloads(wp.float32)

@@ -117,7 +117,8 @@ class Numerics:
     advection : "upwind3" third-order upwind (default) or "central"
     L : side of each cell's square subdomain [sites]; the two outer rings stay 0
     recentre : re-centre a subdomain when the centre of mass drifts more than this [δx]
-    border_tol : a cell is flagged when |φ| exceeds this on the outermost evolving ring
+    border_tol : a cell is flagged when |φ| exceeds this on the outermost evolving ring (default φ0/8:
+        the tanh tail may touch the border, the interface itself may not)
     area_range : a cell is flagged when ∫φ²/(πR²φ0²) leaves this interval
     integrator : time integrator; "euler" (forward Euler)
     """
@@ -128,7 +129,7 @@ class Numerics:
     advection: str = "upwind3"
     L: int = 41
     recentre: float = 2.0
-    border_tol: float = 0.1
+    border_tol: float = 0.25
     area_range: tuple[float, float] = field(default=(0.05, 2.0))
     integrator: str = "euler"
 

@@ -139,6 +139,7 @@ class Simulator:
         com: np.ndarray | None = None,
         status: np.ndarray | None = None,
         fail_step: np.ndarray | None = None,
+        border_max: np.ndarray | None = None,
         block_dim: int = 256,
     ):
         self.model = model or ModelParams()
@@ -193,6 +194,8 @@ class Simulator:
         fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
         self.status_arr = wp.array(st, dtype=wp.int32, device=dev)
         self.fail_step_arr = wp.array(fs, dtype=wp.int32, device=dev)
+        bm = np.zeros(B) if border_max is None else np.asarray(border_max)
+        self.border_max_arr = wp.array(bm.astype(dtype), dtype=wdt, device=dev)
         seeds_arr = np.stack([cell_seeds(s, N) for s in self.seeds])
         self.cell_seed = wp.array(seeds_arr, dtype=wp.int32, device=dev)
         self.clock = wp.array(np.array([step], np.int32), dtype=wp.int32, device=dev)
@@ -289,7 +292,15 @@ class Simulator:
                 float(nm.area_range[1]),
                 int(advance),
             ],
-            outputs=[self.offset, self.shift, self.com, self.theta, self.status_arr, self.fail_step_arr],
+            outputs=[
+                self.offset,
+                self.shift,
+                self.com,
+                self.theta,
+                self.status_arr,
+                self.fail_step_arr,
+                self.border_max_arr,
+            ],
             device=self.device,
         )
 
@@ -444,6 +455,15 @@ class Simulator:
         return np.array([STATUS_NAMES[int(c)] for c in self.status_arr.numpy()])
 
     @property
+    def border_max(self) -> np.ndarray:
+        """Largest |φ| seen on any cell's outermost evolving ring, per replica.
+
+        How close cells came to their subdomain's edge; a replica is stopped once this
+        passes ``numerics.border_tol``.
+        """
+        return self.border_max_arr.numpy().astype(np.float64)
+
+    @property
     def fail_step(self) -> np.ndarray:
         """Step at which each replica was stopped (-1 if it is healthy)."""
         fs = self.fail_step_arr.numpy().astype(np.int64)
@@ -477,6 +497,7 @@ class Simulator:
             "theta": self.theta.numpy(),
             "status": self.status_arr.numpy(),
             "fail_step": self.fail_step_arr.numpy(),
+            "border_max": self.border_max_arr.numpy(),
             "step": np.array(self.step),
             "d": self.d,
             "Pe": self.Pe,
@@ -514,6 +535,7 @@ class Simulator:
             com=s["com"],
             status=s["status"],
             fail_step=s["fail_step"],
+            border_max=s["border_max"],
             **kw,
         )
         sim.set_motility(meta["motile"])
