@@ -60,7 +60,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "L": ("int", 41, 9, 255),
         "recentre": ("float", 2.0, 0.5, 60.0),
         "border_tol": ("float", 0.25, 1e-9, 10.0),
-        "area_range": ("pair", [0.05, 2.0], 0.0, 100.0),
+        "area_range": ("pair", [0.2, 1.5], 0.0, 100.0),
         "force_unstable": ("bool", False, None, None),
     },
     "run": {

@@ -119,7 +119,8 @@ class Numerics:
     recentre : re-centre a subdomain when the centre of mass drifts more than this [δx]
     border_tol : a cell is flagged when |φ| exceeds this on the outermost evolving ring (default φ0/8:
         the tanh tail may touch the border, the interface itself may not)
-    area_range : a cell is flagged when ∫φ²/(πR²φ0²) leaves this interval
+    area_range : a cell is flagged when ∫φ²/(πR²φ0²) leaves this interval (the initial disks of
+        radius 7 start at 0.34; a healthy confluent cell stays within a few per cent of 1)
     integrator : time integrator; "euler" (forward Euler)
     """
 
@@ -130,7 +131,7 @@ class Numerics:
     L: int = 41
     recentre: float = 2.0
     border_tol: float = 0.25
-    area_range: tuple[float, float] = field(default=(0.05, 2.0))
+    area_range: tuple[float, float] = field(default=(0.2, 1.5))
     integrator: str = "euler"
 
     def __post_init__(self):

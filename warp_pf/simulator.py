@@ -20,7 +20,7 @@ import gc
 import json
 import os
 import tempfile
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import warp as wp
@@ -29,12 +29,14 @@ from . import kernels as K
 from .geometry import Box, initial_disks, paper_box, triangular_lattice
 from .params import (
     ADVECTIONS,
+    DT,
     LAPLACIANS,
     V0,
     ConfigError,
     ModelParams,
     Numerics,
     check_point,
+    check_range,
     check_stability,
     param_table,
 )
@@ -116,6 +118,7 @@ class Simulator:
     step : value of the step counter (resumed runs)
     shift : (B, N, 2) pending re-centring shifts (resumed runs)
     h : (B, Ly, Lx) h field consistent with ``phi`` (resumed runs; rebuilt if None)
+    dt : (B,) per-replica time steps (default ``numerics.dt`` for all); for stability studies
     block_dim : threads per cell block on CUDA
     """
 
@@ -140,6 +143,7 @@ class Simulator:
         status: np.ndarray | None = None,
         fail_step: np.ndarray | None = None,
         border_max: np.ndarray | None = None,
+        dt=None,
         block_dim: int = 256,
     ):
         self.model = model or ModelParams()
@@ -160,9 +164,11 @@ class Simulator:
         self.d = np.broadcast_to(np.asarray(d, dtype=np.float64), (B,)).copy()
         self.Pe = np.broadcast_to(np.asarray(Pe, dtype=np.float64), (B,)).copy()
         self.seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (B,)).copy()
+        dts = np.full(B, nm.dt) if dt is None else np.broadcast_to(np.asarray(dt, np.float64), (B,)).copy()
         for b in range(B):
             check_point(self.d[b], self.Pe[b])
-            check_stability(self.model, nm, self.d[b], force=force)
+            check_range("dt", dts[b], 0.0, None, lo_open=True)
+            check_stability(self.model, replace(nm, dt=float(dts[b])), self.d[b], force=force)
         offsets = np.asarray(offsets)
         theta = np.asarray(theta)
         if offsets.shape != (B, N, 2) or theta.shape != (B, N):
@@ -176,6 +182,8 @@ class Simulator:
         self.device = resolve_device(device)
         self.block_dim = int(block_dim) if self.device != "cpu" else 1
         self._table = param_table(self.model, nm, self.d, self.Pe)
+        self._table[:, DT] = dts
+        self.dt = dts
         self._motile = True
         dev = self.device
         wdt = wp.float32 if dtype == np.float32 else wp.float64
@@ -264,6 +272,12 @@ class Simulator:
         for b in range(B):
             check_point(*pts[b])
             check_stability(model, numerics, pts[b, 0], force=kw.get("force", False))
+        start = (init_radius / model.R) ** 2
+        if not numerics.area_range[0] < start:
+            raise ConfigError(
+                f"init_radius = {init_radius}: initial area ratio (r/R)² = {start:.3g} is below "
+                f"numerics.area_range[0] = {numerics.area_range[0]}, so the cells would be flagged at once"
+            )
         phis, offs, ths = [], [], []
         for s in seeds:
             rng = replica_rng(s)
@@ -354,6 +368,18 @@ class Simulator:
             self._graphs[key] = cap.graph
         return self._graphs[key]
 
+    def prepare(self, steps: int, chunk: int = 100) -> None:
+        """Compile and capture every graph that ``advance(steps, chunk)`` will replay, without running it.
+
+        Timings that call this first measure stepping only (capture does not execute work).
+        """
+        steps = int(steps)
+        chunk = max(1, min(int(chunk), steps)) if steps else 1
+        sizes = {chunk, steps % chunk} - {0}
+        for k in sizes:
+            for start in (0, 1):
+                self._graph(k, start)
+
     def advance(self, steps: int, chunk: int = 100) -> None:
         """Advance every replica by ``steps`` time steps (replayed graphs, no host work per step)."""
         steps = int(steps)
@@ -378,6 +404,14 @@ class Simulator:
             t[:, V0] = 0.0
         self.prm.assign(t.astype(self.numerics.np_dtype))
         self._motile = bool(on)
+
+    def set_speeds(self, v0) -> None:
+        """Override each replica's self-propulsion speed v0 [δx/δt] (normally Pe · D_r · R).
+
+        For numerical studies at a fixed speed with frozen angles (D_r = 0).
+        """
+        self._table[:, V0] = np.broadcast_to(np.asarray(v0, np.float64), (self.B,))
+        self.set_motility(self._motile)
 
     def relax(self, steps: int) -> None:
         """Passive relaxation at Pe = 0 (SPEC §3: cells grow to confluence)."""
@@ -416,7 +450,7 @@ class Simulator:
                 fields["field_offsets"].append(off)
                 fields["field_step"].append(s["step"])
         res = {k: np.asarray(v) for k, v in out.items()}
-        res["time"] = res["step"] * self.numerics.dt
+        res["time"] = res["step"] * self.numerics.dt  # the batch's nominal Δt (see ``dt`` for per-replica)
         res["status"] = self.status
         if record_fields_every:
             res.update({k: np.asarray(v) for k, v in fields.items()})
@@ -501,6 +535,7 @@ class Simulator:
             "step": np.array(self.step),
             "d": self.d,
             "Pe": self.Pe,
+            "dt": self.dt,
             "seeds": self.seeds,
             "meta": np.array(json.dumps(meta)),
         }
@@ -536,6 +571,7 @@ class Simulator:
             status=s["status"],
             fail_step=s["fail_step"],
             border_max=s["border_max"],
+            dt=s["dt"],
             **kw,
         )
         sim.set_motility(meta["motile"])
