@@ -67,8 +67,12 @@ def batch_capacity(cfg: dict, n: int, device: str) -> int:
     if device.startswith("cuda"):
         import warp as wp
 
-        free = wp.get_device(device).free_memory
-        cap = min(cap, max(1, int(0.5 * free // per)))
+        from .simulator import init_warp
+
+        init_warp()
+        if wp.is_cuda_available():  # a SLURM login node plans for GPUs it does not have
+            free = wp.get_device(device).free_memory
+            cap = min(cap, max(1, int(0.5 * free // per)))
     return cap
 
 
