@@ -35,9 +35,12 @@ def _reach(allp: np.ndarray, s: np.ndarray, box: tuple[float, float]) -> float:
     with np.errstate(divide="ignore", invalid="ignore"):
         ux = (cy * (bx**2 + by**2) - by * (cx**2 + cy**2)) / dd
         uy = (bx * (cx**2 + cy**2) - cx * (bx**2 + by**2)) / dd
-    R = np.hypot(ux, uy)
-    ox, oy = A[:, 0] + ux, A[:, 1] + uy
-    return float(np.nanmax(np.maximum.reduce([R - ox, ox + R - box[0], R - oy, oy + R - box[1]])))
+        R = np.hypot(ux, uy)
+        ox, oy = A[:, 0] + ux, A[:, 1] + uy
+        # a degenerate (collinear) triangle has no finite circumcircle: it cannot be checked, skip it
+        reach = np.maximum.reduce([R - ox, ox + R - box[0], R - oy, oy + R - box[1]])
+    reach = reach[np.isfinite(reach)]
+    return float(reach.max()) if reach.size else 0.0
 
 
 def _pairs(s: np.ndarray, allidx: np.ndarray, N: int) -> np.ndarray:

@@ -16,11 +16,13 @@ for step in "$@"; do
       python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 128 256 --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 256 --n 10 --precision float64 --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
     tests)
-      WARP_PF_TEST_CUDA=1 python3 -m pytest -q -x tests 2>&1 | tail -40 | tee "$OUT/pytest_cuda.log" ;;
+      python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tail -40 | tee "$OUT/pytest_cuda.log" ;;
     accuracy)
-      python3 -m analysis.accuracy_speed --device cuda:0 --out "$OUT/accuracy" 2>&1 | tail -60 | tee "$OUT/accuracy.log" ;;
+      python3 -m analysis.accuracy_speed --device cuda:0 --out /tmp/accuracy 2>&1 | tail -60 | tee "$OUT/accuracy.log"
+      tar czf "$OUT/accuracy.tgz" -C /tmp accuracy ;;
     sweep)
-      python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out "$OUT/demo" 2>&1 | tail -30 | tee "$OUT/sweep.log" ;;
+      python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tail -30 | tee "$OUT/sweep.log"
+      tar czf "$OUT/demo.tgz" -C /tmp demo ;;
     *) echo "unknown step $step" ;;
   esac
 done

@@ -113,3 +113,18 @@ def test_relaxation_reaches_confluence(device):
     h = sim.global_h()[0]
     assert np.mean(h > 0.5) > 0.97
     assert sim.status[0] == "ok"
+
+
+@pytest.mark.parametrize("precision,tol", [("float64", 1e-8), ("float32", 1e-3)])
+def test_cpu_and_cuda_agree(cuda_device, precision, tol):
+    # CUDA fuses multiply-adds and sums h with unordered atomics: agreement to round-off
+    # growth over a short, non-chaotic horizon (d = 0.1 and 0.5, 600 steps)
+    runs = {}
+    for dev in ("cpu", cuda_device):
+        sim = _lattice(dev, [(0.1, 2.0), (0.5, 1.0)], precision=precision, seeds=[21, 22])
+        sim.relax(200)
+        runs[dev] = sim.run(400, sample_every=100)
+    a, b = runs["cpu"], runs[cuda_device]
+    assert np.abs(a["position"] - b["position"]).max() < tol
+    assert np.abs(a["area"] - b["area"]).max() < tol
+    assert np.abs(a["theta"] - b["theta"]).max() < 1e-5
