@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,6 +101,11 @@ def periodic_delaunay_bonds_many(
     return out
 
 
+def _frames(pos: np.ndarray, box: tuple[float, float]) -> list:
+    bonds = periodic_delaunay_bonds_many(pos, box)
+    return [bond_order(p, box, b) for p, b in zip(pos, bonds, strict=True)]
+
+
 def minimum_image(dr: np.ndarray, box: tuple[float, float]) -> np.ndarray:
     L = np.asarray(box, dtype=np.float64)
     return dr - L * np.round(dr / L)
@@ -144,15 +150,28 @@ class BondOrder:
     ``psi6_local`` (T, N) complex and ``d_nn`` (T, N) mean neighbour distances.
     """
 
-    def __init__(self, box: tuple[float, float]):
+    def __init__(self, box: tuple[float, float], workers: int | None = None):
         self.box = (float(box[0]), float(box[1]))
+        self.workers = workers
 
     def compute(self, positions: np.ndarray) -> BondOrder:
         pos = np.asarray(positions, dtype=np.float64)
         if pos.ndim == 2:
             pos = pos[None]
-        bonds = periodic_delaunay_bonds_many(pos, self.box)
-        frames = [bond_order(p, self.box, b) for p, b in zip(pos, bonds, strict=True)]
+        workers = self.workers if self.workers is not None else min(os.cpu_count() or 1, 8)
+        import multiprocessing
+
+        if multiprocessing.current_process().daemon:  # e.g. inside a Dask worker: no child processes
+            workers = 1
+        if workers > 1 and len(pos) >= 2000:
+            # one Qhull call per frame dominates: spread frames over processes
+            from concurrent.futures import ProcessPoolExecutor
+
+            chunks = np.array_split(pos, workers * 4)
+            with ProcessPoolExecutor(workers) as ex:
+                frames = [f for part in ex.map(_frames, chunks, [self.box] * len(chunks)) for f in part]
+        else:
+            frames = _frames(pos, self.box)
         self.psi6 = np.array([abs(f.psi6_global) for f in frames])
         self.defects = np.array([f.mean_abs_dnn for f in frames])
         self.n_nn = np.stack([f.n_nn for f in frames])
