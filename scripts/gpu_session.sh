@@ -9,7 +9,7 @@ if [ ! -d "$HOME/site/warp" ]; then
     && xz -dc .devwarp/b/clang.xz > "$HOME/site/warp/bin/warp-clang.so" || { echo "warp unpack failed"; exit 3; }
 fi
 export PYTHONPATH=$HOME/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warpcache
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 for step in "$@"; do
   case $step in
     bench)
