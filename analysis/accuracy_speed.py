@@ -246,8 +246,8 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
             other = g[(g.laplacian != "9pt") | (g.advection != "upwind3") | (g.L != 41)]
             for _, r in other.iterrows():
                 ax.plot(r.wall_per_time, r[col], "D", ms=5, label=f"{r.laplacian} {r.advection} L={r.L}")
-            p = g[g.pareto]
-            ax.plot(p["wall_per_time"], p[col], "k--", lw=0.6, label="Pareto front (trajectory error)")
+            p = g[g.pareto].sort_values("wall_per_time")
+            ax.step(p["wall_per_time"], p[col], "k--", lw=0.6, where="post", label="Pareto front (centre error)")
             ax.set_xscale("log")
             ax.set_yscale("log")
             ax.set_xlabel("wall time per physical time unit [s/δt]")
@@ -271,6 +271,7 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
     ax.plot(dgrid, loc, "k-", lw=1, label="local bound (diffusion + reaction + interaction)")
     ax.axhline(area, color="k", ls="--", lw=1, label="area-mode bound")
     ax.set_xscale("log")
+    ax.set_ylim(0, 1.25 * smap["dt"].max())
     ax.set_xlabel("deformability d")
     ax.set_ylabel("Δt [δt]")
     ax.set_title("forward Euler: where it fails (N = 36, forced runs)", fontsize=9)
