@@ -61,8 +61,7 @@ class DaskExecutor:
             return self.client, None
         if self.scheduler:
             return Client(self.scheduler), None
-        cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True, dashboard_address=None)
         return Client(cluster), cluster
 
     def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[pd.DataFrame]:
@@ -71,8 +70,16 @@ class DaskExecutor:
         client, cluster = self._client()
         try:
             futs = [
-                client.submit(_task, cfg, b, str(out), device, key=f"warp_pf-batch-{b.id}-{Path(out).name}",
-                              retries=self.retries, pure=False)
+                client.submit(
+                    _task,
+                    cfg,
+                    b,
+                    str(out),
+                    device,
+                    key=f"warp_pf-batch-{b.id}-{Path(out).name}",
+                    retries=self.retries,
+                    pure=False,
+                )
                 for b in batches
             ]
             done = 0

@@ -168,6 +168,35 @@ def site_update(
 
 
 @wp.func
+def tally(
+    h_out: wp.array3d(dtype=Any),
+    b: int,
+    gy: int,
+    gx: int,
+    i: int,
+    j: int,
+    L: int,
+    v: Any,
+    area: Any,
+    mass: Any,
+    mx: Any,
+    my: Any,
+    border: Any,
+    bad: Any,
+):
+    """Scatter φ² of one site into h and add it to this thread's per-cell partial sums."""
+    v2 = v * v
+    wp.atomic_add(h_out, b, gy, gx, v2)
+    bad_out = bad
+    if not wp.isfinite(v):
+        bad_out = bad + type(v)(1.0)
+    border_out = border
+    if is_last_ring(i, j, L):
+        border_out = wp.max(border, wp.abs(v))
+    return area + v2, mass + v, mx + type(v)(float(j)) * v, my + type(v)(float(i)) * v, border_out, bad_out
+
+
+@wp.func
 def write_sums(
     sums: wp.array3d(dtype=Any),
     b: int,
@@ -247,16 +276,7 @@ def update_cells(
             gx = wrap(ox + j, Lx)
             v = site_update(phi, h, prm, b, n, i, j, si, sj, L, gy, gx, dV, vx, vy, lap_kind, adv_kind)
             phi_out[b, n, i, j] = v
-            v2 = v * v
-            wp.atomic_add(h_out, b, gy, gx, v2)
-            area += v2
-            mass += v
-            mx += phi.dtype(float(j)) * v
-            my += phi.dtype(float(i)) * v
-            if not wp.isfinite(v):
-                bad += phi.dtype(1.0)
-            if is_last_ring(i, j, L):
-                border = wp.max(border, wp.abs(v))
+            area, mass, mx, my, border, bad = tally(h_out, b, gy, gx, i, j, L, v, area, mass, mx, my, border, bad)
         else:
             phi_out[b, n, i, j] = phi.dtype(0.0)
         k += nb
@@ -292,16 +312,7 @@ def measure_cells(
             v = phi[b, n, i, j]
             gy = wrap(oy + i, Ly)
             gx = wrap(ox + j, Lx)
-            v2 = v * v
-            wp.atomic_add(h_out, b, gy, gx, v2)
-            area += v2
-            mass += v
-            mx += phi.dtype(float(j)) * v
-            my += phi.dtype(float(i)) * v
-            if not wp.isfinite(v):
-                bad += phi.dtype(1.0)
-            if is_last_ring(i, j, L):
-                border = wp.max(border, wp.abs(v))
+            area, mass, mx, my, border, bad = tally(h_out, b, gy, gx, i, j, L, v, area, mass, mx, my, border, bad)
         k += nb
     write_sums(sums, b, n, lane, False, area, mass, mx, my, border, bad)
 

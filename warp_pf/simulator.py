@@ -19,7 +19,6 @@ from __future__ import annotations
 import gc
 import json
 import os
-import tempfile
 from dataclasses import asdict, replace
 
 import numpy as np
@@ -86,19 +85,10 @@ def replica_rng(seed: int) -> np.random.Generator:
 
 def atomic_save_npz(path: str | os.PathLike, **arrays) -> None:
     """Write an ``.npz`` so that a crash never leaves a half-written file behind."""
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from .io import atomic_open
+
+    with atomic_open(path) as f:
+        np.savez(f, **arrays)
 
 
 class Simulator:
