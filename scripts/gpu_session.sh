@@ -13,16 +13,16 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 for step in "$@"; do
   case $step in
     bench)
-      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 128 256 --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
-      python3 -m warp_pf.bench --B 64 256 --n 10 --precision float64 --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
+      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 256 --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 64 256 --n 10 --block-dim 128 --json "$OUT/bench_f32_b128.json" 2>&1 | tee -a "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 2>&1 | tee -a "$OUT/bench.log" ;;
     tests)
-      python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tail -40 | tee "$OUT/pytest_cuda.log" ;;
+      python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tee "$OUT/pytest_cuda.log" | tail -15 ;;
     accuracy)
-      python3 -m analysis.accuracy_speed --device cuda:0 --out /tmp/accuracy 2>&1 | tail -60 | tee "$OUT/accuracy.log"
+      python3 -m analysis.accuracy_speed --device cuda:0 --out /tmp/accuracy 2>&1 | tee "$OUT/accuracy.log" | tail -62
       tar czf "$OUT/accuracy.tgz" -C /tmp accuracy ;;
     sweep)
-      python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tail -30 | tee "$OUT/sweep.log"
-      tar czf "$OUT/demo.tgz" -C /tmp demo ;;
+      python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tee "$OUT/sweep.log" | tail -8 ;;
     *) echo "unknown step $step" ;;
   esac
 done
