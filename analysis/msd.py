@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,3 +85,36 @@ class MSD:
         self.msd = msd_fft(positions, self.rest)
         self.lag_time = np.arange(len(self.msd)) * float(sample_dt)
         return self
+
+
+def main(argv=None) -> int:
+    """Print D̄_eff of every replica of a sweep's RESULTS_DIR from its H5MD trajectories."""
+    import argparse
+    from pathlib import Path
+
+    from warp_pf.io import read_h5md
+
+    p = argparse.ArgumentParser(prog="python -m analysis.msd", description=main.__doc__)
+    p.add_argument("results")
+    p.add_argument("--window", type=float, nargs=2, default=None, help="fit window as fractions of the longest lag")
+    a = p.parse_args(argv)
+    files = sorted(Path(a.results, "trajectories").glob("batch_*.h5"))
+    if not files:
+        print(f"error: no trajectories in {a.results}/trajectories", file=sys.stderr)
+        return 2
+    print(f"{'file':<16} {'d':>6} {'Pe':>6} {'replica':>7} {'D_eff':>11}")
+    for f in files:
+        t = read_h5md(f)
+        cfg = t["config"]
+        window = tuple(a.window or cfg["analysis"]["deff_window"])
+        dt = t["time"][1] - t["time"][0]
+        par = t["parameters"]
+        for b in range(t["position"].shape[1]):
+            m = MSD().compute(t["position"][:, b], dt)
+            r = d_eff(m.msd, m.lag_time, float(par["v0"][b]), cfg["model"]["Dr"], window)
+            print(f"{f.name:<16} {par['d'][b]:>6g} {par['Pe'][b]:>6g} {int(par['replica'][b]):>7d} {r.value:>11.4e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

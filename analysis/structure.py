@@ -179,3 +179,85 @@ def ks_thinned(a: np.ndarray, b: np.ndarray) -> KSResult:
         return KSResult(np.nan, np.nan, ta.size, tb.size)
     r = stats.ks_2samp(ta, tb)
     return KSResult(float(r.statistic), float(r.pvalue), ta.size, tb.size)
+
+
+def by_coordination(values: np.ndarray, n_nn: np.ndarray) -> dict:
+    """Split per-cell samples (F, N) into 5-fold, 7-fold and all cells (NaN elsewhere)."""
+    v = np.asarray(values, dtype=np.float64)
+    n = np.asarray(n_nn)
+    return {"5": np.where(n == 5, v, np.nan), "7": np.where(n == 7, v, np.nan), "all": v}
+
+
+def defect_ks(values: np.ndarray, n_nn: np.ndarray) -> dict:
+    """KS tests (thinned) of a per-cell observable between 5-fold, 7-fold and all cells."""
+    g = by_coordination(values, n_nn)
+    return {
+        "5_vs_all": ks_thinned(g["5"], g["all"]),
+        "7_vs_all": ks_thinned(g["7"], g["all"]),
+        "5_vs_7": ks_thinned(g["5"], g["7"]),
+    }
+
+
+def main(argv=None) -> int:
+    """Shape index, eccentricity, overlap χ and neighbour distance by coordination, from field snapshots."""
+    import argparse
+    import sys
+    from pathlib import Path
+
+    import pandas as pd
+
+    from warp_pf.io import read_h5md
+
+    from .neighbors import BondOrder
+
+    p = argparse.ArgumentParser(prog="python -m analysis.structure", description=main.__doc__)
+    p.add_argument("results")
+    a = p.parse_args(argv)
+    rows = []
+    for f in sorted(Path(a.results, "trajectories").glob("batch_*.h5")):
+        t = read_h5md(f)
+        if "fields" not in t:
+            continue
+        box = tuple(t["box"])
+        fs = t["fields"]
+        idx = np.searchsorted(t["step"], fs["step"])
+        for b in range(fs["value"].shape[1]):
+            pos = t["position"][idx, b]
+            bo = BondOrder(box, workers=1).compute(pos)
+            F, N = bo.n_nn.shape
+            q = np.array([[shape_index(fs["value"][k, b, n]).shape_index for n in range(N)] for k in range(F)])
+            ecc = np.array([[eccentricity(fs["value"][k, b, n]) for n in range(N)] for k in range(F)])
+            chi = np.stack([local_overlap(fs["value"][k, b], fs["offsets"][k, b], box) for k in range(F)])
+            area = t["area"][idx, b]
+            row = {
+                "file": f.name,
+                "d": t["parameters"]["d"][b],
+                "Pe": t["parameters"]["Pe"][b],
+                "replica": int(t["parameters"]["replica"][b]),
+                "frames": F,
+                "shape_index": float(np.nanmean(q)),
+                "eccentricity": float(np.nanmean(ecc)),
+            }
+            for name, val in (("chi", chi), ("area", area), ("d_nn", bo.d_nn)):
+                g = by_coordination(val, bo.n_nn)
+                for cls in ("5", "7", "all"):
+                    row[f"{name}_{cls}"] = float(np.nanmean(g[cls])) if np.isfinite(g[cls]).any() else np.nan
+            for k, r in defect_ks(chi, bo.n_nn).items():
+                row[f"ks_chi_{k}_p"] = r.pvalue
+            rows.append(row)
+    if not rows:
+        print("error: no field snapshots (set protocol.fields_every > 0)", file=sys.stderr)
+        return 2
+    df = pd.DataFrame(rows)
+    out = Path(a.results) / "structure.csv"
+    df.to_csv(out, index=False)
+    with pd.option_context("display.width", 200, "display.max_columns", 30):
+        print(df.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

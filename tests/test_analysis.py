@@ -278,3 +278,17 @@ def test_fss_fit_recovers_synthetic_exponents():
     assert fit.nu == pytest.approx(nu, abs=0.03)
     assert fit.zeta == pytest.approx(zeta, abs=0.01)
     assert all(e > 0 for e in fit.errors)
+
+
+def test_defect_ks_separates_a_shifted_class():
+    from analysis.structure import defect_ks
+
+    rng = np.random.default_rng(8)
+    F, N = 400, 100
+    n_nn = rng.choice([5, 6, 6, 6, 7], size=(F, N))
+    chi = rng.normal(50, 5, size=(F, N))  # independent frames
+    same = defect_ks(chi, n_nn)
+    assert same["5_vs_all"].pvalue > 1e-3 and same["7_vs_all"].pvalue > 1e-3
+    chi5 = chi + np.where(n_nn == 5, 5.0, 0.0)  # 5-fold cells overlap more, as in the paper
+    diff = defect_ks(chi5, n_nn)
+    assert diff["5_vs_all"].pvalue < 1e-6 and diff["5_vs_7"].pvalue < 1e-6
