@@ -292,3 +292,19 @@ def test_defect_ks_separates_a_shifted_class():
     chi5 = chi + np.where(n_nn == 5, 5.0, 0.0)  # 5-fold cells overlap more, as in the paper
     diff = defect_ks(chi5, n_nn)
     assert diff["5_vs_all"].pvalue < 1e-6 and diff["5_vs_7"].pvalue < 1e-6
+
+
+def test_fss_collapse_figure_from_a_points_table(tmp_path):
+    import pandas as pd
+
+    from analysis.phase_diagram import draw_fss
+
+    pe_star, nu, zeta = 1.967, 0.75, -0.044
+    pe = np.linspace(1.85, 2.1, 26)
+    rows = [
+        {"N": N, "d": 0.1, "Pe": p, "psi6_mean": N**zeta * (0.05 + 0.8 / (1 + np.exp(2.0 * (p / pe_star - 1) * N**nu)))}
+        for N in (36, 100, 256, 400, 900)
+        for p in pe
+    ]
+    paths = draw_fss(pd.DataFrame(rows), tmp_path)
+    assert any(p.suffix == ".png" and p.stat().st_size > 10_000 for p in paths)

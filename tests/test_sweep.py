@@ -123,6 +123,12 @@ def test_tiny_grid_end_to_end(tmp_path, capsys):
     assert (out / "figures" / "phase_diagram.pdf").exists()
     assert (out / "versions.json").exists() and (out / "config.json").exists()
     assert not (out / "batches" / "batch_000").exists()  # cleaned once finished
+    # the figure tool adds |Ψ6| series/PDFs and MSD curves from the same directory
+    from analysis.phase_diagram import main as figures
+
+    assert figures([str(out), "--points", "0.1,1.0", "2.0,3.0"]) == 0
+    for name in ("psi6_series", "msd"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
     # rerunning a finished sweep recomputes nothing and leaves the tables as they were
     before = (out / "replicas.csv").read_bytes()
     assert main([str(cfg)]) == 0
