@@ -19,7 +19,7 @@ from __future__ import annotations
 import gc
 import json
 import os
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import numpy as np
 import warp as wp
@@ -572,16 +572,3 @@ class Simulator:
             f"Simulator(B={self.B}, N={self.N}, L={self.L}, box={self.box.Lx}×{self.box.Ly}, "
             f"device={self.device!r}, precision={self.numerics.precision!r}, step={self.step})"
         )
-
-
-def describe(sim: Simulator) -> dict:
-    """Plain-dict description of a batch (for logs and result files)."""
-    return {
-        "B": sim.B,
-        "N": sim.N,
-        "L": sim.L,
-        "box": asdict(sim.box),
-        "device": sim.device,
-        "model": sim.model.to_dict(),
-        "numerics": sim.numerics.to_dict(),
-    }

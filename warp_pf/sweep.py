@@ -207,7 +207,7 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim: Simulator, samples: dict) -> 
     """Per-replica observables of SPEC §5 from the production samples."""
     from analysis.msd import d_eff, msd_fft
     from analysis.neighbors import BondOrder
-    from analysis.phases import Thresholds, dynamical_label, intermittency, label_method_a, label_method_b
+    from analysis.phases import dynamical_label, intermittency, label_method_a, label_method_b
 
     an = cfg["analysis"]
     th = thresholds_of(cfg)
@@ -256,7 +256,6 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim: Simulator, samples: dict) -> 
         row["label_A"] = label_method_a(row["D_eff"], row["psi6_sem"], th) if ok else status[b]
         row["label_B"] = label_method_b(row["D_eff"], row["n_jumps"], th) if ok else status[b]
         rows.append(row)
-    _ = Thresholds
     return pd.DataFrame(rows), {"psi6": psi6, "defects": defects}, msd_out
 
 
