@@ -425,6 +425,8 @@ class Progress:
             self.bar = tqdm(total=total_steps, desc=label, unit="step", dynamic_ncols=True)
 
     def __call__(self, k: int) -> None:
+        if k == 0:
+            return
         self.done += k
         dt = max(time.perf_counter() - self.t0, 1e-9)
         rate = self.done / dt
