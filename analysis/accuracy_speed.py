@@ -39,8 +39,22 @@ import numpy as np
 import pandas as pd
 
 SCENES = [(0.1, 2.0), (2.0, 1.0)]
-DEFAULT = {"dt": 0.5, "precision": "float32", "laplacian": "9pt", "advection": "upwind3", "L": 41}
-REFERENCE = {"dt": 0.05, "precision": "float64", "laplacian": "9pt", "advection": "upwind3", "L": 51}
+DEFAULT = {
+    "dt": 0.5,
+    "precision": "float32",
+    "laplacian": "9pt",
+    "advection": "upwind3",
+    "L": 41,
+    "integrator": "euler",
+}
+REFERENCE = {
+    "dt": 0.05,
+    "precision": "float64",
+    "laplacian": "9pt",
+    "advection": "upwind3",
+    "L": 51,
+    "integrator": "euler",
+}
 
 
 def variants(quick: bool) -> list[dict]:
@@ -49,6 +63,8 @@ def variants(quick: bool) -> list[dict]:
     out = [dict(DEFAULT, dt=dt, precision=p) for p in ("float32", "float64") for dt in dts]
     out += [dict(DEFAULT, laplacian="5pt"), dict(DEFAULT, advection="central")]
     out += [dict(DEFAULT, L=L) for L in (33, 51)]
+    imp = [0.5, 1.0, 2.0] if quick else [0.5, 1.0, 1.2, 2.0, 3.0, 4.0]
+    out += [dict(DEFAULT, integrator="area_implicit", dt=dt) for dt in imp]
     seen, uniq = set(), []
     for v in out:
         k = tuple(sorted(v.items()))
@@ -91,7 +107,14 @@ def run_variant(v: dict, init, T: float, sample_T: float, device: str, copies: i
     frozen = replace(model, Dr=0.0)
     # Pe is defined through D_r; keep v0 = Pe · 1e-4 · R while the angles are frozen
     v0 = np.array([pe * model.Dr * model.R for _, pe in SCENES])
-    nm = Numerics(dt=v["dt"], precision=v["precision"], laplacian=v["laplacian"], advection=v["advection"], L=v["L"])
+    nm = Numerics(
+        dt=v["dt"],
+        precision=v["precision"],
+        laplacian=v["laplacian"],
+        advection=v["advection"],
+        L=v["L"],
+        integrator=v["integrator"],
+    )
     B = len(SCENES) * copies
     d = np.tile([dd for dd, _ in SCENES], copies)
     sim = Simulator(
@@ -192,7 +215,9 @@ def chart(device: str, out: Path, quick: bool, copies: int) -> pd.DataFrame:
             )
         print(f"{v} → {res['status']} {res['wall_per_time'] * 1e3:.3f} ms per δt", flush=True)
     df = pd.DataFrame(rows)
-    df["variant"] = df.apply(lambda r: f"dt={r['dt']:g} {r.precision} {r.laplacian} {r.advection} L={r.L}", axis=1)
+    df["variant"] = df.apply(
+        lambda r: f"dt={r['dt']:g} {r.precision} {r.laplacian} {r.advection} L={r.L} {r.integrator}", axis=1
+    )
     df["pareto"] = False
     for _, g in df.groupby(["d", "Pe"]):
         df.loc[g.index, "pareto"] = pareto(g["wall_per_time"].to_numpy(), g["err_position"].to_numpy())
@@ -237,12 +262,19 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
         for j, col in enumerate(("err_position", "err_psi6")):
             ax = axes[j, k]
             for prec, mk in (("float32", "o"), ("float64", "s")):
-                s = g[(g.precision == prec) & (g.laplacian == "9pt") & (g.advection == "upwind3") & (g.L == 41)]
+                base = (g.laplacian == "9pt") & (g.advection == "upwind3") & (g.L == 41)
+                s = g[(g.precision == prec) & base & (g.integrator == "euler")]
                 ax.plot(s["wall_per_time"], s[col], mk + "-", ms=4, lw=0.8, label=f"Δt scan, {prec}")
                 for _, r in s.iterrows():
                     ax.annotate(
                         f"{r['dt']:g}", (r.wall_per_time, r[col]), fontsize=6, xytext=(2, 2), textcoords="offset points"
                     )
+            s = g[g.integrator == "area_implicit"]
+            ax.plot(s["wall_per_time"], s[col], "v-", ms=5, lw=0.8, label="Δt scan, area-implicit (float32)")
+            for _, r in s.iterrows():
+                ax.annotate(
+                    f"{r['dt']:g}", (r.wall_per_time, r[col]), fontsize=6, xytext=(2, -8), textcoords="offset points"
+                )
             other = g[(g.laplacian != "9pt") | (g.advection != "upwind3") | (g.L != 41)]
             for _, r in other.iterrows():
                 ax.plot(r.wall_per_time, r[col], "D", ms=5, label=f"{r.laplacian} {r.advection} L={r.L}")

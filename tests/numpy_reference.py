@@ -87,7 +87,8 @@ def reference_step(st: dict, table: np.ndarray, cell_seed: np.ndarray, box, nume
             ys = (oy + np.arange(L)) % box.Ly
             xs = (ox + np.arange(L)) % box.Lx
             hloc = st["h"][b][np.ix_(ys, xs)]
-            dV = 1 - st["area"][b, n] / t[P.AREA0]
+            implicit = getattr(numerics, "integrator", "euler") == "area_implicit"
+            dV = 0.0 if implicit else 1 - st["area"][b, n] / t[P.AREA0]
             a, p0 = t[P.ALPHA], t[P.PHI0]
             mu = (
                 a * (f**3 - 1.5 * p0 * f**2 + 0.5 * p0**2 * f)
@@ -97,6 +98,13 @@ def reference_step(st: dict, table: np.ndarray, cell_seed: np.ndarray, box, nume
             )
             g = f - t[P.DT] * (vx * gx + vy * gy + t[P.INV_GAMMA] * mu)
             g = np.where(interior, g, 0.0)
+            if implicit:
+                # area term at the new time: Σ(g + c f x)² = A0 (1 − x), solved for x
+                c = np.where(interior, t[P.DT] * t[P.INV_GAMMA] * 4 * t[P.LAMBDA] / t[P.AREA0] * f, 0.0)
+                A0 = t[P.AREA0]
+                x = np.roots([(c**2).sum() / A0, 1 + 2 * (g * c).sum() / A0, (g**2).sum() / A0 - 1])
+                x = x[np.argmin(np.abs(x - (1 - st["area"][b, n] / A0)))].real
+                g = g + c * x
             new[b, n] = g
             np.add.at(h_new[b], (ys[:, None], xs[None, :]), g**2)
 

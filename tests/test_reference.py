@@ -25,9 +25,17 @@ def _state(sim):
     }
 
 
-@pytest.mark.parametrize("laplacian,advection", [("9pt", "upwind3"), ("5pt", "central"), ("9pt", "central")])
-def test_kernel_step_matches_numpy_reference(device, laplacian, advection):
-    nm = Numerics(precision="float64", laplacian=laplacian, advection=advection)
+@pytest.mark.parametrize(
+    "laplacian,advection,integrator",
+    [
+        ("9pt", "upwind3", "euler"),
+        ("5pt", "central", "euler"),
+        ("9pt", "central", "euler"),
+        ("9pt", "upwind3", "area_implicit"),
+    ],
+)
+def test_kernel_step_matches_numpy_reference(device, laplacian, advection, integrator):
+    nm = Numerics(precision="float64", laplacian=laplacian, advection=advection, integrator=integrator)
     # fast cells (Pe = 20 → v0 = 0.024) so advection matters; overlapping after 150 steps
     base = Simulator.lattice([(0.3, 20.0), (2.0, 15.0)], n=3, seeds=[8, 9], numerics=nm, device=device)
     base.advance(150)

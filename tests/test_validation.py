@@ -88,3 +88,20 @@ def test_nonfinite_input_is_refused():
     phi[0, 0, 20, 20] = np.nan
     with pytest.raises(ConfigError, match="non-finite"):
         Simulator(phi, off, np.zeros((1, 9)), [1.0], [0.0], [0], sim.box, device="cpu")
+
+
+def test_area_implicit_lifts_the_area_bound(device):
+    m = ModelParams()
+    # Δt = 1.2: the area number is 3.18 (forward Euler refused) but the local number at d = 1 is 0.34
+    with pytest.raises(ConfigError, match="area number 3.18"):
+        Simulator.lattice([(1.0, 1.0)], n=3, numerics=Numerics(dt=1.2), device=device)
+    nm = Numerics(dt=1.2, integrator="area_implicit")
+    assert stability(m, nm, 1.0).stable and not stability(m, nm, 0.05).stable  # local modes still bound it
+    sim = Simulator.lattice([(1.0, 1.0), (0.2, 1.0)], n=3, numerics=nm, device=device)
+    sim.relax(1500)
+    assert np.all(sim.status == "ok")
+    assert np.all(np.abs(sim.sample()["area"] - 0.95) < 0.06)  # confluent, areas near target
+    # same relaxation with forward Euler forced at Δt = 1.2: the area mode runs away
+    bad = Simulator.lattice([(1.0, 1.0)], n=3, numerics=Numerics(dt=1.2), device=device, force=True)
+    bad.relax(1500)
+    assert bad.status[0] == "area_runaway"

@@ -62,6 +62,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "border_tol": ("float", 0.25, 1e-9, 10.0),
         "area_range": ("pair", [0.2, 1.5], 0.0, 100.0),
         "force_unstable": ("bool", False, None, None),
+        "integrator": ("choice", "euler", ("euler", "area_implicit"), None),
     },
     "run": {
         "device": ("str", "auto", None, None),

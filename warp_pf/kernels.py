@@ -284,6 +284,129 @@ def update_cells(
 
 
 @wp.kernel
+def predict_cells(
+    phi: wp.array4d(dtype=Any),
+    h: wp.array3d(dtype=Any),
+    prm: wp.array2d(dtype=Any),
+    theta: wp.array2d(dtype=Any),
+    offset: wp.array3d(dtype=wp.int32),
+    shift: wp.array3d(dtype=wp.int32),
+    status: wp.array(dtype=wp.int32),
+    lap_kind: int,
+    adv_kind: int,
+    phi_out: wp.array4d(dtype=Any),
+    quad: wp.array3d(dtype=Any),
+):
+    """Area-implicit scheme, pass 1: every term but the area term, explicitly.
+
+    Writes the predictor a = φ − Δt(v·∇φ + μ_rest/γ) and the per-cell sums
+    Σa², Σab, Σb² with b = Δt (4λ/(γ A0)) φ, from which :func:`correct_cells`
+    solves for the new area deficit.
+    """
+    b, n, lane = wp.tid()
+    if status[b] != 0:
+        return
+    L = phi.shape[2]
+    nb = wp.block_dim()
+    Ly = h.shape[1]
+    Lx = h.shape[2]
+    si = shift[b, n, 1]
+    sj = shift[b, n, 0]
+    ox = offset[b, n, 0]
+    oy = offset[b, n, 1]
+    v0 = prm[b, V0]
+    vx = v0 * wp.cos(theta[b, n])
+    vy = v0 * wp.sin(theta[b, n])
+    zero = phi.dtype(0.0)
+    coef = prm[b, DT] * prm[b, INV_GAMMA] * phi.dtype(4.0) * prm[b, LAMBDA] / prm[b, AREA0]
+    saa = zero
+    sab = zero
+    sbb = zero
+    k = lane
+    while k < L * L:
+        i = k / L
+        j = k - i * L
+        if is_interior(i, j, L):
+            gy = wrap(oy + i, Ly)
+            gx = wrap(ox + j, Lx)
+            a = site_update(phi, h, prm, b, n, i, j, si, sj, L, gy, gx, zero, vx, vy, lap_kind, adv_kind)
+            phi_out[b, n, i, j] = a
+            bb = coef * load(phi, b, n, i + si, j + sj, L)
+            saa += a * a
+            sab += a * bb
+            sbb += bb * bb
+        k += nb
+    t_aa = wp.tile_sum(wp.tile(saa))
+    t_ab = wp.tile_sum(wp.tile(sab))
+    t_bb = wp.tile_sum(wp.tile(sbb))
+    if lane == 0:
+        quad[b, n, 0] = t_aa[0]
+        quad[b, n, 1] = t_ab[0]
+        quad[b, n, 2] = t_bb[0]
+
+
+@wp.kernel
+def correct_cells(
+    phi: wp.array4d(dtype=Any),
+    prm: wp.array2d(dtype=Any),
+    offset: wp.array3d(dtype=wp.int32),
+    shift: wp.array3d(dtype=wp.int32),
+    status: wp.array(dtype=wp.int32),
+    quad: wp.array3d(dtype=Any),
+    phi_out: wp.array4d(dtype=Any),
+    h_out: wp.array3d(dtype=Any),
+    sums: wp.array3d(dtype=Any),
+):
+    """Area-implicit scheme, pass 2: φ_new = a + b δV_new, δV_new = 1 − Σφ_new²/A0 solved exactly.
+
+    Σ(a + b x)² = A0 (1 − x) is a quadratic in x per cell; its root near the old
+    deficit is taken in the cancellation-free form.  Then scatter and reductions
+    as in :func:`update_cells`.
+    """
+    b, n, lane = wp.tid()
+    L = phi.shape[2]
+    nb = wp.block_dim()
+    Ly = h_out.shape[1]
+    Lx = h_out.shape[2]
+    frozen = status[b] != 0
+    si = shift[b, n, 1]
+    sj = shift[b, n, 0]
+    ox = offset[b, n, 0]
+    oy = offset[b, n, 1]
+    A0 = prm[b, AREA0]
+    coef = prm[b, DT] * prm[b, INV_GAMMA] * phi.dtype(4.0) * prm[b, LAMBDA] / A0
+    qa = quad[b, n, 2] / A0
+    qb = phi.dtype(1.0) + phi.dtype(2.0) * quad[b, n, 1] / A0
+    qc = quad[b, n, 0] / A0 - phi.dtype(1.0)
+    disc = wp.max(qb * qb - phi.dtype(4.0) * qa * qc, phi.dtype(0.0))
+    x = -phi.dtype(2.0) * qc / (qb + wp.sqrt(disc))
+    area = phi.dtype(0.0)
+    mass = phi.dtype(0.0)
+    mx = phi.dtype(0.0)
+    my = phi.dtype(0.0)
+    border = phi.dtype(0.0)
+    bad = phi.dtype(0.0)
+    k = lane
+    while k < L * L:
+        i = k / L
+        j = k - i * L
+        if frozen:
+            phi_out[b, n, i, j] = phi[b, n, i, j]
+        elif is_interior(i, j, L):
+            v = phi_out[b, n, i, j] + coef * load(phi, b, n, i + si, j + sj, L) * x
+            if wp.abs(v) < phi.dtype(FLUSH):
+                v = phi.dtype(0.0)
+            phi_out[b, n, i, j] = v
+            gy = wrap(oy + i, Ly)
+            gx = wrap(ox + j, Lx)
+            area, mass, mx, my, border, bad = tally(h_out, b, gy, gx, i, j, L, v, area, mass, mx, my, border, bad)
+        else:
+            phi_out[b, n, i, j] = phi.dtype(0.0)
+        k += nb
+    write_sums(sums, b, n, lane, frozen, area, mass, mx, my, border, bad)
+
+
+@wp.kernel
 def measure_cells(
     phi: wp.array4d(dtype=Any),
     offset: wp.array3d(dtype=wp.int32),
@@ -413,6 +536,8 @@ def dtype_overloads(scalar) -> None:
         {"phi": a4, "h": a3, "prm": a2, "theta": a2, "phi_out": a4, "h_out": a3, "sums": a3},
     )
     wp.overload(measure_cells, {"phi": a4, "offset": i3, "h_out": a3, "sums": a3})
+    wp.overload(predict_cells, {"phi": a4, "h": a3, "prm": a2, "theta": a2, "phi_out": a4, "quad": a3})
+    wp.overload(correct_cells, {"phi": a4, "prm": a2, "quad": a3, "phi_out": a4, "h_out": a3, "sums": a3})
     wp.overload(post_cells, {"sums": a3, "prm": a2, "com": a3, "theta": a2, "border_max": wp.array(dtype=scalar)})
 
 

@@ -20,7 +20,7 @@ N_PARAMS = 10
 LAPLACIANS = {"9pt": 9, "5pt": 5}
 ADVECTIONS = {"upwind3": 3, "central": 2}
 PRECISIONS = ("float32", "float64")
-INTEGRATORS = ("euler",)
+INTEGRATORS = ("euler", "area_implicit")
 
 
 class ConfigError(ValueError):
@@ -121,7 +121,8 @@ class Numerics:
         the tanh tail may touch the border, the interface itself may not)
     area_range : a cell is flagged when ∫φ²/(πR²φ0²) leaves this interval (the initial disks of
         radius 7 start at 0.34; a healthy confluent cell stays within a few per cent of 1)
-    integrator : time integrator; "euler" (forward Euler)
+    integrator : "euler" (forward Euler, default) or "area_implicit" (forward Euler with the
+        per-cell area term taken at the new time: removes the area-mode bound, two passes per step)
     """
 
     dt: float = 0.5
@@ -182,6 +183,7 @@ class StabilityReport:
     reaction: float
     interaction: float
     area: float
+    area_implicit: bool = False
 
     @property
     def local(self) -> float:
@@ -189,7 +191,7 @@ class StabilityReport:
 
     @property
     def worst(self) -> float:
-        return max(self.local, self.area)
+        return self.local if self.area_implicit else max(self.local, self.area)
 
     @property
     def stable(self) -> bool:
@@ -212,6 +214,7 @@ def stability(model: ModelParams, numerics: Numerics, d: float) -> StabilityRepo
         reaction=dt * a * model.phi0**2 / (2.0 * g),
         interaction=dt * 2.0 * model.eps * 2.0 * model.phi0**2 / g,
         area=dt * 8.0 * model.lam / (g * model.area0),
+        area_implicit=numerics.integrator == "area_implicit",
     )
 
 

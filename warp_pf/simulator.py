@@ -188,6 +188,7 @@ class Simulator:
         self.shift = wp.array(sh, dtype=wp.int32, device=dev)
         self.com = wp.zeros((B, N, 2), dtype=wdt, device=dev)
         self.sums = wp.zeros((B, N, K.N_SUMS), dtype=wdt, device=dev)
+        self.quad = wp.zeros((B, N, 3), dtype=wdt, device=dev) if nm.integrator == "area_implicit" else None
         st = np.zeros(B, np.int32) if status is None else np.asarray(status, np.int32)
         fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
         self.status_arr = wp.array(st, dtype=wp.int32, device=dev)
@@ -325,6 +326,9 @@ class Simulator:
     def _step(self, src: int) -> None:
         dst = 1 - src
         self.h[dst].zero_()
+        if self.quad is not None:
+            self._step_area_implicit(src, dst)
+            return
         wp.launch_tiled(
             K.update_cells,
             dim=(self.B, self.N),
@@ -339,6 +343,27 @@ class Simulator:
                 self._lap,
                 self._adv,
             ],
+            outputs=[self.phi[dst], self.h[dst], self.sums],
+            block_dim=self.block_dim,
+            device=self.device,
+        )
+        self._post(advance=1)
+        wp.launch(K.advance_clock, dim=1, inputs=[self.clock], device=self.device)
+
+    def _step_area_implicit(self, src: int, dst: int) -> None:
+        common = [self.offset, self.shift, self.status_arr]
+        wp.launch_tiled(
+            K.predict_cells,
+            dim=(self.B, self.N),
+            inputs=[self.phi[src], self.h[src], self.prm, self.theta, *common, self._lap, self._adv],
+            outputs=[self.phi[dst], self.quad],
+            block_dim=self.block_dim,
+            device=self.device,
+        )
+        wp.launch_tiled(
+            K.correct_cells,
+            dim=(self.B, self.N),
+            inputs=[self.phi[src], self.prm, *common, self.quad],
             outputs=[self.phi[dst], self.h[dst], self.sums],
             block_dim=self.block_dim,
             device=self.device,
