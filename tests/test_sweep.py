@@ -220,6 +220,11 @@ def test_overrides_and_ranges():
     assert cfg["run"]["device"] == "cpu"
     with pytest.raises(C.ConfigError, match=r"protocol\.production_steps = 100000\.5: expected an integer"):
         C.resolve(raw, [("protocol.production_steps", 100000.5)])
+    # Δt = 1.2 passes the stability check only with the area-implicit integrator
+    with pytest.raises(C.ConfigError, match=r"numerics\.dt = 1\.2 is past the forward-Euler"):
+        C.resolve(raw, [("numerics.dt", 1.2)])
+    cfg = C.resolve(raw, [("numerics.dt", 1.2), ("numerics.integrator", "area_implicit")])
+    assert C.numerics_of(cfg).integrator == "area_implicit"
 
 
 def test_blown_up_replica_is_marked_and_the_rest_goes_on(tmp_path):

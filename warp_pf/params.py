@@ -225,13 +225,17 @@ def check_stability(model: ModelParams, numerics: Numerics, d: float, *, force: 
         return
     parts = [
         f"local number {rep.local:.3g} (diffusion {rep.diffusion:.3g} + reaction {rep.reaction:.3g} + "
-        f"interaction {rep.interaction:.3g})",
-        f"area number {rep.area:.3g}",
+        f"interaction {rep.interaction:.3g})"
     ]
+    if not rep.area_implicit:
+        parts.append(f"area number {rep.area:.3g}")
     max_dt = numerics.dt * 2.0 / rep.worst
+    hint = ""
+    if not rep.area_implicit and rep.area >= 2.0 > rep.local:
+        hint = " or numerics.integrator = 'area_implicit' (takes the area term implicitly),"
     raise ConfigError(
         f"numerics.dt = {numerics.dt:g} is past the forward-Euler stability bound at d = {d:g} "
-        f"({', '.join(parts)}; each must be < 2). Use dt < {max_dt:.3g}, or force=True "
+        f"({', '.join(parts)}; each must be < 2). Use dt < {max_dt:.3g},{hint} or force=True "
         "(sweep: numerics.force_unstable = true) to run it anyway."
     )
 
