@@ -107,14 +107,7 @@ def run_variant(v: dict, init, T: float, sample_T: float, device: str, copies: i
     frozen = replace(model, Dr=0.0)
     # Pe is defined through D_r; keep v0 = Pe · 1e-4 · R while the angles are frozen
     v0 = np.array([pe * model.Dr * model.R for _, pe in SCENES])
-    nm = Numerics(
-        dt=v["dt"],
-        precision=v["precision"],
-        laplacian=v["laplacian"],
-        advection=v["advection"],
-        L=v["L"],
-        integrator=v["integrator"],
-    )
+    nm = Numerics(**v)  # a variant names exactly the Numerics fields it sets
     B = len(SCENES) * copies
     d = np.tile([dd for dd, _ in SCENES], copies)
     sim = Simulator(
@@ -257,6 +250,8 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from analysis.phase_diagram import save_figure
+
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5), constrained_layout=True)
     for k, ((d, pe), g) in enumerate(df.groupby(["d", "Pe"])):
         for j, col in enumerate(("err_position", "err_psi6")):
@@ -286,9 +281,7 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
             ax.set_ylabel({"err_position": "max centre error [δx]", "err_psi6": "error of ⟨|Ψ6|⟩"}[col])
             ax.set_title(f"d = {d:g}, Pe = {pe:g}", fontsize=9)
             ax.legend(fontsize=6)
-    fig.savefig(out / "accuracy_speed.png", dpi=150)
-    fig.savefig(out / "accuracy_speed.pdf")
-    plt.close(fig)
+    save_figure(fig, out, "accuracy_speed")
 
     fig, ax = plt.subplots(figsize=(6, 4.5), constrained_layout=True)
     colors = {"ok": "#38a169", "non_finite": "#e53e3e", "left_subdomain": "#dd6b20", "area_runaway": "#805ad5"}
@@ -308,9 +301,7 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
     ax.set_ylabel("Δt [δt]")
     ax.set_title("forward Euler: where it fails (N = 36, forced runs)", fontsize=9)
     ax.legend(fontsize=7)
-    fig.savefig(out / "stability_map.png", dpi=150)
-    fig.savefig(out / "stability_map.pdf")
-    plt.close(fig)
+    save_figure(fig, out, "stability_map")
 
 
 def main(argv=None) -> int:

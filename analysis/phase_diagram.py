@@ -33,7 +33,7 @@ LABEL_STYLE = {
 }
 
 
-def _save(fig, figdir: Path, name: str) -> list[Path]:
+def save_figure(fig, figdir: Path, name: str) -> list[Path]:
     figdir.mkdir(parents=True, exist_ok=True)
     paths = [figdir / f"{name}.png", figdir / f"{name}.pdf"]
     for p in paths:
@@ -93,7 +93,7 @@ def draw_phase_diagram(points: pd.DataFrame, figdir: str | Path, label_col: str 
         ax2.set_xlabel("deformability d = ε/α")
         ax2.set_ylabel("Pe")
         ax2.set_title(f"N = {N}: fluctuations of |Ψ6|")
-    return _save(fig, figdir, "phase_diagram")
+    return save_figure(fig, figdir, "phase_diagram")
 
 
 def _load_batches(results: Path):
@@ -145,7 +145,7 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
         axp.set_xlabel(r"PDF of $|\Psi_6|$")
         axp.set_ylim(0, 1)
     axes[-1, 0].set_xlabel(r"time $D_r t$")
-    return _save(fig, results / "figures", "psi6_series")
+    return save_figure(fig, results / "figures", "psi6_series")
 
 
 def draw_msd(results: Path) -> list[Path]:
@@ -178,7 +178,7 @@ def draw_msd(results: Path) -> list[Path]:
     ax.set_ylabel(r"MSD / $R^2$ (rest frame)")
     if len(keys) <= 12:
         ax.legend(fontsize=6)
-    return _save(fig, results / "figures", "msd")
+    return save_figure(fig, results / "figures", "msd")
 
 
 def draw_fss(points: pd.DataFrame, results: Path) -> list[Path]:
@@ -207,7 +207,7 @@ def draw_fss(points: pd.DataFrame, results: Path) -> list[Path]:
             fontsize=8,
         )
         ax.legend(fontsize=7)
-        paths += _save(fig, results / "figures", f"fss_collapse_d{d:g}")
+        paths += save_figure(fig, results / "figures", f"fss_collapse_d{d:g}")
     return paths
 
 
