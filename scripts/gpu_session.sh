@@ -11,11 +11,13 @@ fi
 export PYTHONPATH=$HOME/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warpcache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 for step in "$@"; do
+  echo "== $step ($(date +%T))"
   case $step in
     bench)
       python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 256 --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 256 --n 10 --block-dim 128 --json "$OUT/bench_f32_b128.json" 2>&1 | tee -a "$OUT/bench.log"
-      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 2>&1 | tee -a "$OUT/bench.log" ;;
+      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 2>&1 | tee -a "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 64 256 --n 10 --integrator area_implicit --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log" ;;
     tests)
       python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tee "$OUT/pytest_cuda.log" | tail -15 ;;
     accuracy)

@@ -3,8 +3,9 @@
 Prints cell-site updates per second (B·N·L²·steps / s) of the confluent
 monolayer at the paper's defaults, and the memory bandwidth that implies against
 a device-to-device copy measured in the same run.  The minimal traffic of one
-cell-site update is one read and one write of φ (the stencil re-reads hit cache);
-the h field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².
+forward-Euler cell-site update is one read and one write of φ (the stencil re-reads
+hit cache); the area-implicit integrator's two passes need five accesses; the h
+field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².
 """
 
 from __future__ import annotations
@@ -35,8 +36,10 @@ def copy_bandwidth(device: str, nbytes: int = 1 << 30, reps: int = 10) -> float:
     return 2.0 * n * 4 * reps / (time.perf_counter() - t)
 
 
-def bench_one(B: int, n: int, device: str, precision: str, steps: int, block_dim: int, relax: int) -> dict:
-    nm = Numerics(precision=precision)
+def bench_one(
+    B: int, n: int, device: str, precision: str, steps: int, block_dim: int, relax: int, integrator: str = "euler"
+) -> dict:
+    nm = Numerics(precision=precision, integrator=integrator)
     pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
     sim = Simulator.lattice(pts, n=n, seeds=list(range(B)), numerics=nm, device=device, block_dim=block_dim)
     sim.relax(relax)
@@ -51,13 +54,16 @@ def bench_one(B: int, n: int, device: str, precision: str, steps: int, block_dim
     rate = sites * steps / dt
     itemsize = np.dtype(nm.np_dtype).itemsize
     h_bytes = 4 * B * sim.box.Lx * sim.box.Ly * itemsize  # read h, zero h_next, scatter (≈2 per site)
-    bytes_per_step = 2 * sites * itemsize + h_bytes
+    # euler: read φ, write φ; area_implicit: read φ, write the explicit part, read both, write φ
+    accesses = 2 if integrator == "euler" else 5
+    bytes_per_step = accesses * sites * itemsize + h_bytes
     return {
         "B": B,
         "N": sim.N,
         "L": sim.L,
         "device": sim.device,
         "precision": precision,
+        "integrator": integrator,
         "block_dim": sim.block_dim,
         "steps": steps,
         "seconds": dt,
@@ -77,6 +83,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=None, help="timed steps (default: 2000 on CUDA, 50 on CPU)")
     p.add_argument("--relax", type=int, default=200, help="untimed relaxation steps first")
     p.add_argument("--block-dim", type=int, nargs="+", default=[256])
+    p.add_argument("--integrator", nargs="+", default=["euler"], choices=["euler", "area_implicit"])
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
     device = resolve_device(a.device)
@@ -84,21 +91,23 @@ def main(argv=None) -> int:
     bw = copy_bandwidth(device, 1 << 30 if device.startswith("cuda") else 1 << 26, 10 if device != "cpu" else 3)
     print(f"device {device} ({wp.get_device(device).name}); copy bandwidth {bw / 1e9:.0f} GB/s (read + write)")
     rows = []
-    hdr = f"{'B':>5} {'N':>5} {'prec':>8} {'blk':>4} {'steps/s':>9} {'site-upd/s':>11} {'GB/s':>7} {'%copy':>6}"
+    hdr = f"{'B':>5} {'N':>5} {'prec':>8} {'integrator':>13} {'blk':>4} {'steps/s':>9} {'site-upd/s':>11}"
+    hdr += f" {'GB/s':>7} {'%copy':>6}"
     print(hdr)
-    for prec in a.precision:
-        for bd in a.block_dim:
-            for B in a.B:
-                r = bench_one(B, a.n, device, prec, steps, bd, a.relax)
-                r["copy_bytes_per_s"] = bw
-                r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
-                rows.append(r)
-                print(
-                    f"{B:>5} {r['N']:>5} {prec:>8} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
-                    f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
-                    f"{100 * r['bandwidth_fraction']:>5.1f}%",
-                    flush=True,
-                )
+    for integ in a.integrator:
+        for prec in a.precision:
+            for bd in a.block_dim:
+                for B in a.B:
+                    r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ)
+                    r["copy_bytes_per_s"] = bw
+                    r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
+                    rows.append(r)
+                    print(
+                        f"{B:>5} {r['N']:>5} {prec:>8} {integ:>13} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
+                        f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
+                        f"{100 * r['bandwidth_fraction']:>5.1f}%",
+                        flush=True,
+                    )
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)
