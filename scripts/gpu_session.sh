@@ -14,7 +14,7 @@ for step in "$@"; do
   echo "== $step ($(date +%T))"
   case $step in
     bench)
-      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 256 --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 256 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 256 --n 10 --block-dim 128 --json "$OUT/bench_f32_b128.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 --n 10 --precision float64 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 256 --n 10 --integrator area_implicit --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log" ;;

@@ -36,8 +36,31 @@ def copy_bandwidth(device: str, nbytes: int = 1 << 30, reps: int = 10) -> float:
     return 2.0 * n * 4 * reps / (time.perf_counter() - t)
 
 
+def profile_kernels(sim: Simulator, steps: int = 20) -> dict[str, float]:
+    """Per-kernel device time [ms per step] of uncaptured steps (CUDA activity timing)."""
+    wp.synchronize_device(sim.device)
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMSET)
+    for _ in range(steps):
+        sim._step(sim._cur)  # the same launches a graph replays, one at a time so each is timed
+        sim._cur = 1 - sim._cur
+    res = wp.timing_end()
+    out: dict[str, float] = {}
+    for r in res:
+        name = r.name.split("_cuda_kernel")[0]
+        out[name] = out.get(name, 0.0) + r.elapsed / steps
+    return out
+
+
 def bench_one(
-    B: int, n: int, device: str, precision: str, steps: int, block_dim: int, relax: int, integrator: str = "euler"
+    B: int,
+    n: int,
+    device: str,
+    precision: str,
+    steps: int,
+    block_dim: int,
+    relax: int,
+    integrator: str = "euler",
+    profile: bool = False,
 ) -> dict:
     nm = Numerics(precision=precision, integrator=integrator)
     pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
@@ -50,6 +73,7 @@ def bench_one(
     sim.advance(steps, chunk=chunk)
     wp.synchronize_device(sim.device)
     dt = time.perf_counter() - t
+    kernels = profile_kernels(sim) if profile and sim.device.startswith("cuda") else {}
     sites = B * sim.N * sim.L**2
     rate = sites * steps / dt
     itemsize = np.dtype(nm.np_dtype).itemsize
@@ -71,6 +95,7 @@ def bench_one(
         "site_updates_per_s": rate,
         "implied_bytes_per_s": bytes_per_step * steps / dt,
         "status_ok": bool(np.all(sim.status == "ok")),
+        "kernel_ms_per_step": kernels,
     }
 
 
@@ -84,6 +109,7 @@ def main(argv=None) -> int:
     p.add_argument("--relax", type=int, default=200, help="untimed relaxation steps first")
     p.add_argument("--block-dim", type=int, nargs="+", default=[256])
     p.add_argument("--integrator", nargs="+", default=["euler"], choices=["euler", "area_implicit"])
+    p.add_argument("--profile", action="store_true", help="CUDA: also print device time per kernel")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
     device = resolve_device(a.device)
@@ -98,7 +124,7 @@ def main(argv=None) -> int:
         for prec in a.precision:
             for bd in a.block_dim:
                 for B in a.B:
-                    r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ)
+                    r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ, a.profile)
                     r["copy_bytes_per_s"] = bw
                     r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
                     rows.append(r)
@@ -108,6 +134,8 @@ def main(argv=None) -> int:
                         f"{100 * r['bandwidth_fraction']:>5.1f}%",
                         flush=True,
                     )
+                    for name, ms in r["kernel_ms_per_step"].items():
+                        print(f"      {name:<40} {ms:9.4f} ms/step")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)
