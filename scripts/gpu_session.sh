@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One device call: unpack Warp (staged by ../shared/device/stage-warp.sh, chunk a copied
 # to $HOME/wstage by the previous call), then run the given steps, logging under $OUT.
-#   bash scripts/gpu_session.sh bench tests accuracy
+#   bash scripts/gpu_session.sh bench tests accuracy bench_extra sweep
 set -uo pipefail
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 if [ ! -d "$HOME/site/warp" ]; then
@@ -15,9 +15,10 @@ for step in "$@"; do
   case $step in
     bench)
       python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 256 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
-      python3 -m warp_pf.bench --B 64 256 --n 10 --block-dim 128 --json "$OUT/bench_f32_b128.json" 2>&1 | tee -a "$OUT/bench.log"
-      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 256 --n 10 --integrator area_implicit --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log" ;;
+    bench_extra)
+      python3 -m warp_pf.bench --B 64 256 --n 10 --block-dim 128 --json "$OUT/bench_f32_b128.json" 2>&1 | tee -a "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 2>&1 | tee -a "$OUT/bench.log" ;;
     tests)
       python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tee "$OUT/pytest_cuda.log" | tail -15 ;;
     accuracy)
