@@ -103,6 +103,22 @@ def test_checkpoint_resume_is_exact(device, tmp_path):
         assert np.allclose(full["position"], part["position"], atol=1e-3)
 
 
+def test_uncaptured_steps_equal_graph_replays(device):
+    # the profiling path issues the launches a graph replays; an odd count checks the buffer parity
+    pts = [(0.1, 2.5), (2.0, 1.0)]
+    graph, plain = (_lattice(device, pts, seeds=[5, 6]) for _ in range(2))
+    for sim in (graph, plain):
+        sim.relax(20)
+    graph.advance(37, chunk=10)
+    plain.advance(37, capture=False)
+    assert graph.step == plain.step == 57
+    if device == "cpu":
+        assert np.array_equal(graph.fields()[0], plain.fields()[0])
+        assert np.array_equal(graph.sample()["theta"], plain.sample()["theta"])
+    else:
+        assert np.allclose(graph.fields()[0], plain.fields()[0], atol=1e-5)
+
+
 def test_relaxation_reaches_confluence(device):
     # SPEC §3: target area πR² ≈ 452 is twice the area per cell, so after relaxation the
     # cells cover the box with overlap; areas near target, h > 0 almost everywhere.

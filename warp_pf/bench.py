@@ -40,9 +40,7 @@ def profile_kernels(sim: Simulator, steps: int = 20) -> dict[str, float]:
     """Per-kernel device time [ms per step] of uncaptured steps (CUDA activity timing)."""
     wp.synchronize_device(sim.device)
     wp.timing_begin(cuda_filter=wp.TIMING_KERNEL | wp.TIMING_MEMSET)
-    for _ in range(steps):
-        sim._step(sim._cur)  # the same launches a graph replays, one at a time so each is timed
-        sim._cur = 1 - sim._cur
+    sim.advance(steps, capture=False)  # the launches a graph replays, one at a time so each is timed
     res = wp.timing_end()
     out: dict[str, float] = {}
     for r in res:

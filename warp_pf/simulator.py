@@ -395,13 +395,21 @@ class Simulator:
             for start in (0, 1):
                 self._graph(k, start)
 
-    def advance(self, steps: int, chunk: int = 100) -> None:
-        """Advance every replica by ``steps`` time steps (replayed graphs, no host work per step)."""
+    def advance(self, steps: int, chunk: int = 100, capture: bool = True) -> None:
+        """Advance every replica by ``steps`` time steps (replayed graphs, no host work per step).
+
+        ``capture=False`` issues the same launches one by one instead (for per-kernel profiling).
+        """
         steps = int(steps)
         if steps < 0:
             raise ConfigError(f"steps = {steps}: must be ≥ 0")
         if self.step + steps > MAX_STEPS:
             raise ConfigError(f"step counter would pass {MAX_STEPS}")
+        if not capture:
+            for _ in range(steps):
+                self._step(self._cur)
+                self._cur = 1 - self._cur
+            return
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         done = 0
         while done < steps:
