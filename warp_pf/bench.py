@@ -11,13 +11,13 @@ field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
 import numpy as np
 import warp as wp
 
+from .io import atomic_write_json
 from .params import Numerics
 from .simulator import Simulator, resolve_device
 
@@ -135,8 +135,7 @@ def main(argv=None) -> int:
                     for name, ms in r["kernel_ms_per_step"].items():
                         print(f"      {name:<40} {ms:9.4f} ms/step")
     if a.json:
-        with open(a.json, "w") as f:
-            json.dump(rows, f, indent=1)
+        atomic_write_json(a.json, rows)
     return 0
 
 

@@ -52,8 +52,9 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         f.write(data)
 
 
-def atomic_write_json(path: str | os.PathLike, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=1, sort_keys=True, default=_jsonable) + "\n").encode())
+def atomic_write_json(path: str | os.PathLike, obj, indent: int | None = 1) -> None:
+    """``obj`` as JSON (NumPy scalars and arrays converted); ``indent=None`` for long numeric series."""
+    atomic_write_bytes(path, (json.dumps(obj, indent=indent, sort_keys=True, default=_jsonable) + "\n").encode())
 
 
 def atomic_write_csv(path: str | os.PathLike, df: pd.DataFrame) -> None:

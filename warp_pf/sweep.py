@@ -184,8 +184,7 @@ def run_batch(cfg: dict, spec: BatchSpec, out: str | os.PathLike, device: str = 
     params["status"] = rows["status"].to_numpy().astype(str)
     fields = {k: samples[k] for k in ("fields", "field_offsets", "field_step")} if "fields" in samples else None
     write_h5md(out / "trajectories" / f"batch_{spec.id:03d}.h5", spec.box, samples, params, obs, cfg, fields)
-    with open(out / "trajectories" / f"batch_{spec.id:03d}_msd.json", "w") as f:
-        json.dump(msd, f)
+    atomic_write_json(out / "trajectories" / f"batch_{spec.id:03d}_msd.json", msd, indent=None)
     atomic_write_csv(rows_path, rows)
     shutil.rmtree(bdir, ignore_errors=True)
     return rows
