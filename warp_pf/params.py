@@ -261,3 +261,25 @@ def param_table(model: ModelParams, numerics: Numerics, d: np.ndarray, Pe: np.nd
     t[:, DR] = model.Dr
     t[:, DT] = numerics.dt
     return t
+
+
+# Subdomain sides chosen by :func:`subdomain_for` ("numerics.L = 'auto'"), smallest first.
+AUTO_L = (41, 51, 61)
+
+
+def subdomain_for(model: ModelParams, d: float, Pe: float) -> int:
+    """Subdomain side L [sites] that holds a cell at (d, Pe) ("numerics.L = 'auto'").
+
+    A motile cell is stretched by its own friction force against its line tension:
+    the stretch grows like γ v0 R / σ with σ ∝ α = ε/d and v0 = Pe D_r R, i.e. like
+    the product d·Pe at the paper's other constants.  Stiff or slow cells (the
+    paper's L = 41, results unchanged) up to d·Pe < 2.5; 51 up to 6; 61 beyond.
+    The thresholds are scaled by the model's R/12 so other cell sizes keep their margin.
+    """
+    check_point(d, Pe)
+    s = d * Pe
+    scale = model.R / 12.0
+    for L, limit in zip(AUTO_L, (2.5, 6.0, math.inf), strict=True):
+        if s < limit:
+            return int(2 * math.ceil(scale * (L - 1) / 2) + 1)
+    raise AssertionError("unreachable")
