@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # One device call: unpack Warp (staged by ../shared/device/stage-warp.sh, chunk a copied
 # to $HOME/wstage by the previous call), then run the given steps, logging under $OUT.
-#   bash scripts/gpu_session.sh bench tests accuracy bench_extra sweep
+#   bash scripts/gpu_session.sh bench ncu tests accuracy bench_extra sweep
+# `baseline` benches the kernels of .baseline/ (an older warp_pf, carried) on the same card;
+# `ncu` profiles one launch of each update kernel with Nsight Compute (B = 64, N = 100).
 set -uo pipefail
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 if [ ! -d "$HOME/site/warp" ]; then
@@ -19,6 +21,17 @@ for step in "$@"; do
     bench_extra)
       python3 -m warp_pf.bench --B 64 256 --n 10 --block-dim 128 --json "$OUT/bench_f32_b128.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 --n 10 --precision float64 2>&1 | tee -a "$OUT/bench.log" ;;
+    baseline)
+      [ -d .baseline/warp_pf ] || { echo "no .baseline/ carried"; continue; }
+      (cd .baseline && PYTHONPATH=$HOME/site:$PWD python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --profile \
+        --json "$OUT/bench_baseline.json" 2>&1 | tee "$OUT/bench_baseline.log") ;;
+    ncu)
+      secs="--section SpeedOfLight --section Occupancy --section LaunchStats --section InstructionStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis"
+      bench="python3 -m warp_pf.bench --B 64 --n 10 --steps 4 --relax 0"
+      { ncu --clock-control none -k regex:'update_cells|post_cells' -c 2 $secs $bench --integrator euler
+        ncu --clock-control none -k regex:'predict_cells|correct_cells' -c 2 $secs $bench --integrator area_implicit
+      } > "$OUT/ncu.txt" 2>&1
+      grep -E "^  [a-z_0-9]+.*\(|Registers Per|Achieved Occ|Theoretical Occ|Executed Ipc A|Issue Slots Busy|DRAM Through|Duration|Executed Instructions  |Block Limit Reg" "$OUT/ncu.txt" | head -80 ;;
     tests)
       python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tee "$OUT/pytest_cuda.log" | tail -15 ;;
     accuracy)

@@ -2,20 +2,33 @@
 
 from __future__ import annotations
 
+import pytest
 import warp as wp
 
-from warp_pf import kernels  # noqa: F401  (registers the module's kernels and overloads)
+from warp_pf import kernels
 from warp_pf.simulator import init_warp
 
 
-def test_kernels_compile_to_ptx_for_hopper(tmp_path):
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("laplacian,advection", [(9, 3), (5, 2)])
+def test_step_kernels_compile_to_ptx_for_hopper(tmp_path, precision, laplacian, advection):
+    init_warp()
+    kern = kernels.step_kernels(41, laplacian, advection, precision)
+    m = wp.get_module(kern["module"])
+    # every step kernel, for sm_90 (H100/H200), to PTX: a codegen or NVRTC error fails here
+    assert m._compile(output_dir=str(tmp_path), output_arch=90, use_ptx=True)
+    (ptx,) = tmp_path.glob("*.sm90.ptx")
+    text = ptx.read_text()
+    for name in ("update_cells", "predict_cells", "correct_cells", "measure_cells"):
+        assert name in text
+    # double-precision arithmetic only in the float64 module (register names like %f64 do not count)
+    assert ("fma.rn.f64" in text) == (precision == "float64")
+
+
+def test_post_kernel_compiles_to_ptx_for_hopper(tmp_path):
     init_warp()
     m = wp.get_module("warp_pf.kernels")
-    # every kernel and both precisions, for sm_90 (H100/H200), to PTX: a codegen or NVRTC error fails here
     assert m._compile(output_dir=str(tmp_path), output_arch=90, use_ptx=True)
-    ptx = list(tmp_path.glob("*.sm90.ptx"))
-    assert len(ptx) == 1
-    text = ptx[0].read_text()
-    for name in ("update_cells", "measure_cells", "post_cells", "advance_clock"):
-        assert name in text
-    assert "f64" in text and "f32" in text  # both overloads are in the module
+    (ptx,) = tmp_path.glob("*.sm90.ptx")
+    text = ptx.read_text()
+    assert "post_cells" in text and ".f64" in text and ".f32" in text  # both overloads

@@ -179,8 +179,18 @@ class Simulator:
         wdt = wp.float32 if dtype == np.float32 else wp.float64
         self.wdtype = wdt
 
-        self.phi = [wp.array(phi.astype(dtype), dtype=wdt, device=dev), wp.zeros(phi.shape, dtype=wdt, device=dev)]
+        # stored with a zero margin of K.PAD sites; the two outer rings are held at 0
+        self._kern = K.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision)
+        P = K.PAD
+        padded = np.zeros((B, N, L + 2 * P, L + 2 * P), dtype)
+        padded[:, :, P + 2 : P + L - 2, P + 2 : P + L - 2] = phi[:, :, 2 : L - 2, 2 : L - 2]
+        self.phi = [wp.array(padded, dtype=wdt, device=dev), wp.zeros(padded.shape, dtype=wdt, device=dev)]
         self.h = [wp.zeros((B, box.Ly, box.Lx), dtype=wdt, device=dev) for _ in range(2)]
+        # flat views: the kernels index the per-site arrays with one integer
+        self._phi_flat = [p.flatten() for p in self.phi]
+        self._h_flat = [h.flatten() for h in self.h]
+        self._h_rows = [h.reshape((B, box.Ly * box.Lx)) for h in self.h]
+        self._box = wp.vec2i(box.Lx, box.Ly)
         self.prm = wp.array(self._table.astype(dtype), dtype=wdt, device=dev)
         self.theta = wp.array(theta.astype(dtype), dtype=wdt, device=dev)
         self.offset = wp.array(offsets.astype(np.int32), dtype=wp.int32, device=dev)
@@ -200,8 +210,6 @@ class Simulator:
         self.clock = wp.array(np.array([step], np.int32), dtype=wp.int32, device=dev)
         self._cur = 0
         self._graphs: dict[tuple[int, int], object] = {}
-        self._lap = LAPLACIANS[nm.laplacian]
-        self._adv = ADVECTIONS[nm.advection]
 
         if h is None or sums is None or com is None:
             if shift is not None and np.any(sh):
@@ -209,7 +217,7 @@ class Simulator:
             self._measure()
         else:
             self.h[0].assign(np.asarray(h, dtype))
-            self.sums.assign(np.asarray(sums, dtype))
+            self.sums.assign(np.asarray(sums, dtype)[:, :, : K.N_SUMS])
             self.com.assign(np.asarray(com, dtype))
 
     # ------------------------------------------------------------------ builders
@@ -281,6 +289,7 @@ class Simulator:
 
     # ------------------------------------------------------------------ kernels
     def _post(self, advance: int) -> None:
+        """Health, centres, re-centring and noise on the fields in buffer ``self._cur``."""
         nm = self.numerics
         wp.launch(
             K.post_cells,
@@ -305,6 +314,7 @@ class Simulator:
                 self.status_arr,
                 self.fail_step_arr,
                 self.border_max_arr,
+                self._h_rows[1 - self._cur],
             ],
             device=self.device,
         )
@@ -314,72 +324,64 @@ class Simulator:
         h = self.h[self._cur]
         h.zero_()
         wp.launch_tiled(
-            K.measure_cells,
+            self._kern["measure"],
             dim=(self.B, self.N),
-            inputs=[self.phi[self._cur], self.offset],
-            outputs=[h, self.sums],
+            inputs=[self._phi_flat[self._cur], self.offset, self._box],
+            outputs=[self._h_flat[self._cur], self.sums],
             block_dim=self.block_dim,
             device=self.device,
         )
         self._post(advance=0)
 
-    def _step(self, src: int) -> None:
-        dst = 1 - src
-        self.h[dst].zero_()
-        if self.quad is not None:
-            self._step_area_implicit(src, dst)
-            return
-        wp.launch_tiled(
-            K.update_cells,
-            dim=(self.B, self.N),
-            inputs=[
-                self.phi[src],
-                self.h[src],
-                self.prm,
-                self.theta,
-                self.offset,
-                self.shift,
-                self.status_arr,
-                self._lap,
-                self._adv,
-            ],
-            outputs=[self.phi[dst], self.h[dst], self.sums],
-            block_dim=self.block_dim,
-            device=self.device,
-        )
-        self._post(advance=1)
-        wp.launch(K.advance_clock, dim=1, inputs=[self.clock], device=self.device)
+    def _step(self) -> None:
+        """One step from buffer ``self._cur`` into the other, which becomes current.
 
-    def _step_area_implicit(self, src: int, dst: int) -> None:
+        ``h`` of the destination was cleared by the previous ``post_cells``.
+        """
+        src = self._cur
+        dst = 1 - src
         common = [self.offset, self.shift, self.status_arr]
-        wp.launch_tiled(
-            K.predict_cells,
-            dim=(self.B, self.N),
-            inputs=[self.phi[src], self.h[src], self.prm, self.theta, *common, self._lap, self._adv],
-            outputs=[self.phi[dst], self.quad],
-            block_dim=self.block_dim,
-            device=self.device,
-        )
-        wp.launch_tiled(
-            K.correct_cells,
-            dim=(self.B, self.N),
-            inputs=[self.phi[src], self.prm, *common, self.quad],
-            outputs=[self.phi[dst], self.h[dst], self.sums],
-            block_dim=self.block_dim,
-            device=self.device,
-        )
+        if self.quad is None:
+            wp.launch_tiled(
+                self._kern["update"],
+                dim=(self.B, self.N),
+                inputs=[self.phi[src], self._h_flat[src], self.prm, self.theta, *common, self.clock, self._box],
+                outputs=[self._phi_flat[dst], self._h_flat[dst], self.sums],
+                block_dim=self.block_dim,
+                device=self.device,
+            )
+        else:
+            wp.launch_tiled(
+                self._kern["predict"],
+                dim=(self.B, self.N),
+                inputs=[self.phi[src], self._h_flat[src], self.prm, self.theta, *common, self._box],
+                outputs=[self._phi_flat[dst], self.quad],
+                block_dim=self.block_dim,
+                device=self.device,
+            )
+            wp.launch_tiled(
+                self._kern["correct"],
+                dim=(self.B, self.N),
+                inputs=[self._phi_flat[src], self.prm, *common, self.quad, self.clock, self._box],
+                outputs=[self._phi_flat[dst], self._h_flat[dst], self.sums],
+                block_dim=self.block_dim,
+                device=self.device,
+            )
+        self._cur = dst
         self._post(advance=1)
-        wp.launch(K.advance_clock, dim=1, inputs=[self.clock], device=self.device)
 
     def _graph(self, n_steps: int, start: int):
         key = (n_steps, start)
         if key not in self._graphs:
             gc.collect()
-            with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
-                src = start
-                for _ in range(n_steps):
-                    self._step(src)
-                    src = 1 - src
+            cur = self._cur
+            self._cur = start
+            try:
+                with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
+                    for _ in range(n_steps):
+                        self._step()
+            finally:
+                self._cur = cur
             self._graphs[key] = cap.graph
         return self._graphs[key]
 
@@ -407,8 +409,7 @@ class Simulator:
             raise ConfigError(f"step counter would pass {MAX_STEPS}")
         if not capture:
             for _ in range(steps):
-                self._step(self._cur)
-                self._cur = 1 - self._cur
+                self._step()
             return
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         done = 0
@@ -498,9 +499,13 @@ class Simulator:
 
     def fields(self) -> tuple[np.ndarray, np.ndarray]:
         """Current fields (B, N, L, L) and the (x, y) offsets of the frame they are in."""
-        phi = self.phi[self._cur].numpy().copy()
         off = self.offset.numpy() - self.shift.numpy()
-        return phi, off
+        return self._window(self.phi[self._cur]), off
+
+    def _window(self, buf) -> np.ndarray:
+        """The L × L subdomains of a padded field buffer, as a NumPy copy."""
+        P = K.PAD
+        return np.ascontiguousarray(buf.numpy()[:, :, P : P + self.L, P : P + self.L])
 
     def global_h(self) -> np.ndarray:
         """h(r) = Σ φ² of the current fields, (B, Ly, Lx)."""
@@ -545,7 +550,7 @@ class Simulator:
             "motile": self._motile,
         }
         return {
-            "phi": self.phi[self._cur].numpy(),
+            "phi": self._window(self.phi[self._cur]),
             "h": self.h[self._cur].numpy(),
             "sums": self.sums.numpy(),
             "com": self.com.numpy(),

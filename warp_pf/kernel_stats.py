@@ -1,0 +1,155 @@
+"""What the GPU will execute, measured without a GPU: ``python -m warp_pf.kernel_stats``.
+
+Compiles the step kernels of one (L, stencils, precision) to sm_90 (H100/H200) machine
+code with the NVRTC that ships inside warp-lang — no driver or GPU needed — and reads,
+per kernel, the registers, spills (local memory) and stack from ``cuobjdump
+-res-usage`` and the SASS instructions of its loops from ``cuobjdump -sass``.  The
+site loop is the largest loop of a kernel; its length is the static number of
+instructions a thread issues per evolving site (the loop body runs once per site).
+
+Needs the two disassemblers from PyPI: ``pip install nvidia-cuda-cuobjdump
+nvidia-cuda-nvdisasm`` (the ``test`` extra has them).  ``tests/test_kernel_budget.py``
+uses this to fail when a change makes the update kernels grow.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+
+from .params import ADVECTIONS, LAPLACIANS
+
+
+def tool(name: str) -> str | None:
+    """Path of a CUDA binary utility: on PATH, or inside the ``nvidia-cuda-*`` wheels."""
+    found = shutil.which(name)
+    if found:
+        return found
+    for base in sys.path:
+        for cand in glob.glob(os.path.join(base, "nvidia", "**", "bin", name), recursive=True):
+            return cand
+    return None
+
+
+@dataclass
+class KernelStats:
+    """Static resources of one compiled kernel."""
+
+    name: str
+    registers: int
+    local_bytes: int
+    stack_bytes: int
+    shared_bytes: int
+    instructions: int
+    site_loop: int
+
+    def blocks_per_sm(self, block_dim: int) -> int:
+        """Resident blocks per SM that the register file allows (65536 registers, 2048 threads)."""
+        return min(65536 // (max(self.registers, 1) * block_dim), 2048 // block_dim, 32)
+
+
+def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: int = 90) -> str:
+    """Compile the step module to an sm_``arch`` cubin; returns its path."""
+    import warp as wp
+
+    from .kernels import step_kernels
+    from .simulator import init_warp
+
+    init_warp()
+    kern = step_kernels(L, LAPLACIANS[laplacian], ADVECTIONS[advection], precision)
+    m = wp.get_module(kern["module"])
+    m._compile(output_arch=arch, use_ptx=False)
+    pattern = os.path.join(wp.config.kernel_cache_dir, f"wp_{kern['module']}_*", f"*.sm{arch}.cubin")
+    cubins = sorted(glob.glob(pattern), key=os.path.getmtime)
+    if not cubins:
+        raise RuntimeError(f"no sm_{arch} cubin was produced for {kern['module']}")
+    return cubins[-1]
+
+
+def _resources(cubin: str, cuobjdump: str) -> dict[str, dict[str, int]]:
+    out = subprocess.run([cuobjdump, "-res-usage", cubin], capture_output=True, text=True, check=True).stdout
+    res, name = {}, None
+    for line in out.splitlines():
+        m = re.match(r"\s*Function (\S+):", line)
+        if m:
+            name = m.group(1)
+        elif name and "REG:" in line:
+            res[name] = {k: int(v) for k, v in re.findall(r"(\w+):(\d+)", line) if not k.startswith("CONSTANT")}
+            name = None
+    return res
+
+
+def _sass(cubin: str, fn: str, cuobjdump: str) -> list[tuple[int, str]]:
+    nvdisasm = tool("nvdisasm")
+    env = dict(os.environ)
+    if nvdisasm:
+        env["PATH"] = os.path.dirname(nvdisasm) + os.pathsep + env.get("PATH", "")
+    out = subprocess.run(
+        [cuobjdump, "-sass", "-fun", fn, cubin], capture_output=True, text=True, env=env, check=True
+    ).stdout
+    return [(int(m.group(1), 16), m.group(2)) for m in re.finditer(r"/\*([0-9a-f]{4,})\*/\s+(.*?);", out)]
+
+
+def _site_loop(ins: list[tuple[int, str]]) -> int:
+    """Instructions of the longest innermost loop (a backward branch and its target, no loop inside).
+
+    The outer grid-stride loop over blocks encloses everything and is not counted.
+    """
+    loops = []
+    for addr, text in ins:
+        m = re.search(r"\bBRA\s+(?:\S+,\s*)?`?\(?\.?L?_?x?_?(0x[0-9a-f]+)", text)
+        if m and re.sub(r"^@!?U?P\w+\s+", "", text).startswith("BRA") and int(m.group(1), 16) < addr:
+            loops.append((int(m.group(1), 16), addr))
+    inner = [(t, a) for t, a in loops if not any(t <= t2 and a2 <= a and (t2, a2) != (t, a) for t2, a2 in loops)]
+    return max((sum(1 for x, _ in ins if t <= x <= a) for t, a in inner), default=0)
+
+
+def kernel_stats(L: int = 41, laplacian: str = "9pt", advection: str = "upwind3", precision: str = "float32"):
+    """Per-kernel :class:`KernelStats` of one step module (forward kernels only)."""
+    cuobjdump = tool("cuobjdump")
+    if cuobjdump is None:
+        raise FileNotFoundError("cuobjdump not found: pip install nvidia-cuda-cuobjdump nvidia-cuda-nvdisasm")
+    cubin = compile_cubin(L, laplacian, advection, precision)
+    out = {}
+    for fn, r in _resources(cubin, cuobjdump).items():
+        m = re.match(r"([a-z_]+?)_[0-9a-f]+_cuda_kernel_forward$", fn)
+        if not m:
+            continue
+        ins = _sass(cubin, fn, cuobjdump)
+        out[m.group(1)] = KernelStats(
+            m.group(1),
+            r.get("REG", 0),
+            r.get("LOCAL", 0),
+            r.get("STACK", 0),
+            r.get("SHARED", 0),
+            len(ins),
+            _site_loop(ins),
+        )
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--L", type=int, default=41)
+    p.add_argument("--laplacian", default="9pt", choices=list(LAPLACIANS))
+    p.add_argument("--advection", default="upwind3", choices=list(ADVECTIONS))
+    p.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
+    p.add_argument("--block-dim", type=int, default=256)
+    a = p.parse_args(argv)
+    print(f"{'kernel':<15} {'prec':<8} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
+          f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9}")
+    for prec in a.precision:
+        for s in kernel_stats(a.L, a.laplacian, a.advection, prec).values():
+            print(f"{s.name:<15} {prec:<8} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
+                  f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
