@@ -8,7 +8,15 @@ then advanced over the same physical time T by every variant: Δt from 0.05 past
 stability limit, float32 / float64, 5- / 9-point Laplacian, central / third-order
 upwind advection, subdomain L = 33 / 41 / 51.  Each variant changes one choice of the
 default (Δt = 0.5, float32, 9pt, upwind3, L = 41); the Δt scan is done in both
-precisions.  The reference is Δt = 0.05, float64, 9pt, upwind3, L = 51.
+precisions.
+
+Reference: the same physical scene on a grid twice as fine (δx/2: R, ξ, the box, the
+lattice, the subdomain and v0 doubled in lattice units, λ × 4 so that the area term per
+unit area is unchanged, Δt/4 so that every stability number is that of Δt = 0.05 on the
+coarse grid), float64, 9pt, upwind3, L = 101 — the relaxed coarse fields are carried
+over by cubic interpolation.  Against it the spatial stencils are judged by their error,
+not by their distance to the default.  The old same-grid reference (Δt = 0.05, float64,
+L = 51) is kept as a variant row, so the chart also shows how far it was from converged.
 
 Same noise: the propulsion angles are frozen (D_r = 0) inside the window, so every
 variant sees the same, deterministic forcing; over T = 960 δt the paper's D_r
@@ -47,7 +55,7 @@ DEFAULT = {
     "L": 41,
     "integrator": "euler",
 }
-REFERENCE = {
+SAME_GRID_REFERENCE = {
     "dt": 0.05,
     "precision": "float64",
     "laplacian": "9pt",
@@ -55,6 +63,8 @@ REFERENCE = {
     "L": 51,
     "integrator": "euler",
 }
+REFINE = 2  # the reference grid is REFINE times finer
+REFERENCE = dict(SAME_GRID_REFERENCE, dt=SAME_GRID_REFERENCE["dt"] / REFINE**2, L=REFINE * 50 + 1)
 
 
 def variants(quick: bool) -> list[dict]:
@@ -63,6 +73,8 @@ def variants(quick: bool) -> list[dict]:
     out = [dict(DEFAULT, dt=dt, precision=p) for p in ("float32", "float64") for dt in dts]
     out += [dict(DEFAULT, laplacian="5pt"), dict(DEFAULT, advection="central")]
     out += [dict(DEFAULT, L=L) for L in (33, 51)]
+    out += [dict(DEFAULT, laplacian="5pt", advection="central")]
+    out += [SAME_GRID_REFERENCE]
     imp = [0.5, 1.0, 2.0] if quick else [0.5, 1.0, 1.2, 2.0, 3.0, 4.0]
     out += [dict(DEFAULT, integrator="area_implicit", dt=dt) for dt in imp]
     seen, uniq = set(), []
@@ -89,20 +101,48 @@ def resize(phi: np.ndarray, off: np.ndarray, L: int) -> tuple[np.ndarray, np.nda
 
 
 def prepare(device: str, relax: int, motile: int):
-    """The relaxed confluent scene, float64 (fields, offsets, angles)."""
+    """The relaxed confluent scene, float64: (fields, offsets, angles, box, model, grid refinement 1)."""
     from warp_pf import ModelParams, Numerics, Simulator
 
     sim = Simulator.lattice(SCENES, n=6, seeds=[11, 12], numerics=Numerics(precision="float64"), device=device)
     sim.relax(relax)
     sim.advance(motile)
     s = sim.state_dict()
-    return s["phi"], s["offsets"] - s["shift"], s["theta"], sim.box, ModelParams()
+    return s["phi"], s["offsets"] - s["shift"], s["theta"], sim.box, ModelParams(), 1
+
+
+def refine(init, factor: int = REFINE):
+    """The same physical scene on a grid ``factor`` times finer.
+
+    Lengths in lattice units scale by ``factor`` (R, ξ, box, offsets, subdomain; v0 through
+    Pe = v0/(D_r R)); energies per site by ``factor²`` where they multiply an area (λ: the area
+    term 4λφδV/(πR²φ0²) per unit area stays the same), the local coefficients α, ε do not.
+    Each cell's field is interpolated with a cubic spline; coarse site k lands on fine site
+    ``factor·k``, so the coarse values are kept exactly.
+    """
+    from dataclasses import replace
+
+    from scipy.ndimage import map_coordinates
+
+    from warp_pf.geometry import Box
+
+    phi, off, theta, box, model, scale = init
+    L = phi.shape[-1]
+    Lf = factor * (L - 1) + 1
+    x = np.arange(Lf) / factor
+    yy, xx = np.meshgrid(x, x, indexing="ij")
+    fine = np.empty(phi.shape[:2] + (Lf, Lf))
+    for b in range(phi.shape[0]):
+        for n in range(phi.shape[1]):
+            fine[b, n] = map_coordinates(phi[b, n], [yy, xx], order=3, mode="constant", cval=0.0)
+    fmodel = replace(model, R=model.R * factor, xi=model.xi * factor, lam=model.lam * factor**2)
+    return fine, off * factor, theta, Box(box.Lx * factor, box.Ly * factor), fmodel, scale * factor
 
 
 def run_variant(v: dict, init, T: float, sample_T: float, device: str, copies: int) -> dict:
     from warp_pf import Numerics, Simulator
 
-    phi, off, theta, box, model = init
+    phi, off, theta, box, model, scale = init
     phi, off = resize(phi, off, v["L"])
     frozen = replace(model, Dr=0.0)
     # Pe is defined through D_r; keep v0 = Pe · 1e-4 · R while the angles are frozen
@@ -135,10 +175,11 @@ def run_variant(v: dict, init, T: float, sample_T: float, device: str, copies: i
     tr = sim.run(steps, every)
     wp.synchronize_device(sim.device)
     wall = time.perf_counter() - t0
+    # back in coarse lattice units: positions / scale, h on the coarse sites
     return {
-        "position": tr["position"][:, : len(SCENES)],
+        "position": tr["position"][:, : len(SCENES)] / scale,
         "area": tr["area"][:, : len(SCENES)],
-        "h": sim.global_h()[: len(SCENES)].astype(np.float64),
+        "h": sim.global_h()[: len(SCENES), ::scale, ::scale].astype(np.float64),
         "status": sim.status[: len(SCENES)],
         "wall_per_time": wall / (steps * v["dt"]),
         "site_rate": B * sim.N * sim.L**2 * steps / wall,
@@ -190,7 +231,9 @@ def chart(device: str, out: Path, quick: bool, copies: int) -> pd.DataFrame:
     relax, motile, T, sample_T = (2000, 400, 240.0, 12.0) if quick else (10_000, 2000, 960.0, 48.0)
     init = prepare(device, relax, motile)
     box = init[3]
-    ref = run_variant(REFERENCE, init, T, sample_T, device, 1)
+    t0 = time.perf_counter()
+    ref = run_variant(REFERENCE, refine(init), T, sample_T, device, 1)
+    print(f"refined-grid reference {REFERENCE} → {ref['status']} ({time.perf_counter() - t0:.0f} s)", flush=True)
     rows = []
     for v in variants(quick):
         res = run_variant(v, init, T, sample_T, device, copies)
