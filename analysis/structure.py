@@ -81,27 +81,55 @@ def shape_index(phi: np.ndarray, level: float = 1.0) -> Shape:
 
 
 def eccentricity(phi: np.ndarray, level: float = 1.0) -> float:
-    """|λ+ − λ−|/(λ+ + λ−) of the gyration tensor of the region φ > ``level`` (SM)."""
-    m = np.asarray(phi) > level
+    """Eccentricity |λ+ − λ−|/(λ+ + λ−) of the gyration tensor of one cell (SM, "Cell shape index").
+
+    G_αβ = (1/A_i) ∫_{Ω_i} (r_α − R^cm_α)(r_β − R^cm_β), Ω_i = {φ_i > ``level``}, with the
+    centre of mass R^cm = ∫ r φ_i / ∫ φ_i of the whole field, as the SM writes it (not
+    the centroid of Ω_i; the two coincide for symmetric cells).  0 for a disk, → 1 for a rod.
+
+    phi : (L, L) one cell's subdomain field, indexed [y, x]; NaN if Ω_i has < 3 sites.
+    """
+    f = np.asarray(phi, dtype=np.float64)
+    m = f > level
     if m.sum() < 3:
         return np.nan
-    yy, xx = np.nonzero(m)
-    r = np.stack([xx, yy], axis=1).astype(np.float64)
-    r -= r.mean(axis=0)
+    yy, xx = np.mgrid[0 : f.shape[0], 0 : f.shape[1]]
+    cm = np.array([(xx * f).sum(), (yy * f).sum()]) / f.sum()
+    r = np.stack([xx[m], yy[m]], axis=1).astype(np.float64) - cm
     G = r.T @ r / len(r)
     lam = np.linalg.eigvalsh(G)
     return float(abs(lam[1] - lam[0]) / (lam[1] + lam[0]))
 
 
 def local_overlap(fields: np.ndarray, offsets: np.ndarray, box: tuple[int, int], level: float = 1.0) -> np.ndarray:
-    """χ_i = Σ_{j≠i} ∫ H(φ_i − 1) H(φ_j − 1) [sites], for one replica's snapshot.
+    """Local overlap χ_i of every cell of one replica's snapshot (SM, "Local overlap").
 
-    fields : (N, L, L); offsets : (N, 2) integer (x, y) of each subdomain's origin;
-    box : (Lx, Ly) integer box.  Returns (N,).
+    The SM defines the overlap field χ_i(r) = Σ_{j≠i} H(φ_i(r) − 1) H(φ_j(r) − 1) and
+    its area fraction
+
+        χ_i = (1/A_i) ∫_{Ω_i} d²r χ_i(r),   Ω_i = {r : φ_i(r) > 1},  A_i = |Ω_i|.
+
+    The sum runs over the *other* cells (the SM writes j = 1 … N but says the field is
+    "unity where the cell overlaps with another cell and zero otherwise"), and it is a
+    sum, not a union: a site of Ω_i covered by two other cells counts twice, so χ_i can
+    exceed 1 ("it can exceed unity when there are multiple pairwise overlaps").  On the
+    lattice both integrals are site counts (δx² cancels): χ_i = Σ_{r∈Ω_i} #{j≠i : φ_j(r) > 1} / #Ω_i.
+
+    Parameters
+    ----------
+    fields : (N, L, L) per-cell subdomain fields φ_i; a cell is zero outside its subdomain
+    offsets : (N, 2) integer (x, y) of each subdomain's site (0, 0) on the box [δx]
+    box : (Lx, Ly) integer box [δx]; the overlap is assembled periodically
+    level : the threshold of H (the paper's 1)
+
+    Returns
+    -------
+    (N,) χ_i, dimensionless; NaN for a cell whose φ > ``level`` region is empty.
     """
     Lx, Ly = int(box[0]), int(box[1])
     N, L, _ = fields.shape
     inside = np.asarray(fields) > level
+    # count(r) = Σ_j H(φ_j(r) − 1) on the periodic box
     count = np.zeros((Ly, Lx), dtype=np.int32)
     ar = np.arange(L)
     idx = []
@@ -110,10 +138,14 @@ def local_overlap(fields: np.ndarray, offsets: np.ndarray, box: tuple[int, int],
         xs = (offsets[n, 0] + ar) % Lx
         idx.append((ys, xs))
         np.add.at(count, (ys[:, None], xs[None, :]), inside[n].astype(np.int32))
-    chi = np.empty(N)
+    chi = np.full(N, np.nan)
     for n, (ys, xs) in enumerate(idx):
+        area = int(inside[n].sum())
+        if area == 0:
+            continue
         c = count[np.ix_(ys, xs)]
-        chi[n] = float(((c - 1) * inside[n]).sum())
+        # on Ω_i, count − 1 is the number of *other* cells with φ_j > 1 there
+        chi[n] = float(((c - 1) * inside[n]).sum()) / area
     return chi
 
 
@@ -129,7 +161,12 @@ def neighbour_distance(points: np.ndarray, pairs: np.ndarray, box: tuple[float, 
 
 
 def correlation_time(x: np.ndarray) -> float:
-    """Integrated autocorrelation time [samples] of a (T,) or (T, N) series (Sokal window)."""
+    """Integrated autocorrelation time τ_int = 1 + 2 Σ_t ρ(t) [samples] of a (T,) or (T, N) series.
+
+    The autocorrelation ρ is summed over the N columns (cells) before normalising,
+    and the sum over lags stops at Sokal's self-consistent window (first m ≥ 5 τ).
+    Returns at least 1 (uncorrelated samples).
+    """
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
@@ -149,109 +186,232 @@ def correlation_time(x: np.ndarray) -> float:
     return max(float(tau), 1.0)
 
 
+def thinning_stride(x: np.ndarray) -> int:
+    """Frames between kept samples: τ_int rounded to the nearest integer (≥ 1).
+
+    τ_int is the spacing of effectively independent samples (effective sample size
+    T/τ_int).  Rounding, not the ceiling, keeps an uncorrelated series (τ_int = 1 up to
+    its statistical error) at stride 1 instead of halving it.
+    """
+    return max(1, int(np.rint(correlation_time(x))))
+
+
 @dataclass
 class KSResult:
+    """Two-sample Kolmogorov–Smirnov test: statistic D, p-value, the two sample sizes."""
+
     statistic: float
     pvalue: float
     n1: int
     n2: int
 
 
-def ks_thinned(a: np.ndarray, b: np.ndarray) -> KSResult:
-    """Two-sample KS test of per-cell samples (T, N) thinned by their correlation time.
-
-    Consecutive frames of one cell are correlated; a KS p-value assumes independent
-    draws, so each sample is thinned to one frame per integrated correlation time
-    before pooling the cells.  ``a`` and ``b`` may be (T, N) arrays with NaN where a
-    cell is not in the class (e.g. not 5-fold at that frame).
-    """
-
-    def thin(x):
-        x = np.asarray(x, dtype=np.float64)
-        filled = np.where(np.isfinite(x), x, np.nanmean(x) if np.isfinite(x).any() else 0.0)
-        tau = correlation_time(filled)
-        step = max(1, int(np.ceil(tau)))
-        y = x[::step].ravel()
-        return y[np.isfinite(y)]
-
-    ta, tb = thin(a), thin(b)
+def ks_2samp(a: np.ndarray, b: np.ndarray) -> KSResult:
+    """KS test of the finite values of two samples (any shapes); NaN if either has < 2."""
+    ta = np.asarray(a, dtype=np.float64).ravel()
+    tb = np.asarray(b, dtype=np.float64).ravel()
+    ta, tb = ta[np.isfinite(ta)], tb[np.isfinite(tb)]
     if ta.size < 2 or tb.size < 2:
         return KSResult(np.nan, np.nan, ta.size, tb.size)
     r = stats.ks_2samp(ta, tb)
     return KSResult(float(r.statistic), float(r.pvalue), ta.size, tb.size)
 
 
-def by_coordination(values: np.ndarray, n_nn: np.ndarray) -> dict:
-    """Split per-cell samples (F, N) into 5-fold, 7-fold and all cells (NaN elsewhere)."""
+def ks_thinned(a: np.ndarray, b: np.ndarray) -> KSResult:
+    """Two-sample KS test of per-cell samples (T, N), each thinned by its own correlation time.
+
+    Consecutive frames of one cell are correlated; a KS p-value assumes independent
+    draws, so each sample is thinned to one frame per integrated correlation time
+    before pooling the cells.  ``a`` and ``b`` may be (T, N) arrays with NaN where a
+    cell is not in the class.  (:func:`defect_ks` thins all classes with one stride.)
+    """
+
+    def thin(x):
+        x = np.asarray(x, dtype=np.float64)
+        filled = np.where(np.isfinite(x), x, np.nanmean(x) if np.isfinite(x).any() else 0.0)
+        return x[:: thinning_stride(filled)]
+
+    return ks_2samp(thin(a), thin(b))
+
+
+def defect_frames(n_nn: np.ndarray) -> np.ndarray:
+    """(F,) True for frames in which at least one cell is a defect (N_nn ≠ 6)."""
+    return np.any(np.asarray(n_nn) != 6, axis=1)
+
+
+def by_defect(values: np.ndarray, n_nn: np.ndarray) -> dict:
+    """Split per-cell samples (F, N) by topological charge ΔN_nn = N_nn − 6 (SM, "Intermittent state").
+
+    'negative': ΔN_nn < 0 (5-fold and fewer), 'positive': ΔN_nn > 0 (7-fold and more),
+    'all': every cell.  Entries outside a class are NaN; nothing is dropped here.
+    """
     v = np.asarray(values, dtype=np.float64)
     n = np.asarray(n_nn)
-    return {"5": np.where(n == 5, v, np.nan), "7": np.where(n == 7, v, np.nan), "all": v}
+    return {"negative": np.where(n < 6, v, np.nan), "positive": np.where(n > 6, v, np.nan), "all": v}
+
+
+#: the three comparisons of SM Table S1, as (name, first class, second class)
+KS_PAIRS = (
+    ("all_vs_positive", "all", "positive"),
+    ("all_vs_negative", "all", "negative"),
+    ("positive_vs_negative", "positive", "negative"),
+)
 
 
 def defect_ks(values: np.ndarray, n_nn: np.ndarray) -> dict:
-    """KS tests (thinned) of a per-cell observable between 5-fold, 7-fold and all cells."""
-    g = by_coordination(values, n_nn)
+    """KS tests of a per-cell observable (the overlap χ) between defect classes, as SM Table S1.
+
+    The SM "looks at time frames in which defects exist" and compares the distribution
+    of χ for negative defects (ΔN_nn < 0), positive defects (ΔN_nn > 0) and all cells.
+    So: (1) keep only frames with at least one defect (:func:`defect_frames`), all
+    classes, "all cells" included; (2) thin those frames with one stride, the integrated
+    correlation time of the all-cell series (a cell's χ decorrelates on the same time
+    whatever class it is in at the moment, and one stride keeps the classes comparable);
+    (3) pool cells and run the three two-sample tests.
+
+    Which regime the frames come from (intermittent or liquid, as in the SM) is the
+    caller's choice.  Cells in one frame are not independent either (an overlap is
+    shared by two neighbours), so p-values are optimistic; D is the robust number.
+
+    Parameters
+    ----------
+    values : (F, N) per-cell observable, one row per frame (replicas may be stacked
+        along the cell axis, with NaN for padding)
+    n_nn : (F, N) coordination numbers (Delaunay) of the same cells
+
+    Returns
+    -------
+    dict of :class:`KSResult` keyed 'all_vs_positive', 'all_vs_negative',
+    'positive_vs_negative', plus 'frames' (frames with defects) and 'stride'.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    n = np.asarray(n_nn)
+    keep = defect_frames(n)
+    v, n = v[keep], n[keep]
+    out: dict = {"frames": int(keep.sum()), "stride": 1}
+    if v.shape[0] == 0:
+        for name, _, _ in KS_PAIRS:
+            out[name] = KSResult(np.nan, np.nan, 0, 0)
+        return out
+    filled = np.where(np.isfinite(v), v, np.nanmean(v) if np.isfinite(v).any() else 0.0)
+    stride = thinning_stride(filled)
+    g = by_defect(v[::stride], n[::stride])
+    out["stride"] = stride
+    for name, c1, c2 in KS_PAIRS:
+        out[name] = ks_2samp(g[c1], g[c2])
+    return out
+
+
+def _replica_structure(t: dict, b: int) -> dict:
+    """Per-frame, per-cell observables of replica ``b`` of one H5MD batch at its field snapshots."""
+    from .neighbors import BondOrder
+
+    box = tuple(t["box"])
+    fs = t["fields"]
+    idx = np.searchsorted(t["step"], fs["step"])
+    bo = BondOrder(box, workers=1).compute(t["position"][idx, b])
+    F, N = bo.n_nn.shape
+    shapes = [[shape_index(fs["value"][k, b, n]) for n in range(N)] for k in range(F)]
     return {
-        "5_vs_all": ks_thinned(g["5"], g["all"]),
-        "7_vs_all": ks_thinned(g["7"], g["all"]),
-        "5_vs_7": ks_thinned(g["5"], g["7"]),
+        "n_nn": bo.n_nn,
+        "d_nn": bo.d_nn,
+        "chi": np.stack([local_overlap(fs["value"][k, b], fs["offsets"][k, b], box) for k in range(F)]),
+        # contour area A of the φ = 1 line (SM Fig. S14), not the ∫φ² area ratio of the trajectories
+        "area": np.array([[sh.area if sh.closed else np.nan for sh in row] for row in shapes]),
+        "q": np.array([[sh.shape_index for sh in row] for row in shapes]),
+        "ecc": np.array([[eccentricity(fs["value"][k, b, n]) for n in range(N)] for k in range(F)]),
     }
 
 
-def main(argv=None) -> int:
-    """Shape index, eccentricity, overlap χ and neighbour distance by coordination, from field snapshots."""
-    import argparse
-    import sys
+def structure_table(results, any_regime: bool = False):
+    """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of Table S1.
+
+    Replicas with status 'ok' are pooled by stacking their frames (frames are selected
+    per run, so a defect in one replica never admits a defect-free frame of another).
+    Class means and the KS tests use the frames in which defects exist; shape index and
+    eccentricity average all frames.  The KS tests are run only where the point's label
+    (method A, from points.csv) is 'SL' or 'liquid', as in the SM, unless ``any_regime``.
+    """
     from pathlib import Path
 
     import pandas as pd
 
     from warp_pf.io import read_h5md
 
-    from .neighbors import BondOrder
-
-    p = argparse.ArgumentParser(prog="python -m analysis.structure", description=main.__doc__)
-    p.add_argument("results")
-    a = p.parse_args(argv)
-    rows = []
-    for f in sorted(Path(a.results, "trajectories").glob("batch_*.h5")):
+    results = Path(results)
+    labels = {}
+    pts = results / "points.csv"
+    if pts.exists():
+        for _, r in pd.read_csv(pts).iterrows():
+            labels[(int(r["N"]), round(float(r["d"]), 9), round(float(r["Pe"]), 9))] = r["label_A"]
+    groups: dict = {}
+    for f in sorted((results / "trajectories").glob("batch_*.h5")):
         t = read_h5md(f)
         if "fields" not in t:
             continue
-        box = tuple(t["box"])
-        fs = t["fields"]
-        idx = np.searchsorted(t["step"], fs["step"])
-        for b in range(fs["value"].shape[1]):
-            pos = t["position"][idx, b]
-            bo = BondOrder(box, workers=1).compute(pos)
-            F, N = bo.n_nn.shape
-            q = np.array([[shape_index(fs["value"][k, b, n]).shape_index for n in range(N)] for k in range(F)])
-            ecc = np.array([[eccentricity(fs["value"][k, b, n]) for n in range(N)] for k in range(F)])
-            chi = np.stack([local_overlap(fs["value"][k, b], fs["offsets"][k, b], box) for k in range(F)])
-            area = t["area"][idx, b]
-            row = {
-                "file": f.name,
-                "d": t["parameters"]["d"][b],
-                "Pe": t["parameters"]["Pe"][b],
-                "replica": int(t["parameters"]["replica"][b]),
-                "frames": F,
-                "shape_index": float(np.nanmean(q)),
-                "eccentricity": float(np.nanmean(ecc)),
-            }
-            for name, val in (("chi", chi), ("area", area), ("d_nn", bo.d_nn)):
-                g = by_coordination(val, bo.n_nn)
-                for cls in ("5", "7", "all"):
-                    row[f"{name}_{cls}"] = float(np.nanmean(g[cls])) if np.isfinite(g[cls]).any() else np.nan
-            for k, r in defect_ks(chi, bo.n_nn).items():
-                row[f"ks_chi_{k}_p"] = r.pvalue
-            rows.append(row)
-    if not rows:
+        par = t["parameters"]
+        N = t["position"].shape[2]
+        for b in range(t["position"].shape[1]):
+            st = par["status"][b]
+            if (st.decode() if isinstance(st, bytes) else str(st)) != "ok":
+                continue
+            key = (N, round(float(par["d"][b]), 9), round(float(par["Pe"][b]), 9))
+            groups.setdefault(key, []).append(_replica_structure(t, b))
+    rows = []
+    for key in sorted(groups):
+        reps = groups[key]
+        cat = {k: np.concatenate([r[k] for r in reps]) for k in reps[0]}
+        label = labels.get(key, "unknown")
+        keep = defect_frames(cat["n_nn"])
+        row = {
+            "N": key[0],
+            "d": key[1],
+            "Pe": key[2],
+            "label_A": label,
+            "replicas": len(reps),
+            "frames": int(keep.size),
+            "defect_frames": int(keep.sum()),
+            "shape_index": float(np.nanmean(cat["q"])) if np.isfinite(cat["q"]).any() else np.nan,
+            "eccentricity": float(np.nanmean(cat["ecc"])) if np.isfinite(cat["ecc"]).any() else np.nan,
+        }
+        for name in ("chi", "area", "d_nn"):
+            g = by_defect(cat[name][keep], cat["n_nn"][keep])
+            m = {c: float(np.nanmean(g[c])) if np.isfinite(g[c]).any() else np.nan for c in g}
+            for c in ("negative", "positive", "all"):
+                row[f"{name}_{c}"] = m[c]
+            # the SM's relative differences between defect types (≈ 1 % for A, ≈ 12 % for d_nn)
+            row[f"{name}_neg_pos_rel"] = (m["negative"] - m["positive"]) / m["all"] if m["all"] else np.nan
+        test = any_regime or label in ("SL", "liquid", "unknown")
+        ks = defect_ks(cat["chi"], cat["n_nn"]) if test else None
+        row["ks_stride"] = ks["stride"] if ks else np.nan
+        for pair, _, _ in KS_PAIRS:
+            r = ks[pair] if ks else KSResult(np.nan, np.nan, 0, 0)
+            row[f"ks_chi_{pair}_D"] = r.statistic
+            row[f"ks_chi_{pair}_p"] = r.pvalue
+            row[f"ks_chi_{pair}_n"] = f"{r.n1}/{r.n2}"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def main(argv=None) -> int:
+    """Shape index, eccentricity; overlap χ, contour area, neighbour distance by defect class (field snapshots)."""
+    import argparse
+    import sys
+    from pathlib import Path
+
+    import pandas as pd
+
+    p = argparse.ArgumentParser(prog="python -m analysis.structure", description=main.__doc__)
+    p.add_argument("results")
+    p.add_argument("--any-regime", action="store_true", help="KS tests at solid points too (SM: SL, liquid only)")
+    a = p.parse_args(argv)
+    df = structure_table(a.results, a.any_regime)
+    if df.empty:
         print("error: no field snapshots (set protocol.fields_every > 0)", file=sys.stderr)
         return 2
-    df = pd.DataFrame(rows)
     out = Path(a.results) / "structure.csv"
     df.to_csv(out, index=False)
-    with pd.option_context("display.width", 200, "display.max_columns", 30):
+    with pd.option_context("display.width", 200, "display.max_columns", 40):
         print(df.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
     print(out)
     return 0

@@ -234,15 +234,59 @@ def test_eccentricity_of_an_ellipse():
     assert eccentricity(_disk_field(201, 40)) < 0.01
 
 
-def test_local_overlap_counts_shared_sites_across_the_periodic_edge():
-    L = 11
-    f = np.zeros((2, L, L))
-    f[0, 2:9, 2:9] = 2.0  # 7×7 square
-    f[1, 2:9, 2:9] = 2.0
-    box = (30, 30)
-    off = np.array([[25, 0], [29, 0]])  # cell 1 is 4 sites right of cell 0, wrapping at x = 30
+def _squares(L, boxes):
+    """Indicator fields (len(boxes), L, L): φ = 2 on [y0:y1, x0:x1] of each subdomain, 0 elsewhere."""
+    f = np.zeros((len(boxes), L, L))
+    for k, (y0, y1, x0, x1) in enumerate(boxes):
+        f[k, y0:y1, x0:x1] = 2.0
+    return f
+
+
+def test_local_overlap_is_the_overlapped_area_fraction_across_the_periodic_edge():
+    # two 7×7 squares, cell 1 four sites right of cell 0 and wrapping at x = 30:
+    # the shared part is 3 × 7 of each 49-site region Ω_i, so χ = 21/49 = 3/7 for both
+    f = _squares(11, [(2, 9, 2, 9), (2, 9, 2, 9)])
+    chi = local_overlap(f, np.array([[25, 0], [29, 0]]), (30, 30))
+    np.testing.assert_allclose(chi, [3 / 7, 3 / 7], rtol=0, atol=1e-15)
+
+
+def test_local_overlap_sums_other_cells_and_can_exceed_one():
+    # cell 0: a 10 × 10 square; cells 1 and 2 each cover a 10 × 5 half-open strip of it,
+    # sharing columns 3-4 (a triple overlap); cell 3 lies far away.
+    L, box = 20, (100, 100)
+    f = _squares(L, [(0, 10, 0, 10), (0, 10, 0, 5), (0, 10, 3, 8), (0, 4, 0, 4)])
+    off = np.array([[0, 0], [0, 0], [0, 0], [60, 60]])
     chi = local_overlap(f, off, box)
-    assert np.all(chi == 3 * 7)
+    # SM: χ_i(r) = Σ_{j≠i} H(φ_i − 1) H(φ_j − 1), a sum: columns 3-4 count twice for cell 0,
+    # (50 + 50)/100 = 1.0 (the union would give 80/100)
+    assert chi[0] == pytest.approx(1.0, abs=1e-15)
+    # cell 1 (50 sites) is inside cell 0 everywhere and inside cell 2 on 20 sites: (50 + 20)/50
+    assert chi[1] == pytest.approx(70 / 50, abs=1e-15)
+    assert chi[2] == pytest.approx(70 / 50, abs=1e-15)
+    assert chi[3] == 0.0  # no neighbour: no overlap
+    # three identical cells: each site of Ω_i is covered by two others, χ = 2
+    same = local_overlap(_squares(L, [(2, 12, 2, 12)] * 3), np.zeros((3, 2), int), box)
+    np.testing.assert_allclose(same, 2.0, rtol=0, atol=1e-15)
+    # an empty Ω_i (φ ≤ 1 everywhere) has no area fraction
+    g = _squares(L, [(0, 10, 0, 10), (0, 10, 0, 10)])
+    g[1] *= 0.4
+    assert np.isnan(local_overlap(g, np.zeros((2, 2), int), box)[1])
+
+
+def test_local_overlap_of_two_digital_disks_matches_a_direct_count():
+    # disks of radius 9 at distance 12 on the lattice: the exact lattice answer counted directly
+    L = 41
+    yy, xx = np.mgrid[0:L, 0:L]
+    disk = np.where((xx - 20) ** 2 + (yy - 20) ** 2 < 81, 2.0, 0.0)
+    f = np.stack([disk, disk])
+    chi = local_overlap(f, np.array([[0, 0], [12, 0]]), (200, 200))
+    a = (xx - 20) ** 2 + (yy - 20) ** 2 < 81
+    b = (xx - 32) ** 2 + (yy - 20) ** 2 < 81
+    assert chi[0] == pytest.approx((a & b).sum() / a.sum(), abs=1e-15)
+    # the continuum lens area / πr² for d = 12, r = 9 is 0.3023; the digital disk is within 2 %
+    r, dd = 9.0, 12.0
+    lens = 2 * r**2 * np.arccos(dd / (2 * r)) - dd / 2 * np.sqrt(4 * r**2 - dd**2)
+    assert chi[0] == pytest.approx(lens / (np.pi * r**2), rel=0.03)
 
 
 def test_ks_thinning_makes_p_values_honest():
@@ -280,18 +324,51 @@ def test_fss_fit_recovers_synthetic_exponents():
     assert all(e > 0 for e in fit.errors)
 
 
-def test_defect_ks_separates_a_shifted_class():
-    from analysis.structure import defect_ks
+def test_defect_ks_uses_frames_with_defects_and_signed_classes():
+    from analysis.structure import by_defect, defect_frames, defect_ks
 
     rng = np.random.default_rng(8)
     F, N = 400, 100
-    n_nn = rng.choice([5, 6, 6, 6, 7], size=(F, N))
-    chi = rng.normal(50, 5, size=(F, N))  # independent frames
+    n_nn = rng.choice([4, 5, 6, 6, 6, 7, 8], size=(F, N))
+    n_nn[::2] = 6  # every other frame is a perfect crystal: no defects
+    chi = rng.normal(0.5, 0.05, size=(F, N))  # independent frames
+    chi[::2] = 0.9  # …with a χ far from the rest: a test that used them would see it
+    assert np.array_equal(defect_frames(n_nn), np.arange(F) % 2 == 1)
+    g = by_defect(chi, n_nn)
+    assert np.array_equal(np.isfinite(g["negative"]), n_nn < 6)  # 4-fold counts as negative
+    assert np.array_equal(np.isfinite(g["positive"]), n_nn > 6)  # 8-fold counts as positive
     same = defect_ks(chi, n_nn)
-    assert same["5_vs_all"].pvalue > 1e-3 and same["7_vs_all"].pvalue > 1e-3
-    chi5 = chi + np.where(n_nn == 5, 5.0, 0.0)  # 5-fold cells overlap more, as in the paper
-    diff = defect_ks(chi5, n_nn)
-    assert diff["5_vs_all"].pvalue < 1e-6 and diff["5_vs_7"].pvalue < 1e-6
+    assert same["frames"] == F // 2 and same["stride"] == 1
+    # only the defect frames' cells enter "all": 200 frames × 100 cells
+    assert same["all_vs_negative"].n1 == (F // 2) * N
+    assert same["all_vs_negative"].n2 == int((n_nn < 6).sum())
+    for k in ("all_vs_positive", "all_vs_negative", "positive_vs_negative"):
+        assert same[k].pvalue > 1e-2 and same[k].statistic < 0.05
+    # Table S1's sign: negative defects overlap more, positive ones less
+    shifted = chi + np.where(n_nn < 6, 0.05, 0.0) - np.where(n_nn > 6, 0.05, 0.0)
+    diff = defect_ks(shifted, n_nn)
+    assert diff["all_vs_negative"].pvalue < 1e-10 and diff["all_vs_positive"].pvalue < 1e-10
+    assert diff["positive_vs_negative"].statistic > diff["all_vs_negative"].statistic > 0.2
+    # no defect anywhere: nothing to test
+    none = defect_ks(chi[::2], n_nn[::2])
+    assert none["frames"] == 0 and np.isnan(none["all_vs_negative"].pvalue)
+
+
+def test_defect_ks_thins_correlated_frames_by_one_stride():
+    from analysis.structure import correlation_time, defect_frames, defect_ks
+
+    rng = np.random.default_rng(9)
+    F, N, a = 3000, 20, 0.9  # AR(1): τ_int = (1 + a)/(1 − a) = 19 frames
+    x = np.zeros((F, N))
+    for t in range(1, F):
+        x[t] = a * x[t - 1] + rng.normal(size=N)
+    assert correlation_time(x) == pytest.approx(19.0, rel=0.2)
+    n_nn = np.where(rng.random((F, N)) < 0.2, 5, 6)
+    r = defect_ks(x, n_nn)
+    assert 15 <= r["stride"] <= 23
+    kept = int(defect_frames(n_nn).sum())  # a few frames happen to hold no 5-fold cell
+    assert kept < F and r["frames"] == kept
+    assert r["all_vs_negative"].n1 == len(range(0, kept, r["stride"])) * N
 
 
 def test_fss_collapse_figure_from_a_points_table(tmp_path):
