@@ -4,10 +4,13 @@ Draws into RESULTS_DIR/figures (PNG and PDF):
 
 * ``phase_diagram``: per N, the (d, Pe) points coloured by label (solid / liquid /
   SL, method A) over a heat map of ⟨|Ψ6|⟩, and a second row with the heat map of
-  the standard error of |Ψ6| (SM Figs. S4, S5, S6);
+  the standard error of |Ψ6| (SM Figs. S3, S7, S8); Pe = 0 points, where D̄_eff is
+  undefined, are drawn by their structural label (⟨|Ψ6|⟩ > 0.5: solid) with a black
+  edge, and ``phase_diagram_labels.csv`` records the label each point was drawn with;
 * ``psi6_series``: |Ψ6|(t) and its PDF for chosen points (main text Fig. 3);
 * ``msd``: replica-averaged MSD curves (SM Fig. S1);
-* ``fss_collapse``: the finite-size-scaling collapse when several N share a d.
+* ``fss_collapse``: the finite-size-scaling collapse when several N share a d (SM Fig. S12),
+  errors by bootstrap over replicas (replicas.csv).
 """
 
 from __future__ import annotations
@@ -59,29 +62,55 @@ def _heat(ax, pts: pd.DataFrame, col: str, cmap: str, vmin=None, vmax=None):
     )
 
 
+#: edge of a marker drawn by its structural label (Pe = 0, where D̄_eff and so the dynamical label are undefined)
+STRUCTURE_EDGE = dict(edgecolor="black", linewidth=1.6)
+
+
+def display_labels(points: pd.DataFrame, label_col: str = "label_A") -> pd.DataFrame:
+    """The label each point is drawn with, and whether it comes from structure.
+
+    Points whose ``label_col`` is 'undefined' (Pe = 0: D̄_eff is NaN, so neither the
+    dynamical label nor method A/B apply) are drawn by ``label_structural``
+    ('solid' if ⟨|Ψ6|⟩ > 0.5, else 'liquid'; recomputed from ``psi6_mean`` when the
+    column is missing).  Returns N, d, Pe, label, by_structure.
+    """
+    from .phases import structural_label
+
+    out = points[["N", "d", "Pe"]].copy()
+    lab = points[label_col].astype(str).to_numpy()
+    if "label_structural" in points:
+        struct = points["label_structural"].astype(str).to_numpy()
+    else:
+        struct = np.array([structural_label(v) for v in points["psi6_mean"]])
+    undefined = lab == "undefined"
+    out["label"] = np.where(undefined, struct, lab)
+    out["by_structure"] = undefined & (struct != "undefined")
+    return out
+
+
 def draw_phase_diagram(points: pd.DataFrame, figdir: str | Path, label_col: str = "label_A") -> list[Path]:
-    """Phase diagram panels, one column per N (labels over ⟨|Ψ6|⟩; |Ψ6| standard error below)."""
+    """Phase diagram panels, one column per N (labels over ⟨|Ψ6|⟩; |Ψ6| standard error below).
+
+    Pe = 0 points carry their structural label, with a black edge and their own legend
+    entry; the labels drawn are written to ``phase_diagram_labels.csv`` beside the figure.
+    """
     figdir = Path(figdir)
     Ns = sorted(points["N"].unique())
+    shown = display_labels(points, label_col)
     fig, axes = plt.subplots(2, len(Ns), figsize=(4.2 * len(Ns), 7.0), squeeze=False, constrained_layout=True)
     for k, N in enumerate(Ns):
         pts = points[points["N"] == N]
+        lab = shown[shown["N"] == N]
         ax = axes[0, k]
         m = _heat(ax, pts, "psi6_mean", "viridis", 0.0, 1.0)
         fig.colorbar(m, ax=ax, label=r"$\langle|\Psi_6|\rangle$")
-        seen = set()
-        for lab, g in pts.groupby(label_col):
-            st = LABEL_STYLE.get(lab, LABEL_STYLE["failed"])
-            ax.scatter(
-                g["d"],
-                g["Pe"],
-                s=40,
-                edgecolor="white",
-                linewidth=0.8,
-                zorder=3,
-                **{**st, "label": st["label"] if lab not in seen else None},
-            )
-            seen.add(lab)
+        for (name, by_structure), g in lab.groupby(["label", "by_structure"], sort=True):
+            st = dict(LABEL_STYLE.get(name, LABEL_STYLE["failed"]))
+            edge = dict(edgecolor="white", linewidth=0.8)
+            if by_structure:
+                st["label"] = f"Pe = 0: by structure ({name})"
+                edge = STRUCTURE_EDGE
+            ax.scatter(g["d"], g["Pe"], s=40, zorder=3, **edge, **st)
         ax.set_title(f"N = {N}: phases ({label_col.replace('label_', 'method ')})")
         ax.set_xlabel("deformability d = ε/α")
         ax.set_ylabel(r"Péclet number Pe = $v_0/(D_r R)$")
@@ -93,6 +122,8 @@ def draw_phase_diagram(points: pd.DataFrame, figdir: str | Path, label_col: str 
         ax2.set_xlabel("deformability d = ε/α")
         ax2.set_ylabel("Pe")
         ax2.set_title(f"N = {N}: fluctuations of |Ψ6|")
+    figdir.mkdir(parents=True, exist_ok=True)
+    shown.to_csv(figdir / "phase_diagram_labels.csv", index=False)
     return save_figure(fig, figdir, "phase_diagram")
 
 
@@ -181,9 +212,26 @@ def draw_msd(results: Path) -> list[Path]:
     return save_figure(fig, results / "figures", "msd")
 
 
-def draw_fss(points: pd.DataFrame, results: Path) -> list[Path]:
-    """FSS collapse at every d that has at least two N with at least four Pe each."""
-    from .fss import fit_fss
+def _replica_matrix(replicas: pd.DataFrame, N: int, d: float, pe: np.ndarray) -> np.ndarray:
+    """(P, R) time-averaged |Ψ6| of the healthy replicas of each Pe at (N, d); NaN where missing."""
+    r = replicas[(replicas["N"] == N) & np.isclose(replicas["d"], d) & (replicas["status"] == "ok")]
+    R = max(int(r.groupby("Pe").size().max()) if len(r) else 1, 1)
+    out = np.full((len(pe), R), np.nan)
+    for k, p in enumerate(pe):
+        v = r[np.isclose(r["Pe"], p)]["psi6_mean"].to_numpy(float)
+        out[k, : len(v)] = v
+    return out
+
+
+def draw_fss(
+    points: pd.DataFrame, results: Path, replicas: pd.DataFrame | None = None, n_boot: int = 200
+) -> list[Path]:
+    """FSS collapse at every d that has at least two N with at least four Pe each.
+
+    With the per-replica table (replicas.csv), errors are the bootstrap over replicas
+    (:func:`analysis.fss.fit_fss_replicas`); without it, the 1 % residual rise.
+    """
+    from .fss import fit_fss, fit_fss_replicas
 
     paths = []
     for d, g in points.groupby("d"):
@@ -195,15 +243,21 @@ def draw_fss(points: pd.DataFrame, results: Path) -> list[Path]:
         psi = [s["psi6_mean"].to_numpy() for _, s in sets]
         if any(np.any(~np.isfinite(p)) or np.any(p <= 0) for p in psi):
             continue
-        fit = fit_fss(sizes, pe, psi)
+        if replicas is not None and len(replicas):
+            reps = [_replica_matrix(replicas, N, d, p) for N, p in zip(sizes, pe, strict=True)]
+            fit = fit_fss_replicas(sizes, pe, reps, n_boot=n_boot)
+            err, how = fit.errors_bootstrap, f"bootstrap over replicas, {n_boot}×"
+        else:
+            fit = fit_fss(sizes, pe, psi)
+            err, how = fit.errors, "1 % residual rise"
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
         for N, (x, y) in zip(sizes, fit.collapse(sizes, pe, psi), strict=True):
             ax.plot(x, y, "o-", ms=3, label=f"N = {N}")
         ax.set_xlabel(r"$p N^{\nu}$, $p = Pe/Pe^* - 1$")
         ax.set_ylabel(r"$|\Psi_6| N^{-\zeta}$")
         ax.set_title(
-            f"d = {d:g}: Pe* = {fit.pe_star:.3f}({fit.errors[0]:.3f}), ν = {fit.nu:.2f}({fit.errors[1]:.2f}), "
-            f"ζ = {fit.zeta:.3f}({fit.errors[2]:.3f})",
+            f"d = {d:g}: Pe* = {fit.pe_star:.3f}({err[0]:.3f}), ν = {fit.nu:.2f}({err[1]:.2f}), "
+            f"ζ = {fit.zeta:.3f}({err[2]:.3f})\nerrors: {how}",
             fontsize=8,
         )
         ax.legend(fontsize=7)
@@ -237,7 +291,8 @@ def main(argv=None) -> int:
         chosen = [tuple(float(v) for v in s.split(",")) for s in a.points]
     made += draw_series(res, chosen)
     made += draw_msd(res)
-    made += draw_fss(points, res)
+    rep_file = res / "replicas.csv"
+    made += draw_fss(points, res, pd.read_csv(rep_file) if rep_file.exists() else None)
     for m in made:
         print(m)
     return 0

@@ -385,3 +385,78 @@ def test_fss_collapse_figure_from_a_points_table(tmp_path):
     ]
     paths = draw_fss(pd.DataFrame(rows), tmp_path)
     assert any(p.suffix == ".png" and p.stat().st_size > 10_000 for p in paths)
+
+
+def test_fss_collapse_figure_quotes_bootstrap_errors_from_replicas(tmp_path):
+    import pandas as pd
+
+    from analysis.phase_diagram import _replica_matrix, draw_fss
+
+    pe_star, nu, zeta = 1.967, 0.75, -0.044
+    pe = np.linspace(1.85, 2.1, 26)
+    rng = np.random.default_rng(3)
+    rows = []
+    for N in (36, 100, 256, 400, 900):
+        for p in pe:
+            m = N**zeta * (0.05 + 0.8 / (1 + np.exp(2.0 * (p / pe_star - 1) * N**nu)))
+            for r in range(3):
+                row = {"N": N, "d": 0.1, "Pe": p, "replica": r, "status": "ok"}
+                rows.append({**row, "psi6_mean": m + 0.01 * rng.normal()})
+    rows[0]["status"] = "non_finite"  # a failed replica is left out, not averaged in
+    reps = pd.DataFrame(rows)
+    mat = _replica_matrix(reps, 36, 0.1, pe)
+    assert mat.shape == (26, 3) and np.isnan(mat[0]).sum() == 1 and np.isfinite(mat[1:]).all()
+    points = reps[reps["status"] == "ok"].groupby(["N", "d", "Pe"], as_index=False)["psi6_mean"].mean()
+    paths = draw_fss(points, tmp_path, reps, n_boot=4)
+    assert any(p.suffix == ".png" for p in paths)
+
+
+# ------------------------------------------------------------------ phase-diagram figure
+def _points_with_pe0():
+    import pandas as pd
+
+    rows = []
+    for d in (0.1, 2.0):
+        for pe in (0.0, 1.0, 3.0):
+            liquid = d == 2.0 and pe == 3.0
+            rows.append(
+                {
+                    "N": 16,
+                    "d": d,
+                    "Pe": pe,
+                    "psi6_mean": 0.3 if liquid else 0.95,
+                    "psi6_sem": 1e-3,
+                    "D_eff": np.nan if pe == 0 else (1e-2 if liquid else 1e-5),
+                    "label_A": "undefined" if pe == 0 else ("liquid" if liquid else "solid"),
+                    "label_structural": "solid",
+                }
+            )
+    # a disordered Pe = 0 state: labelled liquid by structure
+    rows.append({**rows[0], "d": 4.0, "psi6_mean": 0.2, "label_structural": "liquid"})
+    return pd.DataFrame(rows)
+
+
+def test_pe0_points_are_labelled_by_structure():
+    from analysis.phase_diagram import display_labels
+
+    pts = _points_with_pe0()
+    shown = display_labels(pts, "label_A")
+    pe0 = shown[shown["Pe"] == 0]
+    assert pe0["by_structure"].all() and not shown[shown["Pe"] > 0]["by_structure"].any()
+    assert list(pe0.sort_values("d")["label"]) == ["solid", "solid", "liquid"]
+    assert list(shown[shown["Pe"] > 0]["label"]) == list(pts[pts["Pe"] > 0]["label_A"])
+    # without the label_structural column the label is recomputed from ⟨|Ψ6|⟩ > 0.5
+    again = display_labels(pts.drop(columns="label_structural"), "label_A")
+    assert list(again["label"]) == list(shown["label"])
+
+
+def test_phase_diagram_figure_draws_and_records_pe0_by_structure(tmp_path):
+    import pandas as pd
+
+    from analysis.phase_diagram import draw_phase_diagram
+
+    paths = draw_phase_diagram(_points_with_pe0(), tmp_path)
+    assert any(p.suffix == ".png" and p.stat().st_size > 10_000 for p in paths)
+    rec = pd.read_csv(tmp_path / "phase_diagram_labels.csv")
+    assert "undefined" not in set(rec["label"])
+    assert set(rec[rec["by_structure"]]["Pe"]) == {0.0}
