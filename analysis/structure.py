@@ -316,7 +316,7 @@ def _replica_structure(t: dict, b: int) -> dict:
         "n_nn": bo.n_nn,
         "d_nn": bo.d_nn,
         "chi": np.stack([local_overlap(fs["value"][k, b], fs["offsets"][k, b], box) for k in range(F)]),
-        # contour area A of the φ = 1 line (SM Fig. S14), not the ∫φ² area ratio of the trajectories
+        # contour area A of the φ = 1 line (SM Fig. S15), not the ∫φ² area ratio of the trajectories
         "area": np.array([[sh.area if sh.closed else np.nan for sh in row] for row in shapes]),
         "q": np.array([[sh.shape_index for sh in row] for row in shapes]),
         "ecc": np.array([[eccentricity(fs["value"][k, b, n]) for n in range(N)] for k in range(F)]),
