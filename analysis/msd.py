@@ -60,7 +60,8 @@ def d_eff(msd: np.ndarray, lag_time: np.ndarray, v0: float, Dr: float, window=(0
     """D̄_eff = slope of a linear fit of MSD(t) over the window ÷ 4 D0, D0 = v0²/(2 D_r).
 
     ``window`` is a fraction of the longest lag (the paper's D_r t ∈ [250, 750] of 1000
-    is (0.25, 0.75)).  At v0 = 0 the value is NaN (undefined, SPEC §5).
+    is (0.25, 0.75)).  At v0 = 0 the value is NaN (D0 = 0: undefined; such points are
+    labelled by structure, docs/model.md §5).
     """
     lag_time = np.asarray(lag_time, dtype=np.float64)
     tmax = lag_time[-1]
