@@ -5,7 +5,10 @@
 # `baseline` benches the kernels of .baseline/ (an older warp_pf, carried) on the same card;
 # `ncu` profiles one launch of each update kernel with Nsight Compute (B = 64, N = 100).
 set -uo pipefail
+# Every step writes under $RES; after each step $RES is packed into $OUT/results.tgz (one file
+# back, however many a step writes; a call cut short still returns the steps it finished).
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+FINAL_OUT=$OUT; OUT=/tmp/gpu_results; RES=$OUT; mkdir -p "$RES"
 if [ ! -d "$HOME/site/warp" ]; then
   mkdir -p "$HOME/site" && cat "$HOME"/wstage/part.* .devwarp/b/part.* | xz -d | tar x -C "$HOME/site" \
     && xz -dc .devwarp/b/clang.xz > "$HOME/site/warp/bin/warp-clang.so" || { echo "warp unpack failed"; exit 3; }
@@ -16,11 +19,11 @@ for step in "$@"; do
   echo "== $step ($(date +%T))"
   case $step in
     bench)
-      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 128 256 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --integrator area_implicit --profile --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --precision float64 --integrator euler area_implicit --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
     bench_extra)
-      python3 -m warp_pf.bench --B 64 256 --n 10 --block-dim 128 512 --json "$OUT/bench_blockdim.json" 2>&1 | tee -a "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 8 64 256 --n 10 --block-dim 64 --json "$OUT/bench_blockdim.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 432 --n 10 --json "$OUT/bench_b432.json" 2>&1 | tee -a "$OUT/bench.log" ;;
     baseline)
       [ -d .baseline/warp_pf ] || { echo "no .baseline/ carried"; continue; }
@@ -37,9 +40,16 @@ for step in "$@"; do
       python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tee "$OUT/pytest_cuda.log" | tail -15 ;;
     accuracy)
       python3 -m analysis.accuracy_speed --device cuda:0 --out /tmp/accuracy 2>&1 | tee "$OUT/accuracy.log" | tail -62
-      tar czf "$OUT/accuracy.tgz" -C /tmp accuracy ;;
+      cp -r /tmp/accuracy "$OUT/" ;;
+    corner)
+      # issue 12: the soft, fast corner at N = 100 with L = 41 (before) and the per-point L (after)
+      for L in 41 61; do
+        python3 -m warp_pf.sweep ensembles/corner_soft.toml --device cuda --out /tmp/corner_L$L --set numerics.L=$L 2>&1 | tail -22 | tee -a "$OUT/corner.log"
+        cp /tmp/corner_L$L/replicas.csv "$OUT/corner_L${L}_replicas.csv"
+      done ;;
     sweep)
       python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tee "$OUT/sweep.log" | tail -8 ;;
     *) echo "unknown step $step" ;;
   esac
+  tar czf "$FINAL_OUT/results.tgz" -C "$RES" .
 done

@@ -23,12 +23,3 @@ def test_step_kernels_compile_to_ptx_for_hopper(tmp_path, precision, laplacian, 
         assert name in text
     # double-precision arithmetic only in the float64 module (register names like %f64 do not count)
     assert ("fma.rn.f64" in text) == (precision == "float64")
-
-
-def test_post_kernel_compiles_to_ptx_for_hopper(tmp_path):
-    init_warp()
-    m = wp.get_module("warp_pf.kernels")
-    assert m._compile(output_dir=str(tmp_path), output_arch=90, use_ptx=True)
-    (ptx,) = tmp_path.glob("*.sm90.ptx")
-    text = ptx.read_text()
-    assert "post_cells" in text and ".f64" in text and ".f32" in text  # both overloads

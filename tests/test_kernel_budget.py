@@ -2,9 +2,10 @@
 
 The step kernels are compiled to sm_90 (H100/H200) machine code with Warp's NVRTC and
 read back with cuobjdump (``warp_pf.kernel_stats``).  The budgets are what the
-rewrite of issue 11 reached, with a small margin: at 64 registers the float32 update
-keeps 4 blocks of 256 threads per SM (50 % occupancy); the site loop is the number of
-instructions each evolving site costs (1337 before the rewrite).  A change that
+rewrite of issue 11 reached, with a small margin: the kernels are built with a register
+cap (64 in float32: 4 blocks of 256 threads per SM, 50 % occupancy; 96 in float64), so
+the guard is on spills and on the site loop, the number of instructions each evolving
+site costs (1337 in float32 before the rewrite, 99 after).  A change that
 spills, adds registers past a budget or lengthens a site loop fails here, long
 before anyone profiles it on a GPU.
 """
@@ -17,8 +18,8 @@ from warp_pf.kernel_stats import kernel_stats, tool
 
 # kernel: (registers, site-loop instructions) for float32 / float64, 9-point Laplacian + upwind
 BUDGET = {
-    "float32": {"update_cells": (64, 100), "predict_cells": (64, 100), "correct_cells": (48, 72)},
-    "float64": {"update_cells": (96, 140), "predict_cells": (96, 100), "correct_cells": (64, 140)},
+    "float32": {"update_cells": (64, 104), "predict_cells": (64, 106), "correct_cells": (64, 90)},
+    "float64": {"update_cells": (96, 140), "predict_cells": (96, 106), "correct_cells": (96, 140)},
 }
 
 

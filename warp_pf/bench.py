@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     p.add_argument("--precision", nargs="+", default=["float32"], choices=["float32", "float64"])
     p.add_argument("--steps", type=int, default=None, help="timed steps (default: 2000 on CUDA, 50 on CPU)")
     p.add_argument("--relax", type=int, default=200, help="untimed relaxation steps first")
-    p.add_argument("--block-dim", type=int, nargs="+", default=[256])
+    p.add_argument("--block-dim", type=int, nargs="+", default=[128])
     p.add_argument("--integrator", nargs="+", default=["euler"], choices=["euler", "area_implicit"])
     p.add_argument("--profile", action="store_true", help="CUDA: also print device time per kernel")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")

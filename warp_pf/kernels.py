@@ -3,26 +3,29 @@
 Layout (B replicas, N cells, subdomains of L × L sites, box Ly × Lx):
 
 * ``phi[b, n, PAD + i, PAD + j]``: cell n of replica b at subdomain row i (y),
-  column j (x).  Each buffer is the L × L subdomain inside a margin of ``PAD``
-  sites that is never written and so stays 0; the two outermost rings of the
-  subdomain are never written either (φ = 0 held there).  The buffer is in the
-  frame ``offset - shift``: a pending integer ``shift`` (re-centring, |shift| ≤
-  PAD) is applied by the next update, which stages the subdomain from
-  ``(PAD + shift_y, PAD + shift_x)`` — always inside the buffer, so no read needs
-  a bounds check and translating while updating costs no extra pass.
-* ``h[b, y, x] = Σ_n φ_n²``: one global field per replica.
+  column j (x), stored flat.  Each buffer is the L × L subdomain inside a margin
+  of ``PAD`` sites that is never written and so stays 0; the two outermost rings
+  of the subdomain are never written either (φ = 0 held there).  The buffer is in
+  the frame ``offset - shift``: a pending integer ``shift`` (re-centring, |shift|
+  ≤ PAD) is applied by the next update, which stages rows ``PAD + shift_y …`` of
+  the buffer and reads them from column ``PAD + shift_x`` — always inside the
+  buffer, so no read needs a bounds check and translating while updating costs
+  no extra pass.
+* ``h[b, y, x] = Σ_n φ_n²``: one global field per replica, three buffers in
+  rotation: a step reads one, scatters φ² into the next and clears the third
+  (read by the step before, scattered into by the step after).
 * ``sums[b, n, :]``: per-cell reductions of the latest fields, made by one
   thread block per cell (no per-site atomics on a per-cell address); the first
   moments are taken about the subdomain centre.
+* ``clock``: two one-element buffers in rotation with φ: a step reads the step
+  count from one and writes it + 1 into the other.
 
-The per-site work is specialised at compile time: :func:`step_kernels` builds,
-for one (L, Laplacian, advection, precision), kernels that stage the cell's
-subdomain in shared memory with one tile load and then evaluate the whole
+:func:`step_kernels` builds, for one (L, Laplacian, advection, precision), kernels
+that stage a cell's rows in shared memory with one tile load, evaluate the whole
 linear part of the update (Laplacian and advection) as one 13-point stencil whose
-weights are computed once per cell.  Each step is :func:`update` (or
-``predict`` + ``correct``) → :func:`post_cells`; the clock advances inside the
-update and ``post_cells`` clears the h buffer the next step scatters into, so a
-step is two launches, all of it captured in one graph.
+weights are computed once per cell, and finish the cell in the same block: health
+check, centre of mass, re-centring and the angle noise.  A forward-Euler step is
+one launch (``update``); the area-implicit step is two (``predict``, ``correct``).
 """
 
 import functools
@@ -32,14 +35,13 @@ import warp as wp
 
 from .params import ALPHA, AREA0, DR, DT, EPS, INV_GAMMA, KAPPA, LAMBDA, PHI0, V0
 
-wp.set_module_options({"enable_backward": False})
-
 # per-cell reductions (non-finite values show up in the area sum Σφ²)
 S_AREA, S_MASS, S_MX, S_MY, S_BORDER = 0, 1, 2, 3, 4
 N_SUMS = 5
 
 # replica status codes (the highest code wins when several cells fail at once)
 OK, AREA_RUNAWAY, LEFT_SUBDOMAIN, NON_FINITE = 0, 1, 2, 3
+NO_FAIL = 2**31 - 1  # fail_step of a healthy replica
 
 # Zero margin around each stored subdomain: the largest re-centring shift applied in one step.
 PAD = 4
@@ -71,98 +73,6 @@ def gauss(seed: wp.int32, step: wp.int32, like: Any):
     return r * wp.cos(two_pi * type(like)(u2))
 
 
-@wp.kernel
-def post_cells(
-    sums: wp.array3d(dtype=Any),
-    prm: wp.array2d(dtype=Any),
-    cell_seed: wp.array2d(dtype=wp.int32),
-    clock: wp.array(dtype=wp.int32),
-    centre: float,
-    recentre: float,
-    border_tol: float,
-    area_lo: float,
-    area_hi: float,
-    advance: int,
-    offset: wp.array3d(dtype=wp.int32),
-    shift: wp.array3d(dtype=wp.int32),
-    com: wp.array3d(dtype=Any),
-    theta: wp.array2d(dtype=Any),
-    status: wp.array(dtype=wp.int32),
-    fail_step: wp.array(dtype=wp.int32),
-    border_max: wp.array(dtype=Any),
-    h_clear: wp.array2d(dtype=Any),
-):
-    """Per cell, on the new fields: health check, centre of mass, re-centring, angle noise.
-
-    Also clears ``h_clear`` (the h buffer the next step scatters into, flattened per
-    replica), spread over the replica's cells.  ``advance`` = 1 after an update (which
-    has already advanced the clock: the noise is keyed by the step it completes).
-    """
-    b, n = wp.tid()
-    N = sums.shape[1]
-    k = n
-    while k < h_clear.shape[1]:
-        h_clear[b, k] = h_clear.dtype(0.0)
-        k += N
-    if status[b] != 0:
-        # frozen: no shift may stay pending, or the frozen copy would apply it again
-        shift[b, n, 0] = 0
-        shift[b, n, 1] = 0
-        return
-    zero = com.dtype(0.0)
-    border = sums[b, n, S_BORDER]
-    wp.atomic_max(border_max, b, border)
-    area = sums[b, n, S_AREA]
-    mass = sums[b, n, S_MASS]
-    ratio = area / prm[b, AREA0]
-    code = OK
-    if not wp.isfinite(area) or not wp.isfinite(mass):
-        code = NON_FINITE
-    elif border > com.dtype(border_tol):
-        code = LEFT_SUBDOMAIN
-    elif ratio < com.dtype(area_lo) or ratio > com.dtype(area_hi):
-        code = AREA_RUNAWAY
-    step = clock[0] - advance
-    if code != OK:
-        wp.atomic_max(status, b, code)
-        wp.atomic_min(fail_step, b, step)
-        shift[b, n, 0] = 0
-        shift[b, n, 1] = 0
-        return
-    # first moments are about the subdomain centre
-    dx = sums[b, n, S_MX] / mass
-    dy = sums[b, n, S_MY] / mass
-    mid = com.dtype(centre)
-    sx = 0
-    sy = 0
-    if wp.abs(dx) > com.dtype(recentre):
-        sx = wp.clamp(int(wp.round(dx)), -PAD, PAD)
-    if wp.abs(dy) > com.dtype(recentre):
-        sy = wp.clamp(int(wp.round(dy)), -PAD, PAD)
-    shift[b, n, 0] = sx
-    shift[b, n, 1] = sy
-    offset[b, n, 0] = offset[b, n, 0] + sx
-    offset[b, n, 1] = offset[b, n, 1] + sy
-    com[b, n, 0] = mid + dx - com.dtype(float(sx))
-    com[b, n, 1] = mid + dy - com.dtype(float(sy))
-    if advance != 0:
-        noise = gauss(cell_seed[b, n], step, zero)
-        theta[b, n] = theta[b, n] + wp.sqrt(com.dtype(2.0) * prm[b, DR] * prm[b, DT]) * noise
-
-
-def _post_overload(scalar) -> None:
-    a2 = wp.array2d(dtype=scalar)
-    a3 = wp.array3d(dtype=scalar)
-    wp.overload(
-        post_cells,
-        {"sums": a3, "prm": a2, "com": a3, "theta": a2, "border_max": wp.array(dtype=scalar), "h_clear": a2},
-    )
-
-
-_post_overload(wp.float32)
-_post_overload(wp.float64)
-
-
 @functools.cache
 def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict:
     """The per-cell kernels for one subdomain side, stencil pair and precision.
@@ -177,25 +87,28 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     Returns
     -------
     dict with the kernels ``update``, ``predict``, ``correct`` and ``measure``, each
-    launched tiled over (B, N) with one thread block per cell.  They live in a module
+    launched tiled over (B, N) with one thread block per cell, and ``LP``, the side of
+    the stored (padded) subdomain buffer.  They live in a module
     of their own (``warp_pf_step_L{L}_{laplacian}{advection}_{precision}``), compiled
     on first use.
     """
     T = wp.float32 if precision == "float32" else wp.float64
     M = L - 4  # evolving sites per row: the two outer rings are held at 0
-    LP = L + 2 * PAD  # stored row length
+    LP = 4 * ((L + 2 * PAD + 3) // 4)  # stored row length: a multiple of 4 keeps rows 16-byte aligned
+    MAXREG = 64 if precision == "float32" else 96  # 4 (3) blocks of 256 threads per SM
     NI = M * M
     C = 0.5 * (L - 1)  # subdomain centre, moments are taken about it
     LAST = L - 3
     NINE = laplacian == 9
     UPWIND = advection == 3
     module = f"warp_pf_step_L{L}_{laplacian}{advection}_{precision}"
-    a4 = wp.array4d(dtype=T)
     a3 = wp.array3d(dtype=T)
     a2 = wp.array2d(dtype=T)
     a1 = wp.array(dtype=T)
     i3 = wp.array3d(dtype=wp.int32)
     i1 = wp.array(dtype=wp.int32)
+    vec3 = wp.types.vector(3, T)
+    vec4 = wp.types.vector(4, T)
     vec5 = wp.types.vector(5, T)
     vec10 = wp.types.vector(10, T)
 
@@ -213,30 +126,30 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         return vec5(zero, c, zero, -c, zero)
 
     @wp.func
-    def stencil(t: Any, i: int, j: int, w: vec10):
-        """Linear part Σ W φ of the update at subdomain site (i, j) of the staged tile."""
-        # w: centre, x−1, x+1, y−1, y+1, x−2, x+2, y−2, y+2, diagonal.  wp.tile_extract, not t[i, j]:
-        # subscripts wrap negative runtime indices, two instructions per read that cannot occur here
+    def stencil(t: Any, i: int, c: int, w: vec10):
+        """Linear part Σ W φ of the update at staged row i, column c = j + PAD + shift_x."""
+        # w: centre, x−1, x+1, y−1, y+1, x−2, x+2, y−2, y+2, diagonal.  wp.tile_extract, not t[i]:
+        # subscripts wrap negative runtime indices, instructions per read that cannot matter here
         s = (
-            w[0] * wp.tile_extract(t, i, j)
-            + w[1] * wp.tile_extract(t, i, j - 1)
-            + w[2] * wp.tile_extract(t, i, j + 1)
-            + w[3] * wp.tile_extract(t, i - 1, j)
-            + w[4] * wp.tile_extract(t, i + 1, j)
+            w[0] * wp.tile_extract(t, i, c)
+            + w[1] * wp.tile_extract(t, i, c - 1)
+            + w[2] * wp.tile_extract(t, i, c + 1)
+            + w[3] * wp.tile_extract(t, i - 1, c)
+            + w[4] * wp.tile_extract(t, i + 1, c)
         )
         if wp.static(UPWIND):
             s += (
-                w[5] * wp.tile_extract(t, i, j - 2)
-                + w[6] * wp.tile_extract(t, i, j + 2)
-                + w[7] * wp.tile_extract(t, i - 2, j)
-                + w[8] * wp.tile_extract(t, i + 2, j)
+                w[5] * wp.tile_extract(t, i, c - 2)
+                + w[6] * wp.tile_extract(t, i, c + 2)
+                + w[7] * wp.tile_extract(t, i - 2, c)
+                + w[8] * wp.tile_extract(t, i + 2, c)
             )
         if wp.static(NINE):
             s += w[9] * (
-                wp.tile_extract(t, i - 1, j - 1)
-                + wp.tile_extract(t, i - 1, j + 1)
-                + wp.tile_extract(t, i + 1, j - 1)
-                + wp.tile_extract(t, i + 1, j + 1)
+                wp.tile_extract(t, i - 1, c - 1)
+                + wp.tile_extract(t, i - 1, c + 1)
+                + wp.tile_extract(t, i + 1, c - 1)
+                + wp.tile_extract(t, i + 1, c + 1)
             )
         return s
 
@@ -297,16 +210,36 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         return x & 0x7FFFFFFF
 
     @wp.func
+    def stage(rows: a2, b: int, n: int, N: int, si: int):
+        """Rows PAD + si … PAD + si + L − 1 of the cell's stored buffer, in shared memory.
+
+        ``rows`` is the (B·N·LP, LP) view of the buffer: whole, 16-byte aligned rows, so the
+        copy is done in 128-bit loads.
+        """
+        return wp.tile_load(
+            rows, shape=(L, LP), offset=((b * N + n) * LP + PAD + si, 0), storage="shared", bounds_check=False,
+            aligned=True,
+        )
+
+    @wp.func
+    def clear(h_zero: a1, hb: int, hn: int, n: int, N: int, lane: int, nb: int):
+        """Block n's share of zeroing the replica's h buffer that the next step scatters into."""
+        chunk = (hn + N - 1) / N
+        k = lane
+        while k < chunk:
+            q = n * chunk + k
+            if q < hn:
+                h_zero[unsigned(hb + q)] = T(0.0)
+            k += nb
+
+    @wp.func
     def tally(
         h_out: a1,
         hk: int,
         i: int,
         j: int,
         v: T,
-        area: T,
-        mass: T,
-        mx: T,
-        my: T,
+        acc: vec4,
         border: T,
     ):
         """Scatter φ² of one site into h (flat index ``hk``) and add it to this thread's per-cell sums."""
@@ -315,74 +248,146 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         border_out = border
         if i == 2 or j == 2 or i == LAST or j == LAST:
             border_out = wp.max(border, wp.abs(v))
-        return area + v2, mass + v, mx + T(float(j) - C) * v, my + T(float(i) - C) * v, border_out
+        return acc + vec4(v2, v, T(float(j) - C) * v, T(float(i) - C) * v), border_out
 
     @wp.func
-    def write_sums(sums: a3, b: int, n: int, lane: int, area: T, mass: T, mx: T, my: T, border: T):
-        t_area = wp.tile_sum(wp.tile(area))
-        t_mass = wp.tile_sum(wp.tile(mass))
-        t_mx = wp.tile_sum(wp.tile(mx))
-        t_my = wp.tile_sum(wp.tile(my))
-        t_border = wp.tile_max(wp.tile(border))
-        if lane == 0:
-            sums[b, n, S_AREA] = t_area[0]
-            sums[b, n, S_MASS] = t_mass[0]
-            sums[b, n, S_MX] = t_mx[0]
-            sums[b, n, S_MY] = t_my[0]
-            sums[b, n, S_BORDER] = t_border[0]
-
-    @wp.func
-    def stage(phi: a4, shift: i3, b: int, n: int):
-        """The cell's subdomain, translated by its pending shift, in shared memory."""
-        return wp.tile_load(
-            phi[b, n],
-            shape=(L, L),
-            offset=(PAD + shift[b, n, 1], PAD + shift[b, n, 0]),
-            storage="shared",
-            bounds_check=False,
-        )
-
-    @wp.kernel(enable_backward=False, module=module, name="update_cells")
-    def update(
-        phi: a4,
-        h: a1,
+    def finish(
+        b: int,
+        n: int,
+        step: int,
+        acc: vec4,
+        border: T,
+        advance: bool,
         prm: a2,
-        theta: a2,
+        cell_seed: wp.array2d(dtype=wp.int32),
+        recentre: float,
+        border_tol: float,
+        area_lo: float,
+        area_hi: float,
         offset: i3,
         shift: i3,
+        com: a3,
+        theta: a2,
+        sums: a3,
         status: i1,
+        fail_step: i1,
+        border_max: a1,
+    ):
+        """On the cell's new fields: sums, health check, centre of mass, re-centring, angle noise.
+
+        ``step`` is the step just completed (the noise key and the failure step).
+        """
+        area = acc[0]
+        mass = acc[1]
+        sums[b, n, S_AREA] = area
+        sums[b, n, S_MASS] = mass
+        sums[b, n, S_MX] = acc[2]
+        sums[b, n, S_MY] = acc[3]
+        sums[b, n, S_BORDER] = border
+        wp.atomic_max(border_max, b, border)
+        ratio = area / prm[b, AREA0]
+        code = OK
+        if not wp.isfinite(area) or not wp.isfinite(mass):
+            code = NON_FINITE
+        elif border > T(border_tol):
+            code = LEFT_SUBDOMAIN
+        elif ratio < T(area_lo) or ratio > T(area_hi):
+            code = AREA_RUNAWAY
+        if code != OK:
+            # fail_step first: a block that sees the status also sees a step ≤ this one
+            wp.atomic_min(fail_step, b, step)
+            wp.atomic_max(status, b, code)
+            shift[b, n, 0] = 0
+            shift[b, n, 1] = 0
+            return
+        # first moments are about the subdomain centre
+        dx = acc[2] / mass
+        dy = acc[3] / mass
+        sx = 0
+        sy = 0
+        if wp.abs(dx) > T(recentre):
+            sx = wp.clamp(int(wp.round(dx)), -PAD, PAD)
+        if wp.abs(dy) > T(recentre):
+            sy = wp.clamp(int(wp.round(dy)), -PAD, PAD)
+        shift[b, n, 0] = sx
+        shift[b, n, 1] = sy
+        offset[b, n, 0] = offset[b, n, 0] + sx
+        offset[b, n, 1] = offset[b, n, 1] + sy
+        com[b, n, 0] = T(C) + dx - T(float(sx))
+        com[b, n, 1] = T(C) + dy - T(float(sy))
+        if advance:
+            noise = gauss(cell_seed[b, n], step, T(0.0))
+            theta[b, n] = theta[b, n] + wp.sqrt(T(2.0) * prm[b, DR] * prm[b, DT]) * noise
+
+    @wp.func
+    def block_sums(acc: vec4, border: T):
+        # one reduction for the four sums, one for the border maximum
+        return wp.tile_sum(wp.tile(acc, preserve_type=True))[0], wp.tile_max(wp.tile(border))[0]
+
+    @wp.func
+    def frozen(status: i1, fail_step: i1, b: int, step: int):
+        # stopped in an earlier step; a failure found during this step takes effect from the next
+        return status[b] != 0 and fail_step[b] < step
+
+    @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="update_cells")
+    def update(
+        rows: a2,
+        h: a1,
+        prm: a2,
+        cell_seed: wp.array2d(dtype=wp.int32),
         clock: i1,
+        recentre: float,
+        border_tol: float,
+        area_lo: float,
+        area_hi: float,
         box: wp.vec2i,
         phi_out: a1,
         h_out: a1,
+        h_zero: a1,
+        clock_out: i1,
+        offset: i3,
+        shift: i3,
+        com: a3,
+        theta: a2,
         sums: a3,
+        status: i1,
+        fail_step: i1,
+        border_max: a1,
     ):
-        """One thread block per cell: forward-Euler update, scatter of φ² into ``h_out``, reductions.
+        """One forward-Euler step of one cell per thread block, and everything that follows from it.
 
-        Every term uses the previous step's fields (``phi``, ``h``, the area in ``sums``).
-        ``phi_out``, ``h`` and ``h_out`` are the flat views of the (B, N, L+2PAD, L+2PAD) and
-        (B, Ly, Lx) buffers; ``box`` = (Lx, Ly).
+        Every term uses the previous step's fields (``phi``, ``h``, the area in ``sums``);
+        φ² is scattered into ``h_out``, ``h_zero`` is cleared for the next step.  ``phi*`` and
+        ``h*`` are the flat views of the (B, N, L+2PAD, L+2PAD) and (B, Ly, Lx) buffers;
+        ``box`` = (Lx, Ly).
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
+        N = sums.shape[1]
+        step = clock[0]
         if b == 0 and n == 0 and lane == 0:
-            clock[0] = clock[0] + 1
-        t = stage(phi, shift, b, n)
-        N = phi.shape[1]
-        cell = ((b * N + n) * LP + PAD) * LP + PAD  # flat index of subdomain site (0, 0)
-        if status[b] != 0:
-            # frozen replica: keep its fields (translated by a shift set in its last step)
+            clock_out[0] = step + 1
+        Lx = box[0]
+        Ly = box[1]
+        hb = b * Ly * Lx
+        clear(h_zero, hb, Ly * Lx, n, N, lane, nb)
+        cell = (b * N + n) * LP * LP
+        t = stage(rows, b, n, N, shift[b, n, 1])
+        cs = PAD + shift[b, n, 0]
+        out0 = cell + PAD * LP + PAD
+        if frozen(status, fail_step, b, step):
+            # keep the fields, translated by a shift set in the failing step, and drop the shift
             k = lane
             while k < NI:
                 i, j = site(k)
-                phi_out[unsigned(cell + i * LP + j)] = wp.tile_extract(t, i, j)
+                phi_out[unsigned(out0 + i * LP + j)] = wp.tile_extract(t, i, j + cs)
                 k += nb
+            if lane == 0:
+                shift[b, n, 0] = 0
+                shift[b, n, 1] = 0
             return
-        Lx = box[0]
-        Ly = box[1]
         ox = wrap(offset[b, n, 0], Lx)
         oy = wrap(offset[b, n, 1], Ly)
-        hb = b * Ly * Lx
         dt = prm[b, DT]
         g = dt * prm[b, INV_GAMMA]
         w = cell_weights(prm, theta, b, n, dt)
@@ -392,33 +397,35 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         ge = T(2.0) * g * prm[b, EPS]
         a0 = prm[b, AREA0]
         garea = g * T(4.0) * prm[b, LAMBDA] / a0 * (T(1.0) - sums[b, n, S_AREA] / a0)
-        area = T(0.0)
-        mass = T(0.0)
-        mx = T(0.0)
-        my = T(0.0)
+        acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
         border = T(0.0)
         k = lane
         while k < NI:
             i, j = site(k)
             hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            p = wp.tile_extract(t, i, j)
-            v = p + stencil(t, i, j, w) - local_rate(p, h[hk], ga, c1, c2, ge) + garea * p
+            p = wp.tile_extract(t, i, j + cs)
+            v = p + stencil(t, i, j + cs, w) - local_rate(p, h[hk], ga, c1, c2, ge) + garea * p
             if wp.abs(v) < T(FLUSH):
                 v = T(0.0)
-            phi_out[unsigned(cell + i * LP + j)] = v
-            area, mass, mx, my, border = tally(h_out, hk, i, j, v, area, mass, mx, my, border)
+            phi_out[unsigned(out0 + i * LP + j)] = v
+            acc, border = tally(h_out, hk, i, j, v, acc, border)
             k += nb
-        write_sums(sums, b, n, lane, area, mass, mx, my, border)
+        tot, bmax = block_sums(acc, border)
+        if lane == 0:
+            finish(b, n, step, tot, bmax, True, prm, cell_seed, recentre, border_tol, area_lo, area_hi,
+                   offset, shift, com, theta, sums, status, fail_step, border_max)
 
-    @wp.kernel(enable_backward=False, module=module, name="predict_cells")
+    @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="predict_cells")
     def predict(
-        phi: a4,
+        rows: a2,
         h: a1,
         prm: a2,
         theta: a2,
         offset: i3,
         shift: i3,
         status: i1,
+        fail_step: i1,
+        clock: i1,
         box: wp.vec2i,
         phi_out: a1,
         quad: a3,
@@ -431,11 +438,13 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
-        t = stage(phi, shift, b, n)
-        if status[b] != 0:
+        N = quad.shape[1]
+        cell = (b * N + n) * LP * LP
+        t = stage(rows, b, n, N, shift[b, n, 1])
+        if frozen(status, fail_step, b, clock[0]):
             return
-        N = phi.shape[1]
-        cell = ((b * N + n) * LP + PAD) * LP + PAD
+        cs = PAD + shift[b, n, 0]
+        out0 = cell + PAD * LP + PAD
         Lx = box[0]
         Ly = box[1]
         ox = wrap(offset[b, n, 0], Lx)
@@ -449,68 +458,79 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         c2 = T(0.5) * prm[b, PHI0] * prm[b, PHI0]
         ge = T(2.0) * g * prm[b, EPS]
         coef = g * T(4.0) * prm[b, LAMBDA] / prm[b, AREA0]
-        saa = T(0.0)
-        sab = T(0.0)
-        sbb = T(0.0)
+        sq = vec3(T(0.0), T(0.0), T(0.0))
         k = lane
         while k < NI:
             i, j = site(k)
             hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            p = wp.tile_extract(t, i, j)
-            a = p + stencil(t, i, j, w) - local_rate(p, h[hk], ga, c1, c2, ge)
-            phi_out[unsigned(cell + i * LP + j)] = a
+            p = wp.tile_extract(t, i, j + cs)
+            a = p + stencil(t, i, j + cs, w) - local_rate(p, h[hk], ga, c1, c2, ge)
+            phi_out[unsigned(out0 + i * LP + j)] = a
             bb = coef * p
-            saa += a * a
-            sab += a * bb
-            sbb += bb * bb
+            sq = sq + vec3(a * a, a * bb, bb * bb)
             k += nb
-        t_aa = wp.tile_sum(wp.tile(saa))
-        t_ab = wp.tile_sum(wp.tile(sab))
-        t_bb = wp.tile_sum(wp.tile(sbb))
+        tq = wp.tile_sum(wp.tile(sq, preserve_type=True))[0]
         if lane == 0:
-            quad[b, n, 0] = t_aa[0]
-            quad[b, n, 1] = t_ab[0]
-            quad[b, n, 2] = t_bb[0]
+            quad[b, n, 0] = tq[0]
+            quad[b, n, 1] = tq[1]
+            quad[b, n, 2] = tq[2]
 
-    @wp.kernel(enable_backward=False, module=module, name="correct_cells")
+    @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="correct_cells")
     def correct(
         phi: a1,
         prm: a2,
-        offset: i3,
-        shift: i3,
-        status: i1,
+        cell_seed: wp.array2d(dtype=wp.int32),
         quad: a3,
         clock: i1,
+        recentre: float,
+        border_tol: float,
+        area_lo: float,
+        area_hi: float,
         box: wp.vec2i,
         phi_out: a1,
         h_out: a1,
+        h_zero: a1,
+        clock_out: i1,
+        offset: i3,
+        shift: i3,
+        com: a3,
+        theta: a2,
         sums: a3,
+        status: i1,
+        fail_step: i1,
+        border_max: a1,
     ):
         """Area-implicit scheme, pass 2: φ_new = a + b δV_new, δV_new = 1 − Σφ_new²/A0 solved exactly.
 
         Σ(a + b x)² = A0 (1 − x) is a quadratic in x per cell; its root near the old
-        deficit is taken in the cancellation-free form.  Then scatter and reductions
-        as in :func:`update`.
+        deficit is taken in the cancellation-free form.  Then scatter, reductions and
+        the cell's finish as in :func:`update`.
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
-        if b == 0 and n == 0 and lane == 0:
-            clock[0] = clock[0] + 1
         N = sums.shape[1]
-        cell = ((b * N + n) * LP + PAD) * LP + PAD
-        src = cell + shift[b, n, 1] * LP + shift[b, n, 0]  # the old field, translated by the pending shift
-        if status[b] != 0:
+        step = clock[0]
+        if b == 0 and n == 0 and lane == 0:
+            clock_out[0] = step + 1
+        Lx = box[0]
+        Ly = box[1]
+        hb = b * Ly * Lx
+        clear(h_zero, hb, Ly * Lx, n, N, lane, nb)
+        cell = (b * N + n) * LP * LP
+        out0 = cell + PAD * LP + PAD
+        src0 = out0 + shift[b, n, 1] * LP + shift[b, n, 0]  # the old field, translated by the pending shift
+        if frozen(status, fail_step, b, step):
             k = lane
             while k < NI:
                 i, j = site(k)
-                phi_out[unsigned(cell + i * LP + j)] = phi[unsigned(src + i * LP + j)]
+                phi_out[unsigned(out0 + i * LP + j)] = phi[unsigned(src0 + i * LP + j)]
                 k += nb
+            if lane == 0:
+                shift[b, n, 0] = 0
+                shift[b, n, 1] = 0
             return
-        Lx = box[0]
-        Ly = box[1]
         ox = wrap(offset[b, n, 0], Lx)
         oy = wrap(offset[b, n, 1], Ly)
-        hb = b * Ly * Lx
         A0 = prm[b, AREA0]
         coef = prm[b, DT] * prm[b, INV_GAMMA] * T(4.0) * prm[b, LAMBDA] / A0
         qa = quad[b, n, 2] / A0
@@ -518,48 +538,68 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         qc = quad[b, n, 0] / A0 - T(1.0)
         disc = wp.max(qb * qb - T(4.0) * qa * qc, T(0.0))
         x = coef * (-T(2.0) * qc / (qb + wp.sqrt(disc)))
-        area = T(0.0)
-        mass = T(0.0)
-        mx = T(0.0)
-        my = T(0.0)
+        acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
         border = T(0.0)
         k = lane
         while k < NI:
             i, j = site(k)
-            o = unsigned(cell + i * LP + j)
-            v = phi_out[o] + x * phi[unsigned(src + i * LP + j)]
+            o = unsigned(out0 + i * LP + j)
+            v = phi_out[o] + x * phi[unsigned(src0 + i * LP + j)]
             if wp.abs(v) < T(FLUSH):
                 v = T(0.0)
             phi_out[o] = v
             hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            area, mass, mx, my, border = tally(h_out, hk, i, j, v, area, mass, mx, my, border)
+            acc, border = tally(h_out, hk, i, j, v, acc, border)
             k += nb
-        write_sums(sums, b, n, lane, area, mass, mx, my, border)
+        tot, bmax = block_sums(acc, border)
+        if lane == 0:
+            finish(b, n, step, tot, bmax, True, prm, cell_seed, recentre, border_tol, area_lo, area_hi,
+                   offset, shift, com, theta, sums, status, fail_step, border_max)
 
-    @wp.kernel(enable_backward=False, module=module, name="measure_cells")
-    def measure(phi: a1, offset: i3, box: wp.vec2i, h_out: a1, sums: a3):
-        """Reductions and ``h`` of a given state, without updating it (initialisation)."""
+    @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="measure_cells")
+    def measure(
+        phi: a1,
+        prm: a2,
+        cell_seed: wp.array2d(dtype=wp.int32),
+        clock: i1,
+        recentre: float,
+        border_tol: float,
+        area_lo: float,
+        area_hi: float,
+        box: wp.vec2i,
+        h_out: a1,
+        offset: i3,
+        shift: i3,
+        com: a3,
+        theta: a2,
+        sums: a3,
+        status: i1,
+        fail_step: i1,
+        border_max: a1,
+    ):
+        """Reductions, ``h`` and the cells' finish (no noise) of a given state (initialisation)."""
         b, n, lane = wp.tid()
         nb = wp.block_dim()
         N = sums.shape[1]
-        cell = ((b * N + n) * LP + PAD) * LP + PAD
         Lx = box[0]
         Ly = box[1]
+        hb = b * Ly * Lx
+        cell = (b * N + n) * LP * LP
+        out0 = cell + PAD * LP + PAD
         ox = wrap(offset[b, n, 0], Lx)
         oy = wrap(offset[b, n, 1], Ly)
-        hb = b * Ly * Lx
-        area = T(0.0)
-        mass = T(0.0)
-        mx = T(0.0)
-        my = T(0.0)
+        acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
         border = T(0.0)
         k = lane
         while k < NI:
             i, j = site(k)
-            v = phi[unsigned(cell + i * LP + j)]
+            v = phi[unsigned(out0 + i * LP + j)]
             hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            area, mass, mx, my, border = tally(h_out, hk, i, j, v, area, mass, mx, my, border)
+            acc, border = tally(h_out, hk, i, j, v, acc, border)
             k += nb
-        write_sums(sums, b, n, lane, area, mass, mx, my, border)
+        tot, bmax = block_sums(acc, border)
+        if lane == 0 and status[b] == 0:
+            finish(b, n, clock[0], tot, bmax, False, prm, cell_seed, recentre, border_tol, area_lo, area_hi,
+                   offset, shift, com, theta, sums, status, fail_step, border_max)
 
-    return {"update": update, "predict": predict, "correct": correct, "measure": measure, "module": module}
+    return {"update": update, "predict": predict, "correct": correct, "measure": measure, "module": module, "LP": LP}

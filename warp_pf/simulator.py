@@ -46,7 +46,7 @@ STATUS_NAMES = {
     K.LEFT_SUBDOMAIN: "left_subdomain",
     K.NON_FINITE: "non_finite",
 }
-NO_FAIL = np.iinfo(np.int32).max
+NO_FAIL = K.NO_FAIL
 MAX_STEPS = np.iinfo(np.int32).max - 1
 _initialised = False
 
@@ -134,7 +134,7 @@ class Simulator:
         fail_step: np.ndarray | None = None,
         border_max: np.ndarray | None = None,
         dt=None,
-        block_dim: int = 256,
+        block_dim: int = 128,
     ):
         self.model = model or ModelParams()
         self.numerics = numerics or Numerics()
@@ -181,15 +181,16 @@ class Simulator:
 
         # stored with a zero margin of K.PAD sites; the two outer rings are held at 0
         self._kern = K.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision)
-        P = K.PAD
-        padded = np.zeros((B, N, L + 2 * P, L + 2 * P), dtype)
+        P, LP = K.PAD, self._kern["LP"]
+        padded = np.zeros((B, N, LP, LP), dtype)
         padded[:, :, P + 2 : P + L - 2, P + 2 : P + L - 2] = phi[:, :, 2 : L - 2, 2 : L - 2]
         self.phi = [wp.array(padded, dtype=wdt, device=dev), wp.zeros(padded.shape, dtype=wdt, device=dev)]
-        self.h = [wp.zeros((B, box.Ly, box.Lx), dtype=wdt, device=dev) for _ in range(2)]
+        # three h buffers in rotation (read, scatter into, clear for the next step)
+        self.h = [wp.zeros((B, box.Ly, box.Lx), dtype=wdt, device=dev) for _ in range(3)]
         # flat views: the kernels index the per-site arrays with one integer
         self._phi_flat = [p.flatten() for p in self.phi]
+        self._phi_rows = [p.reshape((B * N * LP, LP)) for p in self.phi]
         self._h_flat = [h.flatten() for h in self.h]
-        self._h_rows = [h.reshape((B, box.Ly * box.Lx)) for h in self.h]
         self._box = wp.vec2i(box.Lx, box.Ly)
         self.prm = wp.array(self._table.astype(dtype), dtype=wdt, device=dev)
         self.theta = wp.array(theta.astype(dtype), dtype=wdt, device=dev)
@@ -207,16 +208,18 @@ class Simulator:
         self.border_max_arr = wp.array(bm.astype(dtype), dtype=wdt, device=dev)
         seeds_arr = np.stack([cell_seeds(s, N) for s in self.seeds])
         self.cell_seed = wp.array(seeds_arr, dtype=wp.int32, device=dev)
-        self.clock = wp.array(np.array([step], np.int32), dtype=wp.int32, device=dev)
-        self._cur = 0
-        self._graphs: dict[tuple[int, int], object] = {}
+        # the step count, in two buffers that rotate with φ (a step reads one, writes the other)
+        self._clock = [wp.array(np.array([step], np.int32), dtype=wp.int32, device=dev) for _ in range(2)]
+        self._cur = 0  # φ and clock buffer of the current state
+        self._hq = 0  # h buffer of the current state
+        self._graphs: dict[tuple[int, int, int], object] = {}
 
         if h is None or sums is None or com is None:
             if shift is not None and np.any(sh):
                 raise ConfigError("a state with pending shifts needs its saved h, sums and com")
             self._measure()
         else:
-            self.h[0].assign(np.asarray(h, dtype))
+            self.h[self._hq].assign(np.asarray(h, dtype))
             self.sums.assign(np.asarray(sums, dtype)[:, :, : K.N_SUMS])
             self.com.assign(np.asarray(com, dtype))
 
@@ -288,65 +291,46 @@ class Simulator:
         return cls(phi, off, th, pts[:, 0], pts[:, 1], seeds, box, model, numerics, **kw)
 
     # ------------------------------------------------------------------ kernels
-    def _post(self, advance: int) -> None:
-        """Health, centres, re-centring and noise on the fields in buffer ``self._cur``."""
+    def _health(self) -> list:
         nm = self.numerics
-        wp.launch(
-            K.post_cells,
-            dim=(self.B, self.N),
-            inputs=[
-                self.sums,
-                self.prm,
-                self.cell_seed,
-                self.clock,
-                float((self.L - 1) / 2),
-                float(nm.recentre),
-                float(nm.border_tol),
-                float(nm.area_range[0]),
-                float(nm.area_range[1]),
-                int(advance),
-            ],
-            outputs=[
-                self.offset,
-                self.shift,
-                self.com,
-                self.theta,
-                self.status_arr,
-                self.fail_step_arr,
-                self.border_max_arr,
-                self._h_rows[1 - self._cur],
-            ],
-            device=self.device,
-        )
+        return [float(nm.recentre), float(nm.border_tol), float(nm.area_range[0]), float(nm.area_range[1])]
+
+    def _cell_state(self) -> list:
+        return [self.offset, self.shift, self.com, self.theta, self.sums, self.status_arr, self.fail_step_arr,
+                self.border_max_arr]
 
     def _measure(self) -> None:
-        """Rebuild h, reductions and centres from the current fields (no time step)."""
-        h = self.h[self._cur]
-        h.zero_()
+        """Rebuild h, reductions and centres from the current fields (no time step, no noise)."""
+        q = self._hq
+        for k in range(3):
+            self.h[k].zero_()
         wp.launch_tiled(
             self._kern["measure"],
             dim=(self.B, self.N),
-            inputs=[self._phi_flat[self._cur], self.offset, self._box],
-            outputs=[self._h_flat[self._cur], self.sums],
+            inputs=[self._phi_flat[self._cur], self.prm, self.cell_seed, self._clock[self._cur], *self._health(),
+                    self._box],
+            outputs=[self._h_flat[q], *self._cell_state()],
             block_dim=self.block_dim,
             device=self.device,
         )
-        self._post(advance=0)
 
     def _step(self) -> None:
-        """One step from buffer ``self._cur`` into the other, which becomes current.
+        """One step from the current buffers into the next ones, which become current.
 
-        ``h`` of the destination was cleared by the previous ``post_cells``.
+        The h buffer two ahead is cleared during the step (the next step scatters into it).
         """
-        src = self._cur
-        dst = 1 - src
-        common = [self.offset, self.shift, self.status_arr]
+        src, dst = self._cur, 1 - self._cur
+        q = self._hq
+        hin, hout, hzero = (self._h_flat[(q + k) % 3] for k in range(3))
+        finish_in = [self.cell_seed]
+        tail_in = [self._clock[src], *self._health(), self._box]
+        tail_out = [hout, hzero, self._clock[dst], *self._cell_state()]
         if self.quad is None:
             wp.launch_tiled(
                 self._kern["update"],
                 dim=(self.B, self.N),
-                inputs=[self.phi[src], self._h_flat[src], self.prm, self.theta, *common, self.clock, self._box],
-                outputs=[self._phi_flat[dst], self._h_flat[dst], self.sums],
+                inputs=[self._phi_rows[src], hin, self.prm, *finish_in, *tail_in],
+                outputs=[self._phi_flat[dst], *tail_out],
                 block_dim=self.block_dim,
                 device=self.device,
             )
@@ -354,7 +338,8 @@ class Simulator:
             wp.launch_tiled(
                 self._kern["predict"],
                 dim=(self.B, self.N),
-                inputs=[self.phi[src], self._h_flat[src], self.prm, self.theta, *common, self._box],
+                inputs=[self._phi_rows[src], hin, self.prm, self.theta, self.offset, self.shift, self.status_arr,
+                        self.fail_step_arr, self._clock[src], self._box],
                 outputs=[self._phi_flat[dst], self.quad],
                 block_dim=self.block_dim,
                 device=self.device,
@@ -362,26 +347,25 @@ class Simulator:
             wp.launch_tiled(
                 self._kern["correct"],
                 dim=(self.B, self.N),
-                inputs=[self._phi_flat[src], self.prm, *common, self.quad, self.clock, self._box],
-                outputs=[self._phi_flat[dst], self._h_flat[dst], self.sums],
+                inputs=[self._phi_flat[src], self.prm, *finish_in, self.quad, *tail_in],
+                outputs=[self._phi_flat[dst], *tail_out],
                 block_dim=self.block_dim,
                 device=self.device,
             )
         self._cur = dst
-        self._post(advance=1)
+        self._hq = (q + 1) % 3
 
-    def _graph(self, n_steps: int, start: int):
-        key = (n_steps, start)
+    def _graph(self, n_steps: int):
+        key = (n_steps, self._cur, self._hq)
         if key not in self._graphs:
             gc.collect()
-            cur = self._cur
-            self._cur = start
+            cur, hq = self._cur, self._hq
             try:
                 with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
                     for _ in range(n_steps):
                         self._step()
             finally:
-                self._cur = cur
+                self._cur, self._hq = cur, hq
             self._graphs[key] = cap.graph
         return self._graphs[key]
 
@@ -393,9 +377,12 @@ class Simulator:
         steps = int(steps)
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         sizes = {chunk, steps % chunk} - {0}
+        cur, hq = self._cur, self._hq
         for k in sizes:
-            for start in (0, 1):
-                self._graph(k, start)
+            for self._cur in (0, 1):
+                for self._hq in (0, 1, 2):
+                    self._graph(k)
+        self._cur, self._hq = cur, hq
 
     def advance(self, steps: int, chunk: int = 100, capture: bool = True) -> None:
         """Advance every replica by ``steps`` time steps (replayed graphs, no host work per step).
@@ -415,9 +402,9 @@ class Simulator:
         done = 0
         while done < steps:
             k = min(chunk, steps - done)
-            wp.capture_launch(self._graph(k, self._cur))
-            if k % 2:
-                self._cur = 1 - self._cur
+            wp.capture_launch(self._graph(k))
+            self._cur = (self._cur + k) % 2
+            self._hq = (self._hq + k) % 3
             done += k
 
     # ------------------------------------------------------------------ protocol
@@ -483,7 +470,7 @@ class Simulator:
     # ------------------------------------------------------------------ read-out
     @property
     def step(self) -> int:
-        return int(self.clock.numpy()[0])
+        return int(self._clock[self._cur].numpy()[0])
 
     def sample(self) -> dict:
         """The recorded quantities now (one small device-to-host copy)."""
@@ -509,7 +496,7 @@ class Simulator:
 
     def global_h(self) -> np.ndarray:
         """h(r) = Σ φ² of the current fields, (B, Ly, Lx)."""
-        return self.h[self._cur].numpy().copy()
+        return self.h[self._hq].numpy().copy()
 
     @property
     def status(self) -> np.ndarray:
@@ -551,7 +538,7 @@ class Simulator:
         }
         return {
             "phi": self._window(self.phi[self._cur]),
-            "h": self.h[self._cur].numpy(),
+            "h": self.h[self._hq].numpy(),
             "sums": self.sums.numpy(),
             "com": self.com.numpy(),
             "offsets": self.offset.numpy(),
