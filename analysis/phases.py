@@ -22,17 +22,34 @@ class Psi6Stats:
     n_samples: int
 
 
+def pool_psi6(n, mean, var) -> Psi6Stats:
+    """Pool replicas given by their sample counts, means and (population) variances of |Ψ6|.
+
+    The one implementation of the SPEC §5 standard error: the pooled series' variance is
+    Σ n_r (v_r + (m_r − m)²) / Σ n_r, its standard error that over √(Σ n_r).  Replicas with
+    n_r = 0 (failed ones) are left out; ``replica_spread`` is the std (ddof=1) of the replica
+    means over √(replicas), NaN for fewer than two.
+    """
+    n = np.asarray(n, dtype=np.float64).ravel()
+    m = np.asarray(mean, dtype=np.float64).ravel()
+    v = np.asarray(var, dtype=np.float64).ravel()
+    keep = n > 0
+    n, m, v = n[keep], m[keep], v[keep]
+    if not n.size:
+        return Psi6Stats(np.nan, np.nan, np.nan, 0)
+    total = n.sum()
+    pooled_mean = float((n * m).sum() / total)
+    pooled_var = float((n * (v + (m - pooled_mean) ** 2)).sum() / total)
+    spread = float(m.std(ddof=1) / np.sqrt(m.size)) if m.size > 1 else np.nan
+    return Psi6Stats(pooled_mean, float(np.sqrt(pooled_var / total)), spread, int(total))
+
+
 def psi6_stats(series: list[np.ndarray] | np.ndarray) -> Psi6Stats:
-    """Pool the |Ψ6|(t) series of a point's replicas (list of 1-D arrays)."""
+    """Pool the |Ψ6|(t) series of a point's replicas (list of 1-D arrays); see :func:`pool_psi6`."""
     ser = [np.asarray(s, dtype=np.float64).ravel() for s in series]
     ser = [s[np.isfinite(s)] for s in ser]
     ser = [s for s in ser if s.size]
-    if not ser:
-        return Psi6Stats(np.nan, np.nan, np.nan, 0)
-    pooled = np.concatenate(ser)
-    means = np.array([s.mean() for s in ser])
-    spread = means.std(ddof=1) / np.sqrt(len(means)) if len(means) > 1 else np.nan
-    return Psi6Stats(float(pooled.mean()), float(pooled.std() / np.sqrt(pooled.size)), float(spread), int(pooled.size))
+    return pool_psi6([s.size for s in ser], [s.mean() for s in ser], [s.var() for s in ser])
 
 
 def bimodality_coefficient(x: np.ndarray) -> float:
@@ -107,13 +124,19 @@ def intermittency(
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Thresholds of the phase labels (SPEC §5 defaults)."""
+    """Thresholds of the phase labels (SPEC §5 and SM defaults).
+
+    min_jumps : method B needs at least this many jumps of the cleaned defect signal
+        (3: the paper's "more than two")
+    min_state_fraction : … and each state (solid, liquid) at least this fraction of the time
+    """
 
     d_eff: float = 5e-4
     psi6_sem: float = 5e-4
     defects: float = 0.05
     min_duration: float = 5.0
-    min_jumps: int = 2
+    min_jumps: int = 3
+    min_state_fraction: float = 0.1
 
 
 def dynamical_label(d_eff: float, t: Thresholds = Thresholds()) -> str:
@@ -131,12 +154,42 @@ def label_method_a(d_eff: float, psi6_sem: float, t: Thresholds = Thresholds()) 
     return base
 
 
-def label_method_b(d_eff: float, n_jumps: int, t: Thresholds = Thresholds()) -> str:
-    """SL where the cleaned defect signal jumps at least ``min_jumps`` times and D̄_eff > threshold."""
+def pool_intermittency(n_jumps, fraction_liquid, n_samples) -> tuple[int, float]:
+    """Method B of a point from its healthy replicas: (jumps, fraction of time liquid).
+
+    Jumps add up (each replica's signal is cleaned on its own, so no jump is counted
+    across the boundary between two replicas); the liquid fraction is the mean of the
+    replicas' fractions weighted by their sample counts, i.e. the fraction of the pooled
+    time.  Replicas with no samples are left out; none left gives (0, NaN).
+    """
+    j = np.asarray(n_jumps, dtype=np.int64).ravel()
+    f = np.asarray(fraction_liquid, dtype=np.float64).ravel()
+    n = np.asarray(n_samples, dtype=np.float64).ravel()
+    keep = n > 0
+    if not keep.any():
+        return 0, float("nan")
+    return int(j[keep].sum()), float((n[keep] * f[keep]).sum() / n[keep].sum())
+
+
+def label_method_b(
+    d_eff: float, n_jumps: int, t: Thresholds = Thresholds(), fraction_liquid: float | None = None
+) -> str:
+    """SL (intermittent) where D̄_eff > threshold, the cleaned defect signal jumps at least
+    ``min_jumps`` times, and each state takes at least ``min_state_fraction`` of the time:
+    min(f, 1 − f) ≥ min_state_fraction with f = ``fraction_liquid``.
+
+    For a point, pass the pooled values of :func:`pool_intermittency`.  ``fraction_liquid=None``
+    skips the state-fraction condition (the jump count alone decides); the sweep always passes it.
+    """
     base = dynamical_label(d_eff, t)
-    if base == "liquid" and n_jumps >= t.min_jumps:
-        return "SL"
-    return base
+    if base != "liquid" or n_jumps < t.min_jumps:
+        return base
+    if fraction_liquid is not None:
+        f = float(fraction_liquid)
+        m = t.min_state_fraction
+        if not (np.isfinite(f) and m <= f <= 1.0 - m):  # min(f, 1 − f) ≥ m, symmetric in floating point
+            return base
+    return "SL"
 
 
 def structural_label(psi6_mean: float, threshold: float = 0.5) -> str:

@@ -1,0 +1,107 @@
+"""The pooled |Ψ6| standard error and method B of the phase labels, on constructed data with exact answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from analysis.phases import (
+    Thresholds,
+    intermittency,
+    label_method_b,
+    pool_intermittency,
+    pool_psi6,
+    psi6_stats,
+)
+
+
+def test_pooled_psi6_standard_error_equals_that_of_the_concatenated_series():
+    rng = np.random.default_rng(3)
+    series = [rng.normal(0.7, 0.05, 400), rng.normal(0.75, 0.02, 250), rng.normal(0.6, 0.1, 1000)]
+    st = pool_psi6([s.size for s in series], [s.mean() for s in series], [s.var() for s in series])
+    pooled = np.concatenate(series)
+    assert st.n_samples == 1650
+    assert st.mean == pytest.approx(pooled.mean(), rel=1e-13)
+    assert st.sem == pytest.approx(pooled.std() / math.sqrt(1650), rel=1e-12)
+    means = np.array([s.mean() for s in series])
+    assert st.replica_spread == pytest.approx(means.std(ddof=1) / math.sqrt(3), rel=1e-12)
+    # psi6_stats is the same computation from the raw series
+    assert psi6_stats(series) == st
+
+
+def test_pooled_psi6_exact_small_cases():
+    # two replicas [0, 1] and [1, 1]: pooled [0, 1, 1, 1], mean 3/4, variance 3/16, sem sqrt(3/16 / 4)
+    st = pool_psi6([2, 2], [0.5, 1.0], [0.25, 0.0])
+    assert st.mean == 0.75 and st.sem == math.sqrt(3 / 64) and st.n_samples == 4
+    assert st.replica_spread == pytest.approx(np.std([0.5, 1.0], ddof=1) / math.sqrt(2))
+    one = pool_psi6([4], [0.5], [0.04])  # one replica: its own sem, no spread
+    assert one.sem == math.sqrt(0.04 / 4) and math.isnan(one.replica_spread)
+    failed = pool_psi6([0, 4], [np.nan, 0.5], [np.nan, 0.04])  # failed replicas (no samples) are left out
+    assert failed == one
+    none = pool_psi6([], [], [])
+    assert none.n_samples == 0 and math.isnan(none.mean) and math.isnan(none.sem)
+
+
+def telegraph(dwells, low=0.01, high=0.2):
+    """A clean defect signal: alternating solid (low) / liquid (high) runs of the given lengths, solid first."""
+    return np.concatenate([np.full(n, high if k % 2 else low) for k, n in enumerate(dwells)])
+
+
+# sample every 500 δt at D_r = 1e-4: excursions shorter than 5/D_r = 100 samples are removed
+DT, DR = 500.0, 1e-4
+
+
+def test_intermittency_of_constructed_telegraph_signals_is_exact():
+    r = intermittency(telegraph([300, 200, 400, 100]), DT, DR)
+    assert r.n_jumps == 3 and r.fraction_liquid == 300 / 1000
+    # a 50-sample liquid excursion is too short to count; it is merged into the solid around it
+    r = intermittency(telegraph([300, 50, 400]), DT, DR)
+    assert r.n_jumps == 0 and r.fraction_liquid == 0.0
+
+
+def test_pooling_sums_jumps_without_crossing_replica_boundaries():
+    a = intermittency(telegraph([500, 500]), DT, DR)  # solid → liquid: 1 jump, half liquid
+    b = intermittency(telegraph([200, 200, 200, 400]), DT, DR)  # 3 jumps, 60 % liquid
+    jumps, frac = pool_intermittency([a.n_jumps, b.n_jumps], [a.fraction_liquid, b.fraction_liquid], [1000, 1000])
+    assert (jumps, frac) == (4, 0.55)
+    # the boundary between a liquid end and a solid start is no jump: concatenating would count one more
+    assert intermittency(np.concatenate([telegraph([500, 500]), telegraph([200, 200, 200, 400])]), DT, DR).n_jumps == 5
+    # sample-weighted liquid fraction, failed replicas (0 samples) left out
+    assert pool_intermittency([1, 2, 9], [1.0, 0.0, 0.5], [300, 100, 0]) == (3, 0.75)
+    j, f = pool_intermittency([-1], [np.nan], [0])
+    assert j == 0 and math.isnan(f)
+
+
+@pytest.mark.parametrize(
+    "d_eff,jumps,frac,label",
+    [
+        (1e-2, 3, 0.5, "SL"),  # liquid, more than two jumps, both states well visited
+        (1e-2, 2, 0.5, "liquid"),  # two jumps are not enough ("more than two")
+        (1e-2, 8, 0.05, "liquid"),  # liquid only 5 % of the time
+        (1e-2, 8, 0.95, "liquid"),  # solid only 5 % of the time
+        (1e-2, 3, 0.1, "SL"),  # exactly the minimum fraction counts
+        (1e-2, 3, 0.9, "SL"),
+        (1e-4, 9, 0.5, "solid"),  # D_eff below threshold: never SL
+        (np.nan, 9, 0.5, "undefined"),  # Pe = 0
+        (1e-2, 9, np.nan, "liquid"),  # no fraction known: not SL
+    ],
+)
+def test_method_b_labels(d_eff, jumps, frac, label):
+    assert label_method_b(d_eff, jumps, Thresholds(), frac) == label
+
+
+def test_method_b_thresholds_and_point_label_from_pooled_replicas():
+    t = Thresholds()
+    assert (t.min_jumps, t.min_state_fraction) == (3, 0.1)
+    assert label_method_b(1e-2, 2, Thresholds(min_jumps=2), 0.5) == "SL"
+    assert label_method_b(1e-2, 3, Thresholds(min_state_fraction=0.4), 0.35) == "liquid"
+    # a point whose replicas each jump once or twice is SL once pooled (1 + 2 jumps)
+    a = intermittency(telegraph([400, 600]), DT, DR)
+    b = intermittency(telegraph([300, 300, 400]), DT, DR)
+    assert label_method_b(1e-2, a.n_jumps, t, a.fraction_liquid) == "liquid"
+    assert label_method_b(1e-2, b.n_jumps, t, b.fraction_liquid) == "liquid"
+    jumps, frac = pool_intermittency([a.n_jumps, b.n_jumps], [a.fraction_liquid, b.fraction_liquid], [1000, 1000])
+    assert (jumps, frac) == (3, 0.45)
+    assert label_method_b(1e-2, jumps, t, frac) == "SL"
