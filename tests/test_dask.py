@@ -1,4 +1,4 @@
-"""The Dask executor gives the local executor's tables, also after a worker is killed."""
+"""The Dask executor gives the local executor's tables bit for bit, also after a worker is killed."""
 
 from __future__ import annotations
 
@@ -12,7 +12,11 @@ import pandas as pd
 import pytest
 
 from warp_pf import config as C
-from warp_pf.sweep import TIMING_COLUMNS, finish, plan
+from warp_pf.params import ConfigError
+from warp_pf.plan import plan
+from warp_pf.tables import finish
+
+from .test_sweep import table_text
 
 distributed = pytest.importorskip("distributed")
 
@@ -30,6 +34,8 @@ equilibrate_steps = 100
 production_steps = 1500
 sample_every = 50
 checkpoint_every = 250
+[numerics]
+L = 41
 [run]
 device = "cpu"
 max_batch = 2
@@ -47,11 +53,12 @@ def _run_local(out: Path) -> pd.DataFrame:
     cfg = _cfg(out)
     batches = plan(cfg, "cpu")
     assert len(batches) == 4
-    return finish(cfg, out, LocalExecutor().run(cfg, batches, out, "cpu"))
+    LocalExecutor().run(cfg, batches, out, "cpu")
+    return finish(cfg, out, batches)
 
 
 def _tables(out: Path):
-    return [pd.read_csv(out / n).drop(columns=list(TIMING_COLUMNS)) for n in ("replicas.csv", "points.csv")]
+    return [table_text(out / n) for n in ("replicas.csv", "points.csv")]
 
 
 @pytest.fixture(scope="module")
@@ -77,9 +84,10 @@ def test_dask_localcluster_matches_local(tmp_path, client, local_tables):
 
     out = tmp_path / "res"
     cfg = _cfg(out)
-    finish(cfg, out, DaskExecutor(client=client).run(cfg, plan(cfg, "cpu"), out, "cpu"))
-    for a, b in zip(_tables(out), local_tables, strict=True):
-        pd.testing.assert_frame_equal(a, b)
+    results = DaskExecutor(client=client).run(cfg, plan(cfg, "cpu"), out, "cpu")
+    assert [r.action for r in results] == ["computed"] * 4
+    finish(cfg, out, plan(cfg, "cpu"))
+    assert _tables(out) == local_tables
 
 
 def test_killed_worker_loses_only_its_batch_progress(tmp_path, client, local_tables):
@@ -102,6 +110,14 @@ def test_killed_worker_loses_only_its_batch_progress(tmp_path, client, local_tab
     os.kill(victim, signal.SIGKILL)
     th.join(timeout=600)
     assert "tables" in result, "the sweep did not finish after a worker was killed"
-    finish(cfg, out, result["tables"])
-    for a, b in zip(_tables(out), local_tables, strict=True):
-        pd.testing.assert_frame_equal(a, b)
+    assert len(result["tables"]) == 4
+    finish(cfg, out, plan(cfg, "cpu"))
+    assert _tables(out) == local_tables
+
+
+def test_unreachable_scheduler_is_refused_before_anything_is_written(tmp_path):
+    from warp_pf.dask_executor import DaskExecutor
+
+    ex = DaskExecutor(scheduler="tcp://127.0.0.1:9", timeout=2)
+    with pytest.raises(ConfigError, match=r"run\.scheduler = 'tcp://127\.0\.0\.1:9' cannot be reached"):
+        ex.open()

@@ -1,12 +1,17 @@
-"""End-to-end sweep on the CPU: tables, H5MD layout, figure, crash-resume, config errors."""
+"""End-to-end sweep on the CPU: tables, H5MD layout, figure, exit codes, resume, schema, hostile input.
+
+The crash and corruption cases (SIGKILL at several points, damaged checkpoints, segments,
+tables and trajectories) are in tests/test_resume.py.
+"""
 
 from __future__ import annotations
 
+import ast
+import csv
+import json
 import os
 import re
-import signal
-import subprocess
-import sys
+import stat
 import time
 from pathlib import Path
 
@@ -16,7 +21,9 @@ import pandas as pd
 import pytest
 
 from warp_pf import config as C
-from warp_pf.sweep import TIMING_COLUMNS, main
+from warp_pf import plan as P
+from warp_pf.batch import TIMING_COLUMNS
+from warp_pf.sweep import ResultsLock, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,6 +42,8 @@ production_steps = {prod}
 sample_every = 50
 checkpoint_every = {ck}
 fields_every = {fields}
+[numerics]
+L = 41
 [run]
 device = "cpu"
 output = "{out}"
@@ -42,6 +51,7 @@ output = "{out}"
 
 REPLICA_COLUMNS = [
     "N",
+    "L",
     "d",
     "Pe",
     "alpha",
@@ -50,6 +60,7 @@ REPLICA_COLUMNS = [
     "replica",
     "seed",
     "status",
+    "border_max",
     "D_eff",
     "psi6_mean",
     "psi6_sem",
@@ -66,6 +77,7 @@ POINT_COLUMNS = [
     "N",
     "d",
     "Pe",
+    "L",
     "alpha",
     "K",
     "v0",
@@ -81,6 +93,7 @@ POINT_COLUMNS = [
     "label_dynamical",
     "label_A",
     "label_B",
+    "label_structural",
     "wall_time",
     "site_updates_per_s",
 ]
@@ -93,15 +106,27 @@ def write(tmp_path, name="grid.toml", replicas=2, prod=400, ck=200, fields=200, 
     return p, Path(out)
 
 
+def table_text(path: Path) -> list[list[str]]:
+    """A CSV's cells as written (no parsing of numbers), timing columns dropped."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    keep = [i for i, c in enumerate(rows[0]) if c not in TIMING_COLUMNS]
+    return [[r[i] for i in keep] for r in rows]
+
+
 def test_tiny_grid_end_to_end(tmp_path, capsys):
     cfg, out = write(tmp_path)
-    assert main([str(cfg)]) == 0
+    old = os.umask(0o022)
+    try:
+        assert main([str(cfg)]) == 0
+    finally:
+        os.umask(old)
     reps = pd.read_csv(out / "replicas.csv")
     pts = pd.read_csv(out / "points.csv")
     assert set(REPLICA_COLUMNS) <= set(reps.columns)
-    assert set(POINT_COLUMNS) <= set(pts.columns)
+    assert list(pts.columns) == POINT_COLUMNS
     assert len(reps) == 8 and len(pts) == 4
-    assert (reps["status"] == "ok").all()
+    assert (reps["status"] == "ok").all() and (reps["L"] == 41).all()
     assert np.allclose(reps["v0"], reps["Pe"] * 1e-4 * 12)
     assert np.allclose(reps["alpha"], 0.1 / reps["d"]) and np.allclose(reps["K"], 2 * reps["alpha"])
     assert reps["psi6_mean"].between(0, 1).all() and np.isfinite(reps["D_eff"]).all()
@@ -119,55 +144,30 @@ def test_tiny_grid_end_to_end(tmp_path, capsys):
         assert f["observables/defects/value"].shape == (8, 8)
         assert f["parameters/d"].shape == (8,)
         assert f["fields/value"].shape == (2, 8, 9, 41, 41)
+        assert f["fields/step"][()].tolist() == [400, 600]
+        assert json.loads(f.attrs["warp_pf_manifest"])["seed"] == reps["seed"].tolist()
     assert (out / "figures" / "phase_diagram.png").stat().st_size > 10_000
     assert (out / "figures" / "phase_diagram.pdf").exists()
     assert (out / "versions.json").exists() and (out / "config.json").exists()
-    assert not (out / "batches" / "batch_000").exists()  # cleaned once finished
+    assert not (out / "batches").exists()  # cleaned once finished
+    # result files follow the umask (0644 under 022), not mkstemp's 0600
+    for f in ("replicas.csv", "points.csv", "config.json", "tables/batch_000.json", "trajectories/batch_000.h5"):
+        assert stat.S_IMODE((out / f).stat().st_mode) == 0o644, f
+    # progress was reported during production, with the rate of this process
+    err = capsys.readouterr().err
+    assert re.search(r"step 700/700 .* site-upd/s ETA", err), err
     # the figure tool adds |Ψ6| series/PDFs and MSD curves from the same directory
     from analysis.phase_diagram import main as figures
 
     assert figures([str(out), "--points", "0.1,1.0", "2.0,3.0"]) == 0
     for name in ("psi6_series", "msd"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 10_000
-    # rerunning a finished sweep recomputes nothing and leaves the tables as they were
-    before = (out / "replicas.csv").read_bytes()
+    # rerunning a finished sweep recomputes nothing and rewrites the tables bit for bit
+    before = {n: (out / n).read_bytes() for n in ("replicas.csv", "points.csv")}
+    h5_mtime = (out / "trajectories" / "batch_000.h5").stat().st_mtime_ns
     assert main([str(cfg)]) == 0
-    assert (out / "replicas.csv").read_bytes() == before
-
-
-def _run_cli(cfg, *args):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen(
-        [sys.executable, "-m", "warp_pf.sweep", str(cfg), *args],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-
-
-def test_kill_9_mid_run_then_resume_gives_identical_tables(tmp_path):
-    ref_cfg, ref_out = write(tmp_path, "ref.toml", replicas=1, prod=2000, ck=250, fields=0, out=str(tmp_path / "ref"))
-    cfg, out = write(tmp_path, "grid.toml", replicas=1, prod=2000, ck=250, fields=0, out=str(tmp_path / "res"))
-    p = _run_cli(cfg)
-    seg = out / "batches" / "batch_000" / "seg_00002.npz"
-    t0 = time.time()
-    while not seg.exists() and p.poll() is None and time.time() - t0 < 300:
-        time.sleep(0.05)
-    assert p.poll() is None, "the run ended before it could be killed"
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
-    assert not (out / "replicas.csv").exists()
-    assert (out / "batches" / "batch_000" / "checkpoint.npz").exists()
-    assert main([str(cfg)]) == 0  # resume
-    assert main([str(ref_cfg)]) == 0  # uninterrupted
-    for name in ("replicas.csv", "points.csv"):
-        a = pd.read_csv(out / name).drop(columns=list(TIMING_COLUMNS))
-        b = pd.read_csv(ref_out / name).drop(columns=list(TIMING_COLUMNS))
-        pd.testing.assert_frame_equal(a, b)
-    with h5py.File(out / "trajectories/batch_000.h5") as fa, h5py.File(ref_out / "trajectories/batch_000.h5") as fb:
-        assert np.array_equal(fa["particles/cells/position/value"][()], fb["particles/cells/position/value"][()])
+    assert {n: (out / n).read_bytes() for n in before} == before
+    assert (out / "trajectories" / "batch_000.h5").stat().st_mtime_ns == h5_mtime
 
 
 @pytest.mark.parametrize(
@@ -180,17 +180,139 @@ def test_kill_9_mid_run_then_resume_gives_identical_tables(tmp_path):
         ("[grid]\nd = [0.1]\nPe = [1.0]\n[numerics]\nprecision = 'half'\n", r"numerics\.precision = 'half'"),
         ("[grid]\nPe = [1.0]\n", r"grid\.d is required"),
         ("[grid]\nd = [0.1]\nPe = [1.0]\n[protocol]\nproduction_steps = 1001\n", r"multiple of protocol\.sample_every"),
+        # the issue's hostile invocations that used to be accepted or crash
+        ("[grid]\nd = [0.1]\nPe = {start = 0, stop = 3, step = 3e-8}\n", r"grid\.Pe: .* expands to 1e\+08 values"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[numerics]\nL = 21\n", r"numerics\.L = 21 cannot hold a cell of radius"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[model]\nlam = 0\n", r"model\.lam = 0 removes the area constraint"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[model]\nDr = 0\n", r"model\.Dr = 0 leaves Pe .* undefined"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[model]\neps = 0\n", r"model\.eps = 0"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[model]\nxi = 0.5\n", r"model\.xi = 0\.5: an interface narrower"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[numerics]\nborder_tol = 2.0\n", r"border_tol = 2 is not below model\.phi0"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[system]\ninit_radius = 17\n", r"init_radius = 17 does not fit"),
+        (
+            "[grid]\nd = [2.0]\nPe = [3.0]\n[system]\nn = 3\n",
+            r"'auto' gives L = 61 at \(d, Pe\) = \(2, 3\); the box 48×41",
+        ),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[run]\noutput = ''\n", r"run\.output is empty"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[run]\nexecutor = 'dask'\nworkers = 4096\n", r"run\.workers = 4096 is out"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[run]\nworkers = 2\n", r"run\.scheduler and run\.workers are for"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[run]\ndevice = 'gpu'\n", r"run\.device = 'gpu': allowed"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[system]\nn = [3, 3]\n", r"system\.n: repeated values \[3\]"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\npoints = [[0.1, 1.0]]\n", r"grid\.points and grid\.d/grid\.Pe are exclusive"),
+        ("[grid]\npoints = [[0.1, 1.0], [0.1, 1.0]]\n", r"grid\.points: repeated points \[\[0\.1, 1\.0\]\]"),
+        ("[grid]\npoints = [[0.1, 1.0, 2.0]]\n", r"grid\.points\[0\] = .*: expected a pair"),
+        ("[grid]\npoints = [[0.1, nan]]\n", r"grid\.points\[0\] Pe = nan: must be finite"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[grid.Pe_for_n]\n7 = [1.0]\n", r"grid\.Pe_for_n\.7: keys must be values"),
+        ("[grid]\nd = [0.1]\n[grid.Pe_for_n]\n6 = [1.0]\n[system]\nn = [6, 8]\n", r"grid\.Pe is required .*n = \[8\]"),
+        (
+            "[grid]\nd = [0.1]\nPe = [1.0]\n[protocol]\nproduction_steps = 1000\nsample_every = 100\n"
+            "fields_every = 2000\n",
+            r"fields_every = 2000 gives no snapshot",
+        ),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[protocol]\nrelax_steps = 150\nfields_every = 2000\n", r"needs relax_steps"),
     ],
 )
 def test_bad_config_fails_fast_and_writes_nothing(tmp_path, capsys, body, message):
     out = tmp_path / "never"
     p = tmp_path / "bad.toml"
-    p.write_text(body + f'\n[run]\noutput = "{out}"\n' if "[run]" not in body else body)
+    if "output" in body:
+        p.write_text(body)
+    elif "[run]" in body:  # [run] is the last table of these bodies
+        p.write_text(body + f'output = "{out}"\n')
+    else:
+        p.write_text(body + f'\n[run]\noutput = "{out}"\n')
     t = time.perf_counter()
     assert main([str(p)]) == 2
     assert time.perf_counter() - t < 5
     err = capsys.readouterr().err
     assert re.search(message, err), err
+    assert err.startswith("error: ") and err.count("\n") == 1, err  # one line, no traceback
+    assert not out.exists()
+
+
+def _hostile(tmp_path):
+    good = tmp_path / "good.toml"
+    good.write_text("[grid]\nd = [0.1]\nPe = [1.0]\n[numerics]\nL = 41\n[run]\ndevice = 'cpu'\n")
+    (tmp_path / "latin1.toml").write_bytes("[grid]\nd = [0.1] # défaut\n".encode("latin-1"))
+    (tmp_path / "binary.toml").write_bytes(bytes(range(256)))
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("my thesis")
+    return good
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["{t}/latin1.toml"], r"latin1\.toml: not UTF-8 text \(byte 0xe9 at offset \d+\)"),
+        (["{t}/binary.toml"], r"binary\.toml: binary file"),
+        (["{t}/adir"], r"adir is a directory; expected a grid\.toml file"),
+        (["{t}/missing.toml"], r"missing\.toml: no such file"),
+        (["/dev/zero"], r"/dev/zero is not a regular file"),
+        (["{t}/good.toml", "--out", "{t}/afile"], r"run\.output = '.*afile' is a file, not a directory"),
+        (["{t}/good.toml", "--out", "{t}/afile/res"], r"afile is a file, so the directory cannot be created"),
+        (["{t}/good.toml", "--out", "/proc/warp_pf_results"], r"cannot write in /proc"),
+        (["{t}/good.toml", "--out", "{t}/other"], r"non-empty directory that is not a warp_pf RESULTS_DIR"),
+        (["{t}/good.toml", "--out", ""], r"run\.output is empty"),
+        (["{t}/good.toml", "--device", "cuda:abc"], r"run\.device = 'cuda:abc': allowed"),
+        (["{t}/good.toml", "--set", "grid.d"], r"--set 'grid\.d': expected section\.key=value"),
+        (["{t}/good.toml", "--set", "grid=1"], r"--set grid: expected section\.key"),
+        (["{t}/good.toml", "--set", "grid.d.x=1"], r"--set grid\.d\.x: \[grid\.d\] is not a table"),
+        (["{t}/good.toml", "--set", "foo.bar=1"], r"unknown section\(s\) \['foo'\]"),
+    ],
+)
+def test_hostile_invocations_get_one_line_and_exit_2(tmp_path, capsys, args, message):
+    _hostile(tmp_path)
+    before = sorted(str(p) for p in tmp_path.rglob("*"))
+    args = [a.format(t=tmp_path) for a in args]
+    if "--out" not in args:
+        args += ["--out", str(tmp_path / "res")]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert err.startswith("error: ") and err.count("\n") == 1, err
+    assert sorted(str(p) for p in tmp_path.rglob("*")) == before  # nothing written
+
+
+def test_system_too_large_for_host_memory_is_refused(tmp_path, capsys, monkeypatch):
+    cfg, out = write(tmp_path, replicas=1)
+    monkeypatch.setattr(P, "host_available", lambda: 300 << 20)
+    assert main([str(cfg)]) == 2
+    assert re.search(r"needs about .* of host memory; 300\.0 MiB is available", capsys.readouterr().err)
+    assert not out.exists()
+
+
+def test_field_snapshots_that_do_not_fit_the_disk_are_refused_also_by_the_dry_run(tmp_path, capsys, monkeypatch):
+    """fields_every = 50 over 2·10⁷ steps: ≈ 290 GB of snapshots for 3 replicas of N = 36."""
+    import shutil
+
+    p = tmp_path / "fields.toml"
+    p.write_text(
+        "[grid]\nd = [0.1]\nPe = [1.0]\n[protocol]\nfields_every = 50\nsample_every = 50\n"
+        f"[run]\ndevice = 'cpu'\noutput = '{tmp_path / 'res'}'\n"
+    )
+    monkeypatch.setattr(P, "host_available", lambda: 1 << 40)
+    monkeypatch.setattr(P.shutil, "disk_usage", lambda path: shutil._ntuple_diskusage(1 << 41, 1 << 40, 100 << 30))
+    for args in ([str(p)], [str(p), "--dry-run"]):
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert re.search(r"needs up to \d+\.\d GiB of disk .* of which field snapshots 2\d\d\.\d GiB", err), err
+        assert "100.0 GiB is free; raise protocol.fields_every" in err
+    assert not (tmp_path / "res").exists()
+
+
+def test_cuda_device_missing_is_refused(tmp_path, capsys):
+    from warp_pf.simulator import init_warp
+
+    init_warp()
+    import warp as wp
+
+    if wp.is_cuda_available():
+        pytest.skip("CUDA present")
+    cfg, out = write(tmp_path, replicas=1)
+    assert main([str(cfg), "--device", "cuda"]) == 2
+    assert "no CUDA device is available" in capsys.readouterr().err
     assert not out.exists()
 
 
@@ -204,12 +326,60 @@ def test_changed_config_is_refused_unless_new_run(tmp_path, capsys):
     assert pd.read_csv(out / "points.csv")["Pe"].tolist() == [2.0]
 
 
-def test_dry_run_prints_plan_and_writes_nothing(tmp_path, capsys):
+def test_results_of_another_grid_are_refused_without_config_json(tmp_path, capsys):
+    """The issue's silent-wrong-data case: config.json removed, rerun with another grid."""
+    cfg, out = write(tmp_path, replicas=1, prod=400, fields=0)
+    assert main([str(cfg), "--set", "grid.d=[1.0]", "--set", "grid.Pe=[1.0]"]) == 0
+    points = (out / "points.csv").read_bytes()
+    (out / "config.json").unlink()
+    assert main([str(cfg), "--set", "grid.d=[1.0]", "--set", "grid.Pe=[2.0]"]) == 2
+    err = capsys.readouterr().err
+    assert "results of another config or code version: tables/batch_000.json" in err, err
+    assert (out / "points.csv").read_bytes() == points and not (out / "config.json").exists()
+    # the same grid is recognised from the manifests and reuses the batch
+    assert main([str(cfg), "--set", "grid.d=[1.0]", "--set", "grid.Pe=[1.0]"]) == 0
+    assert (out / "points.csv").read_bytes() == points
+
+
+def test_corrupt_config_json_is_refused_with_a_message(tmp_path, capsys):
+    cfg, out = write(tmp_path, replicas=1, prod=400, fields=0)
+    out.mkdir()
+    (out / "config.json").write_bytes(b'{"grid": {"d": [0.1')
+    assert main([str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert "unreadable config.json" in err and "--new-run" in err and err.count("\n") == 1
+    assert sorted(p.name for p in out.iterdir()) == [".lock", "config.json"]
+
+
+def test_second_sweep_into_a_locked_results_dir_is_refused(tmp_path, capsys):
+    cfg, out = write(tmp_path, replicas=1, prod=400, fields=0)
+    with ResultsLock.acquire(out, ["python -m warp_pf.sweep", "first.toml"]):
+        assert main([str(cfg)]) == 2
+        err = capsys.readouterr().err
+        assert re.search(rf"in use by another sweep \(host .*, pid {os.getpid()}, started .*first\.toml\)", err), err
+        assert sorted(p.name for p in out.iterdir()) == [".lock"]
+    assert main([str(cfg), "--set", "grid.d=[1.0]", "--set", "grid.Pe=[1.0]"]) == 0  # free again
+
+
+def test_dry_run_prints_plan_limits_and_writes_nothing(tmp_path, capsys, monkeypatch):
     cfg, out = write(tmp_path)
     assert main([str(cfg), "--dry-run", "--set", "run.max_batch=3"]) == 0
     txt = capsys.readouterr().out
     assert "3 batch(es)" in txt and "cell-site updates" in txt and "MiB" in txt
+    assert re.search(r"host ≤ .* available\)", txt) and re.search(r"disk: ≤ .* free at", txt)
+    assert re.search(r"time: ≈ .*\(this CPU, measured just now", txt)
+    assert "2 field snapshots" in txt and "0% of them spent on L > 41" in txt
     assert not out.exists()
+    # a GPU gets an estimate only from a measured rate
+    monkeypatch.setattr(P, "device_free", lambda device: (80 << 30, "NVIDIA H100 80GB HBM3"))
+    cfgd = C.resolve(C.load_toml(cfg))
+    assert P.time_estimate(cfgd, P.plan(cfgd, "cpu"), "cuda:0", True) == (
+        "time: no measured GPU rate for NVIDIA H100 80GB HBM3, so no estimate (warp_pf.plan.MEASURED_RATES)"
+    )
+    monkeypatch.setitem(P.MEASURED_RATES, "H100", 1e10)
+    assert "at 1.00e+10 cell-site updates/s (measured on NVIDIA H100" in P.time_estimate(
+        cfgd, P.plan(cfgd, "cpu"), "cuda:0", True
+    )
 
 
 def test_overrides_and_ranges():
@@ -224,14 +394,115 @@ def test_overrides_and_ranges():
     with pytest.raises(C.ConfigError, match=r"numerics\.dt = 1\.2 is past the forward-Euler"):
         C.resolve(raw, [("numerics.dt", 1.2)])
     cfg = C.resolve(raw, [("numerics.dt", 1.2), ("numerics.integrator", "area_implicit")])
-    assert C.numerics_of(cfg).integrator == "area_implicit"
+    assert C.numerics_of(cfg, 41).integrator == "area_implicit"
 
 
-def test_blown_up_replica_is_marked_and_the_rest_goes_on(tmp_path):
-    cfg, out = write(tmp_path, replicas=1, prod=400, fields=0, extra="[numerics]\nforce_unstable = true\n")
-    assert main([str(cfg), "--set", "grid.d=[0.005, 1.0]", "--set", "grid.Pe=[1.0]"]) == 0
+def test_explicit_points_and_per_n_pe_grid():
+    cfg = C.resolve({"grid": {"points": [[0.1, 1.6], [0.1, 2.4], [2.0, 0.6]]}, "system": {"n": [6, 8]}})
+    assert C.points_of(cfg, 6) == [(0.1, 1.6), (0.1, 2.4), (2.0, 0.6)] == C.points_of(cfg, 8)
+    assert cfg["grid"]["d"] is None and cfg["grid"]["Pe"] is None
+    with pytest.raises(C.ConfigError, match=r"grid\.points\[1\] d = 0\.0 is out of range"):
+        C.resolve({"grid": {"points": [[0.1, 1.0], [0.0, 1.0]]}})
+    with pytest.raises(C.ConfigError, match=r"grid\.d is required .*or give grid\.points"):
+        C.resolve({"grid": {}})
+    raw = {
+        "system": {"n": [6, 10]},
+        "grid": {"d": [0.1], "Pe": [1.0, 2.0], "Pe_for_n": {"6": {"start": 1.8, "stop": 2.2, "step": 0.05}}},
+    }
+    cfg = C.resolve(raw)
+    assert [pe for _, pe in C.points_of(cfg, 6)] == [1.8, 1.85, 1.9, 1.95, 2.0, 2.05, 2.1, 2.15, 2.2]
+    assert C.points_of(cfg, 10) == [(0.1, 1.0), (0.1, 2.0)]
+    cfg = C.resolve(raw, [C.parse_override("grid.Pe_for_n.10=[3.0]")])
+    assert C.points_of(cfg, 10) == [(0.1, 3.0)]
+    with pytest.raises(C.ConfigError, match=r"grid\.Pe_for_n\.6: repeated values \[1\.0\]"):
+        C.resolve(raw, [("grid.Pe_for_n.6", [1.0, 1.0])])
+    with pytest.raises(C.ConfigError, match=r"grid\.Pe_for_n\.06: keys must be"):
+        C.resolve(raw, [("grid.Pe_for_n.06", [1.0])])
+    with pytest.raises(C.ConfigError, match=r"grid\.Pe_for_n\.6 = -1\.0 is out of range"):
+        C.resolve(raw, [("grid.Pe_for_n.6", [-1.0])])
+    # every N's batches and seeds follow the per-N grid
+    cfg = C.resolve(raw)
+    batches = P.plan(cfg, "cpu")
+    want = {(6, pe) for _, pe in C.points_of(cfg, 6)} | {(10, 1.0), (10, 2.0)}
+    assert {(b.n, pe) for b in batches for pe in b.Pe} == want
+    assert all(len(set(b.seed)) == b.B for b in batches)
+
+
+def test_auto_subdomain_packs_batches_by_L_and_reports_the_cost(tmp_path, capsys):
+    """numerics.L = 'auto': each point's L from params.subdomain_for; batches never mix L."""
+    from warp_pf.params import ModelParams, subdomain_for
+
+    extra = "\n".join(["[model]", "R = 8.0", "lam = 3000.0"])  # R = 8: L = 29 / 35 / 41 on a small box
+    body = TINY.format(replicas=1, prod=400, ck=200, fields=200, out=tmp_path / "res")
+    body = body.replace("[numerics]\nL = 41\n", "").replace("d = [0.1, 2.0]\nPe = [1.0, 3.0]\n", "")
+    body = body.replace("[grid]\n", "[grid]\npoints = [[0.1, 1.0], [2.0, 3.0], [1.0, 1.0]]\n")
+    cfg = tmp_path / "auto.toml"
+    cfg.write_text(body + extra)
+    c = C.resolve(C.load_toml(cfg))
+    m = ModelParams(R=8.0, lam=3000.0)
+    assert [subdomain_for(m, *p) for p in ((0.1, 1.0), (2.0, 3.0), (1.0, 1.0))] == [29, 41, 29]
+    batches = P.plan(c, "cpu")
+    assert [(b.L, b.d, b.Pe) for b in batches] == [(29, [0.1, 1.0], [1.0, 1.0]), (41, [2.0], [3.0])]
+    assert main([str(cfg), "--dry-run"]) == 0
+    txt = capsys.readouterr().out
+    assert "L = 29, box 48×41, 2 replicas" in txt and "L = 41, box 48×41, 1 replicas" in txt
+    assert re.search(r"L = 29: 841, L = 41: 1681\); 0% of them spent on L > 41", txt)
+    assert main([str(cfg)]) == 0
+    reps = pd.read_csv(tmp_path / "res" / "replicas.csv").set_index("d")
+    assert reps["L"].to_dict() == {0.1: 29, 1.0: 29, 2.0: 41}
+    assert pd.read_csv(tmp_path / "res" / "points.csv").set_index("d")["L"].to_dict() == {0.1: 29, 1.0: 29, 2.0: 41}
+    with h5py.File(tmp_path / "res" / "trajectories" / "batch_000.h5") as f:
+        assert f["fields/value"].shape[-2:] == (29, 29)
+    # the share spent on L > 41 (cost ∝ L²)
+    big = C.resolve(C.load_toml(cfg), [("model.R", 12.0), ("model.lam", 6000.0), ("system.n", 5)])
+    text = P.describe_plan(big, P.plan(big, "cpu"))
+    share = 3721 / (3721 + 2 * 1681)
+    assert f"{100 * share:.0f}% of them spent on L > 41" in text
+
+
+def test_blown_up_point_is_marked_the_rest_goes_on_and_the_exit_code_says_so(tmp_path, capsys):
+    cfg, out = write(tmp_path, replicas=1, prod=400, fields=0)
+    cfg.write_text(cfg.read_text().replace("[numerics]\nL = 41\n", "[numerics]\nL = 41\nforce_unstable = true\n"))
+    assert main([str(cfg), "--set", "grid.d=[0.005, 1.0]", "--set", "grid.Pe=[1.0]"]) == 3
+    err = capsys.readouterr().err
+    assert "failed point: N=9 d=0.005 Pe=1: no healthy replica" in err and "exit 3" in err
     reps = pd.read_csv(out / "replicas.csv").set_index("d")
     assert reps.loc[0.005, "status"] != "ok" and reps.loc[0.005, "label_A"] == reps.loc[0.005, "status"]
     assert reps.loc[1.0, "status"] == "ok" and np.isfinite(reps.loc[1.0, "D_eff"])
     pts = pd.read_csv(out / "points.csv").set_index("d")
     assert pts.loc[0.005, "label_A"] == "failed" and pts.loc[0.005, "n_ok"] == 0
+
+
+def test_modules_import_downward_only():
+    """plan → batch → tables → sweep: executors use the batch module, nothing imports the CLI."""
+    below = {
+        "config": set(),
+        "plan": {"sweep", "executors", "dask_executor", "batch", "tables"},
+        "batch": {"sweep", "executors", "dask_executor", "tables"},
+        "tables": {"sweep", "executors", "dask_executor"},
+        "executors": {"sweep", "tables"},
+        "dask_executor": {"sweep", "executors", "tables"},
+        "progress": {"sweep", "executors", "dask_executor", "batch", "tables", "plan"},
+    }
+    for mod, banned in below.items():
+        tree = ast.parse((ROOT / "warp_pf" / f"{mod}.py").read_text())
+        imported = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                imported.add((node.module or "").split(".")[0])
+                imported |= {a.name for a in node.names if node.module is None}
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("warp_pf."):
+                imported.add(node.module.split(".")[1])
+        assert not imported & banned, (mod, imported & banned)
+    # the parameter table is read by named columns only
+    assert not re.search(r"table\[[^\]]*,\s*\d+\]", (ROOT / "warp_pf" / "batch.py").read_text())
+
+
+def test_more_local_dask_workers_than_cores_is_refused(tmp_path, capsys, monkeypatch):
+    cfg, out = write(tmp_path, replicas=1)
+    monkeypatch.setattr(P.os, "cpu_count", lambda: 2)
+    assert main([str(cfg), "--set", "run.executor='dask'", "--set", "run.workers=8"]) == 2
+    assert "run.workers = 8: a LocalCluster of single-threaded workers on this host can use at most its 2 cores" in (
+        capsys.readouterr().err
+    )
+    assert not out.exists()

@@ -1,23 +1,43 @@
 """The sweep's ``grid.toml``: schema, defaults, validation and command-line overrides.
 
-Every key is checked before any compute: unknown keys, wrong types, out-of-range
-values and settings past the stability bound are refused with a message that
-names the key, the value and what is allowed.  The README documents the schema;
-``ensembles/*.toml`` are commented examples.
+Every key is checked before any compute and before anything is written: unknown
+keys, wrong types, out-of-range values, settings past the stability bound, grids
+too large to expand, subdomains that cannot hold a cell and parameters that make
+the model degenerate are refused with a message that names the key, the value and
+what is allowed.  Checks that depend on the machine (memory, disk, devices) are in
+:mod:`warp_pf.plan`.  The README documents the schema; ``ensembles/*.toml`` are
+commented examples.
 """
 
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .params import ADVECTIONS, LAPLACIANS, PRECISIONS, ConfigError, ModelParams, Numerics, check_stability
+from .params import (
+    ADVECTIONS,
+    INTEGRATORS,
+    LAPLACIANS,
+    PRECISIONS,
+    ConfigError,
+    ModelParams,
+    Numerics,
+    check_stability,
+    subdomain_for,
+)
+
+# Limits checked before a grid is expanded (a typo in a step must not exhaust memory).
+MAX_AXIS_VALUES = 10_000  # values of one grid axis
+MAX_TASKS = 100_000  # (N, d, Pe, replica) tasks of one sweep
+MAX_CONFIG_BYTES = 1 << 20  # a grid.toml is a few hundred bytes
 
 # (type, default, lo, hi); lo/hi None = open.  type "int" accepts integral floats (1e5).
 SCHEMA: dict[str, dict[str, tuple]] = {
@@ -41,6 +61,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     "grid": {
         "d": ("axis", None, 1e-6, 100.0),
         "Pe": ("axis", None, 0.0, 1000.0),
+        "points": ("points", None, (1e-6, 100.0), (0.0, 1000.0)),
+        "Pe_for_n": ("axis_table", {}, 0.0, 1000.0),
         "replicas": ("int", 3, 1, 100000),
         "seed": ("int", 0, 0, 2**31 - 1),
     },
@@ -57,20 +79,20 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "precision": ("choice", "float32", PRECISIONS, None),
         "laplacian": ("choice", "9pt", tuple(LAPLACIANS), None),
         "advection": ("choice", "upwind3", tuple(ADVECTIONS), None),
-        "L": ("int", 41, 9, 255),
+        "L": ("L", "auto", 9, 255),
         "recentre": ("float", 2.0, 0.5, 60.0),
         "border_tol": ("float", 0.25, 1e-9, 10.0),
         "area_range": ("pair", [0.2, 1.5], 0.0, 100.0),
         "force_unstable": ("bool", False, None, None),
-        "integrator": ("choice", "euler", ("euler", "area_implicit"), None),
+        "integrator": ("choice", "euler", INTEGRATORS, None),
     },
     "run": {
-        "device": ("str", "auto", None, None),
+        "device": ("device", "auto", None, None),
         "max_batch": ("int", 256, 1, 1 << 20),
-        "output": ("str", "results", None, None),
+        "output": ("path", "results", None, None),
         "executor": ("choice", "local", ("local", "dask"), None),
         "scheduler": ("str", "", None, None),
-        "workers": ("int", 0, 0, 4096),
+        "workers": ("int", 0, 0, 1024),
         "chunk": ("int", 1000, 1, 1 << 20),
     },
     "analysis": {
@@ -79,13 +101,24 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "psi6_sem_threshold": ("float", 5e-4, 0.0, None),
         "defect_threshold": ("float", 0.05, 0.0, 6.0),
         "min_duration": ("float", 5.0, 0.0, None),
-        "min_jumps": ("int", 2, 1, 1 << 20),
+        "min_jumps": ("int", 3, 1, 1 << 20),
+        "min_state_fraction": ("float", 0.1, 0.0, 0.5),
         "figure": ("bool", True, None, None),
     },
 }
 
 # keys that do not change results: a resumed run may differ in these
-RUN_ONLY = {"run.device", "run.executor", "run.scheduler", "run.workers", "run.output", "analysis.figure"}
+RUN_ONLY = {
+    "run.device",
+    "run.executor",
+    "run.scheduler",
+    "run.workers",
+    "run.output",
+    "run.chunk",
+    "analysis.figure",
+}
+
+_DEVICE = re.compile(r"^(auto|cpu|cuda(:\d{1,3})?)$")
 
 
 def _range_msg(key, v, lo, hi):
@@ -111,7 +144,10 @@ def _num(key, v, kind, lo, hi):
 
 
 def expand_axis(key: str, v: Any, lo, hi) -> list[float]:
-    """A grid axis: a list of values, or a table {start, stop, step} (stop included)."""
+    """A grid axis: a list of values, or a table {start, stop, step} (stop included).
+
+    The number of values is checked before they are made (at most ``MAX_AXIS_VALUES``).
+    """
     if isinstance(v, dict):
         unknown = set(v) - {"start", "stop", "step"}
         if unknown or not {"start", "stop", "step"} <= set(v):
@@ -119,11 +155,19 @@ def expand_axis(key: str, v: Any, lo, hi) -> list[float]:
         a, b, s = (_num(f"{key}.{k}", v[k], "float", None, None) for k in ("start", "stop", "step"))
         if s <= 0 or b < a:
             raise ConfigError(f"{key}: need step > 0 and stop ≥ start (got start={a}, stop={b}, step={s})")
-        n = int(math.floor((b - a) / s + 1e-9)) + 1
+        count = (b - a) / s
+        if not math.isfinite(count) or count + 1 > MAX_AXIS_VALUES:
+            raise ConfigError(
+                f"{key}: start={a:g}, stop={b:g}, step={s:g} expands to {count + 1:.3g} values; "
+                f"at most {MAX_AXIS_VALUES} (check the step)"
+            )
+        n = int(math.floor(count + 1e-9)) + 1
         vals = [round(a + i * s, 12) for i in range(n)]
     elif isinstance(v, list):
         if not v:
             raise ConfigError(f"{key}: the list is empty")
+        if len(v) > MAX_AXIS_VALUES:
+            raise ConfigError(f"{key}: {len(v)} values; at most {MAX_AXIS_VALUES}")
         vals = [_num(f"{key}[{i}]", x, "float", None, None) for i, x in enumerate(v)]
     else:
         vals = [_num(key, v, "float", None, None)]
@@ -131,8 +175,34 @@ def expand_axis(key: str, v: Any, lo, hi) -> list[float]:
         if (lo is not None and x < lo) or (hi is not None and x > hi):
             raise ConfigError(_range_msg(key, x, lo, hi))
     if len(set(vals)) != len(vals):
-        raise ConfigError(f"{key}: repeated values {vals}")
+        raise ConfigError(f"{key}: repeated values {_repeated(vals)}")
     return vals
+
+
+def _repeated(vals) -> list:
+    seen, rep = set(), []
+    for x in vals:
+        if x in seen and x not in rep:
+            rep.append(x)
+        seen.add(x)
+    return rep
+
+
+def expand_points(key: str, v: Any, d_range, pe_range) -> list[list[float]]:
+    """An explicit list of (d, Pe) pairs: ``[[0.1, 1.6], [2.0, 0.6]]``."""
+    if not isinstance(v, list) or not v:
+        raise ConfigError(f"{key}: expected a non-empty list of [d, Pe] pairs, e.g. [[0.1, 1.6], [2.0, 0.6]]")
+    if len(v) > MAX_TASKS:
+        raise ConfigError(f"{key}: {len(v)} points; at most {MAX_TASKS}")
+    out = []
+    for i, p in enumerate(v):
+        if not (isinstance(p, list) and len(p) == 2):
+            raise ConfigError(f"{key}[{i}] = {p!r}: expected a pair [d, Pe]")
+        out.append([_num(f"{key}[{i}] d", p[0], "float", *d_range), _num(f"{key}[{i}] Pe", p[1], "float", *pe_range)])
+    pairs = [tuple(p) for p in out]
+    if len(set(pairs)) != len(pairs):
+        raise ConfigError(f"{key}: repeated points {[list(p) for p in _repeated(pairs)]}")
+    return out
 
 
 def _check_value(key: str, spec: tuple, v: Any):
@@ -145,7 +215,16 @@ def _check_value(key: str, spec: tuple, v: Any):
         if isinstance(v, list):
             if not v:
                 raise ConfigError(f"{key}: the list is empty")
-            return [_num(f"{key}[{i}]", x, "int", lo, hi) for i, x in enumerate(v)]
+            vals = [_num(f"{key}[{i}]", x, "int", lo, hi) for i, x in enumerate(v)]
+            if len(set(vals)) != len(vals):
+                raise ConfigError(f"{key}: repeated values {_repeated(vals)}")
+            return vals
+        return _num(key, v, "int", lo, hi)
+    if kind == "L":
+        if v == "auto":
+            return v
+        if isinstance(v, str):
+            raise ConfigError(f"{key} = {v!r}: expected an integer in [{lo}, {hi}] or 'auto'")
         return _num(key, v, "int", lo, hi)
     if kind == "choice":
         if v not in lo:
@@ -154,6 +233,18 @@ def _check_value(key: str, spec: tuple, v: Any):
     if kind == "str":
         if not isinstance(v, str):
             raise ConfigError(f"{key} = {v!r}: expected a string")
+        return v
+    if kind == "path":
+        if not isinstance(v, str):
+            raise ConfigError(f"{key} = {v!r}: expected a directory path (a string)")
+        if not v.strip():
+            raise ConfigError(f"{key} is empty; give the directory the results go to (default 'results')")
+        if "\x00" in v:
+            raise ConfigError(f"{key} = {v!r}: a path cannot contain NUL characters")
+        return v
+    if kind == "device":
+        if not isinstance(v, str) or not _DEVICE.match(v):
+            raise ConfigError(f"{key} = {v!r}: allowed 'auto', 'cpu', 'cuda' or 'cuda:N'")
         return v
     if kind == "bool":
         if not isinstance(v, bool):
@@ -168,6 +259,12 @@ def _check_value(key: str, spec: tuple, v: Any):
         return [a, b]
     if kind == "axis":
         return expand_axis(key, v, lo, hi)
+    if kind == "points":
+        return expand_points(key, v, lo, hi)
+    if kind == "axis_table":
+        if not isinstance(v, dict):
+            raise ConfigError(f"{key} = {v!r}: expected a table whose keys are values of system.n")
+        return {str(k): expand_axis(f"{key}.{k}", x, lo, hi) for k, x in v.items()}
     raise AssertionError(kind)
 
 
@@ -185,26 +282,57 @@ def parse_override(s: str) -> tuple[str, Any]:
 
 
 def load_toml(path: str | Path) -> dict:
+    """Read a grid.toml; anything that is not a small UTF-8 TOML file is refused with a message."""
     p = Path(path)
-    if not p.exists():
-        raise ConfigError(f"{p}: no such file")
     try:
-        return tomllib.loads(p.read_text())
+        st = p.stat()
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot be read ({e.strerror or e})") from None
+    if p.is_dir():
+        raise ConfigError(f"{p} is a directory; expected a grid.toml file")
+    if not p.is_file():
+        raise ConfigError(f"{p} is not a regular file; expected a grid.toml file")
+    if st.st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{p}: {st.st_size} bytes is far too large for a grid.toml (at most {MAX_CONFIG_BYTES})")
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot be read ({e.strerror or e})") from None
+    if b"\x00" in data:
+        raise ConfigError(f"{p}: binary file (contains NUL bytes); expected a grid.toml text file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            f"{p}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}); TOML files must be UTF-8"
+        ) from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: TOML syntax error: {e}") from None
+
+
+def _apply_override(raw: dict, k: str, v: Any) -> None:
+    parts = k.split(".")
+    if len(parts) < 2 or not all(parts):
+        raise ConfigError(f"--set {k}: expected section.key")
+    node = raw
+    for depth, part in enumerate(parts[:-1]):
+        node.setdefault(part, {})
+        if not isinstance(node[part], dict):
+            where = "[" + ".".join(parts[: depth + 1]) + "]"
+            raise ConfigError(f"--set {k}: {where} is not a table")
+        node = node[part]
+    node[parts[-1]] = v
 
 
 def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
     """Validate ``raw`` (+ overrides) against the schema and fill in defaults."""
     raw = copy.deepcopy(raw)
     for k, v in overrides:
-        if "." not in k:
-            raise ConfigError(f"--set {k}: expected section.key")
-        sec, key = k.split(".", 1)
-        raw.setdefault(sec, {})
-        if not isinstance(raw[sec], dict):
-            raise ConfigError(f"[{sec}] must be a table")
-        raw[sec][key] = v
+        _apply_override(raw, k, v)
     unknown = set(raw) - set(SCHEMA)
     if unknown:
         raise ConfigError(f"unknown section(s) {sorted(unknown)}; allowed {list(SCHEMA)}")
@@ -219,14 +347,84 @@ def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
         cfg[sec] = {}
         for key, spec in keys.items():
             name = f"{sec}.{key}"
-            if key in given:
-                cfg[sec][key] = _check_value(name, spec, given[key])
-            elif spec[0] == "axis":
-                raise ConfigError(f"{name} is required (a list, or a table with start, stop, step)")
-            else:
-                cfg[sec][key] = copy.deepcopy(spec[1])
+            cfg[sec][key] = _check_value(name, spec, given[key]) if key in given else copy.deepcopy(spec[1])
+    _check_grid(cfg)
     _cross_checks(cfg)
     return cfg
+
+
+def _check_grid(cfg: dict) -> None:
+    g = cfg["grid"]
+    sizes = sizes_of(cfg)
+    if g["points"] is not None:
+        given = [k for k in ("d", "Pe") if g[k] is not None]
+        if given:
+            raise ConfigError(
+                f"grid.points and grid.{'/grid.'.join(given)} are exclusive: give either a list of (d, Pe) "
+                "points or the axes grid.d and grid.Pe"
+            )
+        if g["Pe_for_n"]:
+            raise ConfigError("grid.Pe_for_n overrides grid.Pe per N; it cannot be combined with grid.points")
+    else:
+        if g["d"] is None:
+            raise ConfigError(
+                "grid.d is required (a list, or a table with start, stop, step), or give grid.points = [[d, Pe], ...]"
+            )
+        for k in g["Pe_for_n"]:
+            if not (k.isdigit() and str(int(k)) == k and int(k) in sizes):
+                raise ConfigError(f"grid.Pe_for_n.{k}: keys must be values of system.n = {cfg['system']['n']}")
+        uncovered = [n for n in sizes if str(n) not in g["Pe_for_n"]]
+        if g["Pe"] is None and uncovered:
+            raise ConfigError(
+                "grid.Pe is required (a list, or a table with start, stop, step)"
+                + (f" for n = {uncovered} (not in grid.Pe_for_n)" if g["Pe_for_n"] else "")
+            )
+    tasks = sum(len(points_of(cfg, n)) for n in sizes) * g["replicas"]
+    if tasks > MAX_TASKS:
+        raise ConfigError(
+            f"grid: {tasks} tasks (points × replicas × N) is more than one sweep can plan (at most {MAX_TASKS}); "
+            "split it into several sweeps"
+        )
+
+
+def min_subdomain(model: ModelParams, recentre: float) -> int:
+    """Smallest L whose last evolving ring lies at least R + ξ + recentre from the centre.
+
+    A cell of radius R has its tanh interface ~ξ wide; its centre may drift ``recentre``
+    before the subdomain follows it; the two outer rings are held at 0.  (At the defaults
+    this is 37: an isolated cell stays healthy at L = 35 with |φ| = 0.22 on the ring,
+    fails at L = 33.)
+    """
+    return 2 * math.ceil(model.R + model.xi + recentre) + 5
+
+
+def _check_model(cfg: dict) -> None:
+    m = cfg["model"]
+    if m["eps"] == 0:
+        raise ConfigError("model.eps = 0 makes α = ε/d zero: no repulsion and no bulk stiffness; allowed > 0")
+    if m["lam"] == 0:
+        raise ConfigError(
+            "model.lam = 0 removes the area constraint: cells shrink and every replica fails; "
+            "allowed > 0 (the paper uses λ = 6000 ≥ 3000 K)"
+        )
+    if m["Dr"] == 0:
+        raise ConfigError("model.Dr = 0 leaves Pe = v0/(D_r R) undefined (every v0 would be 0); allowed > 0")
+    if m["xi"] < 1.0:
+        raise ConfigError(
+            f"model.xi = {m['xi']:g}: an interface narrower than one lattice site is not resolved; allowed ≥ 1"
+        )
+    nm = cfg["numerics"]
+    if nm["border_tol"] >= m["phi0"]:
+        raise ConfigError(
+            f"numerics.border_tol = {nm['border_tol']:g} is not below model.phi0 = {m['phi0']:g}: "
+            "the subdomain-edge check could never fire"
+        )
+    start = (cfg["system"]["init_radius"] / m["R"]) ** 2
+    if not nm["area_range"][0] < start:
+        raise ConfigError(
+            f"system.init_radius = {cfg['system']['init_radius']:g}: the initial area ratio (r/R)² = {start:.3g} "
+            f"is below numerics.area_range[0] = {nm['area_range'][0]:g}, so every cell would be flagged at once"
+        )
 
 
 def _cross_checks(cfg: dict) -> None:
@@ -241,34 +439,105 @@ def _cross_checks(cfg: dict) -> None:
             f"protocol.checkpoint_every = {pr['checkpoint_every']} must be a multiple of "
             f"protocol.sample_every = {pr['sample_every']}"
         )
-    if pr["fields_every"] and pr["fields_every"] % pr["sample_every"]:
-        raise ConfigError("protocol.fields_every must be a multiple of protocol.sample_every (or 0)")
     total = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
     if total > 2**31 - 2:
         raise ConfigError(f"protocol: {total} steps in all exceed the step counter (2^31 - 2)")
     if pr["production_steps"] // pr["sample_every"] < 8:
         raise ConfigError("protocol: production_steps / sample_every must give at least 8 samples for the MSD fit")
-    if cfg["run"]["executor"] == "dask" and not (cfg["run"]["scheduler"] or cfg["run"]["workers"]):
+    if pr["fields_every"]:
+        if pr["fields_every"] % pr["sample_every"]:
+            raise ConfigError("protocol.fields_every must be a multiple of protocol.sample_every (or 0)")
+        start = pr["relax_steps"] + pr["equilibrate_steps"]
+        if start % pr["sample_every"]:
+            raise ConfigError(
+                "protocol.fields_every > 0 needs relax_steps + equilibrate_steps to be a multiple of sample_every "
+                "(snapshots are taken at sample steps that are multiples of fields_every)"
+            )
+        if field_count(cfg) == 0:
+            raise ConfigError(
+                f"protocol.fields_every = {pr['fields_every']} gives no snapshot during production "
+                f"(steps {start} to {total}); use a smaller value or 0"
+            )
+    run = cfg["run"]
+    if run["executor"] == "dask" and not (run["scheduler"] or run["workers"]):
         raise ConfigError("run.executor = 'dask' needs run.scheduler (an address) or run.workers (> 0, a LocalCluster)")
+    if run["executor"] == "local" and (run["scheduler"] or run["workers"]):
+        raise ConfigError("run.scheduler and run.workers are for run.executor = 'dask'; set it or remove them")
+    if run["scheduler"] and run["workers"]:
+        raise ConfigError("run.scheduler (an existing cluster) and run.workers (a LocalCluster) are exclusive")
+    _check_model(cfg)
     model = model_of(cfg)
-    nm = numerics_of(cfg)
-    for d in cfg["grid"]["d"]:
-        check_stability(model, nm, d, force=cfg["numerics"]["force_unstable"])
     sy = cfg["system"]
+    need = min_subdomain(model, cfg["numerics"]["recentre"])
+    auto = cfg["numerics"]["L"] == "auto"
     for n in sizes_of(cfg):
         Lx, Ly = box_of(cfg, n)
-        if Lx < nm.L or Ly < nm.L:
-            raise ConfigError(
-                f"system: box {Lx}×{Ly} for n = {n} is smaller than numerics.L = {nm.L}; "
-                "use n ≥ 3 or a smaller subdomain"
-            )
-        if sy["init_radius"] + 2 >= nm.L / 2 - 2:
-            raise ConfigError(f"system.init_radius = {sy['init_radius']} does not fit numerics.L = {nm.L}")
+        for L, (d, pe) in _subdomains(cfg, n).items():
+            where = f"numerics.L = 'auto' gives L = {L} at (d, Pe) = ({d:g}, {pe:g}); " if auto else ""
+            name = "L" if auto else "numerics.L"
+            if Lx < L or Ly < L:
+                raise ConfigError(
+                    f"{where}the box {Lx}×{Ly} for n = {n} is smaller than {name} = {L}: a cell would overlap "
+                    f"itself; use a larger n{' or set numerics.L' if auto else ' or a smaller subdomain'}"
+                )
+            if L < need:
+                raise ConfigError(
+                    f"{where}{name} = {L} cannot hold a cell of radius model.R = {model.R:g}: its last evolving ring "
+                    f"is {(L - 1) / 2 - 2:g} sites from the centre, a cell needs R + ξ + numerics.recentre = "
+                    f"{model.R + model.xi + cfg['numerics']['recentre']:g}; use L ≥ {need}"
+                )
+            if sy["init_radius"] + 2 >= L / 2 - 2:
+                raise ConfigError(
+                    f"{where}system.init_radius = {sy['init_radius']:g} does not fit {name} = {L} "
+                    f"(needs init_radius < L/2 − 4 = {L / 2 - 4:g})"
+                )
+            numerics_of(cfg, L)  # recentre ≤ L/4 and the rest of Numerics' own checks
+    checked: set[float] = set()
+    for n in sizes_of(cfg):
+        for d, pe in points_of(cfg, n):
+            if d not in checked:
+                checked.add(d)
+                check_stability(model, numerics_of(cfg, L_of(cfg, d, pe)), d, force=cfg["numerics"]["force_unstable"])
+
+
+def _subdomains(cfg: dict, n: int) -> dict[int, tuple[float, float]]:
+    """The distinct subdomain sides of N = n², each with the first point that uses it."""
+    out: dict[int, tuple[float, float]] = {}
+    for d, pe in points_of(cfg, n):
+        out.setdefault(L_of(cfg, d, pe), (d, pe))
+    return out
+
+
+def field_count(cfg: dict) -> int:
+    """Field snapshots per replica: sample steps of production that are multiples of fields_every."""
+    pr = cfg["protocol"]
+    fe = pr["fields_every"]
+    if not fe:
+        return 0
+    start = pr["relax_steps"] + pr["equilibrate_steps"]
+    if start % pr["sample_every"]:
+        return 0
+    return (start + pr["production_steps"]) // fe - start // fe
 
 
 def sizes_of(cfg: dict) -> list[int]:
     n = cfg["system"]["n"]
     return list(n) if isinstance(n, list) else [n]
+
+
+def points_of(cfg: dict, n: int) -> list[tuple[float, float]]:
+    """The (d, Pe) points of N = n², in grid order (d outer, Pe inner; or as listed in grid.points)."""
+    g = cfg["grid"]
+    if g["points"] is not None:
+        return [(float(d), float(pe)) for d, pe in g["points"]]
+    pes = g["Pe_for_n"].get(str(n), g["Pe"])
+    return [(d, pe) for d in g["d"] for pe in pes]
+
+
+def L_of(cfg: dict, d: float, Pe: float) -> int:
+    """Subdomain side of the point (d, Pe): numerics.L, or ``subdomain_for`` when it is 'auto'."""
+    L = cfg["numerics"]["L"]
+    return subdomain_for(model_of(cfg), d, Pe) if L == "auto" else int(L)
 
 
 def box_of(cfg: dict, n: int) -> tuple[int, int]:
@@ -282,10 +551,29 @@ def model_of(cfg: dict) -> ModelParams:
     return ModelParams(**cfg["model"])
 
 
-def numerics_of(cfg: dict) -> Numerics:
+def numerics_of(cfg: dict, L: int | None = None) -> Numerics:
+    """The Numerics of a batch with subdomain side ``L`` (required when numerics.L is 'auto')."""
     nm = {k: v for k, v in cfg["numerics"].items() if k != "force_unstable"}
+    if L is not None:
+        nm["L"] = int(L)
+    elif nm["L"] == "auto":
+        raise ValueError("numerics.L = 'auto': pass the batch's L")
     nm["area_range"] = tuple(nm["area_range"])
     return Numerics(**nm)
+
+
+def thresholds_of(cfg: dict):
+    from analysis.phases import Thresholds
+
+    an = cfg["analysis"]
+    return Thresholds(
+        d_eff=an["d_eff_threshold"],
+        psi6_sem=an["psi6_sem_threshold"],
+        defects=an["defect_threshold"],
+        min_duration=an["min_duration"],
+        min_jumps=an["min_jumps"],
+        min_state_fraction=an["min_state_fraction"],
+    )
 
 
 def physics_key(cfg: dict) -> dict:
@@ -296,6 +584,12 @@ def physics_key(cfg: dict) -> dict:
             if f"{sec}.{k}" not in RUN_ONLY:
                 out[f"{sec}.{k}"] = v
     return json.loads(json.dumps(out))
+
+
+def config_hash(cfg: dict) -> str:
+    """SHA-256 (16 hex digits) of the result-determining config, the same on every machine."""
+    text = json.dumps(physics_key(cfg), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def task_seed(base: int, n: int, d: float, Pe: float, replica: int) -> int:

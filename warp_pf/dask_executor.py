@@ -4,16 +4,20 @@
 cluster, e.g. started by dask-jobqueue on SLURM) or ``run.workers = K`` (a LocalCluster of
 K single-threaded worker processes; with CUDA, worker k is pinned to GPU k mod #GPUs).
 
-A task is :func:`warp_pf.sweep.run_batch`: idempotent and checkpointed, so a lost
+A task is :func:`warp_pf.batch.run_batch`: idempotent and checkpointed, so a lost
 worker only loses its batch's progress since the last checkpoint; Dask reschedules
-the task (``retries``) and the rerun resumes from that checkpoint.
+the task (``retries``) and the rerun resumes from that checkpoint.  Task keys carry the
+batch's manifest id and the output path, so two sweeps on one scheduler never share a key.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
-import pandas as pd
+from .batch import BatchResult, run_batch
+from .params import ConfigError
+from .plan import manifest, manifest_id
 
 
 def _device_for_worker(device: str) -> str:
@@ -42,41 +46,63 @@ def _device_for_worker(device: str) -> str:
     return f"cuda:{k % n}"
 
 
-def _task(cfg: dict, spec, out: str, device: str) -> pd.DataFrame:
-    from .sweep import run_batch
-
+def _task(cfg: dict, spec, out: str, device: str) -> BatchResult:
     return run_batch(cfg, spec, out, _device_for_worker(device))
 
 
 class DaskExecutor:
     """Run batches as Dask tasks on an existing scheduler or a LocalCluster."""
 
-    def __init__(self, scheduler: str = "", workers: int = 0, client=None, retries: int = 3):
-        self.scheduler, self.workers, self.client, self.retries = scheduler, workers, client, retries
+    def __init__(self, scheduler: str = "", workers: int = 0, client=None, retries: int = 3, timeout: float = 30):
+        self.scheduler, self.workers, self.retries, self.timeout = scheduler, workers, retries, timeout
+        self.client, self._own, self._cluster = client, False, None
 
-    def _client(self):
-        from distributed import Client, LocalCluster
-
+    def open(self) -> None:
+        """Connect (or start the LocalCluster); refuses with a message if the scheduler cannot be reached."""
         if self.client is not None:
-            return self.client, None
-        if self.scheduler:
-            return Client(self.scheduler), None
-        cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True, dashboard_address=None)
-        return Client(cluster), cluster
+            return
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise ConfigError("run.executor = 'dask' needs the dask extra: pip install -e '.[dask]'") from None
+        try:
+            if self.scheduler:
+                self.client = Client(self.scheduler, timeout=self.timeout)
+            else:
+                self._cluster = LocalCluster(
+                    n_workers=self.workers, threads_per_worker=1, processes=True, dashboard_address=None
+                )
+                self.client = Client(self._cluster)
+        except (OSError, TimeoutError) as e:
+            raise ConfigError(
+                f"run.scheduler = {self.scheduler!r} cannot be reached ({type(e).__name__}: {e})"
+                if self.scheduler
+                else f"the LocalCluster of run.workers = {self.workers} did not start ({e})"
+            ) from None
+        self._own = True
 
-    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[pd.DataFrame]:
+    def close(self) -> None:
+        if self._own and self.client is not None:
+            self.client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+            self.client, self._cluster, self._own = None, None, False
+
+    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[BatchResult]:
         from distributed import as_completed
 
-        client, cluster = self._client()
+        opened_here = self.client is None
+        self.open()
+        where = hashlib.sha256(str(Path(out).absolute()).encode()).hexdigest()[:8]
         try:
             futs = [
-                client.submit(
+                self.client.submit(
                     _task,
                     cfg,
                     b,
                     str(out),
                     device,
-                    key=f"warp_pf-batch-{b.id}-{Path(out).name}",
+                    key=f"warp_pf-batch-{b.id}-{manifest_id(manifest(cfg, b))}-{where}",
                     retries=self.retries,
                     pure=False,
                 )
@@ -85,11 +111,11 @@ class DaskExecutor:
             done = 0
             for f in as_completed(futs):
                 done += 1
-                f.result()
+                res = f.result()
+                for m in res.messages:
+                    print(f"[dask] batch {res.id}: {m}", flush=True)
                 print(f"[dask] {done}/{len(futs)} batches finished", flush=True)
             return [f.result() for f in futs]
         finally:
-            if self.client is None:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+            if opened_here:
+                self.close()

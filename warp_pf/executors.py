@@ -1,10 +1,12 @@
 """Where batches run: in this process (``local``) or on a Dask cluster (``dask``).
 
-An executor takes the planned batches and returns their replica tables.  Every
-batch writes its own results (atomically, idempotently) through
-:func:`warp_pf.sweep.run_batch`, so an executor only has to call it somewhere and
-may call it again after a failure: a rerun picks up the batch's last checkpoint.
-Adding an engine means adding one class with a ``run`` method.
+An executor takes the planned batches and runs each through :func:`warp_pf.batch.run_batch`,
+which writes the batch's results itself (atomically, idempotently), so an executor only
+has to call it somewhere and may call it again after a failure: a rerun picks up the
+batch's last checkpoint.  The tables are then built from the files
+(:func:`warp_pf.tables.finish`), whatever ran the batches.  Adding an engine means adding
+one class with ``open``, ``run`` and ``close``; this module depends on the batch module
+only, never on the CLI.
 """
 
 from __future__ import annotations
@@ -12,30 +14,39 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
-import pandas as pd
+from .batch import BatchResult, run_batch
+from .progress import Progress
 
 
 class Executor(Protocol):
-    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[pd.DataFrame]: ...
+    def open(self) -> None: ...
+
+    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[BatchResult]: ...
+
+    def close(self) -> None: ...
 
 
 class LocalExecutor:
     """Batches one after the other, in this process, with a progress bar."""
 
-    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[pd.DataFrame]:
-        from .sweep import Progress, run_batch
+    def open(self) -> None:
+        pass
 
+    def close(self) -> None:
+        pass
+
+    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[BatchResult]:
         pr = cfg["protocol"]
         steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
-        tables = []
-        L = cfg["numerics"]["L"]
+        results = []
         for b in batches:
-            bar = Progress(steps, b.B * b.n**2 * L * L, f"batch {b.id + 1}/{len(batches)} (N={b.n**2}, B={b.B})")
+            label = f"batch {b.id + 1}/{len(batches)} (N={b.n**2}, L={b.L}, B={b.B})"
+            bar = Progress(steps, b.B * b.n**2 * b.L**2, label)
             try:
-                tables.append(run_batch(cfg, b, out, device, progress=bar))
+                results.append(run_batch(cfg, b, out, device, progress=bar))
             finally:
                 bar.close()
-        return tables
+        return results
 
 
 def make_executor(cfg: dict) -> Executor:

@@ -9,18 +9,27 @@ Trajectory layout (H5MD 1.1 conventions, one file per batch of replicas)::
     particles/cells/area/         step, time, value (S, B, N)  ∫φ²/(πR²φ0²)
     observables/psi6/             step, time, value (S, B)     |Ψ6|(t)
     observables/defects/          step, time, value (S, B)     ⟨|ΔN_nn|⟩(t)
-    parameters/                   d, Pe, alpha, K, v0, seed, replica, status (B,); attrs config (JSON)
+    parameters/                   d, Pe, alpha, K, v0, seed, replica, status, L (B,); attrs config (JSON)
     fields/                       (optional) step (F,), value (F, B, N, L, L), offsets (F, B, N, 2)
 
 The replica axis is the second axis of every time series; ``parameters`` gives
-what each replica index means.
+what each replica index means.  The root attribute ``warp_pf_manifest`` (JSON) says
+which batch of which sweep the file belongs to; every dataset carries a Fletcher-32
+checksum, so damaged data raises on reading instead of returning wrong numbers.
+
+Every file is written under a temporary name in its final directory, synced and
+renamed, with the permissions an ordinary ``open`` would give (``0o666 & ~umask``).
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import os
 import tempfile
+import threading
+from collections.abc import Iterable
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -28,23 +37,46 @@ import h5py
 import numpy as np
 import pandas as pd
 
+_umask_lock = threading.Lock()
+
+
+def current_umask() -> int:
+    """The process umask (read without changing it for longer than a moment)."""
+    with _umask_lock:
+        old = os.umask(0o022)
+        os.umask(old)
+    return old
+
+
+def file_mode() -> int:
+    """Mode of a newly created result file: what ``open(path, "w")`` would give."""
+    return 0o666 & ~current_umask()
+
 
 @contextmanager
-def atomic_open(path: str | os.PathLike):
-    """A binary file that appears at ``path`` only once it is completely written and synced."""
-    path = Path(path)
+def _temporary(path: Path, suffix: str):
+    """A temporary file next to ``path`` (same file system), renamed to ``path`` on success."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
     try:
-        with os.fdopen(fd, "wb") as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
+        os.fchmod(fd, file_mode())  # mkstemp creates 0600; results are meant to be shared like any file
+        yield fd, tmp
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+@contextmanager
+def atomic_open(path: str | os.PathLike):
+    """A binary file that appears at ``path`` only once it is completely written and synced."""
+    path = Path(path)
+    with _temporary(path, ".tmp") as (fd, _tmp):
+        with os.fdopen(fd, "wb") as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -53,12 +85,56 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 
 def atomic_write_json(path: str | os.PathLike, obj, indent: int | None = 1) -> None:
-    """``obj`` as JSON (NumPy scalars and arrays converted); ``indent=None`` for long numeric series."""
+    """``obj`` as JSON (NumPy scalars and arrays converted); ``indent=None`` for long numeric series.
+
+    Floats are written with Python's shortest round-trip repr, so reading the file back
+    gives the same bits (NaN and ±inf as the JSON extensions ``NaN``/``Infinity``).
+    """
     atomic_write_bytes(path, (json.dumps(obj, indent=indent, sort_keys=True, default=_jsonable) + "\n").encode())
 
 
 def atomic_write_csv(path: str | os.PathLike, df: pd.DataFrame) -> None:
-    atomic_write_bytes(path, df.to_csv(index=False, float_format="%.10g").encode())
+    """A table with every float at full precision (shortest repr that reads back to the same bits)."""
+    atomic_write_bytes(path, df.to_csv(index=False).encode())
+
+
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 24) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def atomic_save_npz(path: str | os.PathLike, **arrays) -> str:
+    """Write an ``.npz`` atomically; returns the SHA-256 of the file as written (for later verification)."""
+    path = Path(path)
+    with _temporary(path, ".tmp") as (fd, tmp):
+        with os.fdopen(fd, "w+b") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+            f.seek(0)
+            h = hashlib.sha256()
+            while block := f.read(1 << 24):
+                h.update(block)
+    return h.hexdigest()
+
+
+def load_verified_npz(path: str | os.PathLike, sha256: str) -> dict:
+    """All arrays of an ``.npz`` whose SHA-256 must be ``sha256``; raises ``ValueError`` if the file
+    is missing, changed or unreadable."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise ValueError(f"{Path(path).name}: cannot be read ({e.strerror or e})") from None
+    if hashlib.sha256(data).hexdigest() != sha256:
+        raise ValueError(f"{Path(path).name}: contents differ from what was written (checksum mismatch)")
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except Exception as e:  # any decoding failure means the file is unusable
+        raise ValueError(f"{Path(path).name}: unreadable ({type(e).__name__}: {e})") from None
 
 
 def _jsonable(o):
@@ -71,9 +147,9 @@ def _jsonable(o):
 
 def _series(g: h5py.Group, name: str, step, time, value) -> None:
     s = g.create_group(name)
-    s.create_dataset("step", data=np.asarray(step, dtype=np.int64))
-    s.create_dataset("time", data=np.asarray(time, dtype=np.float64))
-    s.create_dataset("value", data=value, compression="gzip", compression_opts=4, shuffle=True)
+    s.create_dataset("step", data=np.asarray(step, dtype=np.int64), fletcher32=True)
+    s.create_dataset("time", data=np.asarray(time, dtype=np.float64), fletcher32=True)
+    s.create_dataset("value", data=value, compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
 
 
 def write_h5md(
@@ -83,15 +159,20 @@ def write_h5md(
     parameters: dict,
     observables: dict,
     config: dict,
-    fields: dict | None = None,
+    fields: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
+    manifest: dict | None = None,
 ) -> None:
-    """Write one batch's trajectory atomically (temporary file, then rename)."""
+    """Write one batch's trajectory atomically (temporary file, then rename).
+
+    ``fields`` is an iterable of ``(step (f,), value (f, B, N, L, L), offsets (f, B, N, 2))``
+    blocks, appended in order, so a long run's snapshots never have to be in memory at once.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".h5.tmp")
-    os.close(fd)
-    try:
+    with _temporary(path, ".h5.tmp") as (fd, tmp):
+        os.close(fd)
         with h5py.File(tmp, "w") as f:
+            if manifest is not None:
+                f.attrs["warp_pf_manifest"] = json.dumps(manifest, sort_keys=True, default=_jsonable)
             h = f.create_group("h5md")
             h.attrs["version"] = np.array([1, 1])
             h.create_group("creator").attrs.update({"name": "warp_pf", "version": _version()})
@@ -103,8 +184,8 @@ def write_h5md(
             b.create_dataset("edges", data=np.asarray(box, dtype=np.float64))
             st, t = samples["step"], samples["time"]
             _series(cells, "position", st, t, samples["position"])
-            _series(cells, "theta", st, t, samples["theta"].astype(np.float32))
-            _series(cells, "area", st, t, samples["area"].astype(np.float32))
+            _series(cells, "theta", st, t, np.asarray(samples["theta"]).astype(np.float32))
+            _series(cells, "area", st, t, np.asarray(samples["area"]).astype(np.float32))
             obs = f.create_group("observables")
             for name, val in observables.items():
                 _series(obs, name, st, t, np.asarray(val))
@@ -113,16 +194,61 @@ def write_h5md(
                 v = np.asarray(v)
                 par.create_dataset(k, data=v.astype("S") if v.dtype.kind == "U" else v)
             par.attrs["config"] = json.dumps(config, default=_jsonable)
-            if fields:
-                fg = f.create_group("fields")
-                fg.create_dataset("step", data=np.asarray(fields["field_step"], dtype=np.int64))
-                fg.create_dataset("value", data=fields["fields"], compression="gzip", compression_opts=4)
-                fg.create_dataset("offsets", data=fields["field_offsets"])
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+            if fields is not None:
+                _write_fields(f, fields)
+            f.flush()
+        fd2 = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd2)
+        finally:
+            os.close(fd2)
+
+
+def _write_fields(f: h5py.File, blocks) -> None:
+    fg = ds_step = ds_val = ds_off = None
+    n = 0
+    for step, value, offsets in blocks:
+        step, value, offsets = np.asarray(step, np.int64), np.asarray(value), np.asarray(offsets)
+        if fg is None:
+            fg = f.create_group("fields")
+            ds_step = fg.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(1024,))
+            chunk = (1, 1, *value.shape[2:])
+            ds_val = fg.create_dataset(
+                "value",
+                shape=(0, *value.shape[1:]),
+                maxshape=(None, *value.shape[1:]),
+                dtype=value.dtype,
+                chunks=chunk,
+                compression="gzip",
+                compression_opts=4,
+                fletcher32=True,
+            )
+            ds_off = fg.create_dataset(
+                "offsets", shape=(0, *offsets.shape[1:]), maxshape=(None, *offsets.shape[1:]), dtype=offsets.dtype
+            )
+        k = len(step)
+        if k == 0:
+            continue
+        for ds, v in ((ds_step, step), (ds_val, value), (ds_off, offsets)):
+            ds.resize(n + k, axis=0)
+            ds[n : n + k] = v
+        n += k
+
+
+def h5md_manifest(path: str | os.PathLike) -> dict:
+    """The manifest a trajectory was written with; raises ``ValueError`` if the file cannot be opened
+    or has none (not written by this version, truncated, or not an HDF5 file)."""
+    try:
+        with h5py.File(path, "r") as f:
+            if "warp_pf_manifest" not in f.attrs:
+                raise ValueError(f"{Path(path).name}: no manifest (written by an older warp_pf?)")
+            man = json.loads(f.attrs["warp_pf_manifest"])
+            shape = f["particles/cells/position/value"].shape
+    except ValueError:
         raise
+    except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
+        raise ValueError(f"{Path(path).name}: unreadable ({type(e).__name__}: {e})") from None
+    return {"manifest": man, "position_shape": list(shape)}
 
 
 def read_h5md(path: str | os.PathLike) -> dict:

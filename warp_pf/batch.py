@@ -1,0 +1,514 @@
+"""Run one batch: build or resume it, checkpoint it, analyse it, write its files.
+
+Files of batch ``XXX`` in RESULTS_DIR::
+
+    batches/batch_XXX/manifest.json      what the batch is (while it runs)
+    batches/batch_XXX/ckpt_{0,1}.npz     two checkpoint generations, each with
+    batches/batch_XXX/ckpt_{0,1}.json    its SHA-256 and the SHA-256 of every segment it counts
+    batches/batch_XXX/seg_NNNNN.npz      production segments (checkpoint_every steps each)
+    trajectories/batch_XXX.h5            H5MD trajectory (manifest as a root attribute)
+    trajectories/batch_XXX_msd.json      the replicas' MSD curves
+    tables/batch_XXX.json                the replicas' results at full precision + manifest
+
+``tables/batch_XXX.json`` is written last and marks the batch finished; its rows are
+what every table of the sweep is built from, so a resumed sweep's tables equal an
+uninterrupted one's.  A rerun reuses a file only if its manifest matches the batch;
+a checkpoint is used only if its checksum, and those of the segments it counts, match
+(a damaged newest generation falls back to the older one, a damaged segment to a
+checkpoint that precedes it, or to the start of the batch).  Nothing here imports the
+sweep's CLI or executors.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import config as C
+from .io import atomic_save_npz, atomic_write_json, h5md_manifest, load_verified_npz, sha256_file, write_h5md
+from .params import ALPHA, KAPPA, V0, param_table
+from .plan import BatchSpec, manifest, manifest_difference, manifest_id, provenance
+
+TIMING_COLUMNS = ("wall_time", "site_updates_per_s")
+REPLICA_COLUMNS = [
+    "N",
+    "n",
+    "L",
+    "d",
+    "Pe",
+    "alpha",
+    "K",
+    "v0",
+    "replica",
+    "seed",
+    "batch",
+    "status",
+    "fail_step",
+    "border_max",
+    "D_eff",
+    "psi6_mean",
+    "psi6_var",
+    "psi6_n",
+    "psi6_sem",
+    "defects_mean",
+    "n_jumps",
+    "fraction_liquid",
+    "label_dynamical",
+    "label_A",
+    "label_B",
+    "wall_time",
+    "site_updates_per_s",
+]
+SERIES = ("step", "time", "position", "theta", "area")
+
+
+@dataclass
+class BatchPaths:
+    out: Path
+    id: int
+
+    @property
+    def bdir(self) -> Path:
+        return self.out / "batches" / f"batch_{self.id:03d}"
+
+    @property
+    def table(self) -> Path:
+        return self.out / "tables" / f"batch_{self.id:03d}.json"
+
+    @property
+    def trajectory(self) -> Path:
+        return self.out / "trajectories" / f"batch_{self.id:03d}.h5"
+
+    @property
+    def msd(self) -> Path:
+        return self.out / "trajectories" / f"batch_{self.id:03d}_msd.json"
+
+
+@dataclass
+class BatchResult:
+    """What a batch run reports back: its id, what it did, and a problem left for the user (or None)."""
+
+    id: int
+    action: str  # "reused", "computed", "rebuilt", "reused-incomplete"
+    messages: list[str] = field(default_factory=list)
+    problem: str | None = None
+
+
+class BatchDamaged(Exception):
+    """A file of the running batch changed after it was written."""
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------------- finished batches
+def read_table(path: Path, man: dict | None = None) -> pd.DataFrame:
+    """The replica rows of a finished batch; ``ValueError`` if unreadable or (given ``man``) not this batch."""
+    try:
+        doc = json.loads(path.read_text())
+        rows = doc["rows"]
+        found = doc["manifest"]
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{path.name} is unreadable ({type(e).__name__})") from None
+    if man is not None:
+        diff = manifest_difference(found, man)
+        if diff:
+            raise ValueError(f"{path.name} belongs to another batch ({diff})")
+        if len(rows) != len(man["d"]):
+            raise ValueError(f"{path.name} has {len(rows)} rows for {len(man['d'])} replicas")
+    return pd.DataFrame(rows, columns=REPLICA_COLUMNS)
+
+
+def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
+    """Why the finished batch's trajectory files cannot be used, or None if they look right."""
+    if not p.trajectory.exists():
+        return f"trajectory {p.trajectory.name} is missing"
+    try:
+        info = h5md_manifest(p.trajectory)
+    except ValueError as e:
+        return f"trajectory is damaged: {e}"
+    diff = manifest_difference(info["manifest"], man)
+    if diff:
+        return f"trajectory {p.trajectory.name} belongs to another batch ({diff})"
+    if info["position_shape"][:2] != [samples, len(man["d"])]:
+        return f"trajectory {p.trajectory.name} has position shape {info['position_shape']}"
+    try:
+        msd = json.loads(p.msd.read_text())
+        if msd.get("manifest_id") != manifest_id(man) or len(msd["value"]) != len(man["d"]):
+            return f"{p.msd.name} belongs to another batch"
+    except FileNotFoundError:
+        return f"{p.msd.name} is missing"
+    except (OSError, ValueError, KeyError, TypeError):
+        return f"{p.msd.name} is damaged"
+    return None
+
+
+# ---------------------------------------------------------------------- checkpoints
+class Checkpoints:
+    """Two checkpoint generations in a batch directory, written alternately, verified on load."""
+
+    def __init__(self, bdir: Path, mid: str):
+        self.bdir, self.mid = bdir, mid
+        self.slot = 1  # the next save goes to 1 - slot
+
+    def npz(self, slot: int) -> Path:
+        return self.bdir / f"ckpt_{slot}.npz"
+
+    def meta(self, slot: int) -> Path:
+        return self.bdir / f"ckpt_{slot}.json"
+
+    def save(self, sim, segments: list[str]) -> None:
+        slot = 1 - self.slot
+        digest = atomic_save_npz(self.npz(slot), **sim.state_dict())
+        atomic_write_json(
+            self.meta(slot),
+            {"manifest_id": self.mid, "step": sim.step, "sha256": digest, "segments": segments},
+        )
+        self.slot = slot
+
+    def candidates(self, say) -> list[tuple[int, dict]]:
+        """Readable generations of this batch, newest first."""
+        out = []
+        for slot in (0, 1):
+            if not self.meta(slot).exists() and not self.npz(slot).exists():
+                continue
+            try:
+                meta = json.loads(self.meta(slot).read_text())
+                ok = meta["manifest_id"] == self.mid and isinstance(meta["segments"], list)
+                int(meta["step"])
+            except (OSError, ValueError, KeyError, TypeError):
+                ok = False
+            if ok:
+                out.append((slot, meta))
+            else:
+                say(f"checkpoint generation {slot} has no valid record; not used")
+        return sorted(out, key=lambda c: -int(c[1]["step"]))
+
+    def resume(self, device: str, say):
+        """(simulator, segment digests) from the newest generation that verifies, or (None, [])."""
+        from .simulator import Simulator
+
+        cands = self.candidates(say)
+        for k, (slot, meta) in enumerate(cands):
+            step = int(meta["step"])
+            older = "; trying the older one" if k + 1 < len(cands) else ""
+            try:
+                if sha256_file(self.npz(slot)) != meta["sha256"]:
+                    raise ValueError("contents differ from what was written (checksum mismatch)")
+                for j, digest in enumerate(meta["segments"]):
+                    seg = self.bdir / f"seg_{j:05d}.npz"
+                    if not seg.exists():
+                        raise ValueError(f"the segment {seg.name} it counts is missing")
+                    if sha256_file(seg) != digest:
+                        raise ValueError(f"the segment {seg.name} it counts is damaged")
+                sim = Simulator.load_checkpoint(self.npz(slot), device=device)
+            except FileNotFoundError:
+                say(f"checkpoint ckpt_{slot}.npz (step {step}) is missing{older}")
+                continue
+            except Exception as e:  # any failure to load means this generation is unusable
+                say(f"checkpoint ckpt_{slot}.npz (step {step}) is not usable ({e}){older}")
+                continue
+            if sim.step != step:
+                say(f"checkpoint ckpt_{slot}.npz holds step {sim.step}, its record says {step}{older}")
+                continue
+            self.slot = slot
+            say(f"resuming from {'the older ' if k else ''}checkpoint ckpt_{slot}.npz (step {step})")
+            return sim, list(meta["segments"])
+        if cands:
+            say("no usable checkpoint: the batch starts over")
+        return None, []
+
+
+# ---------------------------------------------------------------------- one batch
+def build(cfg: dict, spec: BatchSpec, device: str):
+    from .geometry import Box, triangular_lattice
+    from .simulator import Simulator
+
+    box = Box(*spec.box)
+    sy = cfg["system"]
+    return Simulator.from_centres(
+        triangular_lattice(spec.n, box),
+        box,
+        list(zip(spec.d, spec.Pe, strict=True)),
+        seeds=spec.seed,
+        model=C.model_of(cfg),
+        numerics=C.numerics_of(cfg, spec.L),
+        init_radius=sy["init_radius"],
+        jitter=sy["jitter"],
+        device=device,
+        force=cfg["numerics"]["force_unstable"],
+    )
+
+
+def _prepare_dir(p: BatchPaths, man: dict, say) -> None:
+    """Make the batch directory hold this batch's files only (a stale or partial one is cleared)."""
+    bdir = p.bdir
+    mpath = bdir / "manifest.json"
+    if bdir.exists():
+        try:
+            found = json.loads(mpath.read_text())
+            diff = manifest_difference(found, man)
+        except FileNotFoundError:
+            diff = "no manifest (partly written)"
+        except (OSError, ValueError):
+            diff = "unreadable manifest"
+        if diff:
+            say(f"{bdir.relative_to(p.out)} is not this batch's ({diff}): cleared, the batch starts over")
+            shutil.rmtree(bdir)
+    bdir.mkdir(parents=True, exist_ok=True)
+    for tmp in bdir.glob(".*.tmp"):
+        tmp.unlink(missing_ok=True)  # a write that a kill interrupted
+    if not mpath.exists():
+        atomic_write_json(mpath, man)
+
+
+def run_batch(cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=None, log=_stderr) -> BatchResult:
+    """Run (or resume, or just check) one batch; idempotent, safe to call again after any interruption.
+
+    ``progress(step)`` is called with the batch's step after every chunk; ``log(msg)`` gets
+    what the batch did that the user should know (reused, damaged files, fallbacks).
+    """
+    p = BatchPaths(Path(out), spec.id)
+    man = manifest(cfg, spec)
+    result = BatchResult(spec.id, "computed")
+
+    def say(msg: str) -> None:
+        result.messages.append(msg)
+        log(f"batch {spec.id}: {msg}")
+
+    S = cfg["protocol"]["production_steps"] // cfg["protocol"]["sample_every"]
+    rebuilding = False
+    if p.table.exists():
+        try:
+            read_table(p.table, man)
+        except (ValueError, FileNotFoundError) as e:
+            say(f"{e}: recomputing the batch")
+            p.table.unlink(missing_ok=True)
+        else:
+            problem = trajectory_problem(p, man, S)
+            if problem is None:
+                if p.bdir.exists():
+                    _remove_batch_dir(p)  # left over from a kill after it finished
+                result.action = "reused"
+                return result
+            if _complete(p, man, cfg):
+                say(f"{problem}; rebuilding it from the batch's segments")
+                rebuilding = True
+            else:
+                result.action = "reused-incomplete"
+                result.problem = (
+                    f"{problem} (its table is intact; to recompute it, delete {p.table.relative_to(p.out)} and rerun)"
+                )
+                say(result.problem)
+                return result
+    for attempt in range(2):
+        try:
+            _run(cfg, spec, p, man, device, progress, say)
+            break
+        except BatchDamaged as e:
+            if attempt:
+                raise
+            say(f"{e}: the batch starts over")
+            shutil.rmtree(p.bdir, ignore_errors=True)
+    result.action = "rebuilt" if rebuilding else "computed"
+    return result
+
+
+def _complete(p: BatchPaths, man: dict, cfg: dict) -> bool:
+    """Whether the batch directory holds a verified final checkpoint (so outputs can be rebuilt)."""
+    pr = cfg["protocol"]
+    total = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
+    ck = Checkpoints(p.bdir, manifest_id(man))
+    cands = ck.candidates(lambda m: None) if p.bdir.exists() else []
+    return bool(cands) and int(cands[0][1]["step"]) == total
+
+
+def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say) -> None:
+    from .simulator import resolve_device
+
+    device = resolve_device(device)
+    _prepare_dir(p, man, say)
+    mid = manifest_id(man)
+    ckpts = Checkpoints(p.bdir, mid)
+    pr = cfg["protocol"]
+    R, E, P = pr["relax_steps"], pr["equilibrate_steps"], pr["production_steps"]
+    every, ck, chunk = pr["sample_every"], pr["checkpoint_every"], cfg["run"]["chunk"]
+    fe = pr["fields_every"] or None
+    total = R + E + P
+    sim, segments = ckpts.resume(device, say)
+    if sim is None:
+        sim, segments = build(cfg, spec, device), []
+    report = progress or (lambda step: None)
+    report(sim.step)
+    t0, step0 = time.perf_counter(), sim.step
+
+    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid
+    while sim.step < R + E:
+        s = sim.step
+        phase_end = R if s < R else R + E
+        target = min(phase_end, (s // ck + 1) * ck)
+        sim.set_motility(s >= R)
+        while sim.step < target:
+            k = min(chunk, target - sim.step)
+            sim.advance(k, chunk=k)
+            report(sim.step)
+        ckpts.save(sim, segments)
+    sim.set_motility(True)
+
+    # production in segments of checkpoint_every steps, each saved before the checkpoint that counts it
+    sub = max(every, chunk // every * every)
+    while sim.step < total:
+        seg = min(ck, total - sim.step)
+        parts, done = [], 0
+        while done < seg:
+            k = min(sub, seg - done)
+            parts.append(sim.run(k, every, record_fields_every=fe))
+            done += k
+            report(sim.step)
+        digest = atomic_save_npz(p.bdir / f"seg_{len(segments):05d}.npz", **_merge(parts, sim, fe))
+        segments.append(digest)
+        ckpts.save(sim, segments)
+    wall = time.perf_counter() - t0
+    rate = spec.B * sim.N * sim.L**2 * (sim.step - step0) / wall if sim.step > step0 and wall > 0 else float("nan")
+
+    samples = _gather(p.bdir, segments, S=P // every)
+    rows, obs, msd = analyse_batch(cfg, spec, sim, samples)
+    for r in rows:
+        r["wall_time"] = wall
+        r["site_updates_per_s"] = rate
+    params = {k: np.array([r[k] for r in rows]) for k in ("d", "Pe", "alpha", "K", "v0", "seed", "replica", "L")}
+    params["status"] = np.array([r["status"] for r in rows]).astype(str)
+    fields = _field_blocks(p.bdir, segments) if fe else None
+    write_h5md(p.trajectory, spec.box, samples, params, obs, cfg, fields, manifest=man)
+    msd["manifest_id"] = mid
+    atomic_write_json(p.msd, msd, indent=None)
+    atomic_write_json(p.table, {"manifest": man, "provenance": provenance(), "rows": rows}, indent=None)
+    _remove_batch_dir(p)
+
+
+def _remove_batch_dir(p: BatchPaths) -> None:
+    shutil.rmtree(p.bdir, ignore_errors=True)
+    try:
+        p.bdir.parent.rmdir()  # batches/ goes once the last batch is done
+    except OSError:
+        pass
+
+
+def _merge(parts: list[dict], sim, fe) -> dict:
+    """One segment from the sub-runs that reported progress."""
+    out = {k: np.concatenate([np.asarray(t[k]) for t in parts]) for k in SERIES}
+    if fe:
+        snaps = [t for t in parts if "fields" in t and len(t["field_step"])]
+        if snaps:
+            out["fields"] = np.concatenate([t["fields"] for t in snaps])
+            out["field_offsets"] = np.concatenate([t["field_offsets"] for t in snaps])
+            out["field_step"] = np.concatenate([t["field_step"] for t in snaps]).astype(np.int64)
+        else:
+            out["field_step"] = np.zeros(0, np.int64)
+    return out
+
+
+def _load_segment(bdir: Path, k: int, digest: str) -> dict:
+    try:
+        return load_verified_npz(bdir / f"seg_{k:05d}.npz", digest)
+    except ValueError as e:
+        raise BatchDamaged(f"production segment {e}") from None
+
+
+def _gather(bdir: Path, segments: list[str], S: int) -> dict:
+    """The production series of all segments (verified), without the field snapshots."""
+    out: dict = {}
+    n = 0
+    for k, digest in enumerate(segments):
+        z = _load_segment(bdir, k, digest)
+        m = len(z["step"])
+        if not out:
+            out = {key: np.empty((S, *z[key].shape[1:]), dtype=z[key].dtype) for key in SERIES}
+        if n + m > S:
+            raise BatchDamaged(f"segments hold more than the {S} samples of production")
+        for key in SERIES:
+            out[key][n : n + m] = z[key]
+        n += m
+    if n != S:
+        raise BatchDamaged(f"segments hold {n} of the {S} samples of production")
+    return out
+
+
+def _field_blocks(bdir: Path, segments: list[str]):
+    for k, digest in enumerate(segments):
+        z = _load_segment(bdir, k, digest)
+        if "fields" in z and len(z["field_step"]):
+            yield z["field_step"], z["fields"], z["field_offsets"]
+
+
+def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, dict]:
+    """Per-replica observables of SPEC §5 from the production samples (rows as plain dicts)."""
+    from analysis.msd import d_eff, msd_fft
+    from analysis.neighbors import BondOrder
+    from analysis.phases import dynamical_label, intermittency, label_method_a, label_method_b, pool_psi6
+
+    an = cfg["analysis"]
+    th = C.thresholds_of(cfg)
+    model, nm = sim.model, sim.numerics
+    table = param_table(model, nm, np.asarray(spec.d), np.asarray(spec.Pe))
+    alpha, kappa, v0 = table[:, ALPHA], table[:, KAPPA], table[:, V0]
+    sample_dt = cfg["protocol"]["sample_every"] * nm.dt
+    status, fail_step, border_max = sim.status, sim.fail_step, sim.border_max
+    S = len(samples["step"])
+    lags = np.arange(S) * sample_dt
+    psi6 = np.full((S, spec.B), np.nan)
+    defects = np.full((S, spec.B), np.nan)
+    rows, msd_out = [], {"lag_time": lags.tolist(), "value": []}
+    for b in range(spec.B):
+        pos = samples["position"][:, b]
+        bo = BondOrder(spec.box).compute(pos)
+        psi6[:, b], defects[:, b] = bo.psi6, bo.defects
+        m = msd_fft(pos)
+        msd_out["value"].append(m.tolist())
+        ok = bool(status[b] == "ok")
+        nan = float("nan")
+        de = d_eff(m, lags, float(v0[b]), model.Dr, tuple(an["deff_window"])).value if ok else nan
+        inter = intermittency(bo.defects, sample_dt, model.Dr, th.defects, th.min_duration)
+        st = pool_psi6([S], [float(bo.psi6.mean())], [float(bo.psi6.var())]) if ok else None
+        row = {
+            "N": spec.N,
+            "n": spec.n,
+            "L": spec.L,
+            "d": float(spec.d[b]),
+            "Pe": float(spec.Pe[b]),
+            "alpha": float(alpha[b]),
+            "K": float(kappa[b]),
+            "v0": float(v0[b]),
+            "replica": int(spec.replica[b]),
+            "seed": int(spec.seed[b]),
+            "batch": spec.id,
+            "status": str(status[b]),
+            "fail_step": int(fail_step[b]),
+            "border_max": float(border_max[b]),
+            "D_eff": float(de),
+            "psi6_mean": float(bo.psi6.mean()) if ok else nan,
+            "psi6_var": float(bo.psi6.var()) if ok else nan,
+            "psi6_n": S if ok else 0,
+            "psi6_sem": st.sem if ok else nan,
+            "defects_mean": float(bo.defects.mean()) if ok else nan,
+            "n_jumps": int(inter.n_jumps) if ok else -1,
+            "fraction_liquid": float(inter.fraction_liquid) if ok else nan,
+        }
+        if ok:
+            row["label_dynamical"] = dynamical_label(row["D_eff"], th)
+            row["label_A"] = label_method_a(row["D_eff"], row["psi6_sem"], th)
+            row["label_B"] = label_method_b(row["D_eff"], row["n_jumps"], th, row["fraction_liquid"])
+        else:
+            row["label_dynamical"] = row["label_A"] = row["label_B"] = row["status"]
+        rows.append(row)
+    return rows, {"psi6": psi6, "defects": defects}, msd_out

@@ -1,0 +1,520 @@
+"""Planning a sweep: tasks packed into batches, what each batch is, what it will cost.
+
+A *task* is one (N, d, Pe, replica).  Tasks of one N and one subdomain side L are
+packed, in grid order, into as few batches as fit the device and the host; batches
+never mix N or L.  Every batch has a *manifest* — the config hash, its points,
+replicas and seeds, and the code version — that every file the batch writes carries,
+so a rerun can tell which files belong to which batch of which sweep.
+
+The resource checks (device and host memory, disk for trajectories and field
+snapshots, Dask workers) run before anything is written and refuse with a
+:class:`~warp_pf.params.ConfigError`; :func:`describe_plan` prints the same numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import config as C
+from .params import ConfigError
+
+# Cell-site updates per second (B·N·L²·steps / s) measured with ``python -m warp_pf.bench`` on the
+# production path, keyed by a substring of the device name (e.g. "H100").  The one place the time
+# estimate takes a GPU rate from; a device without an entry gets no estimate.
+MEASURED_RATES: dict[str, float] = {}
+
+BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
+PLAN_FORMAT = 2
+
+
+@dataclass
+class BatchSpec:
+    """One launch group: replicas of one N, box and subdomain side L."""
+
+    id: int
+    n: int
+    box: tuple[int, int]
+    L: int = 41
+    d: list[float] = field(default_factory=list)
+    Pe: list[float] = field(default_factory=list)
+    replica: list[int] = field(default_factory=list)
+    seed: list[int] = field(default_factory=list)
+
+    @property
+    def B(self) -> int:
+        return len(self.d)
+
+    @property
+    def N(self) -> int:
+        return self.n * self.n
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> BatchSpec:
+        return cls(
+            id=int(d["id"]),
+            n=int(d["n"]),
+            box=(int(d["box"][0]), int(d["box"][1])),
+            L=int(d["L"]),
+            d=[float(x) for x in d["d"]],
+            Pe=[float(x) for x in d["Pe"]],
+            replica=[int(x) for x in d["replica"]],
+            seed=[int(x) for x in d["seed"]],
+        )
+
+
+# ---------------------------------------------------------------------- identity
+def code_version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def provenance() -> dict:
+    """Where results came from (recorded, not compared): git commit of the code, Warp version."""
+    out: dict = {"warp_pf": code_version(), "git": None}
+    try:
+        import warp
+
+        out["warp"] = warp.__version__
+    except ImportError:  # pragma: no cover
+        out["warp"] = None
+    try:
+        r = subprocess.run(
+            ["git", "-C", str(Path(__file__).resolve().parent), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        if r.returncode == 0:
+            out["git"] = r.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return out
+
+
+def manifest(cfg: dict, spec: BatchSpec) -> dict:
+    """What a batch is: every file of the batch carries this, and a rerun reuses a file only if it matches."""
+    return {
+        "format": PLAN_FORMAT,
+        "config_hash": C.config_hash(cfg),
+        "code_version": code_version(),
+        "batch": spec.id,
+        "n": spec.n,
+        "box": list(spec.box),
+        "L": spec.L,
+        "d": list(spec.d),
+        "Pe": list(spec.Pe),
+        "replica": list(spec.replica),
+        "seed": list(spec.seed),
+    }
+
+
+def manifest_id(man: dict) -> str:
+    import hashlib
+
+    return hashlib.sha256(json.dumps(man, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+
+
+def manifest_difference(found: dict, expected: dict) -> str:
+    """A short human description of how two manifests differ ('' if equal)."""
+    if not isinstance(found, dict):
+        return "no readable manifest"
+    keys = sorted(set(found) | set(expected))
+    diff = [k for k in keys if found.get(k) != expected.get(k)]
+    if not diff:
+        return ""
+    parts = []
+    for k in diff[:3]:
+        a, b = found.get(k), expected.get(k)
+        if isinstance(a, list) and len(json.dumps(a)) > 40:
+            parts.append(f"{k} differs")
+        else:
+            parts.append(f"{k} {a!r} ≠ {b!r}")
+    return ", ".join(parts) + (" …" if len(diff) > 3 else "")
+
+
+# ---------------------------------------------------------------------- sizes
+def itemsize(cfg: dict) -> int:
+    return 4 if cfg["numerics"]["precision"] == "float32" else 8
+
+
+def bytes_per_replica(n: int, box: tuple[int, int], L: int, itemsize: int) -> int:
+    """Device memory of one replica: two φ buffers, two h buffers, per-cell arrays."""
+    N = n * n
+    return 2 * N * L * L * itemsize + 2 * box[0] * box[1] * itemsize + N * 64
+
+
+def state_bytes(n: int, box: tuple[int, int], L: int, itemsize: int) -> int:
+    """One replica in a checkpoint: φ, h and the per-cell arrays."""
+    N = n * n
+    return N * L * L * itemsize + box[0] * box[1] * itemsize + N * 64
+
+
+@dataclass
+class Cost:
+    """What one batch needs (upper bounds where exact numbers depend on compression)."""
+
+    device: int  # device memory [bytes]
+    host: int  # peak host memory of the process running it [bytes]
+    trajectory: int  # its H5MD file before compression [bytes]
+    fields: int  # of which field snapshots [bytes]
+    scratch: int  # segments and two checkpoints while it runs [bytes]
+    site_updates: int  # cell-site updates, B·N·L²·steps
+
+
+def batch_cost(cfg: dict, n: int, box: tuple[int, int], L: int, B: int, device: str) -> Cost:
+    pr = cfg["protocol"]
+    isz = itemsize(cfg)
+    N = n * n
+    S = pr["production_steps"] // pr["sample_every"]
+    F = C.field_count(cfg)
+    F_seg = min(F, pr["checkpoint_every"] // pr["fields_every"] + 1) if F else 0
+    snap = N * (L * L * isz + 2 * 4)  # one replica's snapshot: fields + offsets
+    steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
+    dev = B * bytes_per_replica(n, box, L, isz)
+    series_h5 = S * B * N * (16 + 4 + 4) + 2 * S * B * 8 + 2 * S * 16
+    series_host = S * B * N * (16 + 8 + 8) + 2 * S * B * 8 + 2 * S * 16
+    fields = F * B * snap
+    ckpt = 2 * B * state_bytes(n, box, L, isz)
+    host = BASELINE_HOST_BYTES + series_host + 3 * F_seg * B * snap + B * state_bytes(n, box, L, isz)
+    if not device.startswith("cuda"):
+        host += dev  # the simulator's arrays live in host memory
+    return Cost(
+        device=dev,
+        host=host,
+        trajectory=series_h5 + fields,
+        fields=fields,
+        scratch=series_host + fields + ckpt,
+        site_updates=B * N * L * L * steps,
+    )
+
+
+def host_available() -> int | None:
+    """Memory the OS can give this process now (MemAvailable), or None where unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def device_free(device: str) -> tuple[int, str] | None:
+    """(free bytes, name) of a CUDA device; None for the CPU or where CUDA is absent (a login node)."""
+    if not device.startswith("cuda"):
+        return None
+    import warp as wp
+
+    from .simulator import init_warp
+
+    init_warp()
+    if not wp.is_cuda_available():
+        return None
+    d = wp.get_device(device)
+    return int(d.free_memory), d.name
+
+
+def concurrency(cfg: dict) -> int | None:
+    """Batches that run at once on this host (None: on other hosts, a Dask scheduler's workers)."""
+    run = cfg["run"]
+    if run["executor"] == "dask":
+        return None if run["scheduler"] else run["workers"]
+    return 1
+
+
+# ---------------------------------------------------------------------- packing
+def batch_capacity(cfg: dict, n: int, L: int, device: str) -> int:
+    """Most replicas of (n, L) in one batch: run.max_batch, half the free device memory, the host's share."""
+    box = C.box_of(cfg, n)
+    cap = cfg["run"]["max_batch"]
+    per = bytes_per_replica(n, box, L, itemsize(cfg))
+    free = device_free(device)
+    if free is not None:
+        cap = min(cap, max(1, int(0.5 * free[0] // per)))
+    avail, k = host_available(), concurrency(cfg)
+    if avail is not None and k:
+        one = batch_cost(cfg, n, box, L, 1, device).host - BASELINE_HOST_BYTES
+        budget = 0.8 * avail / k - BASELINE_HOST_BYTES
+        cap = min(cap, max(1, int(budget // max(one, 1))))
+    return cap
+
+
+def plan(cfg: dict, device: str) -> list[BatchSpec]:
+    """Deterministic packing of every (n, d, Pe, replica) task into batches of one (n, L)."""
+    g = cfg["grid"]
+    batches: list[BatchSpec] = []
+    for n in C.sizes_of(cfg):
+        by_L: dict[int, list] = {}
+        for d, pe in C.points_of(cfg, n):
+            by_L.setdefault(C.L_of(cfg, d, pe), []).extend((d, pe, r) for r in range(g["replicas"]))
+        for L in sorted(by_L):
+            tasks = by_L[L]
+            cap = batch_capacity(cfg, n, L, device)
+            nb = math.ceil(len(tasks) / cap)
+            size = math.ceil(len(tasks) / nb)
+            for k in range(nb):
+                spec = BatchSpec(len(batches), n, C.box_of(cfg, n), L)
+                for d, pe, r in tasks[k * size : (k + 1) * size]:
+                    spec.d.append(d)
+                    spec.Pe.append(pe)
+                    spec.replica.append(r)
+                    spec.seed.append(C.task_seed(g["seed"], n, d, pe, r))
+                batches.append(spec)
+    return batches
+
+
+def plan_document(cfg: dict, batches: list[BatchSpec]) -> dict:
+    return {"format": PLAN_FORMAT, "config_hash": C.config_hash(cfg), "batches": [b.to_dict() for b in batches]}
+
+
+def stored_plan(path: Path, cfg: dict) -> list[BatchSpec] | None:
+    """The plan a previous run of this config stored (so a resume packs exactly as it did), else None."""
+    try:
+        doc = json.loads(path.read_text())
+        if not (isinstance(doc, dict) and doc.get("format") == PLAN_FORMAT):
+            return None
+        if doc.get("config_hash") != C.config_hash(cfg):
+            return None
+        batches = [BatchSpec.from_dict(b) for b in doc["batches"]]
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return None
+    # the stored plan must cover exactly the tasks this config asks for
+    want = sorted(
+        (n, d, pe, r, C.L_of(cfg, d, pe))
+        for n in C.sizes_of(cfg)
+        for d, pe in C.points_of(cfg, n)
+        for r in range(cfg["grid"]["replicas"])
+    )
+    have = sorted((b.n, d, pe, r, b.L) for b in batches for d, pe, r in zip(b.d, b.Pe, b.replica, strict=True))
+    if want != have or [b.id for b in batches] != list(range(len(batches))):
+        return None
+    return batches
+
+
+# ---------------------------------------------------------------------- checks
+@dataclass
+class Resources:
+    costs: list[Cost]
+    device_free: tuple[int, str] | None
+    host_available: int | None
+    concurrency: int | None
+    disk_free: int | None
+    disk_path: str
+    disk_need: int
+
+
+def _existing_ancestor(p: Path) -> Path:
+    p = p.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_resources(cfg: dict, batches: list[BatchSpec], device: str, out: Path, finished=frozenset()) -> Resources:
+    """Refuse a plan that cannot run here: device memory, host memory, disk, Dask workers.
+
+    ``finished``: ids of batches already complete in ``out`` (their disk is already used).
+    """
+    costs = [batch_cost(cfg, b.n, b.box, b.L, b.B, device) for b in batches]
+    free = device_free(device)
+    if free is not None:
+        for b, c in zip(batches, costs, strict=True):
+            one = bytes_per_replica(b.n, b.box, b.L, itemsize(cfg))
+            if one > 0.9 * free[0]:
+                raise ConfigError(
+                    f"one replica of N = {b.N} with L = {b.L} needs {fmt_bytes(one)} of device memory; "
+                    f"{free[1]} has {fmt_bytes(free[0])} free"
+                )
+            if c.device > 0.9 * free[0]:
+                raise ConfigError(
+                    f"batch {b.id} ({b.B} replicas of N = {b.N}) needs {fmt_bytes(c.device)} of device memory; "
+                    f"{free[1]} has {fmt_bytes(free[0])} free (lower run.max_batch, or --new-run to re-plan)"
+                )
+    run = cfg["run"]
+    if run["executor"] == "dask" and run["workers"]:
+        cores = os.cpu_count() or 1
+        if run["workers"] > cores:
+            raise ConfigError(
+                f"run.workers = {run['workers']}: a LocalCluster of single-threaded workers on this host can use "
+                f"at most its {cores} cores; allowed [1, {cores}] (or run.scheduler for a real cluster)"
+            )
+    avail, k = host_available(), concurrency(cfg)
+    if avail is not None and k:
+        worst = max(costs, key=lambda c: c.host)
+        if k * worst.host > avail:
+            b = batches[costs.index(worst)]
+            raise ConfigError(
+                f"batch {b.id} ({b.B} replicas of N = {b.N}, L = {b.L}) needs about {fmt_bytes(worst.host)} of host "
+                f"memory{f' × {k} workers' if k > 1 else ''}; {fmt_bytes(avail)} is available"
+                + (
+                    f" (field snapshots alone: {fmt_bytes(worst.fields)}; raise protocol.fields_every)"
+                    if worst.fields > worst.host / 4
+                    else ""
+                )
+            )
+    todo = [c for b, c in zip(batches, costs, strict=True) if b.id not in finished]
+    need = sum(c.trajectory for c in todo) + (k or 1) * max((c.scratch for c in todo), default=0)
+    anc = _existing_ancestor(out)
+    try:
+        disk_free = shutil.disk_usage(anc).free
+    except OSError:
+        disk_free = None
+    if disk_free is not None and need > disk_free:
+        fields = sum(c.fields for c in todo)
+        raise ConfigError(
+            f"the sweep needs up to {fmt_bytes(need)} of disk at {anc} (trajectories ≤ "
+            f"{fmt_bytes(sum(c.trajectory for c in todo))}, of which field snapshots {fmt_bytes(fields)}; "
+            f"running batches ≤ {fmt_bytes((k or 1) * max((c.scratch for c in todo), default=0))}); "
+            f"{fmt_bytes(disk_free)} is free"
+            + ("; raise protocol.fields_every or set it to 0" if fields > need / 4 else "")
+        )
+    return Resources(costs, free, avail, k, disk_free, str(anc), need)
+
+
+# ---------------------------------------------------------------------- time
+def measured_rate(device_name: str) -> float | None:
+    for key, rate in MEASURED_RATES.items():
+        if key.lower() in device_name.lower():
+            return rate
+    return None
+
+
+def calibrate_cpu(cfg: dict, steps: int = 30) -> float:
+    """Cell-site updates per second of this CPU, measured now on a small batch (B = 2, N = 9, L = 41)."""
+    from .geometry import paper_box
+    from .simulator import Simulator
+
+    nm = C.numerics_of(cfg, 41)
+    sim = Simulator.from_centres(
+        np.array([[12.0, 10.0], [36.0, 10.0], [24.0, 30.0]]),
+        paper_box(3),
+        [(1.0, 1.0), (1.0, 1.0)],
+        seeds=[1, 2],
+        model=C.model_of(cfg),
+        numerics=nm,
+        device="cpu",
+        force=True,
+    )
+    sim.advance(10, chunk=10)  # compile and capture
+    t = time.perf_counter()
+    sim.advance(steps, chunk=10)
+    return sim.B * sim.N * sim.L**2 * steps / (time.perf_counter() - t)
+
+
+def fmt_bytes(x: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if abs(x) < 1024 or unit == "TiB":
+            return f"{x:.0f} {unit}" if unit == "B" else f"{x:.1f} {unit}"
+        x /= 1024
+    raise AssertionError
+
+
+def fmt_duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 3 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
+
+
+def describe_plan(cfg: dict, batches: list[BatchSpec], res: Resources | None = None, rate_line: str = "") -> str:
+    g, pr = cfg["grid"], cfg["protocol"]
+    sizes = C.sizes_of(cfg)
+    if g["points"] is not None:
+        lines = [f"grid: points (d, Pe) = {[tuple(p) for p in g['points']]}"]
+    else:
+        lines = [f"grid: d = {g['d']}"]
+        if g["Pe"] is not None:
+            lines.append(f"      Pe = {g['Pe']}")
+        for k, v in g["Pe_for_n"].items():
+            lines.append(f"      Pe for n = {k}: {v}")
+    npts = sum(len(C.points_of(cfg, n)) for n in sizes)
+    lines += [
+        f"      {npts} (N, d, Pe) points × {g['replicas']} replicas, N in {[n * n for n in sizes]}",
+        f"protocol: relax {pr['relax_steps']}, equilibrate {pr['equilibrate_steps']}, produce "
+        f"{pr['production_steps']} steps, sample every {pr['sample_every']} "
+        f"({pr['production_steps'] // pr['sample_every']} samples), checkpoint every {pr['checkpoint_every']}"
+        + (f", {C.field_count(cfg)} field snapshots" if pr["fields_every"] else ""),
+        f"{len(batches)} batch(es):",
+    ]
+    device = cfg["run"]["device"]
+    costs = res.costs if res else [batch_cost(cfg, b.n, b.box, b.L, b.B, device) for b in batches]
+    for b, c in zip(batches, costs, strict=True):
+        lines.append(
+            f"  batch {b.id:3d}: N = {b.N:4d}, L = {b.L}, box {b.box[0]}×{b.box[1]}, {b.B} replicas; "
+            f"{fmt_bytes(c.device)} on the device, host ≤ {fmt_bytes(c.host)}, trajectory ≤ {fmt_bytes(c.trajectory)}"
+            + (f" (fields {fmt_bytes(c.fields)})" if c.fields else "")
+            + f"; {c.site_updates:.3e} cell-site updates"
+        )
+    total = sum(c.site_updates for c in costs)
+    big = sum(c.site_updates for b, c in zip(batches, costs, strict=True) if b.L > 41)
+    Ls = sorted({b.L for b in batches})
+    lines.append(
+        f"cost: {total:.3e} cell-site updates in all (∝ L² per cell and step: "
+        + ", ".join(f"L = {L}: {L * L}" for L in Ls)
+        + f"); {100 * big / total if total else 0:.0f}% of them spent on L > 41"
+    )
+    if res is not None:
+        dev = max((c.device for c in costs), default=0)
+        lines.append(
+            f"memory: device ≤ {fmt_bytes(dev)} per batch"
+            + (f" ({fmt_bytes(res.device_free[0])} free on {res.device_free[1]})" if res.device_free else "")
+            + f"; host ≤ {fmt_bytes(max((c.host for c in costs), default=0))} per batch"
+            + (f" × {res.concurrency} at once" if res.concurrency and res.concurrency > 1 else "")
+            + (
+                f" ({fmt_bytes(res.host_available)} available)"
+                if res.host_available is not None and res.concurrency
+                else " (not checked: remote workers)"
+                if not res.concurrency
+                else ""
+            )
+        )
+        lines.append(
+            f"disk: ≤ {fmt_bytes(res.disk_need)} still to write (trajectories before compression, plus segments "
+            f"and checkpoints of running batches)"
+            + (f"; {fmt_bytes(res.disk_free)} free at {res.disk_path}" if res.disk_free is not None else "")
+        )
+    if rate_line:
+        lines.append(rate_line)
+    return "\n".join(lines)
+
+
+def time_estimate(cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool) -> str:
+    """One line: the estimated time from a measured rate, or why there is none."""
+    total = sum(b.B * b.N * b.L**2 for b in batches) * (
+        cfg["protocol"]["relax_steps"] + cfg["protocol"]["equilibrate_steps"] + cfg["protocol"]["production_steps"]
+    )
+    if device.startswith("cuda"):
+        free = device_free(device)
+        name = free[1] if free else device
+        rate = measured_rate(name)
+        if rate is None:
+            return f"time: no measured GPU rate for {name}, so no estimate (warp_pf.plan.MEASURED_RATES)"
+        return f"time: ≈ {fmt_duration(total / rate)} at {rate:.2e} cell-site updates/s (measured on {name})"
+    if not calibrate:
+        return ""
+    rate = calibrate_cpu(cfg)
+    return (
+        f"time: ≈ {fmt_duration(total / rate)} at {rate:.2e} cell-site updates/s "
+        "(this CPU, measured just now on a small batch; larger batches may differ)"
+    )

@@ -1,0 +1,146 @@
+"""The sweep's tables: ``replicas.csv`` and ``points.csv`` from the batches' full-precision rows.
+
+Every path to the tables — an uninterrupted sweep, a resumed one, a rerun of a
+finished one, the Dask executor — reads the same ``tables/batch_XXX.json`` files
+(written with shortest round-trip floats) and aggregates them the same way, so the
+tables are bit for bit the same (timing columns aside).
+
+A point (N, d, Pe) pools its healthy replicas:
+
+* ``D_eff``: mean of the replicas' D̄_eff (the least-squares slope is linear in the MSD,
+  so this equals the fit of the replica-averaged MSD);
+* ``psi6_mean``, ``psi6_sem``: mean and SPEC §5 standard error of the pooled |Ψ6| series
+  (:func:`analysis.phases.pool_psi6`); ``psi6_replica_spread``: std of the replica means / √replicas;
+* ``n_jumps``, ``fraction_liquid`` (method B): jumps summed over replicas, liquid fraction of the
+  pooled time (:func:`analysis.phases.pool_intermittency`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from . import config as C
+from .batch import REPLICA_COLUMNS, BatchPaths, read_table
+from .io import atomic_write_csv
+from .plan import BatchSpec, manifest
+
+POINT_COLUMNS = [
+    "N",
+    "d",
+    "Pe",
+    "L",
+    "alpha",
+    "K",
+    "v0",
+    "replicas",
+    "n_ok",
+    "D_eff",
+    "psi6_mean",
+    "psi6_sem",
+    "psi6_replica_spread",
+    "defects_mean",
+    "n_jumps",
+    "fraction_liquid",
+    "label_dynamical",
+    "label_A",
+    "label_B",
+    "label_structural",
+    "wall_time",
+    "site_updates_per_s",
+]
+
+
+def collect(cfg: dict, out: Path, batches: list[BatchSpec]) -> pd.DataFrame:
+    """All replica rows of the finished batches, in a fixed order (N, d, Pe, replica).
+
+    A batch without a valid table is left out (the sweep reports it)."""
+    frames = []
+    for b in batches:
+        try:
+            frames.append(read_table(BatchPaths(Path(out), b.id).table, manifest(cfg, b)))
+        except (ValueError, FileNotFoundError):
+            continue
+    if not frames:
+        return pd.DataFrame(columns=REPLICA_COLUMNS)
+    rows = pd.concat(frames, ignore_index=True)
+    return rows.sort_values(["N", "d", "Pe", "replica"], kind="mergesort").reset_index(drop=True)
+
+
+def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
+    """One row per (N, d, Pe) from the replica rows (healthy replicas only; see the module doc)."""
+    from analysis.phases import (
+        dynamical_label,
+        label_method_a,
+        label_method_b,
+        pool_intermittency,
+        pool_psi6,
+        structural_label,
+    )
+
+    th = C.thresholds_of(cfg)
+    out = []
+    for (N, d, Pe), g in rows.groupby(["N", "d", "Pe"], sort=True):
+        ok = g[g["status"] == "ok"]
+        n_ok = len(ok)
+        r = {
+            "N": N,
+            "d": d,
+            "Pe": Pe,
+            "L": int(g["L"].iloc[0]),
+            "alpha": g["alpha"].iloc[0],
+            "K": g["K"].iloc[0],
+            "v0": g["v0"].iloc[0],
+            "replicas": len(g),
+            "n_ok": n_ok,
+        }
+        if n_ok:
+            st = pool_psi6(ok["psi6_n"], ok["psi6_mean"], ok["psi6_var"])
+            jumps, frac = pool_intermittency(ok["n_jumps"], ok["fraction_liquid"], ok["psi6_n"])
+            r.update(
+                D_eff=float(ok["D_eff"].to_numpy(float).mean()),
+                psi6_mean=st.mean,
+                psi6_sem=st.sem,
+                psi6_replica_spread=st.replica_spread,
+                defects_mean=float(ok["defects_mean"].to_numpy(float).mean()),
+                n_jumps=jumps,
+                fraction_liquid=frac,
+            )
+            r["label_dynamical"] = dynamical_label(r["D_eff"], th)
+            r["label_A"] = label_method_a(r["D_eff"], r["psi6_sem"], th)
+            r["label_B"] = label_method_b(r["D_eff"], jumps, th, frac)
+            r["label_structural"] = structural_label(st.mean)
+        else:
+            r.update(
+                D_eff=np.nan,
+                psi6_mean=np.nan,
+                psi6_sem=np.nan,
+                psi6_replica_spread=np.nan,
+                defects_mean=np.nan,
+                n_jumps=-1,
+                fraction_liquid=np.nan,
+                label_dynamical="failed",
+                label_A="failed",
+                label_B="failed",
+                label_structural="failed",
+            )
+        r["wall_time"] = float(g["wall_time"].to_numpy(float).mean())
+        r["site_updates_per_s"] = float(g["site_updates_per_s"].to_numpy(float).mean())
+        out.append(r)
+    return pd.DataFrame(out, columns=POINT_COLUMNS)
+
+
+def finish(cfg: dict, out: Path, batches: list[BatchSpec]) -> pd.DataFrame:
+    """Write ``replicas.csv``, ``points.csv`` and the phase-diagram figure; returns the points."""
+    out = Path(out)
+    rows = collect(cfg, out, batches)
+    atomic_write_csv(out / "replicas.csv", rows)
+    points = aggregate(rows, cfg)
+    atomic_write_csv(out / "points.csv", points)
+    if cfg["analysis"]["figure"] and len(points):
+        from analysis.phase_diagram import draw_phase_diagram
+
+        draw_phase_diagram(points, out / "figures")
+    return points
