@@ -107,9 +107,11 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
 }
 
-# keys that do not change results: a resumed run may differ in these
+# keys that do not change results: a resumed run may differ in these (run.max_batch only changes the
+# packing of a new RESULTS_DIR; a resume keeps the stored plan, and a replica's results do not depend on its batch)
 RUN_ONLY = {
     "run.device",
+    "run.max_batch",
     "run.executor",
     "run.scheduler",
     "run.workers",

@@ -326,11 +326,19 @@ def _existing_ancestor(p: Path) -> Path:
     return p
 
 
-def check_resources(cfg: dict, batches: list[BatchSpec], device: str, out: Path, finished=frozenset()) -> Resources:
+def check_resources(
+    cfg: dict, batches: list[BatchSpec], device: str, out: Path, finished=frozenset(), stored: bool = False
+) -> Resources:
     """Refuse a plan that cannot run here: device memory, host memory, disk, Dask workers.
 
-    ``finished``: ids of batches already complete in ``out`` (their disk is already used).
+    ``finished``: ids of batches already complete in ``out`` (their disk is already used);
+    ``stored``: the plan is the one a previous run stored in ``out`` (it cannot be re-packed).
     """
+    hint = (
+        "this RESULTS_DIR was planned on a larger device; resume there, or --new-run to re-plan"
+        if stored
+        else "lower run.max_batch"
+    )
     costs = [batch_cost(cfg, b.n, b.box, b.L, b.B, device) for b in batches]
     free = device_free(device)
     if free is not None:
@@ -344,7 +352,7 @@ def check_resources(cfg: dict, batches: list[BatchSpec], device: str, out: Path,
             if c.device > 0.9 * free[0]:
                 raise ConfigError(
                     f"batch {b.id} ({b.B} replicas of N = {b.N}) needs {fmt_bytes(c.device)} of device memory; "
-                    f"{free[1]} has {fmt_bytes(free[0])} free (lower run.max_batch, or --new-run to re-plan)"
+                    f"{free[1]} has {fmt_bytes(free[0])} free ({hint})"
                 )
     run = cfg["run"]
     if run["executor"] == "dask" and run["workers"]:
@@ -362,6 +370,7 @@ def check_resources(cfg: dict, batches: list[BatchSpec], device: str, out: Path,
             raise ConfigError(
                 f"batch {b.id} ({b.B} replicas of N = {b.N}, L = {b.L}) needs about {fmt_bytes(worst.host)} of host "
                 f"memory{f' × {k} workers' if k > 1 else ''}; {fmt_bytes(avail)} is available"
+                + ("" if worst.fields > worst.host / 4 else f" ({hint})" if b.B > 1 or stored else "")
                 + (
                     f" (field snapshots alone: {fmt_bytes(worst.fields)}; raise protocol.fields_every)"
                     if worst.fields > worst.host / 4

@@ -266,13 +266,17 @@ def versions(device: str) -> dict:
 
     from .plan import provenance
 
+    try:
+        name = wp.get_device(device).name
+    except (RuntimeError, ValueError):  # a SLURM login node plans for GPUs it does not have
+        name = None
     return {
         **provenance(),
         "numpy": np.__version__,
         "pandas": pd.__version__,
         "python": platform.python_version(),
         "device": device,
-        "device_name": wp.get_device(device).name,
+        "device_name": name,
         "host": platform.node(),
     }
 
@@ -293,7 +297,7 @@ def run_sweep(cfg: dict, device: str, batches: list[BatchSpec], new_run: bool = 
                 print("using the plan stored in RESULTS_DIR (the packing of its first run)", file=sys.stderr)
                 batches = stored
             _, finished = scan_results(out, cfg)
-            res = check_resources(cfg, batches, device, out, finished)
+            res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
             if executor is None:
                 from .executors import make_executor
 
@@ -410,7 +414,7 @@ def main(argv=None) -> int:
         if a.dry_run:
             stored = stored_plan(out / "plan.json", cfg) if out.is_dir() else None
             batches = stored or batches
-            res = check_resources(cfg, batches, device, out, finished)
+            res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
             text = describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=True))
             if finished:
                 text += f"\n{len(finished)} of {len(batches)} batch(es) already finished in {out}"
