@@ -22,8 +22,9 @@ from distributed import Client
 
 from warp_pf import config as C
 from warp_pf.dask_executor import DaskExecutor
-from warp_pf.io import atomic_write_json
-from warp_pf.sweep import check_output_dir, describe_plan, finish, plan
+from warp_pf.params import ConfigError
+from warp_pf.plan import check_resources, plan
+from warp_pf.sweep import check_output_path, run_sweep
 
 
 def main(argv=None) -> int:
@@ -35,8 +36,18 @@ def main(argv=None) -> int:
     p.add_argument("--walltime", default="04:00:00")
     p.add_argument("--lifetime", default="3h45m", help="retire workers before the wall time")
     p.add_argument("--set", action="append", default=[])
+    p.add_argument("--new-run", action="store_true", help="move an existing run with another config aside")
     a = p.parse_args(argv)
-    cfg = C.resolve(C.load_toml(a.config), [C.parse_override(s) for s in a.set] + [("run.device", "cuda:0")])
+    # the batches run on the SLURM workers (one GPU each), not on this login node
+    remote = [("run.device", "cuda:0"), ("run.executor", "dask"), ("run.scheduler", "slurm"), ("run.workers", 0)]
+    try:
+        cfg = C.resolve(C.load_toml(a.config), [C.parse_override(s) for s in a.set] + remote)
+        check_output_path(Path(cfg["run"]["output"]))
+        batches = plan(cfg, "cuda:0")
+        check_resources(cfg, batches, "cuda:0", Path(cfg["run"]["output"]))
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     cluster = SLURMCluster(
         queue=a.partition,
         account=a.account,
@@ -49,17 +60,8 @@ def main(argv=None) -> int:
     )
     cluster.scale(jobs=a.jobs)
     client = Client(cluster)
-    out = Path(cfg["run"]["output"])
-    check_output_dir(out, cfg, new_run=False)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", cfg)
-    batches = plan(cfg, "cuda:0")
-    print(describe_plan(cfg, batches))
-    # each job sees its own GPU as cuda:0 (SLURM sets CUDA_VISIBLE_DEVICES)
-    tables = DaskExecutor(client=client, retries=10).run(cfg, batches, out, "cuda:0")
-    points = finish(cfg, out, tables)
-    print(points.to_string(index=False))
-    return 0
+    # each job sees its own GPU as cuda:0 (SLURM sets CUDA_VISIBLE_DEVICES); same lock, checks and tables as the CLI
+    return run_sweep(cfg, "cuda:0", batches, a.new_run, executor=DaskExecutor(client=client, retries=10))
 
 
 if __name__ == "__main__":
