@@ -121,3 +121,26 @@ def test_unreachable_scheduler_is_refused_before_anything_is_written(tmp_path):
     ex = DaskExecutor(scheduler="tcp://127.0.0.1:9", timeout=2)
     with pytest.raises(ConfigError, match=r"run\.scheduler = 'tcp://127\.0\.0\.1:9' cannot be reached"):
         ex.open()
+
+
+def test_cli_with_a_local_cluster_gives_the_local_tables(tmp_path):
+    from warp_pf.sweep import main
+
+    cfg = tmp_path / "grid.toml"
+    body = TOML.format(out=tmp_path / "local").replace("production_steps = 1500", "production_steps = 400")
+    cfg.write_text(body.replace("max_batch = 2", "max_batch = 4"))
+    assert main([str(cfg)]) == 0
+    dask = ["--out", str(tmp_path / "dask"), "--set", "run.executor='dask'", "--set", "run.workers=1"]
+    assert main([str(cfg), *dask]) == 0
+    assert _tables(tmp_path / "dask") == _tables(tmp_path / "local")
+    # an unreachable scheduler is refused before the output directory is even created
+    bad = [
+        "--out",
+        str(tmp_path / "never"),
+        "--set",
+        "run.executor='dask'",
+        "--set",
+        "run.scheduler='tcp://127.0.0.1:9'",
+    ]
+    assert main([str(cfg), *bad]) == 2
+    assert not (tmp_path / "never").exists()

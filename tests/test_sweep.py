@@ -188,7 +188,9 @@ def test_tiny_grid_end_to_end(tmp_path, capsys):
         ("[grid]\nd = [0.1]\nPe = [1.0]\n[model]\neps = 0\n", r"model\.eps = 0"),
         ("[grid]\nd = [0.1]\nPe = [1.0]\n[model]\nxi = 0.5\n", r"model\.xi = 0\.5: an interface narrower"),
         ("[grid]\nd = [0.1]\nPe = [1.0]\n[numerics]\nborder_tol = 2.0\n", r"border_tol = 2 is not below model\.phi0"),
-        ("[grid]\nd = [0.1]\nPe = [1.0]\n[system]\ninit_radius = 17\n", r"init_radius = 17 does not fit"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[system]\ninit_radius = 17\n", r"ratio \(r/R\)² = 2\.01 is outside"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[system]\ninit_radius = 14.6\n[numerics]\nL = 37\n", r"14\.6 does not fit"),
+        ("[grid]\nd = [0.1]\nPe = [1.0]\n[analysis]\ndeff_window = [0.5, 0.50001]\n", r"holds 0 of the 20000 lags"),
         (
             "[grid]\nd = [2.0]\nPe = [3.0]\n[system]\nn = 3\n",
             r"'auto' gives L = 61 at \(d, Pe\) = \(2, 3\); the box 48×41",

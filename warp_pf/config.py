@@ -15,6 +15,7 @@ import copy
 import hashlib
 import json
 import math
+import os
 import re
 import tomllib
 from pathlib import Path
@@ -243,7 +244,7 @@ def _check_value(key: str, spec: tuple, v: Any):
             raise ConfigError(f"{key} is empty; give the directory the results go to (default 'results')")
         if "\x00" in v:
             raise ConfigError(f"{key} = {v!r}: a path cannot contain NUL characters")
-        return v
+        return os.path.expanduser(v)
     if kind == "device":
         if not isinstance(v, str) or not _DEVICE.match(v):
             raise ConfigError(f"{key} = {v!r}: allowed 'auto', 'cpu', 'cuda' or 'cuda:N'")
@@ -310,6 +311,7 @@ def load_toml(path: str | Path) -> dict:
         raise ConfigError(
             f"{p}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}); TOML files must be UTF-8"
         ) from None
+    text = text.removeprefix("\ufeff")  # a byte-order mark some editors add is not TOML, but harmless
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
@@ -422,10 +424,11 @@ def _check_model(cfg: dict) -> None:
             "the subdomain-edge check could never fire"
         )
     start = (cfg["system"]["init_radius"] / m["R"]) ** 2
-    if not nm["area_range"][0] < start:
+    lo, hi = nm["area_range"]
+    if not lo < start < hi:
         raise ConfigError(
             f"system.init_radius = {cfg['system']['init_radius']:g}: the initial area ratio (r/R)² = {start:.3g} "
-            f"is below numerics.area_range[0] = {nm['area_range'][0]:g}, so every cell would be flagged at once"
+            f"is outside numerics.area_range = [{lo:g}, {hi:g}], so every cell would be flagged at once"
         )
 
 
@@ -460,6 +463,14 @@ def _cross_checks(cfg: dict) -> None:
                 f"protocol.fields_every = {pr['fields_every']} gives no snapshot during production "
                 f"(steps {start} to {total}); use a smaller value or 0"
             )
+    S = pr["production_steps"] // pr["sample_every"]
+    a, b = cfg["analysis"]["deff_window"]
+    in_window = math.floor(b * (S - 1) + 1e-9) - math.ceil(a * (S - 1) - 1e-9) + 1
+    if in_window < 2:
+        raise ConfigError(
+            f"analysis.deff_window = [{a:g}, {b:g}] holds {max(in_window, 0)} of the {S} lags of production; "
+            "the D_eff fit needs at least 2 (widen it or take more samples)"
+        )
     run = cfg["run"]
     if run["executor"] == "dask" and not (run["scheduler"] or run["workers"]):
         raise ConfigError("run.executor = 'dask' needs run.scheduler (an address) or run.workers (> 0, a LocalCluster)")

@@ -249,7 +249,10 @@ def run_device(cfg: dict) -> str:
     from .simulator import resolve_device
 
     want = cfg["run"]["device"]
-    device = resolve_device("cuda:0" if want == "cuda" else want)
+    try:
+        device = resolve_device("cuda:0" if want == "cuda" else want)
+    except ConfigError as e:
+        raise ConfigError(f"run.{e}" if str(e).startswith("device") else str(e)) from None
     if device.startswith("cuda"):
         import warp as wp
 
@@ -282,56 +285,75 @@ def versions(device: str) -> dict:
 
 
 def run_sweep(cfg: dict, device: str, batches: list[BatchSpec], new_run: bool = False, executor=None, argv=None) -> int:
-    """Everything after validation: lock, output directory, batches, tables, exit code."""
+    """Everything after validation: executor, lock, output directory, batches, tables, exit code.
+
+    The executor connects (or starts its cluster) before the lock is taken, so an unreachable
+    scheduler is refused without anything written.
+    """
     out = Path(cfg["run"]["output"])
+    if executor is None:
+        from .executors import make_executor
+
+        executor = make_executor(cfg)
     try:
-        lock = ResultsLock.acquire(out, argv)
+        executor.open()
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     try:
         try:
-            lock = prepare_results_dir(out, cfg, new_run, lock, argv)
-            stored = stored_plan(out / "plan.json", cfg)
-            if stored is not None and [b.to_dict() for b in stored] != [b.to_dict() for b in batches]:
-                print("using the plan stored in RESULTS_DIR (the packing of its first run)", file=sys.stderr)
-                batches = stored
-            _, finished = scan_results(out, cfg)
-            res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
-            if executor is None:
-                from .executors import make_executor
-
-                executor = make_executor(cfg)
-            executor.open()
+            lock = ResultsLock.acquire(out, argv)
         except ConfigError as e:
             print(f"error: {e}", file=sys.stderr)
             return EXIT_REFUSED
         try:
-            atomic_write_json(out / "config.json", cfg)
-            atomic_write_json(out / "versions.json", versions(device))
-            atomic_write_json(out / "plan.json", plan_document(cfg, batches))
-            print(
-                describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr
-            )
-            results = executor.run(cfg, batches, out, device)
-            points = finish(cfg, out, batches)
-        except KeyboardInterrupt:
-            print(
-                "interrupted: finished batches and the last checkpoints are kept; rerun the same command to resume",
-                file=sys.stderr,
-            )
-            return EXIT_INTERRUPTED
-        except OSError as e:
-            print(
-                f"error: {e}\nfinished batches and the last checkpoints are kept; rerun the same command to resume",
-                file=sys.stderr,
-            )
-            return EXIT_ERROR
+            return _run_locked(cfg, device, batches, new_run, executor, lock, argv)
         finally:
-            executor.close()
-        return report(cfg, out, batches, results, points)
+            lock.release()
+    finally:
+        executor.close()
+
+
+def _run_locked(cfg, device, batches, new_run, executor, lock, argv) -> int:
+    out = Path(cfg["run"]["output"])
+    try:
+        lock = prepare_results_dir(out, cfg, new_run, lock, argv)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_REFUSED
+    try:
+        stored = stored_plan(out / "plan.json", cfg)
+        if stored is not None and [b.to_dict() for b in stored] != [b.to_dict() for b in batches]:
+            print("using the plan stored in RESULTS_DIR (the packing of its first run)", file=sys.stderr)
+            batches = stored
+        _, finished = scan_results(out, cfg)
+        res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
+    except ConfigError as e:
+        lock.release()
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_REFUSED
+    try:
+        atomic_write_json(out / "config.json", cfg)
+        atomic_write_json(out / "versions.json", versions(device))
+        atomic_write_json(out / "plan.json", plan_document(cfg, batches))
+        print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)
+        results = executor.run(cfg, batches, out, device)
+        points = finish(cfg, out, batches)
+    except KeyboardInterrupt:
+        print(
+            "interrupted: finished batches and the last checkpoints are kept; rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
+    except OSError as e:
+        print(
+            f"error: {e}\nfinished batches and the last checkpoints are kept; rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return EXIT_ERROR
     finally:
         lock.release()
+    return report(cfg, out, batches, results, points)
 
 
 def report(cfg: dict, out: Path, batches: list[BatchSpec], results: list[BatchResult], points: pd.DataFrame) -> int:
