@@ -508,3 +508,29 @@ def test_more_local_dask_workers_than_cores_is_refused(tmp_path, capsys, monkeyp
         capsys.readouterr().err
     )
     assert not out.exists()
+
+
+def test_results_of_another_code_version_are_refused(tmp_path, capsys):
+    cfg, out = write(tmp_path, replicas=1, prod=400, fields=0)
+    assert main([str(cfg), "--set", "grid.d=[1.0]", "--set", "grid.Pe=[1.0]"]) == 0
+    t = out / "tables" / "batch_000.json"
+    doc = json.loads(t.read_text())
+    doc["manifest"]["code_version"] = "0.0.1"
+    t.write_text(json.dumps(doc))
+    assert main([str(cfg), "--set", "grid.d=[1.0]", "--set", "grid.Pe=[1.0]"]) == 2
+    err = capsys.readouterr().err
+    assert "tables/batch_000.json (computed by warp_pf 0.0.1, this is" in err and "--new-run" in err, err
+
+
+def test_device_memory_is_checked_before_anything_runs(tmp_path, monkeypatch):
+    """One replica of N = 9, L = 41 takes 134 KiB of device memory (two φ and two h buffers)."""
+    cfg = C.resolve(C.load_toml(write(tmp_path, replicas=2)[0]))
+    assert P.bytes_per_replica(3, (48, 41), 41, 4) == 137352
+    stored = P.plan(cfg, "cpu")  # planned elsewhere: one batch of 8
+    monkeypatch.setattr(P, "device_free", lambda device: (1 << 20, "Tiny GPU"))
+    assert [b.B for b in P.plan(cfg, "cuda:0")] == [3, 3, 2]  # half of 1 MiB holds 3
+    with pytest.raises(C.ConfigError, match=r"batch 0 \(8 replicas of N = 9\) needs 1\.0 MiB .*resume there"):
+        P.check_resources(cfg, stored, "cuda:0", tmp_path / "res", stored=True)
+    monkeypatch.setattr(P, "device_free", lambda device: (100 << 10, "Tiny GPU"))
+    with pytest.raises(C.ConfigError, match=r"one replica of N = 9 with L = 41 needs 134\.1 KiB of device memory; "):
+        P.check_resources(cfg, P.plan(cfg, "cuda:0"), "cuda:0", tmp_path / "res")
