@@ -305,3 +305,17 @@ def test_progress_rate_and_eta_count_only_this_process():
     assert lines[0] == "[b] resuming at step 6000/10000"
     assert lines[1] == "[b] step 6500/10000 250.0 steps/s 2.50e+05 site-upd/s ETA 14 s"
     assert lines[2] == "[b] step 7000/10000 250.0 steps/s 2.50e+05 site-upd/s ETA 12 s"
+
+
+def test_a_second_sweep_while_one_runs_is_refused_and_the_first_finishes(tmp_path, capsys, ref_one):
+    cfg, out = write(tmp_path, "res", **ONE)
+    p = _run_cli(cfg)
+    t0 = time.time()
+    while not (out / "batches" / "batch_000" / "manifest.json").exists() and p.poll() is None:
+        assert time.time() - t0 < 300
+        time.sleep(0.02)
+    assert main([str(cfg)]) == 2
+    err = capsys.readouterr().err
+    assert re.search(rf"in use by another sweep \(host .*, pid {p.pid}, started .*res\.toml\)", err), err
+    assert p.wait(timeout=300) == 0, p.stderr.read()
+    assert_same_results(out, ref_one)
