@@ -325,7 +325,8 @@ def run_batch(cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=No
 
 
 def _complete(p: BatchPaths, man: dict, cfg: dict) -> bool:
-    """Whether the batch directory holds a verified final checkpoint (so outputs can be rebuilt)."""
+    """Whether the batch directory holds the record of a final checkpoint (so its outputs can be rebuilt;
+    the checkpoint and segments are verified when the batch resumes from it)."""
     pr = cfg["protocol"]
     total = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
     ck = Checkpoints(p.bdir, manifest_id(man))

@@ -22,8 +22,6 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from . import config as C
 from .params import ConfigError
 
@@ -404,25 +402,30 @@ def measured_rate(device_name: str) -> float | None:
     return None
 
 
-def calibrate_cpu(cfg: dict, steps: int = 30) -> float:
-    """Cell-site updates per second of this CPU, measured now on a small batch (B = 2, N = 9, L = 41)."""
-    from .geometry import paper_box
+def calibrate_cpu(cfg: dict, spec: BatchSpec, seconds: float = 0.3) -> float:
+    """Cell-site updates per second of this CPU, measured now on (up to) two replicas of ``spec``."""
+    from .geometry import Box, triangular_lattice
     from .simulator import Simulator
 
-    nm = C.numerics_of(cfg, 41)
+    B = min(2, spec.B)
+    box = Box(*spec.box)
     sim = Simulator.from_centres(
-        np.array([[12.0, 10.0], [36.0, 10.0], [24.0, 30.0]]),
-        paper_box(3),
-        [(1.0, 1.0), (1.0, 1.0)],
-        seeds=[1, 2],
+        triangular_lattice(spec.n, box),
+        box,
+        list(zip(spec.d[:B], spec.Pe[:B], strict=True)),
+        seeds=spec.seed[:B],
         model=C.model_of(cfg),
-        numerics=nm,
+        numerics=C.numerics_of(cfg, spec.L),
+        init_radius=cfg["system"]["init_radius"],
+        jitter=cfg["system"]["jitter"],
         device="cpu",
         force=True,
     )
-    sim.advance(10, chunk=10)  # compile and capture
-    t = time.perf_counter()
-    sim.advance(steps, chunk=10)
+    sim.advance(2, chunk=2)  # compile and capture
+    steps, t = 0, time.perf_counter()
+    while steps < 2 or (time.perf_counter() - t < seconds and steps < 200):
+        sim.advance(2, chunk=2)
+        steps += 2
     return sim.B * sim.N * sim.L**2 * steps / (time.perf_counter() - t)
 
 
@@ -522,8 +525,8 @@ def time_estimate(cfg: dict, batches: list[BatchSpec], device: str, calibrate: b
         return f"time: ≈ {fmt_duration(total / rate)} at {rate:.2e} cell-site updates/s (measured on {name})"
     if not calibrate:
         return ""
-    rate = calibrate_cpu(cfg)
+    rate = calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2))
     return (
         f"time: ≈ {fmt_duration(total / rate)} at {rate:.2e} cell-site updates/s "
-        "(this CPU, measured just now on a small batch; larger batches may differ)"
+        "(this CPU, measured just now on two replicas of the largest batch)"
     )
