@@ -42,10 +42,11 @@ for step in "$@"; do
       python3 -m analysis.accuracy_speed --device cuda:0 --out /tmp/accuracy 2>&1 | tee "$OUT/accuracy.log" | tail -62
       cp -r /tmp/accuracy "$OUT/" ;;
     corner)
-      # issue 12: the soft, fast corner at N = 100 with L = 41 (before) and the per-point L (after)
-      for L in 41 61; do
-        python3 -m warp_pf.sweep ensembles/corner_soft.toml --device cuda --out /tmp/corner_L$L --set numerics.L=$L 2>&1 | tail -22 | tee -a "$OUT/corner.log"
-        cp /tmp/corner_L$L/replicas.csv "$OUT/corner_L${L}_replicas.csv"
+      # issue 12: the soft, fast corner at N = 100 with L = 41 (before) and numerics.L = "auto" (after)
+      for L in 41 auto; do
+        python3 -m warp_pf.sweep ensembles/corner_soft.toml --device cuda --out /tmp/corner_L$L --set numerics.L=$L 2>&1 \
+          | tail -24 | tee -a "$OUT/corner.log"
+        for f in replicas points; do [ -f /tmp/corner_L$L/$f.csv ] && cp /tmp/corner_L$L/$f.csv "$OUT/corner_L${L}_$f.csv"; done
       done ;;
     sweep)
       python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tee "$OUT/sweep.log" | tail -8 ;;
