@@ -46,8 +46,8 @@ def _batch(tmp_path):
         status=np.array(["ok", "ok", "non_finite"]),
     )
     obs = dict(psi6=np.zeros((F, B)), defects=np.zeros((F, B)))
-    fd = dict(field_step=step, fields=fields, field_offsets=offs)
-    write_h5md(tmp_path / "trajectories" / "batch_000.h5", (box.Lx, box.Ly), samples, params, obs, {}, fd)
+    blocks = [(step, fields, offs)]  # one block of snapshots (a batch writes them segment by segment)
+    write_h5md(tmp_path / "trajectories" / "batch_000.h5", (box.Lx, box.Ly), samples, params, obs, {}, blocks)
     return box, pos, fields, offs
 
 
