@@ -534,3 +534,12 @@ def test_device_memory_is_checked_before_anything_runs(tmp_path, monkeypatch):
     monkeypatch.setattr(P, "device_free", lambda device: (100 << 10, "Tiny GPU"))
     with pytest.raises(C.ConfigError, match=r"one replica of N = 9 with L = 41 needs 134\.1 KiB of device memory; "):
         P.check_resources(cfg, P.plan(cfg, "cuda:0"), "cuda:0", tmp_path / "res")
+
+
+def test_time_estimate_uses_the_rate_measured_at_each_batch_size(monkeypatch):
+    monkeypatch.setitem(P.MEASURED_RATES, "H100", {8: 4e10, 64: 8e10, 256: 1e11})
+    assert P.measured_rate("NVIDIA H100 80GB HBM3", 64) == 8e10
+    assert P.measured_rate("NVIDIA H100 80GB HBM3", 1) == 4e10  # clamped below the smallest measured B
+    assert P.measured_rate("NVIDIA H100 80GB HBM3", 128) == pytest.approx(9e10)  # halfway in log B
+    assert P.measured_rate("NVIDIA H100 80GB HBM3", None) == 1e11
+    assert P.measured_rate("NVIDIA A100", 64) is None

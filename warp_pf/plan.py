@@ -22,13 +22,17 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from . import config as C
 from .params import ConfigError
 
 # Cell-site updates per second (B·N·L²·steps / s) measured with ``python -m warp_pf.bench`` on the
-# production path, keyed by a substring of the device name (e.g. "H100").  The one place the time
-# estimate takes a GPU rate from; a device without an entry gets no estimate.
-MEASURED_RATES: dict[str, float] = {}
+# production path (float32, forward Euler, N = 100, block_dim 128), keyed by a substring of the
+# device name and then by the batch size B (a batch of few replicas cannot fill the GPU).  The one
+# place the time estimate takes a GPU rate from; a device without an entry gets no estimate.
+# README "Performance" gives the card, Warp version and command of each number.
+MEASURED_RATES: dict[str, float | dict[int, float]] = {}
 
 BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
 PLAN_FORMAT = 2
@@ -395,10 +399,15 @@ def check_resources(
 
 
 # ---------------------------------------------------------------------- time
-def measured_rate(device_name: str) -> float | None:
-    for key, rate in MEASURED_RATES.items():
+def measured_rate(device_name: str, B: int | None = None) -> float | None:
+    """The measured rate of a device for a batch of B replicas (log-interpolated in B, clamped)."""
+    for key, rates in MEASURED_RATES.items():
         if key.lower() in device_name.lower():
-            return rate
+            if not isinstance(rates, dict):
+                return float(rates)
+            bs = sorted(rates)
+            x = np.log(np.clip(B if B else bs[-1], bs[0], bs[-1]))
+            return float(np.interp(x, np.log(bs), [rates[b] for b in bs]))
     return None
 
 
@@ -513,16 +522,18 @@ def describe_plan(cfg: dict, batches: list[BatchSpec], res: Resources | None = N
 
 def time_estimate(cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool) -> str:
     """One line: the estimated time from a measured rate, or why there is none."""
-    total = sum(b.B * b.N * b.L**2 for b in batches) * (
-        cfg["protocol"]["relax_steps"] + cfg["protocol"]["equilibrate_steps"] + cfg["protocol"]["production_steps"]
-    )
+    steps = cfg["protocol"]["relax_steps"] + cfg["protocol"]["equilibrate_steps"] + cfg["protocol"]["production_steps"]
+    total = sum(b.B * b.N * b.L**2 for b in batches) * steps
     if device.startswith("cuda"):
         free = device_free(device)
         name = free[1] if free else device
-        rate = measured_rate(name)
-        if rate is None:
+        if measured_rate(name) is None:
             return f"time: no measured GPU rate for {name}, so no estimate (warp_pf.plan.MEASURED_RATES)"
-        return f"time: ≈ {fmt_duration(total / rate)} at {rate:.2e} cell-site updates/s (measured on {name})"
+        seconds = sum(b.B * b.N * b.L**2 * steps / measured_rate(name, b.B) for b in batches)
+        return (
+            f"time: ≈ {fmt_duration(seconds)} at {total / seconds:.2e} cell-site updates/s "
+            f"(measured on {name} at these batch sizes)"
+        )
     if not calibrate:
         return ""
     rate = calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2))
