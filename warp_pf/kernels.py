@@ -233,6 +233,22 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
             k += nb
 
     @wp.func
+    def begin(clock: i1, clock_out: i1, h_zero: a1, box: wp.vec2i, b: int, n: int, N: int, lane: int, nb: int):
+        """Start of a step: the step count (advanced in the next clock buffer) and the h clearing."""
+        step = clock[0]
+        if b == 0 and n == 0 and lane == 0:
+            clock_out[0] = step + 1
+        clear(h_zero, b * box[1] * box[0], box[1] * box[0], n, N, lane, nb)
+        return step
+
+    @wp.func
+    def local_coefficients(prm: a2, b: int):
+        """Δt/γ and the per-site coefficients of :func:`local_rate` (uniform over a replica)."""
+        g = prm[b, DT] * prm[b, INV_GAMMA]
+        phi0 = prm[b, PHI0]
+        return g, g * prm[b, ALPHA], T(1.5) * phi0, T(0.5) * phi0 * phi0, T(2.0) * g * prm[b, EPS]
+
+    @wp.func
     def tally(
         h_out: a1,
         hk: int,
@@ -364,13 +380,10 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         b, n, lane = wp.tid()
         nb = wp.block_dim()
         N = sums.shape[1]
-        step = clock[0]
-        if b == 0 and n == 0 and lane == 0:
-            clock_out[0] = step + 1
+        step = begin(clock, clock_out, h_zero, box, b, n, N, lane, nb)
         Lx = box[0]
         Ly = box[1]
         hb = b * Ly * Lx
-        clear(h_zero, hb, Ly * Lx, n, N, lane, nb)
         cell = (b * N + n) * LP * LP
         t = stage(rows, b, n, N, shift[b, n, 1])
         cs = PAD + shift[b, n, 0]
@@ -388,13 +401,8 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
             return
         ox = wrap(offset[b, n, 0], Lx)
         oy = wrap(offset[b, n, 1], Ly)
-        dt = prm[b, DT]
-        g = dt * prm[b, INV_GAMMA]
-        w = cell_weights(prm, theta, b, n, dt)
-        ga = g * prm[b, ALPHA]
-        c1 = T(1.5) * prm[b, PHI0]
-        c2 = T(0.5) * prm[b, PHI0] * prm[b, PHI0]
-        ge = T(2.0) * g * prm[b, EPS]
+        g, ga, c1, c2, ge = local_coefficients(prm, b)
+        w = cell_weights(prm, theta, b, n, prm[b, DT])
         a0 = prm[b, AREA0]
         garea = g * T(4.0) * prm[b, LAMBDA] / a0 * (T(1.0) - sums[b, n, S_AREA] / a0)
         acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
@@ -450,13 +458,8 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         ox = wrap(offset[b, n, 0], Lx)
         oy = wrap(offset[b, n, 1], Ly)
         hb = b * Ly * Lx
-        dt = prm[b, DT]
-        g = dt * prm[b, INV_GAMMA]
-        w = cell_weights(prm, theta, b, n, dt)
-        ga = g * prm[b, ALPHA]
-        c1 = T(1.5) * prm[b, PHI0]
-        c2 = T(0.5) * prm[b, PHI0] * prm[b, PHI0]
-        ge = T(2.0) * g * prm[b, EPS]
+        g, ga, c1, c2, ge = local_coefficients(prm, b)
+        w = cell_weights(prm, theta, b, n, prm[b, DT])
         coef = g * T(4.0) * prm[b, LAMBDA] / prm[b, AREA0]
         sq = vec3(T(0.0), T(0.0), T(0.0))
         k = lane
@@ -509,13 +512,10 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         b, n, lane = wp.tid()
         nb = wp.block_dim()
         N = sums.shape[1]
-        step = clock[0]
-        if b == 0 and n == 0 and lane == 0:
-            clock_out[0] = step + 1
+        step = begin(clock, clock_out, h_zero, box, b, n, N, lane, nb)
         Lx = box[0]
         Ly = box[1]
         hb = b * Ly * Lx
-        clear(h_zero, hb, Ly * Lx, n, N, lane, nb)
         cell = (b * N + n) * LP * LP
         out0 = cell + PAD * LP + PAD
         src0 = out0 + shift[b, n, 1] * LP + shift[b, n, 0]  # the old field, translated by the pending shift
