@@ -19,9 +19,10 @@ for step in "$@"; do
   echo "== $step ($(date +%T))"
   case $step in
     bench)
-      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 128 256 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --block-dim 128 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 8 64 256 --n 10 --block-dim 256 --json "$OUT/bench_f32_b256.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --integrator area_implicit --profile --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log"
-      python3 -m warp_pf.bench --B 8 64 256 --n 10 --precision float64 --integrator euler area_implicit --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
+      python3 -m warp_pf.bench --B 8 64 --n 10 --precision float64 --integrator euler area_implicit --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
     bench_extra)
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --block-dim 64 --json "$OUT/bench_blockdim.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 432 --n 10 --json "$OUT/bench_b432.json" 2>&1 | tee -a "$OUT/bench.log" ;;
