@@ -23,6 +23,12 @@ for step in "$@"; do
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --block-dim 256 --json "$OUT/bench_f32_b256.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --integrator area_implicit --profile --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 8 64 --n 10 --precision float64 --integrator euler area_implicit --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
+    bench_min)
+      # the essential rows when device time is short: float32 Euler with the profile, and one row each
+      # of area-implicit and float64 at B = 64
+      python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 64 --n 10 --integrator area_implicit --profile --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log"
+      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
     bench_extra)
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --block-dim 64 --json "$OUT/bench_blockdim.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 432 --n 10 --json "$OUT/bench_b432.json" 2>&1 | tee -a "$OUT/bench.log" ;;
