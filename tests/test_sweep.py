@@ -373,6 +373,7 @@ def test_dry_run_prints_plan_limits_and_writes_nothing(tmp_path, capsys, monkeyp
     assert "2 field snapshots" in txt and "0% of them spent on L > 41" in txt
     assert not out.exists()
     # a GPU gets an estimate only from a measured rate
+    monkeypatch.setattr(P, "MEASURED_RATES", {})
     monkeypatch.setattr(P, "device_free", lambda device: (80 << 30, "NVIDIA H100 80GB HBM3"))
     cfgd = C.resolve(C.load_toml(cfg))
     assert P.time_estimate(cfgd, P.plan(cfgd, "cpu"), "cuda:0", True) == (
