@@ -142,12 +142,16 @@ def main(argv=None) -> int:
     p.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     p.add_argument("--block-dim", type=int, default=256)
     a = p.parse_args(argv)
-    print(f"{'kernel':<15} {'prec':<8} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
-          f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9}")
+    print(
+        f"{'kernel':<15} {'prec':<8} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
+        f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9}"
+    )
     for prec in a.precision:
         for s in kernel_stats(a.L, a.laplacian, a.advection, prec).values():
-            print(f"{s.name:<15} {prec:<8} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
-                  f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9}")
+            print(
+                f"{s.name:<15} {prec:<8} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
+                f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9}"
+            )
     return 0
 
 

@@ -112,6 +112,24 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     vec5 = wp.types.vector(5, T)
     vec10 = wp.types.vector(10, T)
 
+    class Cells:
+        """Per-cell state (B, N, …) that a step reads and a cell's finish writes, and the health limits."""
+
+        offset: i3  # global (x, y) of each stored subdomain's site (0, 0), unwrapped
+        shift: i3  # pending re-centring shift (x, y)
+        com: a3  # centre of mass in the subdomain [sites]
+        theta: a2  # propulsion angle [rad]
+        sums: a3  # S_AREA … S_BORDER of the latest fields
+        status: i1  # per replica: OK or the failure code
+        fail_step: i1  # per replica: the step it failed at (NO_FAIL)
+        border_max: a1  # per replica: largest |φ| seen on a last evolving ring
+        recentre: float  # re-centre beyond this drift [sites]
+        border_tol: float  # stop past this |φ| on the last evolving ring
+        area_lo: float  # stop when ∫φ²/A0 leaves [area_lo, area_hi]
+        area_hi: float
+
+    Cells = wp.struct(Cells, module=module)
+
     @wp.func
     def weights(v: T, dt: T):
         """Advection weights (offsets −2..+2 along one axis) of −Δt v ∂φ, for velocity v."""
@@ -217,7 +235,11 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         copy is done in 128-bit loads.
         """
         return wp.tile_load(
-            rows, shape=(L, LP), offset=((b * N + n) * LP + PAD + si, 0), storage="shared", bounds_check=False,
+            rows,
+            shape=(L, LP),
+            offset=((b * N + n) * LP + PAD + si, 0),
+            storage="shared",
+            bounds_check=False,
             aligned=True,
         )
 
@@ -276,23 +298,21 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         advance: bool,
         prm: a2,
         cell_seed: wp.array2d(dtype=wp.int32),
-        recentre: float,
-        border_tol: float,
-        area_lo: float,
-        area_hi: float,
-        offset: i3,
-        shift: i3,
-        com: a3,
-        theta: a2,
-        sums: a3,
-        status: i1,
-        fail_step: i1,
-        border_max: a1,
+        cells: Cells,
     ):
         """On the cell's new fields: sums, health check, centre of mass, re-centring, angle noise.
 
         ``step`` is the step just completed (the noise key and the failure step).
         """
+        offset = cells.offset
+        shift = cells.shift
+        com = cells.com
+        theta = cells.theta
+        sums = cells.sums
+        status = cells.status
+        fail_step = cells.fail_step
+        border_max = cells.border_max
+        recentre, border_tol, area_lo, area_hi = cells.recentre, cells.border_tol, cells.area_lo, cells.area_hi
         area = acc[0]
         mass = acc[1]
         sums[b, n, S_AREA] = area
@@ -352,23 +372,12 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         prm: a2,
         cell_seed: wp.array2d(dtype=wp.int32),
         clock: i1,
-        recentre: float,
-        border_tol: float,
-        area_lo: float,
-        area_hi: float,
         box: wp.vec2i,
         phi_out: a1,
         h_out: a1,
         h_zero: a1,
         clock_out: i1,
-        offset: i3,
-        shift: i3,
-        com: a3,
-        theta: a2,
-        sums: a3,
-        status: i1,
-        fail_step: i1,
-        border_max: a1,
+        cells: Cells,
     ):
         """One forward-Euler step of one cell per thread block, and everything that follows from it.
 
@@ -379,6 +388,12 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
+        offset = cells.offset
+        shift = cells.shift
+        theta = cells.theta
+        sums = cells.sums
+        status = cells.status
+        fail_step = cells.fail_step
         N = sums.shape[1]
         step = begin(clock, clock_out, h_zero, box, b, n, N, lane, nb)
         Lx = box[0]
@@ -420,21 +435,16 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
             k += nb
         tot, bmax = block_sums(acc, border)
         if lane == 0:
-            finish(b, n, step, tot, bmax, True, prm, cell_seed, recentre, border_tol, area_lo, area_hi,
-                   offset, shift, com, theta, sums, status, fail_step, border_max)
+            finish(b, n, step, tot, bmax, True, prm, cell_seed, cells)
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="predict_cells")
     def predict(
         rows: a2,
         h: a1,
         prm: a2,
-        theta: a2,
-        offset: i3,
-        shift: i3,
-        status: i1,
-        fail_step: i1,
         clock: i1,
         box: wp.vec2i,
+        cells: Cells,
         phi_out: a1,
         quad: a3,
     ):
@@ -446,6 +456,11 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
+        offset = cells.offset
+        shift = cells.shift
+        theta = cells.theta
+        status = cells.status
+        fail_step = cells.fail_step
         N = quad.shape[1]
         cell = (b * N + n) * LP * LP
         t = stage(rows, b, n, N, shift[b, n, 1])
@@ -485,23 +500,12 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         cell_seed: wp.array2d(dtype=wp.int32),
         quad: a3,
         clock: i1,
-        recentre: float,
-        border_tol: float,
-        area_lo: float,
-        area_hi: float,
         box: wp.vec2i,
         phi_out: a1,
         h_out: a1,
         h_zero: a1,
         clock_out: i1,
-        offset: i3,
-        shift: i3,
-        com: a3,
-        theta: a2,
-        sums: a3,
-        status: i1,
-        fail_step: i1,
-        border_max: a1,
+        cells: Cells,
     ):
         """Area-implicit scheme, pass 2: φ_new = a + b δV_new, δV_new = 1 − Σφ_new²/A0 solved exactly.
 
@@ -511,6 +515,11 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
+        offset = cells.offset
+        shift = cells.shift
+        sums = cells.sums
+        status = cells.status
+        fail_step = cells.fail_step
         N = sums.shape[1]
         step = begin(clock, clock_out, h_zero, box, b, n, N, lane, nb)
         Lx = box[0]
@@ -553,8 +562,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
             k += nb
         tot, bmax = block_sums(acc, border)
         if lane == 0:
-            finish(b, n, step, tot, bmax, True, prm, cell_seed, recentre, border_tol, area_lo, area_hi,
-                   offset, shift, com, theta, sums, status, fail_step, border_max)
+            finish(b, n, step, tot, bmax, True, prm, cell_seed, cells)
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="measure_cells")
     def measure(
@@ -562,24 +570,16 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         prm: a2,
         cell_seed: wp.array2d(dtype=wp.int32),
         clock: i1,
-        recentre: float,
-        border_tol: float,
-        area_lo: float,
-        area_hi: float,
         box: wp.vec2i,
         h_out: a1,
-        offset: i3,
-        shift: i3,
-        com: a3,
-        theta: a2,
-        sums: a3,
-        status: i1,
-        fail_step: i1,
-        border_max: a1,
+        cells: Cells,
     ):
         """Reductions, ``h`` and the cells' finish (no noise) of a given state (initialisation)."""
         b, n, lane = wp.tid()
         nb = wp.block_dim()
+        offset = cells.offset
+        sums = cells.sums
+        status = cells.status
         N = sums.shape[1]
         Lx = box[0]
         Ly = box[1]
@@ -599,7 +599,14 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
             k += nb
         tot, bmax = block_sums(acc, border)
         if lane == 0 and status[b] == 0:
-            finish(b, n, clock[0], tot, bmax, False, prm, cell_seed, recentre, border_tol, area_lo, area_hi,
-                   offset, shift, com, theta, sums, status, fail_step, border_max)
+            finish(b, n, clock[0], tot, bmax, False, prm, cell_seed, cells)
 
-    return {"update": update, "predict": predict, "correct": correct, "measure": measure, "module": module, "LP": LP}
+    return {
+        "update": update,
+        "predict": predict,
+        "correct": correct,
+        "measure": measure,
+        "Cells": Cells,
+        "module": module,
+        "LP": LP,
+    }

@@ -291,13 +291,17 @@ class Simulator:
         return cls(phi, off, th, pts[:, 0], pts[:, 1], seeds, box, model, numerics, **kw)
 
     # ------------------------------------------------------------------ kernels
-    def _health(self) -> list:
-        nm = self.numerics
-        return [float(nm.recentre), float(nm.border_tol), float(nm.area_range[0]), float(nm.area_range[1])]
-
-    def _cell_state(self) -> list:
-        return [self.offset, self.shift, self.com, self.theta, self.sums, self.status_arr, self.fail_step_arr,
-                self.border_max_arr]
+    def _cells(self):
+        """The per-cell state and health limits, as the kernels' struct (built once)."""
+        if getattr(self, "_cells_struct", None) is None:
+            nm = self.numerics
+            c = self._kern["Cells"]()
+            c.offset, c.shift, c.com, c.theta, c.sums = self.offset, self.shift, self.com, self.theta, self.sums
+            c.status, c.fail_step, c.border_max = self.status_arr, self.fail_step_arr, self.border_max_arr
+            c.recentre, c.border_tol = float(nm.recentre), float(nm.border_tol)
+            c.area_lo, c.area_hi = float(nm.area_range[0]), float(nm.area_range[1])
+            self._cells_struct = c
+        return self._cells_struct
 
     def _measure(self) -> None:
         """Rebuild h, reductions and centres from the current fields (no time step, no noise)."""
@@ -307,9 +311,8 @@ class Simulator:
         wp.launch_tiled(
             self._kern["measure"],
             dim=(self.B, self.N),
-            inputs=[self._phi_flat[self._cur], self.prm, self.cell_seed, self._clock[self._cur], *self._health(),
-                    self._box],
-            outputs=[self._h_flat[q], *self._cell_state()],
+            inputs=[self._phi_flat[self._cur], self.prm, self.cell_seed, self._clock[self._cur], self._box],
+            outputs=[self._h_flat[q], self._cells()],
             block_dim=self.block_dim,
             device=self.device,
         )
@@ -322,14 +325,13 @@ class Simulator:
         src, dst = self._cur, 1 - self._cur
         q = self._hq
         hin, hout, hzero = (self._h_flat[(q + k) % 3] for k in range(3))
-        finish_in = [self.cell_seed]
-        tail_in = [self._clock[src], *self._health(), self._box]
-        tail_out = [hout, hzero, self._clock[dst], *self._cell_state()]
+        tail_in = [self._clock[src], self._box]
+        tail_out = [hout, hzero, self._clock[dst], self._cells()]
         if self.quad is None:
             wp.launch_tiled(
                 self._kern["update"],
                 dim=(self.B, self.N),
-                inputs=[self._phi_rows[src], hin, self.prm, *finish_in, *tail_in],
+                inputs=[self._phi_rows[src], hin, self.prm, self.cell_seed, *tail_in],
                 outputs=[self._phi_flat[dst], *tail_out],
                 block_dim=self.block_dim,
                 device=self.device,
@@ -338,8 +340,7 @@ class Simulator:
             wp.launch_tiled(
                 self._kern["predict"],
                 dim=(self.B, self.N),
-                inputs=[self._phi_rows[src], hin, self.prm, self.theta, self.offset, self.shift, self.status_arr,
-                        self.fail_step_arr, self._clock[src], self._box],
+                inputs=[self._phi_rows[src], hin, self.prm, self._clock[src], self._box, self._cells()],
                 outputs=[self._phi_flat[dst], self.quad],
                 block_dim=self.block_dim,
                 device=self.device,
@@ -347,7 +348,7 @@ class Simulator:
             wp.launch_tiled(
                 self._kern["correct"],
                 dim=(self.B, self.N),
-                inputs=[self._phi_flat[src], self.prm, *finish_in, self.quad, *tail_in],
+                inputs=[self._phi_flat[src], self.prm, self.cell_seed, self.quad, *tail_in],
                 outputs=[self._phi_flat[dst], *tail_out],
                 block_dim=self.block_dim,
                 device=self.device,
