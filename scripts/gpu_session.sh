@@ -1,9 +1,14 @@
 #!/usr/bin/env bash
 # One device call: unpack Warp (staged by ../shared/device/stage-warp.sh, chunk a copied
 # to $HOME/wstage by the previous call), then run the given steps, logging under $OUT.
-#   bash scripts/gpu_session.sh bench ncu tests accuracy bench_extra sweep
-# `baseline` benches the kernels of .baseline/ (an older warp_pf, carried) on the same card;
-# `ncu` profiles one launch of each update kernel with Nsight Compute (B = 64, N = 100).
+#   bash scripts/gpu_session.sh bench tests corner ncu accuracy bench_extra sweep
+#   bash scripts/gpu_session.sh bench_min tests corner ncu        # ≈ 5 min: what a short lease needs
+# Steps: `bench` / `bench_min` (python -m warp_pf.bench, float32/float64, Euler/area-implicit, with the
+# per-kernel profile); `tests` (pytest -k cuda: CPU vs CUDA agreement); `corner` (issue 12: the soft,
+# fast corner at N = 100 with L = 41 and with numerics.L = auto); `ncu` (Nsight Compute on one launch
+# of each step kernel, B = 64); `accuracy` (the accuracy chart on CUDA); `bench_extra` (block sizes,
+# B = 432); `baseline` (the bench of an older warp_pf carried in .baseline/, e.g. `git archive REV
+# warp_pf analysis | tar x -C .baseline`, on the same card); `sweep` (the demo on CUDA).
 set -uo pipefail
 # Every step writes under $RES; after each step $RES is packed into $OUT/results.tgz (one file
 # back, however many a step writes; a call cut short still returns the steps it finished).
