@@ -95,7 +95,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     T = wp.float32 if precision == "float32" else wp.float64
     M = L - 4  # evolving sites per row: the two outer rings are held at 0
     LP = 4 * ((L + 2 * PAD + 3) // 4)  # stored row length: a multiple of 4 keeps rows 16-byte aligned
-    MAXREG = 64 if precision == "float32" else 96  # 4 (3) blocks of 256 threads per SM
+    MAXREG = 64 if precision == "float32" else 96  # 4 (float32) or 2 (float64) blocks of 256 threads per SM
     NI = M * M
     C = 0.5 * (L - 1)  # subdomain centre, moments are taken about it
     LAST = L - 3
@@ -383,7 +383,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
 
         Every term uses the previous step's fields (``phi``, ``h``, the area in ``sums``);
         φ² is scattered into ``h_out``, ``h_zero`` is cleared for the next step.  ``phi*`` and
-        ``h*`` are the flat views of the (B, N, L+2PAD, L+2PAD) and (B, Ly, Lx) buffers;
+        ``h*`` are the flat views of the (B, N, LP, LP) and (B, Ly, Lx) buffers (LP ≥ L + 2 PAD);
         ``box`` = (Lx, Ly).
         """
         b, n, lane = wp.tid()
