@@ -3,6 +3,7 @@
 # to $HOME/wstage by the previous call), then run the given steps, logging under $OUT.
 #   bash scripts/gpu_session.sh bench tests corner ncu accuracy bench_extra sweep
 #   bash scripts/gpu_session.sh bench_min tests corner ncu        # ≈ 5 min: what a short lease needs
+#   bash scripts/gpu_session.sh shard:repro_n36:0/4:480           # one shard of an ensemble, ≤ 8 min
 # Steps: `bench` / `bench_min` (python -m warp_pf.bench, float32/float64, Euler/area-implicit, with the
 # per-kernel profile); `tests` (pytest -k cuda: CPU vs CUDA agreement); `corner` (issue 12: the soft,
 # fast corner at N = 100 with L = 41 and with numerics.L = auto); `ncu` (Nsight Compute on one launch
@@ -62,6 +63,16 @@ for step in "$@"; do
       done ;;
     sweep)
       python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tee "$OUT/sweep.log" | tail -8 ;;
+    shard:*)
+      # shard:ENSEMBLE:I/K[:SECONDS] — one shard of ensembles/ENSEMBLE.toml (run.keep = "series"), stopped
+      # (SIGINT: checkpoint kept) after SECONDS (default 480); its RESULTS_DIR comes back whole under $RES
+      IFS=: read -r _ ens sh secs <<< "$step"; secs=${secs:-480}
+      name="${ens}_shard${sh%/*}of${sh#*/}"; dir=/tmp/shards/$name
+      mkdir -p /tmp/shards; [ -d "$RES/$name" ] && cp -a "$RES/$name" "$dir"  # resume what an earlier step left
+      timeout -s INT "$secs" python3 -m warp_pf.sweep "ensembles/$ens.toml" --device cuda --shard "$sh" --out "$dir" \
+        2>&1 | tee "$OUT/$name.log" | tail -30
+      echo "sweep exit ${PIPESTATUS[0]}" | tee -a "$OUT/$name.log"
+      rm -rf "$RES/$name"; cp -a "$dir" "$RES/$name"; du -sh "$RES/$name" ;;
     *) echo "unknown step $step" ;;
   esac
   tar czf "$FINAL_OUT/results.tgz" -C "$RES" .

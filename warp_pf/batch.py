@@ -140,8 +140,8 @@ def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
     diff = manifest_difference(info["manifest"], man)
     if diff:
         return f"trajectory {p.trajectory.name} belongs to another batch ({diff})"
-    if info["position_shape"][:2] != [samples, len(man["d"])]:
-        return f"trajectory {p.trajectory.name} has position shape {info['position_shape']}"
+    if info["series_shape"] != [samples, len(man["d"])]:
+        return f"trajectory {p.trajectory.name} has series of shape {info['series_shape']}"
     try:
         msd = json.loads(p.msd.read_text())
         if msd.get("manifest_id") != manifest_id(man) or len(msd["value"]) != len(man["d"]):
@@ -389,7 +389,11 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         r["site_updates_per_s"] = rate
     params = {k: np.array([r[k] for r in rows]) for k in ("d", "Pe", "alpha", "K", "v0", "seed", "replica", "L")}
     params["status"] = np.array([r["status"] for r in rows]).astype(str)
-    fields = _field_blocks(p.bdir, segments) if fe else None
+    if cfg["run"]["keep"] == "series":  # what the tables, labels and figures are computed from, no more
+        samples = {k: samples[k] for k in ("step", "time")}
+        fields = None
+    else:
+        fields = _field_blocks(p.bdir, segments) if fe else None
     write_h5md(p.trajectory, spec.box, samples, params, obs, cfg, fields, manifest=man)
     msd["manifest_id"] = mid
     atomic_write_json(p.msd, msd, indent=None)

@@ -95,6 +95,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "scheduler": ("str", "", None, None),
         "workers": ("int", 0, 0, 1024),
         "chunk": ("int", 1000, 1, 1 << 20),
+        "shard": ("shard", "", None, None),
+        "keep": ("choice", "full", ("full", "series"), None),
     },
     "analysis": {
         "deff_window": ("pair", [0.25, 0.75], 0.0, 1.0),
@@ -120,6 +122,11 @@ RUN_ONLY = {
     "run.chunk",
     "analysis.figure",
 }
+# keys that select which part of a sweep a RESULTS_DIR holds, or how much of it is kept: a resume must
+# agree on them (physics_key), but shards of one sweep share one config hash, so the merge can tell
+# they belong together
+NOT_HASHED = {"run.shard", "run.keep"}
+_SHARD = re.compile(r"^(\d{1,6})/(\d{1,6})$")
 
 _DEVICE = re.compile(r"^(auto|cpu|cuda(:\d{1,3})?)$")
 
@@ -245,6 +252,8 @@ def _check_value(key: str, spec: tuple, v: Any):
         if "\x00" in v:
             raise ConfigError(f"{key} = {v!r}: a path cannot contain NUL characters")
         return os.path.expanduser(v)
+    if kind == "shard":
+        return parse_shard(key, v)
     if kind == "device":
         if not isinstance(v, str) or not _DEVICE.match(v):
             raise ConfigError(f"{key} = {v!r}: allowed 'auto', 'cpu', 'cuda' or 'cuda:N'")
@@ -269,6 +278,28 @@ def _check_value(key: str, spec: tuple, v: Any):
             raise ConfigError(f"{key} = {v!r}: expected a table whose keys are values of system.n")
         return {str(k): expand_axis(f"{key}.{k}", x, lo, hi) for k, x in v.items()}
     raise AssertionError(kind)
+
+
+def parse_shard(key: str, v: Any) -> str:
+    """``"i/k"`` (0 ≤ i < k), or ``""`` for the whole sweep; returned normalised (no leading zeros)."""
+    if v == "":
+        return ""
+    m = _SHARD.match(v) if isinstance(v, str) else None
+    if not m:
+        raise ConfigError(f"{key} = {v!r}: expected 'i/k' with 0 ≤ i < k, e.g. '0/4' (or '' for the whole sweep)")
+    i, k = int(m.group(1)), int(m.group(2))
+    if not 0 <= i < k:
+        raise ConfigError(f"{key} = {v!r}: need 0 ≤ i < k (shards are numbered 0 … k-1)")
+    return f"{i}/{k}"
+
+
+def shard_of(cfg: dict) -> tuple[int, int] | None:
+    """(i, k) of ``run.shard``, or None for the whole sweep."""
+    s = cfg["run"]["shard"]
+    if not s:
+        return None
+    i, k = s.split("/")
+    return int(i), int(k)
 
 
 def parse_override(s: str) -> tuple[str, Any]:
@@ -600,8 +631,10 @@ def physics_key(cfg: dict) -> dict:
 
 
 def config_hash(cfg: dict) -> str:
-    """SHA-256 (16 hex digits) of the result-determining config, the same on every machine."""
-    text = json.dumps(physics_key(cfg), sort_keys=True, separators=(",", ":"))
+    """SHA-256 (16 hex digits) of the result-determining config, the same on every machine and every
+    shard of the sweep (``run.shard`` and ``run.keep`` are left out)."""
+    key = {k: v for k, v in physics_key(cfg).items() if k not in NOT_HASHED}
+    text = json.dumps(key, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

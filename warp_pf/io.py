@@ -7,6 +7,7 @@ Trajectory layout (H5MD 1.1 conventions, one file per batch of replicas)::
     particles/cells/position/     step (S,), time (S,) [δt], value (S, B, N, 2) unwrapped centres [δx]
     particles/cells/theta/        step, time, value (S, B, N) [rad]
     particles/cells/area/         step, time, value (S, B, N)  ∫φ²/(πR²φ0²)
+                                  (the three above only with run.keep = "full")
     observables/psi6/             step, time, value (S, B)     |Ψ6|(t)
     observables/defects/          step, time, value (S, B)     ⟨|ΔN_nn|⟩(t)
     parameters/                   d, Pe, alpha, K, v0, seed, replica, status, L (B,); attrs config (JSON)
@@ -183,9 +184,10 @@ def write_h5md(
             b.attrs["boundary"] = np.array([b"periodic", b"periodic"])
             b.create_dataset("edges", data=np.asarray(box, dtype=np.float64))
             st, t = samples["step"], samples["time"]
-            _series(cells, "position", st, t, samples["position"])
-            _series(cells, "theta", st, t, np.asarray(samples["theta"]).astype(np.float32))
-            _series(cells, "area", st, t, np.asarray(samples["area"]).astype(np.float32))
+            if "position" in samples:  # run.keep = "series" keeps the observables only
+                _series(cells, "position", st, t, samples["position"])
+                _series(cells, "theta", st, t, np.asarray(samples["theta"]).astype(np.float32))
+                _series(cells, "area", st, t, np.asarray(samples["area"]).astype(np.float32))
             obs = f.create_group("observables")
             for name, val in observables.items():
                 _series(obs, name, st, t, np.asarray(val))
@@ -243,12 +245,13 @@ def h5md_manifest(path: str | os.PathLike) -> dict:
             if "warp_pf_manifest" not in f.attrs:
                 raise ValueError(f"{Path(path).name}: no manifest (written by an older warp_pf?)")
             man = json.loads(f.attrs["warp_pf_manifest"])
-            shape = f["particles/cells/position/value"].shape
+            shape = f["observables/psi6/value"].shape
+            kept = "full" if "position" in f["particles/cells"] else "series"
     except ValueError:
         raise
     except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
         raise ValueError(f"{Path(path).name}: unreadable ({type(e).__name__}: {e})") from None
-    return {"manifest": man, "position_shape": list(shape)}
+    return {"manifest": man, "series_shape": list(shape), "keep": kept}
 
 
 def read_h5md(path: str | os.PathLike) -> dict:
@@ -258,9 +261,10 @@ def read_h5md(path: str | os.PathLike) -> dict:
         c = f["particles/cells"]
         out["box"] = c["box/edges"][()]
         for k in ("position", "theta", "area"):
-            out[k] = c[k]["value"][()]
-        out["step"] = c["position/step"][()]
-        out["time"] = c["position/time"][()]
+            if k in c:
+                out[k] = c[k]["value"][()]
+        out["step"] = f["observables/psi6/step"][()]
+        out["time"] = f["observables/psi6/time"][()]
         out["observables"] = {k: f["observables"][k]["value"][()] for k in f["observables"]}
         out["parameters"] = {k: f["parameters"][k][()] for k in f["parameters"]}
         out["config"] = json.loads(f["parameters"].attrs["config"])

@@ -116,6 +116,7 @@ def manifest(cfg: dict, spec: BatchSpec) -> dict:
         "format": PLAN_FORMAT,
         "config_hash": C.config_hash(cfg),
         "code_version": code_version(),
+        "shard": cfg["run"]["shard"],
         "batch": spec.id,
         "n": spec.n,
         "box": list(spec.box),
@@ -261,27 +262,85 @@ def batch_capacity(cfg: dict, n: int, L: int, device: str) -> int:
     return cap
 
 
-def plan(cfg: dict, device: str) -> list[BatchSpec]:
-    """Deterministic packing of every (n, d, Pe, replica) task into batches of one (n, L)."""
-    g = cfg["grid"]
-    batches: list[BatchSpec] = []
+def total_steps(cfg: dict) -> int:
+    pr = cfg["protocol"]
+    return pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
+
+
+def point_order(cfg: dict) -> list[tuple[int, int, float, float]]:
+    """Every (n, L, d, Pe) point of the whole sweep, in the order batches are packed: by n, then L, then grid order."""
+    out = []
     for n in C.sizes_of(cfg):
         by_L: dict[int, list] = {}
         for d, pe in C.points_of(cfg, n):
-            by_L.setdefault(C.L_of(cfg, d, pe), []).extend((d, pe, r) for r in range(g["replicas"]))
-        for L in sorted(by_L):
-            tasks = by_L[L]
-            cap = batch_capacity(cfg, n, L, device)
-            nb = math.ceil(len(tasks) / cap)
-            size = math.ceil(len(tasks) / nb)
-            for k in range(nb):
-                spec = BatchSpec(len(batches), n, C.box_of(cfg, n), L)
-                for d, pe, r in tasks[k * size : (k + 1) * size]:
-                    spec.d.append(d)
-                    spec.Pe.append(pe)
-                    spec.replica.append(r)
-                    spec.seed.append(C.task_seed(g["seed"], n, d, pe, r))
-                batches.append(spec)
+            by_L.setdefault(C.L_of(cfg, d, pe), []).append((d, pe))
+        out += [(n, L, d, pe) for L in sorted(by_L) for d, pe in by_L[L]]
+    return out
+
+
+def shard_assignment(cfg: dict, k: int) -> list[int]:
+    """The shard (0 … k-1) of each point of :func:`point_order`, balanced by cost.
+
+    The points are cut, in packing order, into k contiguous runs of nearly equal cost
+    (replicas · N · L² · steps): a point goes to the shard in which the middle of its cost
+    falls.  Contiguous runs keep points of one (N, L) together, so a shard packs into as
+    few batches as the whole sweep would; every shard's cost is within one point's cost
+    of total/k.  Depends on the config only (never on the device or on other runs).
+    """
+    pts = point_order(cfg)
+    cost = np.array([n * n * L * L for n, L, _, _ in pts], dtype=float)
+    mid = np.cumsum(cost) - cost / 2
+    return [min(k - 1, int(k * m / cost.sum())) for m in mid]
+
+
+def check_shard(cfg: dict) -> None:
+    """Refuse a shard count that leaves a shard without points (before anything is planned)."""
+    sh = C.shard_of(cfg)
+    if sh is None:
+        return
+    i, k = sh
+    counts = np.bincount(shard_assignment(cfg, k), minlength=k)
+    if (counts == 0).any():
+        most = next(
+            j
+            for j in range(min(k - 1, len(point_order(cfg))), 0, -1)
+            if (np.bincount(shard_assignment(cfg, j), minlength=j) > 0).all()
+        )
+        raise ConfigError(
+            f"run.shard = '{i}/{k}': this sweep's {len(point_order(cfg))} points cannot be cut into {k} shards "
+            f"that each hold a point; allowed k ≤ {most}"
+        )
+
+
+def shard_tasks(cfg: dict) -> list[tuple[int, int, float, float, int]]:
+    """The (n, L, d, Pe, replica) tasks this RESULTS_DIR runs: all of them, or those of ``run.shard``."""
+    pts = point_order(cfg)
+    sh = C.shard_of(cfg)
+    if sh is not None:
+        owner = shard_assignment(cfg, sh[1])
+        pts = [p for p, o in zip(pts, owner, strict=True) if o == sh[0]]
+    return [(n, L, d, pe, r) for n, L, d, pe in pts for r in range(cfg["grid"]["replicas"])]
+
+
+def plan(cfg: dict, device: str) -> list[BatchSpec]:
+    """Deterministic packing of every (n, d, Pe, replica) task (of the shard) into batches of one (n, L)."""
+    g = cfg["grid"]
+    groups: dict[tuple[int, int], list] = {}
+    for n, L, d, pe, r in shard_tasks(cfg):
+        groups.setdefault((n, L), []).append((d, pe, r))
+    batches: list[BatchSpec] = []
+    for (n, L), tasks in groups.items():
+        cap = batch_capacity(cfg, n, L, device)
+        nb = math.ceil(len(tasks) / cap)
+        size = math.ceil(len(tasks) / nb)
+        for k in range(nb):
+            spec = BatchSpec(len(batches), n, C.box_of(cfg, n), L)
+            for d, pe, r in tasks[k * size : (k + 1) * size]:
+                spec.d.append(d)
+                spec.Pe.append(pe)
+                spec.replica.append(r)
+                spec.seed.append(C.task_seed(g["seed"], n, d, pe, r))
+            batches.append(spec)
     return batches
 
 
@@ -301,12 +360,7 @@ def stored_plan(path: Path, cfg: dict) -> list[BatchSpec] | None:
     except (OSError, ValueError, KeyError, TypeError, IndexError):
         return None
     # the stored plan must cover exactly the tasks this config asks for
-    want = sorted(
-        (n, d, pe, r, C.L_of(cfg, d, pe))
-        for n in C.sizes_of(cfg)
-        for d, pe in C.points_of(cfg, n)
-        for r in range(cfg["grid"]["replicas"])
-    )
+    want = sorted((n, d, pe, r, L) for n, L, d, pe, r in shard_tasks(cfg))
     have = sorted((b.n, d, pe, r, b.L) for b in batches for d, pe, r in zip(b.d, b.Pe, b.replica, strict=True))
     if want != have or [b.id for b in batches] != list(range(len(batches))):
         return None

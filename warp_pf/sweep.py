@@ -36,6 +36,7 @@ from .params import ConfigError
 from .plan import (
     BatchSpec,
     check_resources,
+    check_shard,
     code_version,
     describe_plan,
     manifest,
@@ -166,6 +167,8 @@ def scan_results(out: Path, cfg: dict) -> tuple[list[str], set[int]]:
             return False
         if man.get("config_hash") != h:
             foreign.append(f"{where} (config {man.get('config_hash')}, this one is {h})")
+        elif man.get("shard", "") != cfg["run"]["shard"]:
+            foreign.append(f"{where} (shard {man.get('shard') or 'none'}, this one is {cfg['run']['shard'] or 'none'})")
         elif man.get("code_version") != v:
             foreign.append(f"{where} (computed by warp_pf {man.get('code_version')}, this is {v})")
         else:
@@ -420,6 +423,11 @@ def main(argv=None) -> int:
     p.add_argument("--device", help="override run.device (auto, cpu, cuda, cuda:N)")
     p.add_argument("--out", help="override run.output")
     p.add_argument("--new-run", action="store_true", help="move an existing run with another config aside")
+    p.add_argument(
+        "--shard",
+        metavar="I/K",
+        help="run only shard I of K (0 ≤ I < K): whole points, balanced by cost; merge with python -m warp_pf.merge",
+    )
     a = p.parse_args(argv)
     try:
         overrides = [C.parse_override(s) for s in a.set]
@@ -427,7 +435,10 @@ def main(argv=None) -> int:
             overrides.append(("run.device", a.device))
         if a.out is not None:
             overrides.append(("run.output", a.out))
+        if a.shard is not None:
+            overrides.append(("run.shard", a.shard))
         cfg = C.resolve(C.load_toml(a.config), overrides)
+        check_shard(cfg)
         device = run_device(cfg)
         out = Path(cfg["run"]["output"])
         check_output_path(out)
