@@ -1,19 +1,35 @@
 """Finite-size scaling |Ψ6| = N^ζ f(p N^ν), p = Pe/Pe* − 1, by the Bhattacharjee–Seno residual (SM).
 
-The SM's residual is R = (1/𝒩) Σ_i Σ_{j≠i} Σ_{k∈overlap} | |Ψ6|_jk N_j^−ζ − L_i(p_jk N_j^ν) |,
+The SM's residual is
+
+    R = (1/𝒩) Σ_i Σ_{j≠i} Σ_{k∈overlap} | |Ψ6|_jk N_j^−ζ − L_i(p_jk N_j^ν) |,
+
 with L_i the four-point Lagrange interpolant of set i and the inner sum over the points of
-set j inside the rescaled range of set i; it is minimised by Nelder–Mead.
+set j inside the rescaled range of set i; it is minimised by Nelder–Mead, and the SM's errors
+are the change of each parameter that raises R by 1 %.
 
-With ζ free, that linear residual can be shrunk towards zero by a large ζ (every rescaled
-value goes to 0).  We compare the sets in log space, log|Ψ6| − ζ log N, where ζ only
-shifts the curves and cannot shrink their differences: the residual is scale-free and has
-a proper minimum.  Everything else (pairs, overlap, 4-point Lagrange, Nelder–Mead) is the SM's.
+Three residuals are offered (``residual=``):
 
-Errors: the SM quotes the change of each parameter that raises R by 1 % (``FSSFit.errors``,
-kept as a second estimate).  That number depends on R's noise floor, not on the data's
-statistical error, so :func:`fit_fss_replicas` also bootstraps over replicas: each
-(N, Pe) point's replicas are resampled with replacement, the point means refitted, and the
-spread of the refits is the quoted error (``FSSFit.errors_bootstrap``).
+``"linear"``
+    the SM's R itself.  Every rescaled value goes to 0 as ζ → +∞ (N ≥ 36 > 1), so R can be
+    shrunk without collapsing anything; ζ is therefore confined to |ζ| ≤ ``zeta_bound``
+    (0.5: an order parameter in [0, 1] over N = 36 … 900 cannot scale faster without leaving
+    [0, 1]), and a fit that ends on the bound says so (``FSSFit.at_bound``).
+``"normalised"`` (default)
+    R divided by the mean rescaled |Ψ6| of the compared points.  A common factor of all
+    rescaled values cancels, so ζ → +∞ gains nothing; elsewhere it is the SM's residual
+    up to a slowly varying scale, with the same minimum wherever the linear one has an
+    interior minimum (tests/test_fss.py).
+``"log"``
+    |log|Ψ6|_jk − ζ log N_j − L_i|, the earlier choice of this module.  It weights relative
+    differences, i.e. the liquid side, where |Ψ6| → 0 as N → ∞ (a liquid's |Ψ6| is a sum of
+    N random phases, ∝ N^−1/2) and the ansatz fails; on synthetic data with such a liquid side
+    it biases ν more than the linear residuals do (tests/test_fss.py).
+
+Errors: the SM's 1 % rise of the minimum residual (``FSSFit.errors``) depends on R's noise
+floor, not on the data's statistical error, so :func:`fit_fss_replicas` also bootstraps over
+replicas: each (N, Pe) point's replicas are resampled with replacement, the point means
+refitted, and the spread of the refits is reported beside it (``FSSFit.errors_bootstrap``).
 """
 
 from __future__ import annotations
@@ -53,40 +69,59 @@ def lagrange4(xs: np.ndarray, ys: np.ndarray, x) -> np.ndarray | float:
     return float(out[0]) if scalar else out
 
 
+#: the residuals :func:`fit_fss` can minimise (module docstring)
+RESIDUALS = ("normalised", "linear", "log")
+
+#: default bound on |ζ| (module docstring: |Ψ6| ∈ [0, 1] over N = 36 … 900)
+ZETA_BOUND = 0.5
+
+
 @dataclass
 class _Sets:
-    """Data sets flattened for the residual: log|Ψ6|, Pe, log N and set index of every point."""
+    """Data sets flattened for the residual: Pe, |Ψ6|, log N and set index of every point."""
 
     pe: np.ndarray
-    logpsi: np.ndarray
+    psi: np.ndarray
     logN: np.ndarray
     set_id: np.ndarray
     n_sets: int
 
 
 def _prepare(sizes, pe_sets, psi_sets) -> _Sets:
-    """Drop non-finite or non-positive |Ψ6| (log space), sort each set by Pe, flatten."""
+    """Drop non-finite or non-positive |Ψ6|, sort each set by Pe, flatten.
+
+    Non-positive values are dropped for every residual, so that all three compare the same
+    points (the log residual cannot use them).
+    """
     pe_l, y_l, n_l, id_l = [], [], [], []
     for k, (N, pe, psi) in enumerate(zip(sizes, pe_sets, psi_sets, strict=True)):
         pe, psi = np.asarray(pe, dtype=np.float64), np.asarray(psi, dtype=np.float64)
         ok = np.isfinite(psi) & (psi > 0) & np.isfinite(pe)
         o = np.argsort(pe[ok])
         pe_l.append(pe[ok][o])
-        y_l.append(np.log(psi[ok][o]))
+        y_l.append(psi[ok][o])
         n_l.append(np.full(o.size, math.log(N)))
         id_l.append(np.full(o.size, k))
     cat = [np.concatenate(v) if v else np.empty(0) for v in (pe_l, y_l, n_l, id_l)]
     return _Sets(cat[0], cat[1], cat[2], cat[3].astype(int), len(pe_l))
 
 
-def _residual_prepared(params, d: _Sets) -> tuple[float, int]:
-    """Residual and the number 𝒩 of compared points; one interpolation call per set i."""
+def _residual_prepared(params, d: _Sets, kind: str = "normalised", zeta_bound: float = ZETA_BOUND) -> tuple[float, int]:
+    """Residual of ``kind`` and the number 𝒩 of compared points; one interpolation call per set i.
+
+    Outside Pe* > 0, |ζ| ≤ ``zeta_bound`` the residual is +inf (Nelder–Mead then stays inside).
+    """
     pe_star, nu, zeta = params
-    if not (pe_star > 0 and np.isfinite(nu) and np.isfinite(zeta)):
+    if not (pe_star > 0 and np.isfinite(nu) and np.isfinite(zeta) and abs(zeta) <= zeta_bound):
         return np.inf, 0
     x = (d.pe / pe_star - 1.0) * np.exp(nu * d.logN)
-    y = d.logpsi - zeta * d.logN
-    tot, cnt = 0.0, 0
+    if kind == "log":
+        y = np.log(d.psi) - zeta * d.logN
+    elif kind in ("linear", "normalised"):
+        y = d.psi * np.exp(-zeta * d.logN)
+    else:
+        raise ValueError(f"unknown FSS residual {kind!r}; expected one of {RESIDUALS}")
+    tot, scale, cnt = 0.0, 0.0, 0
     for i in range(d.n_sets):
         own = d.set_id == i
         xi, yi = x[own], y[own]
@@ -97,22 +132,28 @@ def _residual_prepared(params, d: _Sets) -> tuple[float, int]:
         if not q.any():
             continue
         tot += float(np.abs(y[q] - lagrange4(xi, yi, x[q])).sum())
+        scale += float(np.abs(y[q]).sum())
         cnt += int(q.sum())
     if cnt < 3:
         return np.inf, cnt
+    if kind == "normalised":
+        return (tot / scale if scale > 0 else np.inf), cnt
     return tot / cnt, cnt
 
 
-def residual(params, sizes, pe_sets, psi_sets) -> float:
-    """Mean |log Ψ_jk − ζ log N_j − L_i(p_jk N_j^ν)| over all pairs i ≠ j in overlap (dimensionless).
+def residual(params, sizes, pe_sets, psi_sets, kind: str = "normalised", zeta_bound: float = ZETA_BOUND) -> float:
+    """The collapse residual at (Pe*, ν, ζ) (dimensionless).
 
     Parameters
     ----------
     params : (Pe*, ν, ζ)
     sizes : N of each set (number of cells)
     pe_sets, psi_sets : Pe values and ⟨|Ψ6|⟩ of each set
+    kind : "linear" (the SM's mean |Δ(|Ψ6| N^−ζ)|), "normalised" (that over the mean rescaled
+        |Ψ6| of the compared points) or "log" (mean |Δ(log|Ψ6| − ζ log N)|); module docstring
+    zeta_bound : +inf outside |ζ| ≤ zeta_bound
     """
-    return _residual_prepared(params, _prepare(sizes, pe_sets, psi_sets))[0]
+    return _residual_prepared(params, _prepare(sizes, pe_sets, psi_sets), kind, zeta_bound)[0]
 
 
 @dataclass
@@ -120,7 +161,9 @@ class FSSFit:
     """Best collapse (Pe*, ν, ζ) and its errors.
 
     errors : half-widths of the 1 % rise of the residual along each parameter (the SM's)
-    residual : the minimum residual R0 (mean |Δ log|Ψ6||)
+    residual : the minimum residual R0, of kind ``kind``
+    kind : which residual was minimised (:data:`RESIDUALS`)
+    at_bound : ζ ended within 1e-3 of ±zeta_bound (the collapse is then not a minimum of the residual)
     boot : (B, 3) refits of the replica bootstrap (empty without one)
     """
 
@@ -129,6 +172,8 @@ class FSSFit:
     zeta: float
     errors: tuple[float, float, float]
     residual: float
+    kind: str = "normalised"
+    at_bound: bool = False
     boot: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
 
     @property
@@ -181,7 +226,15 @@ def _rise_errors(f, p0, R0, rise):
     return tuple(errs)
 
 
-def fit_fss(sizes, pe_sets, psi_sets, starts=None, rise: float = 0.01) -> FSSFit:
+def fit_fss(
+    sizes,
+    pe_sets,
+    psi_sets,
+    starts=None,
+    rise: float = 0.01,
+    residual: str = "normalised",
+    zeta_bound: float = ZETA_BOUND,
+) -> FSSFit:
     """Minimise the residual by Nelder–Mead from several starts; errors from a ``rise`` (1 %) increase.
 
     Parameters
@@ -189,7 +242,12 @@ def fit_fss(sizes, pe_sets, psi_sets, starts=None, rise: float = 0.01) -> FSSFit
     sizes : N of each data set
     pe_sets, psi_sets : Pe values and ⟨|Ψ6|⟩ of each set (same lengths per set)
     starts : initial (Pe*, ν, ζ) guesses (default: a small grid around the data's Pe range)
+    rise : relative rise of the residual that defines the SM's errors (1 %)
+    residual : "normalised" (default), "linear" (the SM's) or "log"; see the module docstring
+    zeta_bound : ζ is confined to |ζ| ≤ zeta_bound
     """
+    if residual not in RESIDUALS:
+        raise ValueError(f"unknown FSS residual {residual!r}; expected one of {RESIDUALS}")
     prep = _prepare(sizes, pe_sets, psi_sets)
     pe_all = prep.pe
     if starts is None:
@@ -197,11 +255,19 @@ def fit_fss(sizes, pe_sets, psi_sets, starts=None, rise: float = 0.01) -> FSSFit
         starts = [(pc, nu, z) for pc in np.linspace(lo, hi, 3) for nu in (0.5, 1.0) for z in (-0.1, 0.0)]
 
     def f(p):
-        return _residual_prepared(p, prep)[0]
+        return _residual_prepared(p, prep, residual, zeta_bound)[0]
 
     best = _minimise(f, starts)
     p0, R0 = best.x, float(best.fun)
-    return FSSFit(float(p0[0]), float(p0[1]), float(p0[2]), _rise_errors(f, p0, R0, rise), R0)
+    return FSSFit(
+        float(p0[0]),
+        float(p0[1]),
+        float(p0[2]),
+        _rise_errors(f, p0, R0, rise),
+        R0,
+        kind=residual,
+        at_bound=bool(abs(p0[2]) > zeta_bound - 1e-3),
+    )
 
 
 def fit_fss_replicas(
@@ -212,6 +278,8 @@ def fit_fss_replicas(
     seed: int = 0,
     starts=None,
     rise: float = 0.01,
+    residual: str = "normalised",
+    zeta_bound: float = ZETA_BOUND,
 ) -> FSSFit:
     """FSS fit of replica-averaged |Ψ6| with errors by bootstrap over replicas.
 
@@ -228,10 +296,11 @@ def fit_fss_replicas(
         missing (failed) replica
     n_boot : number of bootstrap refits
     seed : seed of the resampling
+    residual, zeta_bound : as :func:`fit_fss`
     """
     reps = [np.asarray(r, dtype=np.float64) for r in replica_sets]
     means = [np.nanmean(r, axis=1) for r in reps]
-    fit = fit_fss(sizes, pe_sets, means, starts=starts, rise=rise)
+    fit = fit_fss(sizes, pe_sets, means, starts=starts, rise=rise, residual=residual, zeta_bound=zeta_bound)
     rng = np.random.default_rng(seed)
     p0 = fit.params
     boot = []
@@ -253,7 +322,7 @@ def fit_fss_replicas(
         prep = _prepare(sizes, pe_sets, bm)
 
         def f(p, prep=prep):
-            return _residual_prepared(p, prep)[0]
+            return _residual_prepared(p, prep, residual, zeta_bound)[0]
 
         boot.append(_minimise(f, [p0], maxiter=2000).x)
     fit.boot = np.array(boot)
@@ -280,3 +349,146 @@ def ensemble_pe_grid(path: str | Path) -> dict[int, np.ndarray]:
     ns = ns if isinstance(ns, list) else [ns]
     per = cfg["grid"].get("Pe_for_n", {})
     return {int(n): expand_range(per.get(str(n), cfg["grid"]["Pe"])) for n in ns}
+
+
+@dataclass
+class PilotDrop:
+    """Where one N's pilot ⟨|Ψ6|⟩(Pe) drops from its solid to its liquid level.
+
+    pe_half : Pe at which ⟨|Ψ6|⟩ first falls below the midpoint of its largest and smallest value
+    width : Pe between the 80 % and the 20 % crossings of that drop (at least one pilot step)
+    step : the pilot's largest Pe step around the drop (the resolution of both numbers)
+    inside : pilot points strictly between the 20 % and 80 % levels; with none, the drop fell
+        between two pilot points and ``width`` is only an upper bound (refine the pilot there)
+    """
+
+    pe_half: float
+    width: float
+    step: float
+    inside: int
+
+
+def _crossing(pe: np.ndarray, psi: np.ndarray, level: float) -> float:
+    """First Pe where psi falls below ``level`` (linear between the bracketing points); NaN if never."""
+    below = np.flatnonzero(psi < level)
+    if below.size == 0 or below[0] == 0:
+        return np.nan
+    k = below[0]
+    x0, x1, y0, y1 = pe[k - 1], pe[k], psi[k - 1], psi[k]
+    return float(x0 + (level - y0) * (x1 - x0) / (y1 - y0))
+
+
+def pilot_drop(pe, psi, min_drop: float = 0.1) -> PilotDrop:
+    """Locate the drop of one N's coarse pilot curve ⟨|Ψ6|⟩(Pe) without assuming the scaling ansatz.
+
+    The levels are the curve's own largest (solid) and smallest (liquid) value, so a liquid
+    plateau that falls with N moves the midpoint with it.  Raises ``ValueError`` when the
+    curve has no drop (max − min < ``min_drop``: a solid's or liquid's noise is a few 0.01, the
+    drop from solid to liquid ≳ 0.3) or the pilot does not bracket it (a plateau on each side:
+    its first two points within the top 20 % of the drop and its last two within the bottom
+    20 %): the pilot's Pe range must then be moved or widened.
+    """
+    pe, psi = np.asarray(pe, dtype=np.float64), np.asarray(psi, dtype=np.float64)
+    ok = np.isfinite(pe) & np.isfinite(psi)
+    o = np.argsort(pe[ok])
+    pe, psi = pe[ok][o], psi[ok][o]
+    if pe.size < 4:
+        raise ValueError(f"a pilot curve needs at least 4 Pe values, got {pe.size}")
+    hi, lo = psi.max(), psi.min()
+    if hi - lo < min_drop:
+        raise ValueError(f"no drop of |Ψ6| in the pilot's Pe range {pe[0]:g}–{pe[-1]:g} (max − min = {hi - lo:.3g})")
+    if np.any(psi[:2] < lo + 0.8 * (hi - lo)) or np.any(psi[-2:] > lo + 0.2 * (hi - lo)):
+        raise ValueError(f"the pilot's Pe range {pe[0]:g}–{pe[-1]:g} does not bracket the drop of |Ψ6| (widen it)")
+    half = _crossing(pe, psi, lo + 0.5 * (hi - lo))
+    a, b = _crossing(pe, psi, lo + 0.8 * (hi - lo)), _crossing(pe, psi, lo + 0.2 * (hi - lo))
+    k = int(np.searchsorted(pe, half))
+    step = float(np.max(np.diff(pe[max(k - 2, 0) : k + 2])))
+    width = b - a if np.isfinite(a) and np.isfinite(b) else step
+    inside = int(np.count_nonzero((psi > lo + 0.2 * (hi - lo)) & (psi < lo + 0.8 * (hi - lo))))
+    return PilotDrop(float(half), float(max(width, step)), step, inside)
+
+
+def fine_grid(drop: PilotDrop, below: float = 2.2, above: float = 1.5, points: int = 20) -> dict:
+    """A fine Pe grid ``{start, stop, step}`` centred on a pilot drop (one N).
+
+    It spans Pe_half − ``below``·width … Pe_half + ``above``·width in ``points`` steps.  Why
+    these numbers: for a drop like the paper's (midpoint at x = p N^ν ≈ 7, 20–80 % width
+    ≈ 4 in x), 2.2 widths below the midpoint reach x ≈ −2, i.e. the p < 0 side of Pe*, and
+    1.5 above reach the liquid plateau at x ≈ 13; 20 points give δx ≈ 0.8, fine enough for the
+    four-point Lagrange interpolation.  The window is set by the measured drop alone, so the
+    windows of different N overlap in x whatever Pe* and ν turn out to be.
+    """
+    start = drop.pe_half - below * drop.width
+    step = (below + above) * drop.width / (points - 1)
+    # a step of 3 significant digits, and a stop that expand_range reproduces exactly
+    step = float(f"{step:.3g}")
+    start = round(start, 4)
+    return {"start": start, "stop": round(start + (points - 1) * step, 10), "step": step}
+
+
+def pilot_drops(points, d: float) -> dict[int, PilotDrop]:
+    """``{n: PilotDrop}`` of a pilot's points table at deformability ``d``.
+
+    points : a sweep's points.csv as a DataFrame (columns N, d, Pe, psi6_mean); n = √N
+    """
+    sel = points[np.isclose(points["d"], d)]
+    return {
+        int(round(math.sqrt(N))): pilot_drop(g["Pe"].to_numpy(), g["psi6_mean"].to_numpy()) for N, g in sel.groupby("N")
+    }
+
+
+def pilot_grids(points, d: float, **kw) -> dict[int, dict]:
+    """``{n: {start, stop, step}}`` of the fine FSS grid at ``d`` from a pilot's points table.
+
+    kw : passed to :func:`fine_grid`
+    """
+    return {n: fine_grid(drop, **kw) for n, drop in pilot_drops(points, d).items()}
+
+
+def main(argv=None) -> int:
+    """Print the fine [grid.Pe_for_n] table of the FSS ensemble from a pilot sweep's points.csv."""
+    import argparse
+    import sys
+
+    import pandas as pd
+
+    p = argparse.ArgumentParser(prog="python -m analysis.fss", description=main.__doc__)
+    p.add_argument("results", help="the pilot's RESULTS_DIR (e.g. results/fss_d0.1_pilot)")
+    p.add_argument("--d", type=float, default=0.1, help="deformability of the FSS (default 0.1)")
+    p.add_argument("--points", type=int, default=20, help="fine Pe values per N (default 20)")
+    a = p.parse_args(argv)
+    pts_file = Path(a.results) / "points.csv"
+    if not pts_file.exists():
+        print(f"error: {pts_file} not found (run the pilot first)", file=sys.stderr)
+        return 2
+    points = pd.read_csv(pts_file)
+    try:
+        drops = pilot_drops(points, a.d)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if not drops:
+        print(f"error: no points at d = {a.d:g} in {pts_file}", file=sys.stderr)
+        return 2
+    for n, dr in sorted(drops.items()):
+        print(
+            f"# N = {n * n}: Pe_half = {dr.pe_half:.4g}, 20–80 % width {dr.width:.3g} (pilot step {dr.step:g})",
+            file=sys.stderr,
+        )
+        if not dr.inside:
+            print(
+                f"warning: N = {n * n}: no pilot point inside the drop; its width is an upper bound, "
+                f"so the fine grid may be coarser than needed (refine the pilot near Pe = {dr.pe_half:.3g})",
+                file=sys.stderr,
+            )
+    print("[grid.Pe_for_n]")
+    for n, dr in sorted(drops.items()):
+        g = fine_grid(dr, points=a.points)
+        print(f'"{n}" = {{ start = {g["start"]:.10g}, stop = {g["stop"]:.10g}, step = {g["step"]:.10g} }}')
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())
