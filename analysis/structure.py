@@ -250,7 +250,7 @@ def by_defect(values: np.ndarray, n_nn: np.ndarray) -> dict:
     return {"negative": np.where(n < 6, v, np.nan), "positive": np.where(n > 6, v, np.nan), "all": v}
 
 
-#: the three comparisons of SM Table S1, as (name, first class, second class)
+#: the three comparisons of the SM's KS table (Table S2; Table S1 is the parameter list), as (name, first, second class)
 KS_PAIRS = (
     ("all_vs_positive", "all", "positive"),
     ("all_vs_negative", "all", "negative"),
@@ -259,7 +259,7 @@ KS_PAIRS = (
 
 
 def defect_ks(values: np.ndarray, n_nn: np.ndarray) -> dict:
-    """KS tests of a per-cell observable (the overlap χ) between defect classes, as SM Table S1.
+    """KS tests of a per-cell observable (the overlap χ) between defect classes, as SM Table S2.
 
     The SM "looks at time frames in which defects exist" and compares the distribution
     of χ for negative defects (ΔN_nn < 0), positive defects (ΔN_nn > 0) and all cells.
@@ -302,14 +302,45 @@ def defect_ks(values: np.ndarray, n_nn: np.ndarray) -> dict:
     return out
 
 
+def field_centres(value: np.ndarray, offsets: np.ndarray, box: tuple[float, float]) -> np.ndarray:
+    """Centres R_i = offset_i + ∫ r φ_i / ∫ φ_i of field snapshots, wrapped into the box [δx].
+
+    value : (..., N, L, L) subdomain fields, indexed [y, x]; offsets : (..., N, 2) integer (x, y)
+    of each subdomain's site (0, 0).  The simulator's own centres use the same weight φ; this
+    is the fallback where a trajectory keeps the fields but not the positions.
+    """
+    f = np.asarray(value, dtype=np.float64)
+    L = f.shape[-1]
+    r = np.arange(L, dtype=np.float64)
+    m = f.sum(axis=(-2, -1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cx = (f.sum(axis=-2) * r).sum(axis=-1) / m
+        cy = (f.sum(axis=-1) * r).sum(axis=-1) / m
+    c = np.stack([cx, cy], axis=-1) + np.asarray(offsets, dtype=np.float64)
+    return np.mod(c, np.asarray(box, dtype=np.float64))
+
+
+def snapshot_centres(t: dict, b: int) -> np.ndarray:
+    """(F, N, 2) centres of replica ``b`` at the field snapshots of a read_h5md dict.
+
+    The sampled positions at the snapshot steps where the trajectory has them (run.keep =
+    "full"), else :func:`field_centres`.
+    """
+    fs = t["fields"]
+    if "position" in t:
+        idx = np.searchsorted(t["step"], fs["step"])
+        if np.all(idx < len(t["step"])) and np.array_equal(t["step"][idx], fs["step"]):
+            return np.asarray(t["position"][idx, b])
+    return field_centres(fs["value"][:, b], fs["offsets"][:, b], tuple(t["box"]))
+
+
 def _replica_structure(t: dict, b: int) -> dict:
     """Per-frame, per-cell observables of replica ``b`` of one H5MD batch at its field snapshots."""
     from .neighbors import BondOrder
 
     box = tuple(t["box"])
     fs = t["fields"]
-    idx = np.searchsorted(t["step"], fs["step"])
-    bo = BondOrder(box, workers=1).compute(t["position"][idx, b])
+    bo = BondOrder(box, workers=1).compute(snapshot_centres(t, b))
     F, N = bo.n_nn.shape
     shapes = [[shape_index(fs["value"][k, b, n]) for n in range(N)] for k in range(F)]
     return {
@@ -323,51 +354,78 @@ def _replica_structure(t: dict, b: int) -> dict:
     }
 
 
-def structure_table(results, any_regime: bool = False):
-    """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of Table S1.
+#: what a RESULTS_DIR without field snapshots lacks, for the error messages of structure and movie
+NO_FIELDS = (
+    "no field snapshots in {results}/trajectories: the sweep ran with protocol.fields_every = 0, "
+    "or with run.keep = 'series', which keeps the observables only; rerun with fields_every > 0 "
+    "and run.keep = 'full'"
+)
+
+
+def structure_table(results, runs: int | None = None):
+    """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of SM Table S2.
 
     Replicas with status 'ok' are pooled by stacking their frames (frames are selected
-    per run, so a defect in one replica never admits a defect-free frame of another).
-    Class means and the KS tests use the frames in which defects exist; shape index and
-    eccentricity average all frames.  The KS tests are run only where the point's label
-    (method A, from points.csv) is 'SL' or 'liquid', as in the SM, unless ``any_regime``.
+    per run, so a defect in one replica never admits a defect-free frame of another);
+    ``runs`` keeps only the first ``runs`` healthy replicas by replica index (the SM's KS
+    table pools two runs).  Class means and the KS tests use the frames in which defects
+    exist; shape index and eccentricity average all frames.  The KS tests are run at every
+    point, whatever its label; the labels (method A and, if present, B, from points.csv) stand
+    beside them ('unknown' without points.csv), so a point the paper calls liquid but we label
+    solid still gets its D and p.
     """
     from pathlib import Path
 
+    import h5py
     import pandas as pd
 
     from warp_pf.io import read_h5md
 
     results = Path(results)
-    labels = {}
+    labels: dict = {}
     pts = results / "points.csv"
     if pts.exists():
         for _, r in pd.read_csv(pts).iterrows():
-            labels[(int(r["N"]), round(float(r["d"]), 9), round(float(r["Pe"]), 9))] = r["label_A"]
+            key = (int(r["N"]), round(float(r["d"]), 9), round(float(r["Pe"]), 9))
+            labels[key] = {c: r[c] for c in ("label_A", "label_B") if c in r}
+
+    # first the parameters only (cheap), to choose the replicas of every point …
     groups: dict = {}
     for f in sorted((results / "trajectories").glob("batch_*.h5")):
-        t = read_h5md(f)
-        if "fields" not in t:
-            continue
-        par = t["parameters"]
-        N = t["position"].shape[2]
-        for b in range(t["position"].shape[1]):
-            st = par["status"][b]
+        with h5py.File(f, "r") as h:
+            if "fields" not in h:
+                continue
+            par = {k: h["parameters"][k][()] for k in ("d", "Pe", "replica", "status")}
+            N = int(h["fields/value"].shape[2])
+        for b, st in enumerate(par["status"]):
             if (st.decode() if isinstance(st, bytes) else str(st)) != "ok":
                 continue
             key = (N, round(float(par["d"][b]), 9), round(float(par["Pe"][b]), 9))
-            groups.setdefault(key, []).append(_replica_structure(t, b))
+            groups.setdefault(key, []).append((int(par["replica"][b]), f, b))
+    chosen = {key: sorted(v, key=lambda e: e[0])[: runs if runs else None] for key, v in groups.items()}
+    # … then each file once, for the replicas chosen from it
+    per_file: dict = {}
+    for key, v in chosen.items():
+        for rep, f, b in v:
+            per_file.setdefault(f, []).append((key, rep, b))
+    measured: dict = {}
+    for f, todo in sorted(per_file.items()):
+        t = read_h5md(f)
+        for key, rep, b in todo:
+            measured[(key, rep)] = _replica_structure(t, b)
+        del t
     rows = []
-    for key in sorted(groups):
-        reps = groups[key]
+    for key in sorted(chosen):
+        reps = [measured[(key, rep)] for rep, _, _ in chosen[key]]
         cat = {k: np.concatenate([r[k] for r in reps]) for k in reps[0]}
-        label = labels.get(key, "unknown")
+        lab = labels.get(key, {})
         keep = defect_frames(cat["n_nn"])
         row = {
             "N": key[0],
             "d": key[1],
             "Pe": key[2],
-            "label_A": label,
+            "label_A": lab.get("label_A", "unknown"),
+            **({"label_B": lab["label_B"]} if "label_B" in lab else {}),
             "replicas": len(reps),
             "frames": int(keep.size),
             "defect_frames": int(keep.sum()),
@@ -381,11 +439,10 @@ def structure_table(results, any_regime: bool = False):
                 row[f"{name}_{c}"] = m[c]
             # the SM's relative differences between defect types (≈ 1 % for A, ≈ 12 % for d_nn)
             row[f"{name}_neg_pos_rel"] = (m["negative"] - m["positive"]) / m["all"] if m["all"] else np.nan
-        test = any_regime or label in ("SL", "liquid", "unknown")
-        ks = defect_ks(cat["chi"], cat["n_nn"]) if test else None
-        row["ks_stride"] = ks["stride"] if ks else np.nan
+        ks = defect_ks(cat["chi"], cat["n_nn"])
+        row["ks_stride"] = ks["stride"]
         for pair, _, _ in KS_PAIRS:
-            r = ks[pair] if ks else KSResult(np.nan, np.nan, 0, 0)
+            r = ks[pair]
             row[f"ks_chi_{pair}_D"] = r.statistic
             row[f"ks_chi_{pair}_p"] = r.pvalue
             row[f"ks_chi_{pair}_n"] = f"{r.n1}/{r.n2}"
@@ -403,11 +460,16 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m analysis.structure", description=main.__doc__)
     p.add_argument("results")
-    p.add_argument("--any-regime", action="store_true", help="KS tests at solid points too (SM: SL, liquid only)")
+    p.add_argument(
+        "--runs", type=int, default=None, help="pool only the first RUNS healthy replicas per point (the SM: 2)"
+    )
     a = p.parse_args(argv)
-    df = structure_table(a.results, a.any_regime)
+    if a.runs is not None and a.runs < 1:
+        print("error: --runs must be at least 1", file=sys.stderr)
+        return 2
+    df = structure_table(a.results, a.runs)
     if df.empty:
-        print("error: no field snapshots (set protocol.fields_every > 0)", file=sys.stderr)
+        print("error: " + NO_FIELDS.format(results=a.results), file=sys.stderr)
         return 2
     out = Path(a.results) / "structure.csv"
     df.to_csv(out, index=False)

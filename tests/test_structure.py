@@ -1,4 +1,4 @@
-"""structure_table on a constructed batch file: per-run frame selection, failed replicas, regimes."""
+"""structure_table on a constructed batch file: per-run frame selection, failed replicas, labels, runs, no positions."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.structure import local_overlap, shape_index, structure_table
+from analysis.structure import field_centres, local_overlap, main, shape_index, structure_table
 from warp_pf.geometry import paper_box, triangular_lattice
 from warp_pf.io import write_h5md
 
@@ -22,7 +22,7 @@ def _disks(centres):
     return np.repeat(disk[None], len(centres), axis=0), off
 
 
-def _batch(tmp_path):
+def _batch(tmp_path, positions=True):
     """3 replicas × 3 frames of 16 cells: 0 a perfect lattice, 1 random points (defects), 2 failed."""
     box = paper_box(4)
     lat = triangular_lattice(4, box)
@@ -39,6 +39,8 @@ def _batch(tmp_path):
             fields[k, b], offs[k, b] = _disks(pos[k, b])
     step = np.arange(F) * 1000
     samples = dict(step=step, time=step * 0.5, position=pos, theta=np.zeros((F, B, N)), area=np.ones((F, B, N)))
+    if not positions:  # fields kept, positions not: the centres come from the fields
+        samples = dict(step=step, time=step * 0.5)
     params = dict(
         d=np.full(B, 0.1),
         Pe=np.full(B, 2.4),
@@ -68,11 +70,44 @@ def test_structure_table_pools_healthy_replicas_and_selects_frames_per_run(tmp_p
     assert r["label_A"] == "unknown" and np.isfinite(r["ks_chi_all_vs_negative_D"])
 
 
-def test_structure_table_tests_only_intermittent_or_liquid_points(tmp_path):
+def test_ks_tests_run_at_every_point_with_the_label_beside_them(tmp_path):
     _batch(tmp_path)
-    pd.DataFrame([{"N": 16, "d": 0.1, "Pe": 2.4, "label_A": "solid"}]).to_csv(tmp_path / "points.csv", index=False)
+    pd.DataFrame([{"N": 16, "d": 0.1, "Pe": 2.4, "label_A": "solid", "label_B": "solid"}]).to_csv(
+        tmp_path / "points.csv", index=False
+    )
     r = structure_table(tmp_path).iloc[0]
-    assert r["label_A"] == "solid" and np.isnan(r["ks_chi_all_vs_negative_p"])
-    assert np.isfinite(r["chi_negative"])  # the class means are still reported
-    r = structure_table(tmp_path, any_regime=True).iloc[0]
-    assert np.isfinite(r["ks_chi_all_vs_negative_p"])
+    # a point labelled solid is tested all the same (the SM's named points, whatever our label)
+    assert r["label_A"] == "solid" and r["label_B"] == "solid"
+    assert np.isfinite(r["ks_chi_all_vs_negative_p"]) and np.isfinite(r["ks_chi_all_vs_negative_D"])
+    assert np.isfinite(r["chi_negative"])
+
+
+def test_runs_keeps_the_first_healthy_replicas(tmp_path):
+    _batch(tmp_path)
+    # replica 0 alone: the perfect lattice, no frame with a defect, so nothing to test
+    r = structure_table(tmp_path, runs=1).iloc[0]
+    assert r["replicas"] == 1 and r["frames"] == 3 and r["defect_frames"] == 0
+    assert np.isnan(r["ks_chi_all_vs_negative_p"])
+    # two runs (the SM's KS table) are both healthy replicas here: the same as all
+    both = structure_table(tmp_path, runs=2).iloc[0]
+    assert both.equals(structure_table(tmp_path).iloc[0])
+
+
+def test_centres_from_the_fields_where_positions_are_not_kept(tmp_path):
+    box, pos, fields, offs = _batch(tmp_path / "full")
+    _batch(tmp_path / "fields_only", positions=False)
+    # a digital disk centred on a site: its centre of mass is that site, wrapped into the box
+    c = field_centres(fields, offs, (box.Lx, box.Ly))
+    assert np.allclose(c, np.mod(np.rint(pos), [box.Lx, box.Ly]), atol=1e-9)
+    a, b = structure_table(tmp_path / "full").iloc[0], structure_table(tmp_path / "fields_only").iloc[0]
+    # without positions the table is still made: the same frames selected (replica 0's lattice has
+    # no defect, replica 1's random points have defects in every frame) and the same χ (fields only)
+    assert b["replicas"] == 2 and b["defect_frames"] == a["defect_frames"] == 3
+    assert b["chi_all"] == pytest.approx(a["chi_all"], rel=1e-12)
+
+
+def test_no_field_snapshots_is_said_clearly(tmp_path, capsys):
+    (tmp_path / "trajectories").mkdir()
+    assert main([str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "fields_every = 0" in err and "run.keep = 'series'" in err
