@@ -88,12 +88,35 @@ class MSD:
         return self
 
 
-def main(argv=None) -> int:
-    """Print D̄_eff of every replica of a sweep's RESULTS_DIR from its H5MD trajectories."""
-    import argparse
+def replica_msds(path) -> tuple[dict, np.ndarray, list[np.ndarray]]:
+    """(read_h5md dict, lag times [δt], per-replica MSD curves [δx²]) of one batch trajectory.
+
+    From the positions where the trajectory keeps them (run.keep = "full"), else from the
+    curves the sweep stored beside it (``batch_XXX_msd.json``, the same :func:`msd_fft` of
+    the same positions).  Raises ``FileNotFoundError`` when it has neither.
+    """
+    import json
     from pathlib import Path
 
     from warp_pf.io import read_h5md
+
+    path = Path(path)
+    t = read_h5md(path)
+    if "position" in t:
+        dt = t["time"][1] - t["time"][0]
+        curves = [MSD().compute(t["position"][:, b], dt) for b in range(t["position"].shape[1])]
+        return t, curves[0].lag_time, [c.msd for c in curves]
+    stored = path.with_name(path.stem + "_msd.json")
+    if not stored.exists():
+        raise FileNotFoundError(f"{path.name} keeps no positions (run.keep = 'series') and {stored.name} is missing")
+    m = json.loads(stored.read_text())
+    return t, np.asarray(m["lag_time"], dtype=np.float64), [np.asarray(v, dtype=np.float64) for v in m["value"]]
+
+
+def main(argv=None) -> int:
+    """Print D̄_eff of every replica of a sweep's RESULTS_DIR (positions, or the stored MSD curves)."""
+    import argparse
+    from pathlib import Path
 
     p = argparse.ArgumentParser(prog="python -m analysis.msd", description=main.__doc__)
     p.add_argument("results")
@@ -105,14 +128,16 @@ def main(argv=None) -> int:
         return 2
     print(f"{'file':<16} {'d':>6} {'Pe':>6} {'replica':>7} {'D_eff':>11}")
     for f in files:
-        t = read_h5md(f)
+        try:
+            t, lag, curves = replica_msds(f)
+        except FileNotFoundError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         cfg = t["config"]
         window = tuple(a.window or cfg["analysis"]["deff_window"])
-        dt = t["time"][1] - t["time"][0]
         par = t["parameters"]
-        for b in range(t["position"].shape[1]):
-            m = MSD().compute(t["position"][:, b], dt)
-            r = d_eff(m.msd, m.lag_time, float(par["v0"][b]), cfg["model"]["Dr"], window)
+        for b, m in enumerate(curves):
+            r = d_eff(m, lag, float(par["v0"][b]), cfg["model"]["Dr"], window)
             print(f"{f.name:<16} {par['d'][b]:>6g} {par['Pe'][b]:>6g} {int(par['replica'][b]):>7d} {r.value:>11.4e}")
     return 0
 

@@ -1,16 +1,27 @@
 """Figures of a sweep: ``python -m analysis.phase_diagram RESULTS_DIR [--points d,Pe ...]``.
 
-Draws into RESULTS_DIR/figures (PNG and PDF):
+Draws into RESULTS_DIR/figures (PNG and vector PDF):
 
 * ``phase_diagram``: per N, the (d, Pe) points coloured by label (solid / liquid /
   SL, method A) over a heat map of ⟨|Ψ6|⟩, and a second row with the heat map of
-  the standard error of |Ψ6| (SM Figs. S3, S7, S8); Pe = 0 points, where D̄_eff is
-  undefined, are drawn by their structural label (⟨|Ψ6|⟩ > 0.5: solid) with a black
-  edge, and ``phase_diagram_labels.csv`` records the label each point was drawn with;
+  the standard error of |Ψ6| with the two thresholds of method A drawn on it (SM Figs. S3,
+  S7); Pe = 0 points, where D̄_eff is undefined, are drawn by their structural label
+  (⟨|Ψ6|⟩ > 0.5: solid) with a black edge, and ``phase_diagram_labels.csv`` records the
+  label each point was drawn with;
+* ``phase_diagram_sl``: the intermittent (SL) region by method A and by method B side by
+  side, one column per N (SM Fig. S8);
 * ``psi6_series``: |Ψ6|(t) and its PDF for chosen points (main text Fig. 3);
 * ``msd``: replica-averaged MSD curves (SM Fig. S1);
 * ``fss_collapse``: the finite-size-scaling collapse when several N share a d (SM Fig. S12),
-  errors by bootstrap over replicas (replicas.csv).
+  with the SM's 1 %-rise errors and, from replicas.csv, the bootstrap over replicas.
+
+Heat-map tiles span midpoint to midpoint between grid values and stop at the first and
+last sampled value (no tile reaches outside the sampled range), ticks sit at the grid's
+values, and the colours are colour-blind safe (cividis/viridis maps, Okabe–Ito markers).
+When RESULTS_DIR/config.json sets the label thresholds away from the paper's (a short run
+scales them, see ensembles/demo.toml), the figures say so.  Everything is read from the
+tables, the observables of the trajectories and the ``_msd.json`` curves, so a RESULTS_DIR
+kept with ``run.keep = "series"`` (no positions, no fields) draws the same figures.
 """
 
 from __future__ import annotations
@@ -26,14 +37,21 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
 
+# Okabe & Ito's palette (distinguishable with every common colour-vision deficiency), one
+# marker shape per label as well, so the labels never rest on colour alone
 LABEL_STYLE = {
-    "solid": dict(marker="s", color="#2b6cb0", label="solid"),
-    "liquid": dict(marker="o", color="#d53f8c", label="liquid"),
-    "SL": dict(marker="^", color="#4a5568", label="SL (intermittent)"),
-    "undefined": dict(marker="x", color="#718096", label="Pe = 0 (D_eff undefined)"),
-    "failed": dict(marker="X", color="#e53e3e", label="failed"),
+    "solid": dict(marker="s", color="#0072B2", label="solid"),
+    "liquid": dict(marker="o", color="#D55E00", label="liquid"),
+    "SL": dict(marker="^", color="#E69F00", label="SL (intermittent)"),
+    "undefined": dict(marker="x", color="#999999", label="Pe = 0 (D_eff undefined)"),
+    "failed": dict(marker="X", color="#000000", label="failed"),
 }
+#: heat maps: cividis (designed for colour-vision deficiency) for ⟨|Ψ6|⟩, viridis for the standard error
+PSI_CMAP, SEM_CMAP = "cividis", "viridis"
+#: the label thresholds of the paper (analysis.phases.Thresholds defaults)
+PAPER_THRESHOLDS = {"d_eff_threshold": 5e-4, "psi6_sem_threshold": 5e-4}
 
 
 def save_figure(fig, figdir: Path, name: str) -> list[Path]:
@@ -45,21 +63,101 @@ def save_figure(fig, figdir: Path, name: str) -> list[Path]:
     return paths
 
 
-def _heat(ax, pts: pd.DataFrame, col: str, cmap: str, vmin=None, vmax=None):
+def load_config(results: str | Path) -> dict | None:
+    """The sweep's config.json of a RESULTS_DIR (None when absent or unreadable)."""
+    p = Path(results) / "config.json"
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def label_thresholds(config: dict | None) -> dict[str, float]:
+    """``{"d_eff_threshold", "psi6_sem_threshold"}`` of a sweep's config (the paper's without one)."""
+    an = (config or {}).get("analysis", {})
+    return {k: float(an.get(k, v)) for k, v in PAPER_THRESHOLDS.items()}
+
+
+def threshold_note(config: dict | None) -> str | None:
+    """A line for the figure when the label thresholds differ from the paper's, else None."""
+    th = label_thresholds(config)
+    if th == PAPER_THRESHOLDS:
+        return None
+    return (
+        f"thresholds scaled for a short run: D̄_eff > {th['d_eff_threshold']:g}, "
+        f"s.e. of |Ψ6| > {th['psi6_sem_threshold']:g} (paper: 5e-4 and 5e-4)"
+    )
+
+
+def log_axis(v: np.ndarray) -> bool:
+    """Draw the grid values ``v`` on a log axis: all positive and spanning a factor ≥ 10.
+
+    The paper's d grid, 0.1 … 4.0 with 0.25 and 0.3 beside 0.1, is unreadable on a linear axis.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    return bool(len(v) > 1 and v.min() > 0 and v.max() / v.min() >= 10)
+
+
+def tile_edges(v: np.ndarray, log: bool = False) -> np.ndarray:
+    """Edges of heat-map tiles centred on the sorted grid values ``v``, inside [v[0], v[-1]].
+
+    Inner edges are the midpoints between neighbours (geometric means on a log axis); the
+    outer edges are the first and last value themselves, so the end tiles are half tiles and
+    nothing is drawn outside the sampled range (an extrapolated edge reached d < 0 on a coarse
+    grid).  A single value gets a tile of ±5 % of its size (±0.05 at 0), the one case that must
+    leave the range.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    if len(v) == 1:
+        h = 0.05 * max(abs(v[0]), 1.0)
+        return np.array([v[0] - h, v[0] + h])
+    mid = np.sqrt(v[1:] * v[:-1]) if log else 0.5 * (v[1:] + v[:-1])
+    return np.concatenate([[v[0]], mid, [v[-1]]])
+
+
+def _grid(pts: pd.DataFrame, col: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(d values, Pe values, (Pe, d) array of ``col``; NaN where the grid has no point)."""
     ds, pes = np.sort(pts["d"].unique()), np.sort(pts["Pe"].unique())
     grid = np.full((len(pes), len(ds)), np.nan)
     for _, r in pts.iterrows():
         grid[np.searchsorted(pes, r["Pe"]), np.searchsorted(ds, r["d"])] = r[col]
+    return ds, pes, grid
 
-    def edges(v):
-        if len(v) == 1:
-            return np.array([v[0] - 0.5, v[0] + 0.5])
-        m = 0.5 * (v[1:] + v[:-1])
-        return np.concatenate([[2 * v[0] - m[0]], m, [2 * v[-1] - m[-1]]])
 
-    return ax.pcolormesh(
-        edges(ds), edges(pes), np.ma.masked_invalid(grid), cmap=cmap, vmin=vmin, vmax=vmax, shading="flat"
+def _heat(ax, pts: pd.DataFrame, col: str, cmap: str, vmin=None, vmax=None, norm=None):
+    ds, pes, grid = _grid(pts, col)
+    kw = dict(norm=norm) if norm is not None else dict(vmin=vmin, vmax=vmax)
+    logx = log_axis(ds)
+    m = ax.pcolormesh(
+        tile_edges(ds, logx), tile_edges(pes), np.ma.masked_invalid(grid), cmap=cmap, shading="flat", **kw
     )
+    _grid_axes(ax, ds, pes)
+    return m
+
+
+def _grid_axes(ax, ds: np.ndarray, pes: np.ndarray) -> None:
+    """Ticks at the grid's values (d on a log axis when it spans a decade); limits a little
+    beyond the outer points so their markers show."""
+    from matplotlib.ticker import NullLocator
+
+    logx = log_axis(ds)
+    if logx:
+        ax.set_xscale("log")
+    for axis, v, setlim, log in ((ax.xaxis, ds, ax.set_xlim, logx), (ax.yaxis, pes, ax.set_ylim, False)):
+        axis.set_ticks(v)
+        axis.set_ticklabels([f"{x:g}" for x in v])
+        axis.set_minor_locator(NullLocator())
+        if len(v) == 1:
+            setlim(*tile_edges(v))
+        elif log:
+            f = (v[-1] / v[0]) ** 0.04
+            setlim(v[0] / f, v[-1] * f)
+        else:
+            span = v[-1] - v[0]
+            setlim(v[0] - 0.04 * span, v[-1] + 0.04 * span)
+    if len(ds) > 8:
+        ax.tick_params(axis="x", labelrotation=90)
+    ax.tick_params(labelsize=7)
 
 
 #: edge of a marker drawn by its structural label (Pe = 0, where D̄_eff and so the dynamical label are undefined)
@@ -88,46 +186,162 @@ def display_labels(points: pd.DataFrame, label_col: str = "label_A") -> pd.DataF
     return out
 
 
-def draw_phase_diagram(points: pd.DataFrame, figdir: str | Path, label_col: str = "label_A") -> list[Path]:
+def _label_markers(ax, lab: pd.DataFrame) -> None:
+    """The points of ``lab`` (display_labels rows of one N) as label markers, with a legend."""
+    for (name, by_structure), g in lab.groupby(["label", "by_structure"], sort=True):
+        st = dict(LABEL_STYLE.get(name, LABEL_STYLE["failed"]))
+        edge = dict(edgecolor="white", linewidth=0.8)
+        if by_structure:
+            st["label"] = f"Pe = 0: by structure ({name})"
+            edge = STRUCTURE_EDGE
+        ax.scatter(g["d"], g["Pe"], s=40, zorder=3, **edge, **st)
+    # below the panel, never over the points
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
+
+
+def _note(fig, config: dict | None) -> None:
+    note = threshold_note(config)
+    if note:
+        fig.text(0.5, -0.01, note, ha="center", va="top", fontsize=8, color="#CC79A7")
+
+
+#: how the method-A thresholds are drawn on the standard-error panel (white with a black outline
+#: reads on every colour of the map; dashed black for D̄_eff)
+THRESHOLD_STYLE = {
+    "psi6_sem_threshold": dict(colors="white", linestyles="solid", text="s.e. of |Ψ6|"),
+    "d_eff_threshold": dict(colors="black", linestyles="dashed", text="D̄_eff"),
+}
+
+
+def _threshold_lines(ax, pts: pd.DataFrame, th: dict[str, float]) -> list[str]:
+    """Contours of the method-A thresholds on a (d, Pe) panel; returns the legend texts drawn.
+
+    SL (method A) is the region above both.  A contour needs at least a 2 × 2 grid and a
+    threshold inside the range of the values.
+    """
+    from matplotlib import patheffects
+    from matplotlib.lines import Line2D
+
+    ds, pes, sem = _grid(pts, "psi6_sem")
+    drawn, handles = [], []
+    if len(ds) < 2 or len(pes) < 2:
+        return drawn
+    de = _grid(pts, "D_eff")[2] if "D_eff" in pts else np.full_like(sem, np.nan)
+    outline = [patheffects.withStroke(linewidth=2.6, foreground="black")]
+    for key, z in (("psi6_sem_threshold", sem), ("d_eff_threshold", de)):
+        st, level = THRESHOLD_STYLE[key], th[key]
+        z = np.ma.masked_invalid(z)
+        if z.count() and z.min() < level < z.max():
+            cs = ax.contour(
+                ds, pes, z, levels=[level], colors=st["colors"], linestyles=st["linestyles"], linewidths=1.4
+            )
+            effects = outline if st["colors"] == "white" else []
+            cs.set(path_effects=effects)
+            text = f"{st['text']} = {level:g}"
+            drawn.append(f"{text} ({'solid white' if st['colors'] == 'white' else 'dashed black'})")
+            handles.append(
+                Line2D([], [], color=st["colors"], ls=st["linestyles"], lw=1.4, path_effects=effects, label=text)
+            )
+    if handles:
+        ax.legend(
+            handles=handles,
+            title="SL (method A): above both",
+            title_fontsize=7,
+            fontsize=7,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.2),
+            ncol=2,
+            frameon=False,
+        )
+    return drawn
+
+
+def draw_phase_diagram(
+    points: pd.DataFrame, figdir: str | Path, label_col: str = "label_A", config: dict | None = None
+) -> list[Path]:
     """Phase diagram panels, one column per N (labels over ⟨|Ψ6|⟩; |Ψ6| standard error below).
 
+    The standard-error panel carries the method-A thresholds (read from ``config``, by
+    default RESULTS_DIR/config.json beside ``figdir``) on its colour bar and as contours.
     Pe = 0 points carry their structural label, with a black edge and their own legend
     entry; the labels drawn are written to ``phase_diagram_labels.csv`` beside the figure.
     """
     figdir = Path(figdir)
+    config = load_config(figdir.parent) if config is None else config
+    th = label_thresholds(config)
     Ns = sorted(points["N"].unique())
     shown = display_labels(points, label_col)
-    fig, axes = plt.subplots(2, len(Ns), figsize=(4.2 * len(Ns), 7.0), squeeze=False, constrained_layout=True)
+    fig, axes = plt.subplots(2, len(Ns), figsize=(4.6 * len(Ns), 9.0), squeeze=False, constrained_layout=True)
     for k, N in enumerate(Ns):
         pts = points[points["N"] == N]
-        lab = shown[shown["N"] == N]
         ax = axes[0, k]
-        m = _heat(ax, pts, "psi6_mean", "viridis", 0.0, 1.0)
+        m = _heat(ax, pts, "psi6_mean", PSI_CMAP, 0.0, 1.0)
         fig.colorbar(m, ax=ax, label=r"$\langle|\Psi_6|\rangle$")
-        for (name, by_structure), g in lab.groupby(["label", "by_structure"], sort=True):
-            st = dict(LABEL_STYLE.get(name, LABEL_STYLE["failed"]))
-            edge = dict(edgecolor="white", linewidth=0.8)
-            if by_structure:
-                st["label"] = f"Pe = 0: by structure ({name})"
-                edge = STRUCTURE_EDGE
-            ax.scatter(g["d"], g["Pe"], s=40, zorder=3, **edge, **st)
+        _label_markers(ax, shown[shown["N"] == N])
         ax.set_title(f"N = {N}: phases ({label_col.replace('label_', 'method ')})")
         ax.set_xlabel("deformability d = ε/α")
         ax.set_ylabel(r"Péclet number Pe = $v_0/(D_r R)$")
-        ax.legend(fontsize=7, loc="upper right", framealpha=0.8)
         ax2 = axes[1, k]
-        m2 = _heat(ax2, pts, "psi6_sem", "magma")
-        fig.colorbar(m2, ax=ax2, label=r"standard error of $|\Psi_6|$")
-        ax2.scatter(pts["d"], pts["Pe"], s=8, color="white", zorder=3)
+        sem = pts["psi6_sem"].to_numpy(float)
+        pos = sem[np.isfinite(sem) & (sem > 0)]
+        # the standard error spans decades between solid and SL points: a log scale shows both
+        norm = (
+            LogNorm(min(pos.min(), th["psi6_sem_threshold"]), max(pos.max(), th["psi6_sem_threshold"]))
+            if len(pos)
+            else None
+        )
+        m2 = _heat(ax2, pts, "psi6_sem", SEM_CMAP, norm=norm)
+        cb = fig.colorbar(m2, ax=ax2, label=r"standard error of $|\Psi_6|$")
+        cb.ax.axhline(th["psi6_sem_threshold"], color="white", lw=2)
+        cb.ax.axhline(th["psi6_sem_threshold"], color="black", lw=0.8)
+        ax2.scatter(pts["d"], pts["Pe"], s=8, color="white", edgecolor="black", linewidth=0.4, zorder=3)
         ax2.set_xlabel("deformability d = ε/α")
+        lines = _threshold_lines(ax2, pts, th)
         ax2.set_ylabel("Pe")
-        ax2.set_title(f"N = {N}: fluctuations of |Ψ6|")
+        ax2.set_title(f"N = {N}: fluctuations of |Ψ6|", fontsize=10)
+        if not lines:
+            ax2.set_xlabel("deformability d = ε/α   (thresholds: on the colour bar)")
+    _note(fig, config)
     figdir.mkdir(parents=True, exist_ok=True)
     shown.to_csv(figdir / "phase_diagram_labels.csv", index=False)
     return save_figure(fig, figdir, "phase_diagram")
 
 
+def draw_sl_methods(points: pd.DataFrame, figdir: str | Path, config: dict | None = None) -> list[Path]:
+    """The SL region by method A (standard error of |Ψ6|) and by method B (defect jumps), SM Fig. S8.
+
+    One column per N, method A above method B, the labels over the ⟨|Ψ6|⟩ heat map; Pe = 0
+    points by structure as in :func:`draw_phase_diagram`.  Points without a ``label_B``
+    column are not drawn by method B (the figure says so).
+    """
+    figdir = Path(figdir)
+    config = load_config(figdir.parent) if config is None else config
+    Ns = sorted(points["N"].unique())
+    methods = [c for c in ("label_A", "label_B") if c in points]
+    fig, axes = plt.subplots(
+        len(methods), len(Ns), figsize=(4.6 * len(Ns), 4.6 * len(methods)), squeeze=False, constrained_layout=True
+    )
+    what = {"label_A": "method A: s.e. of |Ψ6| and D̄_eff", "label_B": "method B: jumps of ⟨|ΔN_nn|⟩ and D̄_eff"}
+    for r, col in enumerate(methods):
+        shown = display_labels(points, col)
+        for k, N in enumerate(Ns):
+            ax = axes[r, k]
+            m = _heat(ax, points[points["N"] == N], "psi6_mean", PSI_CMAP, 0.0, 1.0)
+            _label_markers(ax, shown[shown["N"] == N])
+            ax.set_title(f"N = {N}, {what[col]}", fontsize=9)
+            ax.set_xlabel("deformability d")
+            ax.set_ylabel("Pe")
+        fig.colorbar(m, ax=axes[r, -1], label=r"$\langle|\Psi_6|\rangle$")
+    _note(fig, config)
+    return save_figure(fig, figdir, "phase_diagram_sl")
+
+
 def _load_batches(results: Path):
+    """Per batch: (parameters, time, |Ψ6|(t), ⟨|ΔN_nn|⟩(t), config, MSD curves or None).
+
+    Only the observables and parameters of the trajectory are read (present whatever
+    run.keep), and the MSD curves come from ``batch_XXX_msd.json``.
+    """
     import h5py
 
     out = []
@@ -137,18 +351,38 @@ def _load_batches(results: Path):
             t = h["observables/psi6/time"][()]
             psi6 = h["observables/psi6/value"][()]
             defects = h["observables/defects/value"][()]
-            Dr = json.loads(h["parameters"].attrs["config"])["model"]["Dr"]
+            cfg = json.loads(h["parameters"].attrs["config"])
         msd_path = f.with_name(f.stem + "_msd.json")
         msd = json.loads(msd_path.read_text()) if msd_path.exists() else None
-        out.append((par, t, psi6, defects, Dr, msd))
+        out.append((par, t, psi6, defects, cfg, msd))
     return out
 
 
+def _unique_points(chosen) -> list[tuple[float, float]]:
+    """``chosen`` without repeats (to 1e-9), in order."""
+    out: list[tuple[float, float]] = []
+    for d, pe in chosen:
+        if not any(abs(d - a) < 1e-9 and abs(pe - b) < 1e-9 for a, b in out):
+            out.append((float(d), float(pe)))
+    return out
+
+
+def default_series_points(points: pd.DataFrame) -> list[tuple[float, float]]:
+    """The lowest, middle and highest Pe at the smallest d, each once (two Pe values give two rows)."""
+    d0 = points["d"].min()
+    pes = np.sort(points[np.isclose(points["d"], d0)]["Pe"].unique())
+    return _unique_points([(d0, pes[0]), (d0, pes[len(pes) // 2]), (d0, pes[-1])])
+
+
 def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
-    """|Ψ6|(t), ⟨|ΔN_nn|⟩(t) and the PDF of |Ψ6| for chosen (d, Pe), first replica of each."""
+    """|Ψ6|(t), ⟨|ΔN_nn|⟩(t) and the PDF of |Ψ6| for chosen (d, Pe), first healthy replica of each.
+
+    Repeated points are drawn once; a point not in the sweep gets an empty row saying so.
+    """
     from .phases import pdf
 
     data = _load_batches(results)
+    chosen = _unique_points(chosen)
     if not chosen:
         return []
     fig, axes = plt.subplots(
@@ -161,18 +395,23 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
     )
     for k, (d, pe) in enumerate(chosen):
         ax, axp = axes[k]
-        for par, t, psi6, defects, Dr, _ in data:
-            hit = np.flatnonzero(np.isclose(par["d"], d) & np.isclose(par["Pe"], pe))
+        found = False
+        for par, t, psi6, defects, cfg, _ in data:
+            ok = np.array([s in (b"ok", "ok") for s in par["status"]])
+            hit = np.flatnonzero(np.isclose(par["d"], d) & np.isclose(par["Pe"], pe) & ok)
             if hit.size:
-                b = hit[0]
-                ax.plot(Dr * t, psi6[:, b], lw=0.8, color="#2b6cb0", label=r"$|\Psi_6|$")
-                ax.plot(Dr * t, defects[:, b], lw=0.8, color="#dd6b20", label=r"$\langle|\Delta N_{nn}|\rangle$")
+                b, Dr = hit[0], cfg["model"]["Dr"]
+                ax.plot(Dr * t, psi6[:, b], lw=0.8, color="#0072B2", label=r"$|\Psi_6|$")
+                ax.plot(Dr * t, defects[:, b], lw=0.8, color="#D55E00", label=r"$\langle|\Delta N_{nn}|\rangle$")
                 c, h = pdf(psi6[:, b])
-                axp.plot(h, c, color="#2b6cb0")
+                axp.plot(h, c, color="#0072B2")
+                ax.legend(fontsize=7, loc="upper right")
+                found = True
                 break
+        if not found:
+            ax.text(0.5, 0.5, "no healthy replica at this point", ha="center", va="center", transform=ax.transAxes)
         ax.set_ylim(0, 1)
         ax.set_ylabel(f"d={d:g}, Pe={pe:g}")
-        ax.legend(fontsize=7, loc="upper right")
         axp.set_xlabel(r"PDF of $|\Psi_6|$")
         axp.set_ylim(0, 1)
     axes[-1, 0].set_xlabel(r"time $D_r t$")
@@ -180,34 +419,36 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
 
 
 def draw_msd(results: Path) -> list[Path]:
-    """Replica-averaged MSD(t)/R² against D_r t, one curve per (d, Pe)."""
+    """Replica-averaged MSD(t)/R² against D_r t, one curve per (d, Pe), from the ``_msd.json`` curves."""
     data = _load_batches(results)
     curves: dict[tuple[float, float], list[np.ndarray]] = {}
     lag = None
-    Dr = 1e-4
-    for par, _, _, _, dr_b, msd in data:
+    Dr, R = 1e-4, 12.0
+    for par, _, _, _, cfg, msd in data:
         if msd is None:
             continue
-        Dr = dr_b
+        Dr, R = cfg["model"]["Dr"], cfg["model"]["R"]
         lag = np.asarray(msd["lag_time"])
         for b, m in enumerate(msd["value"]):
             if par["status"][b] in (b"ok", "ok"):
                 curves.setdefault((float(par["d"][b]), float(par["Pe"][b])), []).append(np.asarray(m))
     fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
-    cmap = plt.get_cmap("plasma")
+    cmap = plt.get_cmap("viridis")
     keys = sorted(curves)
     for i, key in enumerate(keys):
         m = np.mean(curves[key], axis=0)
         ax.loglog(
             Dr * lag[1:],
-            m[1:] / 144.0,
+            m[1:] / R**2,
             color=cmap(i / max(len(keys) - 1, 1)),
             lw=1,
             label=f"d={key[0]:g}, Pe={key[1]:g}",
         )
+    if not keys:
+        ax.text(0.5, 0.5, "no MSD curves (batch_XXX_msd.json)", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel(r"lag $D_r t$")
     ax.set_ylabel(r"MSD / $R^2$ (rest frame)")
-    if len(keys) <= 12:
+    if 0 < len(keys) <= 12:
         ax.legend(fontsize=6)
     return save_figure(fig, results / "figures", "msd")
 
@@ -228,8 +469,9 @@ def draw_fss(
 ) -> list[Path]:
     """FSS collapse at every d that has at least two N with at least four Pe each.
 
-    With the per-replica table (replicas.csv), errors are the bootstrap over replicas
-    (:func:`analysis.fss.fit_fss_replicas`); without it, the 1 % residual rise.
+    The residual is :func:`analysis.fss.fit_fss`'s default (the SM's, normalised).  The title
+    gives the SM's 1 % residual-rise errors and, with the per-replica table (replicas.csv), the
+    bootstrap over replicas (:func:`analysis.fss.fit_fss_replicas`) beside them.
     """
     from .fss import fit_fss, fit_fss_replicas
 
@@ -246,20 +488,23 @@ def draw_fss(
         if replicas is not None and len(replicas):
             reps = [_replica_matrix(replicas, N, d, p) for N, p in zip(sizes, pe, strict=True)]
             fit = fit_fss_replicas(sizes, pe, reps, n_boot=n_boot)
-            err, how = fit.errors_bootstrap, f"bootstrap over replicas, {n_boot}×"
         else:
             fit = fit_fss(sizes, pe, psi)
-            err, how = fit.errors, "1 % residual rise"
+        e, b = fit.errors, fit.errors_bootstrap
+        lines = [
+            f"d = {d:g}: Pe* = {fit.pe_star:.3f}, ν = {fit.nu:.2f}, ζ = {fit.zeta:.3f}  ({fit.kind} residual)",
+            f"1 % residual rise (SM): ±{e[0]:.3f}, ±{e[1]:.2f}, ±{e[2]:.3f}",
+        ]
+        if np.all(np.isfinite(b)):
+            lines.append(f"bootstrap over replicas ({n_boot}×): ±{b[0]:.3f}, ±{b[1]:.2f}, ±{b[2]:.3f}")
+        if fit.at_bound:
+            lines.append("ζ is on its bound: no interior minimum of the residual")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
         for N, (x, y) in zip(sizes, fit.collapse(sizes, pe, psi), strict=True):
             ax.plot(x, y, "o-", ms=3, label=f"N = {N}")
         ax.set_xlabel(r"$p N^{\nu}$, $p = Pe/Pe^* - 1$")
         ax.set_ylabel(r"$|\Psi_6| N^{-\zeta}$")
-        ax.set_title(
-            f"d = {d:g}: Pe* = {fit.pe_star:.3f}({err[0]:.3f}), ν = {fit.nu:.2f}({err[1]:.2f}), "
-            f"ζ = {fit.zeta:.3f}({err[2]:.3f})\nerrors: {how}",
-            fontsize=8,
-        )
+        ax.set_title("\n".join(lines), fontsize=7.5)
         ax.legend(fontsize=7)
         paths += save_figure(fig, results / "figures", f"fss_collapse_d{d:g}")
     return paths
@@ -281,12 +526,11 @@ def main(argv=None) -> int:
         print(f"error: {pts_file} not found (run the sweep first)", file=sys.stderr)
         return 2
     points = pd.read_csv(pts_file)
-    made = draw_phase_diagram(points, res / "figures", a.labels)
+    config = load_config(res)
+    made = draw_phase_diagram(points, res / "figures", a.labels, config=config)
+    made += draw_sl_methods(points, res / "figures", config=config)
     if a.points is None:
-        # default: the lowest, middle and highest Pe at the smallest d
-        d0 = points["d"].min()
-        pes = np.sort(points[points["d"] == d0]["Pe"].unique())
-        chosen = [(d0, pes[0]), (d0, pes[len(pes) // 2]), (d0, pes[-1])]
+        chosen = default_series_points(points)
     else:
         chosen = [tuple(float(v) for v in s.split(",")) for s in a.points]
     made += draw_series(res, chosen)

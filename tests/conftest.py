@@ -33,3 +33,48 @@ def cuda_device() -> str:
     if "cuda:0" not in DEVICES:
         pytest.skip("no CUDA device")
     return "cuda:0"
+
+
+#: a sweep small enough for a test (≈ 10 s on one core): N = 9 at a stiff and a soft point, one
+#: replica each, 400 production steps with 4 field snapshots (every 100 steps)
+TINY_SWEEP = """
+[system]
+n = 3
+[grid]
+points = [[0.1, 3.0], [2.0, 3.0]]
+replicas = 1
+seed = 4
+[protocol]
+relax_steps = 200
+equilibrate_steps = 100
+production_steps = 400
+sample_every = 50
+checkpoint_every = 400
+fields_every = 100
+[numerics]
+L = 41
+[run]
+device = "cpu"
+output = "{out}"
+keep = "{keep}"
+"""
+
+
+@pytest.fixture(scope="session")
+def tiny_results(tmp_path_factory):
+    """``tiny_results(keep)``: the RESULTS_DIR of :data:`TINY_SWEEP` run with run.keep = ``keep``
+    ("full": positions and field snapshots; "series": observables only), run once per session."""
+    from warp_pf.sweep import main
+
+    made: dict = {}
+
+    def make(keep: str = "full"):
+        if keep not in made:
+            root = tmp_path_factory.mktemp(f"tiny_{keep}")
+            cfg = root / "grid.toml"
+            cfg.write_text(TINY_SWEEP.format(out=root / "res", keep=keep))
+            assert main([str(cfg)]) == 0
+            made[keep] = root / "res"
+        return made[keep]
+
+    return make

@@ -1,0 +1,123 @@
+"""Figures a physicist can publish: tiles inside the sampled range, ticks at the grid, thresholds
+drawn and noted, Fig. S8's two methods, no repeated series, and all of it from observables only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from analysis import phase_diagram as PD
+
+
+def _points(ds=(0.1, 2.0), pes=(1.0, 2.0, 3.0), N=16):
+    """A points table whose SEM and D_eff cross the paper's thresholds inside the grid."""
+    rows = []
+    for d in ds:
+        for pe in pes:
+            liquid = pe * (1 + d) > 3.5
+            rows.append(
+                {
+                    "N": N,
+                    "d": d,
+                    "Pe": pe,
+                    "psi6_mean": 0.3 if liquid else 0.9,
+                    "psi6_sem": 2e-3 if pe == 2.0 else 1e-4,
+                    "D_eff": 1e-2 if liquid else 1e-5,
+                    "label_A": "SL" if liquid and pe == 2.0 else ("liquid" if liquid else "solid"),
+                    "label_B": "liquid" if liquid else "solid",
+                    "label_structural": "liquid" if liquid else "solid",
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_tiles_stay_inside_the_sampled_range_and_ticks_sit_at_the_grid():
+    # the coarse d grid where the old extrapolated edge reached d = 0.2 − 1.05 < 0
+    e = PD.tile_edges(np.array([0.1, 2.0]))
+    assert e.tolist() == [0.1, 1.05, 2.0]
+    e = PD.tile_edges(np.array([0.1, 0.25, 0.3, 0.5]))
+    assert e[0] == 0.1 and e[-1] == 0.5 and np.all(np.diff(e) > 0)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    mesh = PD._heat(ax, _points(), "psi6_mean", PD.PSI_CMAP, 0, 1)
+    xs = mesh.get_coordinates()[0, :, 0]
+    assert xs.min() == 0.1 and xs.max() == 2.0  # no tile below the smallest sampled d
+    assert ax.get_xticks().tolist() == [0.1, 2.0] and ax.get_yticks().tolist() == [1.0, 2.0, 3.0]
+    plt.close(fig)
+
+
+def test_thresholds_are_drawn_on_the_standard_error_panel_and_noted_when_scaled(tmp_path):
+    import matplotlib.pyplot as plt
+
+    pts = _points()
+    th = PD.label_thresholds(None)
+    assert th == PD.PAPER_THRESHOLDS and PD.threshold_note(None) is None
+    fig, ax = plt.subplots()
+    drawn = PD._threshold_lines(ax, pts, th)
+    # both cross the grid (SEM 1e-4 … 2e-3, D_eff 1e-5 … 1e-2 around 5e-4): two contour lines
+    assert len(drawn) == 2 and "s.e. of |Ψ6| = 0.0005" in drawn[0] and "D̄_eff = 0.0005" in drawn[1]
+    plt.close(fig)
+    scaled = {"analysis": {"d_eff_threshold": 2e-3, "psi6_sem_threshold": 1e-2}}
+    note = PD.threshold_note(scaled)
+    assert "scaled for a short run" in note and "0.002" in note and "0.01" in note
+    fig, ax = plt.subplots()
+    assert PD._threshold_lines(ax, pts, PD.label_thresholds(scaled)) == ["D̄_eff = 0.002 (dashed black)"]
+    plt.close(fig)  # a SEM threshold above every point has no contour: it is on the colour bar only
+    paths = PD.draw_phase_diagram(pts, tmp_path / "figures", config=scaled)
+    assert {p.suffix for p in paths} == {".png", ".pdf"}
+    assert (tmp_path / "figures" / "phase_diagram.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+def test_both_sl_methods_side_by_side(tmp_path):
+    import matplotlib.pyplot as plt
+
+    captured = {}
+    real_save = PD.save_figure
+
+    def keep(fig, figdir, name):
+        captured[name] = [ax.get_title() for ax in fig.axes]
+        return real_save(fig, figdir, name)
+
+    PD.save_figure = keep
+    try:
+        PD.draw_sl_methods(pd.concat([_points(), _points(N=36)]), tmp_path)
+    finally:
+        PD.save_figure = real_save
+    titles = [t for t in captured["phase_diagram_sl"] if t]
+    assert sum("method A" in t for t in titles) == 2 and sum("method B" in t for t in titles) == 2
+    assert {t.split(",")[0] for t in titles} == {"N = 16", "N = 36"}
+    plt.close("all")
+
+
+def test_default_series_points_are_not_repeated():
+    two = _points(ds=(0.1,), pes=(1.0, 3.0))
+    # lowest, middle and highest of two Pe values: the middle is the highest
+    assert PD.default_series_points(two) == [(0.1, 1.0), (0.1, 3.0)]
+    assert PD._unique_points([(0.1, 1.0), (0.1, 1.0 + 1e-12), (2.0, 1.0)]) == [(0.1, 1.0), (2.0, 1.0)]
+
+
+def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, capsys):
+    import h5py
+
+    from analysis.msd import main as msd_main
+    from analysis.structure import main as structure_main
+
+    res = tiny_results("series")
+    with h5py.File(res / "trajectories" / "batch_000.h5") as f:
+        assert "position" not in f["particles/cells"] and "fields" not in f  # observables only
+    assert PD.main([str(res)]) == 0
+    for name in ("phase_diagram", "phase_diagram_sl", "psi6_series", "msd"):
+        for suffix in (".png", ".pdf"):
+            assert (res / "figures" / f"{name}{suffix}").stat().st_size > 5_000, name
+    capsys.readouterr()
+    # D_eff from the stored MSD curves is the sweep's own, to the digits printed
+    assert msd_main([str(res)]) == 0
+    lines = [ln.split() for ln in capsys.readouterr().out.splitlines()[1:]]
+    reps = pd.read_csv(res / "replicas.csv")
+    for _, d, pe, _replica, de in lines:
+        want = reps[np.isclose(reps["d"], float(d)) & np.isclose(reps["Pe"], float(pe))]["D_eff"].iloc[0]
+        assert float(de) == pytest.approx(want, rel=1e-4)
+    assert structure_main([str(res)]) == 2
+    assert "run.keep = 'series'" in capsys.readouterr().err
