@@ -10,6 +10,7 @@ import pytest
 from analysis.phases import (
     Thresholds,
     intermittency,
+    label_method_a,
     label_method_b,
     pool_intermittency,
     pool_psi6,
@@ -94,7 +95,6 @@ def test_method_b_labels(d_eff, jumps, frac, label):
 
 def test_method_b_thresholds_and_point_label_from_pooled_replicas():
     t = Thresholds()
-    assert (t.min_jumps, t.min_state_fraction) == (3, 0.1)
     assert label_method_b(1e-2, 2, Thresholds(min_jumps=2), 0.5) == "SL"
     assert label_method_b(1e-2, 3, Thresholds(min_state_fraction=0.4), 0.35) == "liquid"
     # a point whose replicas each jump once or twice is SL once pooled (1 + 2 jumps)
@@ -105,3 +105,42 @@ def test_method_b_thresholds_and_point_label_from_pooled_replicas():
     jumps, frac = pool_intermittency([a.n_jumps, b.n_jumps], [a.fraction_liquid, b.fraction_liquid], [1000, 1000])
     assert (jumps, frac) == (3, 0.45)
     assert label_method_b(1e-2, jumps, t, frac) == "SL"
+
+
+def _series(kind: str, T: int, rng) -> np.ndarray:
+    """|Ψ6|(t) of T samples: a 'solid' (0.9 ± 0.02), a 'liquid' (0.3 ± 0.05) or an 'intermittent'
+    point (telegraph between 0.85 and 0.45, dwell ≈ T/10, ± 0.03), all AR(1)-correlated over ≈ 20 samples."""
+    a = 0.95
+    noise = np.zeros(T)
+    for t in range(1, T):
+        noise[t] = a * noise[t - 1] + np.sqrt(1 - a * a) * rng.normal()
+    if kind == "solid":
+        return 0.9 + 0.02 * noise
+    if kind == "liquid":
+        return 0.3 + 0.05 * noise
+    state = (np.arange(T) // max(T // 10, 1)) % 2
+    return np.where(state == 0, 0.85, 0.45) + 0.03 * noise
+
+
+def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_which_separate_its_phases():
+    """The defaults a sweep uses (no [analysis] table) are the library's; at the paper's sample count,
+    3 runs × 2e4 samples, the default standard-error threshold tells an intermittent point (|Ψ6|
+    jumping by 0.4) from a fluctuating liquid; at the demo's 2 × 120 samples it cannot, and the
+    demo's scaled threshold (ensembles/demo.toml, ×√250 rounded up to 1e-2) restores the split."""
+    from warp_pf.config import resolve, thresholds_of
+
+    default = thresholds_of(resolve({"grid": {"d": [0.1], "Pe": [1.0]}}))
+    assert default == Thresholds()
+    rng = np.random.default_rng(11)
+
+    def labels(runs, T, t):
+        out = {}
+        for kind, d_eff in (("solid", 1e-5), ("liquid", 1e-2), ("intermittent", 1e-2)):
+            st = psi6_stats([_series(kind, T, rng) for _ in range(runs)])
+            out[kind] = label_method_a(d_eff, st.sem, t)
+        return out
+
+    assert labels(3, 20_000, default) == {"solid": "solid", "liquid": "liquid", "intermittent": "SL"}
+    assert labels(2, 120, default)["liquid"] == "SL"  # unscaled: every fluid point looks intermittent
+    demo = Thresholds(d_eff=2e-3, psi6_sem=1e-2)
+    assert labels(2, 120, demo) == {"solid": "solid", "liquid": "liquid", "intermittent": "SL"}

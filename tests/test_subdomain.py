@@ -1,4 +1,4 @@
-"""Soft, fast cells need larger subdomains (issue 12): the rule, and a replica it saves."""
+"""Soft, fast cells need larger subdomains (issue 12): how the rule behaves, the room it leaves, a replica it saves."""
 
 from __future__ import annotations
 
@@ -11,16 +11,62 @@ from warp_pf import ModelParams, Numerics, Simulator
 from warp_pf.params import subdomain_for
 
 
-def test_stiff_or_slow_cells_keep_the_papers_subdomain_and_soft_fast_ones_get_more():
+def reach(phi: np.ndarray, level: float) -> float:
+    """Largest Chebyshev distance from the subdomain centre of a site with |φ| > level [sites]."""
+    L = phi.shape[-1]
+    c = (L - 1) / 2
+    yy, xx = np.mgrid[0:L, 0:L]
+    return float(np.where(np.abs(phi) > level, np.maximum(np.abs(xx - c), np.abs(yy - c)), 0.0).max())
+
+
+def test_the_subdomain_depends_on_d_pe_only_grows_with_it_and_scales_with_the_cell():
     m = ModelParams()
-    for d, pe in [(0.1, 3.0), (0.5, 3.0), (1.0, 2.0), (4.0, 0.6), (2.0, 0.0)]:
-        assert subdomain_for(m, d, pe) == 41
-    assert subdomain_for(m, 1.5, 2.2) == 51 and subdomain_for(m, 2.0, 2.8) == 51
-    assert subdomain_for(m, 3.0, 2.6) == 61 and subdomain_for(m, 4.0, 3.0) == 61
+    # the stretch of a motile cell goes like γ v0 R / σ ∝ d·Pe: equal products, equal subdomains
+    for s in (0.5, 2.4, 2.6, 5.9, 6.1, 12.0):
+        assert len({subdomain_for(m, d, s / d) for d in (0.5, 1.0, 2.0, 4.0) if s / d <= 3.0}) == 1
     Ls = [subdomain_for(m, d, 3.0) for d in np.linspace(0.1, 4.0, 40)]
-    assert Ls == sorted(Ls) and all(L % 2 == 1 for L in Ls)
+    assert Ls == sorted(Ls) and all(L % 2 == 1 for L in Ls)  # odd: the cell's centre on a site
+    assert subdomain_for(m, 2.0, 0.0) == min(Ls)  # a passive cell needs the least
     # the margin scales with the cell: twice the radius, twice the side (minus the shared centre site)
-    assert subdomain_for(replace(m, R=24.0), 0.1, 3.0) == 81
+    for d, pe in [(0.1, 3.0), (2.0, 2.8), (4.0, 3.0)]:
+        assert subdomain_for(replace(m, R=24.0), d, pe) == 2 * subdomain_for(m, d, pe) - 1
+
+
+@pytest.mark.parametrize(
+    "d,pe,smaller",
+    [
+        (0.85, 2.94, True),  # d·Pe = 2.499, just below the first threshold: L = 41
+        (2.0, 2.99, False),  # d·Pe = 5.98, just below the second: L = 51
+    ],
+)
+def test_just_below_each_threshold_the_rules_subdomain_leaves_room(d, pe, smaller):
+    """N = 16, one replica, 2000 steps of relaxation and 4000 with motility (≈ 8 s on one core).
+
+    The reach of |φ| > border_tol must stay at least 5 sites (half the 10-site step between the
+    rule's sizes) inside the outermost evolving ring at (L − 1)/2 − 2, and the border itself far
+    below border_tol.  At the first threshold the next smaller side, 31, leaves ≈ 2 sites, so
+    the check can fail.  A short run measures typical shapes, not the rare stretched cell that
+    lost the d = 4, Pe = 3 replica after 21670 steps (the slow test below); the 61 beyond
+    d·Pe = 6 is checked there.
+    """
+    m = ModelParams()
+    tol = Numerics().border_tol
+
+    def margin(L):
+        sim = Simulator.lattice([(d, pe)], n=4, seeds=[11], numerics=Numerics(L=L), device="cpu")
+        sim.relax(2000)
+        r = 0.0
+        for _ in range(8):
+            sim.advance(500, chunk=500)
+            r = max(r, reach(sim.fields()[0], tol))
+        assert sim.status[0] == "ok"
+        return (L - 1) / 2 - 2 - r, float(sim.border_max[0])
+
+    L = subdomain_for(m, d, pe)
+    room, border = margin(L)
+    assert room >= 5 and border < 0.1 * tol, (L, room, border)
+    if smaller:
+        assert margin(L - 10)[0] < 5
 
 
 @pytest.mark.slow
