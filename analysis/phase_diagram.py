@@ -92,7 +92,8 @@ def threshold_note(config: dict | None) -> str | None:
 def log_axis(v: np.ndarray) -> bool:
     """Draw the grid values ``v`` on a log axis: all positive and spanning a factor ≥ 10.
 
-    The paper's d grid, 0.1 … 4.0 with 0.25 and 0.3 beside 0.1, is unreadable on a linear axis.
+    Our d grid over the paper's range, 0.1 … 4.0 with 0.25 and 0.3 beside 0.1, is unreadable on a
+    linear axis.
     """
     v = np.asarray(v, dtype=np.float64)
     return bool(len(v) > 1 and v.min() > 0 and v.max() / v.min() >= 10)

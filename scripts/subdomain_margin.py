@@ -3,7 +3,7 @@
 ``python scripts/subdomain_margin.py [--steps 1000000] [--replicas 8] [--n 6] [--device cuda:0] [--json FILE]``
 
 For points just below each threshold of the rule (d·Pe < 2.5 → L = 41, < 6 → 51, beyond → 61,
-at R = 12) and for the largest d·Pe of the paper's grid, it runs ``--replicas`` replicas with
+at R = 12) and for the largest d·Pe of the paper's ranges (d ≤ 4, Pe ≤ 3), it runs ``--replicas`` replicas with
 the rule's L and with the next smaller L (10 sites less), relaxes them 10⁴ steps, runs
 ``--steps`` steps with motility, and every ``--every`` steps measures each cell's *reach*: the
 largest Chebyshev distance from the subdomain centre of a site with |φ| > numerics.border_tol
@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-#: (d, Pe) just below each threshold of subdomain_for, at both ends of the paper's grid
+#: (d, Pe) just below each threshold of subdomain_for, at both ends of the paper's ranges
 #: (d ≤ 4, Pe ≤ 3), and the grid's largest d·Pe
 POINTS = [(0.85, 2.94), (2.0, 1.24), (4.0, 0.62), (2.0, 2.99), (3.0, 1.99), (4.0, 1.49), (4.0, 3.0)]
 

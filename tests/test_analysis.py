@@ -344,7 +344,7 @@ def test_defect_ks_uses_frames_with_defects_and_signed_classes():
     assert same["all_vs_negative"].n2 == int((n_nn < 6).sum())
     for k in ("all_vs_positive", "all_vs_negative", "positive_vs_negative"):
         assert same[k].pvalue > 1e-2 and same[k].statistic < 0.05
-    # Table S1's sign: negative defects overlap more, positive ones less
+    # the sign of the SM's KS table (S2): negative defects overlap more, positive ones less
     shifted = chi + np.where(n_nn < 6, 0.05, 0.0) - np.where(n_nn > 6, 0.05, 0.0)
     diff = defect_ks(shifted, n_nn)
     assert diff["all_vs_negative"].pvalue < 1e-10 and diff["all_vs_positive"].pvalue < 1e-10
