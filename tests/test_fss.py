@@ -253,3 +253,19 @@ def test_pilot_that_does_not_bracket_the_drop_is_refused():
     assert d.pe_half == pytest.approx(2.15) and d.step == pytest.approx(0.05) and d.inside == 1
     # 80 % level 0.74 crossed at 2.12, 20 % level 0.26 at 2.18
     assert d.width == pytest.approx(0.06)
+
+
+def test_the_pilot_cli_prints_a_table_the_fine_ensemble_can_take(tmp_path, capsys):
+    import tomllib
+
+    from analysis.fss import expand_range, main
+
+    _pilot_points(PAPER).to_csv(tmp_path / "points.csv", index=False)
+    assert main([str(tmp_path)]) == 0
+    out = capsys.readouterr()
+    table = tomllib.loads(out.out)["grid"]["Pe_for_n"]
+    assert sorted(table, key=int) == ["6", "10", "16", "20", "30"]
+    assert table == {str(n): g for n, g in pilot_grids(_pilot_points(PAPER), 0.1).items()}
+    assert all(len(expand_range(g)) == 20 for g in table.values())
+    assert "Pe_half" in out.err and "warning" not in out.err
+    assert main([str(tmp_path / "missing")]) == 2
