@@ -46,8 +46,9 @@ def test_just_below_each_threshold_the_rules_subdomain_leaves_room(d, pe, smalle
     rule's sizes) inside the outermost evolving ring at (L − 1)/2 − 2, and the border itself far
     below border_tol.  At the first threshold the next smaller side, 31, leaves ≈ 2 sites, so
     the check can fail.  A short run measures typical shapes, not the rare stretched cell that
-    lost the d = 4, Pe = 3 replica after 21670 steps (the slow test below); the 61 beyond
-    d·Pe = 6 is checked there.
+    lost the d = 4, Pe = 3 replica after 21670 steps (the slow test below; the 61 beyond
+    d·Pe = 6 is checked there): over 4e4 steps at N = 36 the room at (0.85, 2.94) shrinks to
+    4 sites (docs/model.md §3), which this short check cannot see.
     """
     m = ModelParams()
     tol = Numerics().border_tol
