@@ -126,16 +126,17 @@ def intermittency(
 class Thresholds:
     """Thresholds of the phase labels (SPEC §5 and SM defaults).
 
-    min_jumps : method B needs at least this many jumps of the cleaned defect signal
-        (3: the paper's "more than two")
-    min_state_fraction : … and each state (solid, liquid) at least this fraction of the time
+    min_jumps : method B: a replica's cleaned defect signal is intermittent with at least this many
+        jumps (2: the paper's main text, "a minimum of two jumps between the states", and SM, "at
+        least two jumps in the binarized signal"; only the Fig. S8 caption says "more than two")
+    min_state_fraction : … and each state (solid, liquid) at least this fraction of its time
     """
 
     d_eff: float = 5e-4
     psi6_sem: float = 5e-4
     defects: float = 0.05
     min_duration: float = 5.0
-    min_jumps: int = 3
+    min_jumps: int = 2
     min_state_fraction: float = 0.1
 
 
@@ -155,12 +156,10 @@ def label_method_a(d_eff: float, psi6_sem: float, t: Thresholds = Thresholds()) 
 
 
 def pool_intermittency(n_jumps, fraction_liquid, n_samples) -> tuple[int, float]:
-    """Method B of a point from its healthy replicas: (jumps, fraction of time liquid).
-
-    Jumps add up (each replica's signal is cleaned on its own, so no jump is counted
-    across the boundary between two replicas); the liquid fraction is the mean of the
-    replicas' fractions weighted by their sample counts, i.e. the fraction of the pooled
-    time.  Replicas with no samples are left out; none left gives (0, NaN).
+    """A point's defect-signal summary from its healthy replicas: (jumps in all, fraction of the pooled
+    time liquid, sample-weighted).  Informative columns only: method B is decided per replica
+    (:func:`is_intermittent`, :func:`label_point_b`).  Replicas with no samples are left out; none
+    left gives (0, NaN).
     """
     j = np.asarray(n_jumps, dtype=np.int64).ravel()
     f = np.asarray(fraction_liquid, dtype=np.float64).ravel()
@@ -171,25 +170,41 @@ def pool_intermittency(n_jumps, fraction_liquid, n_samples) -> tuple[int, float]
     return int(j[keep].sum()), float((n[keep] * f[keep]).sum() / n[keep].sum())
 
 
+def is_intermittent(n_jumps: int, fraction_liquid: float, t: Thresholds = Thresholds()) -> bool:
+    """Whether one replica's cleaned defect signal is intermittent (the paper's rule, applied to that
+    time series alone): at least ``min_jumps`` jumps and each state at least ``min_state_fraction`` of
+    its time, min(f, 1 − f) ≥ min_state_fraction."""
+    f, m = float(fraction_liquid), t.min_state_fraction
+    # m ≤ f ≤ 1 − m rather than min(f, 1 − f) ≥ m: symmetric in floating point
+    return bool(n_jumps >= t.min_jumps and np.isfinite(f) and m <= f <= 1.0 - m)
+
+
 def label_method_b(
     d_eff: float, n_jumps: int, t: Thresholds = Thresholds(), fraction_liquid: float | None = None
 ) -> str:
-    """SL (intermittent) where D̄_eff > threshold, the cleaned defect signal jumps at least
-    ``min_jumps`` times, and each state takes at least ``min_state_fraction`` of the time:
-    min(f, 1 − f) ≥ min_state_fraction with f = ``fraction_liquid``.
-
-    For a point, pass the pooled values of :func:`pool_intermittency`.  ``fraction_liquid=None``
-    skips the state-fraction condition (the jump count alone decides); the sweep always passes it.
+    """Method B of one replica: SL (intermittent) where its D_eff > threshold and its own cleaned defect
+    signal is intermittent (:func:`is_intermittent`).  ``fraction_liquid=None`` skips the
+    state-fraction condition (the jump count alone decides); the sweep always passes it.
     """
     base = dynamical_label(d_eff, t)
     if base != "liquid" or n_jumps < t.min_jumps:
         return base
-    if fraction_liquid is not None:
-        f = float(fraction_liquid)
-        m = t.min_state_fraction
-        if not (np.isfinite(f) and m <= f <= 1.0 - m):  # min(f, 1 − f) ≥ m, symmetric in floating point
-            return base
+    if fraction_liquid is not None and not is_intermittent(n_jumps, fraction_liquid, t):
+        return base
     return "SL"
+
+
+def label_point_b(d_eff: float, n_intermittent: int, n_replicas: int, t: Thresholds = Thresholds()) -> str:
+    """Method B of a point: SL where D̄_eff > threshold and most of its healthy replicas (more than
+    half of ``n_replicas``) are intermittent each on its own; else the dynamical label.
+
+    Pooling the replicas' jumps instead would call three replicas that each melt once and never
+    return SL, and miss one truly intermittent replica beside quiet ones.
+    """
+    base = dynamical_label(d_eff, t)
+    if base == "liquid" and n_replicas > 0 and 2 * n_intermittent > n_replicas:
+        return "SL"
+    return base
 
 
 def structural_label(psi6_mean: float, threshold: float = 0.5) -> str:

@@ -10,7 +10,9 @@ import pytest
 from analysis.phases import (
     Thresholds,
     intermittency,
+    is_intermittent,
     label_method_b,
+    label_point_b,
     pool_intermittency,
     pool_psi6,
     psi6_stats,
@@ -61,7 +63,7 @@ def test_intermittency_of_constructed_telegraph_signals_is_exact():
     assert r.n_jumps == 0 and r.fraction_liquid == 0.0
 
 
-def test_pooling_sums_jumps_without_crossing_replica_boundaries():
+def test_point_summary_sums_jumps_without_crossing_replica_boundaries():
     a = intermittency(telegraph([500, 500]), DT, DR)  # solid → liquid: 1 jump, half liquid
     b = intermittency(telegraph([200, 200, 200, 400]), DT, DR)  # 3 jumps, 60 % liquid
     jumps, frac = pool_intermittency([a.n_jumps, b.n_jumps], [a.fraction_liquid, b.fraction_liquid], [1000, 1000])
@@ -77,31 +79,58 @@ def test_pooling_sums_jumps_without_crossing_replica_boundaries():
 @pytest.mark.parametrize(
     "d_eff,jumps,frac,label",
     [
-        (1e-2, 3, 0.5, "SL"),  # liquid, more than two jumps, both states well visited
-        (1e-2, 2, 0.5, "liquid"),  # two jumps are not enough ("more than two")
+        (1e-2, 2, 0.5, "SL"),  # liquid, two jumps (the paper: "a minimum of two jumps"), both states visited
+        (1e-2, 1, 0.5, "liquid"),  # one jump (melts once, never returns) is not intermittent
         (1e-2, 8, 0.05, "liquid"),  # liquid only 5 % of the time
         (1e-2, 8, 0.95, "liquid"),  # solid only 5 % of the time
-        (1e-2, 3, 0.1, "SL"),  # exactly the minimum fraction counts
-        (1e-2, 3, 0.9, "SL"),
+        (1e-2, 2, 0.1, "SL"),  # exactly the minimum fraction counts
+        (1e-2, 2, 0.9, "SL"),
         (1e-4, 9, 0.5, "solid"),  # D_eff below threshold: never SL
         (np.nan, 9, 0.5, "undefined"),  # Pe = 0
         (1e-2, 9, np.nan, "liquid"),  # no fraction known: not SL
     ],
 )
-def test_method_b_labels(d_eff, jumps, frac, label):
+def test_method_b_labels_of_one_replica(d_eff, jumps, frac, label):
     assert label_method_b(d_eff, jumps, Thresholds(), frac) == label
+    assert is_intermittent(jumps, frac) == (label == "SL" or (d_eff != 1e-2 and jumps >= 2 and 0.1 <= frac <= 0.9))
 
 
-def test_method_b_thresholds_and_point_label_from_pooled_replicas():
-    t = Thresholds()
-    assert (t.min_jumps, t.min_state_fraction) == (3, 0.1)
-    assert label_method_b(1e-2, 2, Thresholds(min_jumps=2), 0.5) == "SL"
+def test_min_jumps_and_state_fraction_change_the_replica_label():
+    assert label_method_b(1e-2, 2, Thresholds(min_jumps=3), 0.5) == "liquid"
+    assert label_method_b(1e-2, 3, Thresholds(min_jumps=3), 0.5) == "SL"
     assert label_method_b(1e-2, 3, Thresholds(min_state_fraction=0.4), 0.35) == "liquid"
-    # a point whose replicas each jump once or twice is SL once pooled (1 + 2 jumps)
-    a = intermittency(telegraph([400, 600]), DT, DR)
-    b = intermittency(telegraph([300, 300, 400]), DT, DR)
-    assert label_method_b(1e-2, a.n_jumps, t, a.fraction_liquid) == "liquid"
-    assert label_method_b(1e-2, b.n_jumps, t, b.fraction_liquid) == "liquid"
-    jumps, frac = pool_intermittency([a.n_jumps, b.n_jumps], [a.fraction_liquid, b.fraction_liquid], [1000, 1000])
-    assert (jumps, frac) == (3, 0.45)
-    assert label_method_b(1e-2, jumps, t, frac) == "SL"
+
+
+def _point_b(series, d_eff=1e-2, t=Thresholds()):
+    """(n_intermittent, label_B) of a point from its replicas' defect signals, as the sweep computes them."""
+    runs = [intermittency(s, DT, DR, t.defects, t.min_duration) for s in series]
+    n_int = sum(is_intermittent(r.n_jumps, r.fraction_liquid, t) for r in runs)
+    return n_int, label_point_b(d_eff, n_int, len(series), t)
+
+
+def test_three_replicas_that_each_melt_once_are_not_intermittent():
+    # each replica: solid, then liquid for good (1 jump, half the time liquid). Pooling their jumps would
+    # give 3 jumps and a liquid fraction of 0.5, i.e. SL, though no replica is intermittent.
+    series = [telegraph([400, 600]), telegraph([500, 500]), telegraph([600, 400])]
+    runs = [intermittency(s, DT, DR) for s in series]
+    jumps, frac = pool_intermittency([r.n_jumps for r in runs], [r.fraction_liquid for r in runs], [1000] * 3)
+    assert (jumps, frac) == (3, 0.5)
+    assert _point_b(series) == (0, "liquid")
+
+
+def test_intermittent_replicas_beside_a_quiet_one_are_found():
+    # two replicas melt and re-freeze (2 jumps) and spend 12 % of their time liquid; the third never leaves
+    # the solid. Pooled, the liquid fraction is 0.08 < 0.1 and the point would be missed; per replica two
+    # of three are intermittent, a majority: SL.
+    flick = telegraph([400, 120, 480])  # a 120-sample excursion outlasts the 100-sample cleaning
+    r = intermittency(flick, DT, DR)
+    assert (r.n_jumps, r.fraction_liquid) == (2, 0.12)
+    quiet = telegraph([1000])
+    runs = [r, r, intermittency(quiet, DT, DR)]
+    _, frac = pool_intermittency([x.n_jumps for x in runs], [x.fraction_liquid for x in runs], [1000] * 3)
+    assert frac == pytest.approx(0.08)
+    assert _point_b([flick, flick, quiet]) == (2, "SL")
+    # one intermittent replica of three is counted but is not a majority
+    assert _point_b([flick, quiet, quiet]) == (1, "liquid")
+    # below the D_eff threshold nothing is SL, however intermittent
+    assert _point_b([flick, flick, flick], d_eff=1e-4) == (3, "solid")

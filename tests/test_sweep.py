@@ -90,6 +90,7 @@ POINT_COLUMNS = [
     "defects_mean",
     "n_jumps",
     "fraction_liquid",
+    "n_intermittent",
     "label_dynamical",
     "label_A",
     "label_B",

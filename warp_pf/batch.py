@@ -60,6 +60,7 @@ REPLICA_COLUMNS = [
     "defects_mean",
     "n_jumps",
     "fraction_liquid",
+    "intermittent",
     "label_dynamical",
     "label_A",
     "label_B",
@@ -126,7 +127,10 @@ def read_table(path: Path, man: dict | None = None) -> pd.DataFrame:
             raise ValueError(f"{path.name} belongs to another batch ({diff})")
         if len(rows) != len(man["d"]):
             raise ValueError(f"{path.name} has {len(rows)} rows for {len(man['d'])} replicas")
-    return pd.DataFrame(rows, columns=REPLICA_COLUMNS)
+    df = pd.DataFrame(rows, columns=REPLICA_COLUMNS)
+    df.attrs["analysis"] = doc.get("analysis")  # the [analysis] settings its analysis columns were computed with
+    df.attrs["manifest"] = found
+    return df
 
 
 def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
@@ -140,7 +144,7 @@ def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
     diff = manifest_difference(info["manifest"], man)
     if diff:
         return f"trajectory {p.trajectory.name} belongs to another batch ({diff})"
-    if info["series_shape"] != [samples, len(man["d"])]:
+    if info["series_shape"][1:] != [len(man["d"])] or samples is not None and info["series_shape"][0] != samples:
         return f"trajectory {p.trajectory.name} has series of shape {info['series_shape']}"
     try:
         msd = json.loads(p.msd.read_text())
@@ -397,7 +401,11 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     write_h5md(p.trajectory, spec.box, samples, params, obs, cfg, fields, manifest=man)
     msd["manifest_id"] = mid
     atomic_write_json(p.msd, msd, indent=None)
-    atomic_write_json(p.table, {"manifest": man, "provenance": provenance(), "rows": rows}, indent=None)
+    atomic_write_json(
+        p.table,
+        {"manifest": man, "provenance": provenance(), "analysis": analysis_key(cfg), "rows": rows},
+        indent=None,
+    )
     _remove_batch_dir(p)
 
 
@@ -456,21 +464,93 @@ def _field_blocks(bdir: Path, segments: list[str]):
             yield z["field_step"], z["fields"], z["field_offsets"]
 
 
-def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, dict]:
-    """Per-replica observables of SPEC §5 from the production samples (rows as plain dicts)."""
-    from analysis.msd import d_eff, msd_fft
-    from analysis.neighbors import BondOrder
-    from analysis.phases import dynamical_label, intermittency, label_method_a, label_method_b, pool_psi6
+# the columns of a replica row that the analysis computes from the kept series (a change of [analysis]
+# recomputes them, see :func:`relabel_rows`); the others are what the simulation reported
+ANALYSIS_COLUMNS = (
+    "D_eff",
+    "psi6_mean",
+    "psi6_var",
+    "psi6_n",
+    "psi6_sem",
+    "defects_mean",
+    "n_jumps",
+    "fraction_liquid",
+    "intermittent",
+    "label_dynamical",
+    "label_A",
+    "label_B",
+)
 
-    an = cfg["analysis"]
-    th = C.thresholds_of(cfg)
+
+def analysis_key(cfg: dict) -> dict:
+    """The [analysis] settings the analysis columns depend on (not the figure switch)."""
+    return {k: v for k, v in cfg["analysis"].items() if k != "figure"}
+
+
+def replica_analysis(cfg: dict, status: str, v0: float, psi6, defects, msd, lags) -> dict:
+    """The analysis columns of one replica from its |Ψ6|(t), ⟨|ΔN_nn|⟩(t) and MSD curve (SPEC §5).
+
+    A replica that is not healthy (``status`` ≠ 'ok') gets NaN numbers and its status as labels.
+    """
+    from analysis.msd import d_eff
+    from analysis.phases import (
+        dynamical_label,
+        intermittency,
+        is_intermittent,
+        label_method_a,
+        label_method_b,
+        pool_psi6,
+    )
+
+    an, th = cfg["analysis"], C.thresholds_of(cfg)
+    Dr, dt = cfg["model"]["Dr"], cfg["numerics"]["dt"]
+    sample_dt = cfg["protocol"]["sample_every"] * dt
+    psi6, defects = np.asarray(psi6, np.float64), np.asarray(defects, np.float64)
+    nan = float("nan")
+    if status != "ok":
+        out = dict.fromkeys(ANALYSIS_COLUMNS, nan)
+        out.update(psi6_n=0, n_jumps=-1, intermittent=False)
+        out["label_dynamical"] = out["label_A"] = out["label_B"] = status
+        return out
+    S = psi6.size
+    de = d_eff(np.asarray(msd, np.float64), np.asarray(lags, np.float64), float(v0), Dr, tuple(an["deff_window"]))
+    inter = intermittency(defects, sample_dt, Dr, th.defects, th.min_duration)
+    st = pool_psi6([S], [float(psi6.mean())], [float(psi6.var())])
+    out = {
+        "D_eff": float(de.value),
+        "psi6_mean": float(psi6.mean()),
+        "psi6_var": float(psi6.var()),
+        "psi6_n": S,
+        "psi6_sem": st.sem,
+        "defects_mean": float(defects.mean()),
+        "n_jumps": int(inter.n_jumps),
+        "fraction_liquid": float(inter.fraction_liquid),
+        "intermittent": is_intermittent(inter.n_jumps, inter.fraction_liquid, th),
+    }
+    out["label_dynamical"] = dynamical_label(out["D_eff"], th)
+    out["label_A"] = label_method_a(out["D_eff"], out["psi6_sem"], th)
+    out["label_B"] = label_method_b(out["D_eff"], out["n_jumps"], th, out["fraction_liquid"])
+    return out
+
+
+def lag_times(cfg: dict) -> np.ndarray:
+    """The MSD's lag times [δt]: one per production sample."""
+    pr = cfg["protocol"]
+    return np.arange(pr["production_steps"] // pr["sample_every"]) * pr["sample_every"] * cfg["numerics"]["dt"]
+
+
+def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, dict]:
+    """Per-replica rows (plain dicts), the observables series and the MSD curves from the production samples."""
+    from analysis.msd import msd_fft
+    from analysis.neighbors import BondOrder
+
     model, nm = sim.model, sim.numerics
     table = param_table(model, nm, np.asarray(spec.d), np.asarray(spec.Pe))
     alpha, kappa, v0 = table[:, ALPHA], table[:, KAPPA], table[:, V0]
-    sample_dt = cfg["protocol"]["sample_every"] * nm.dt
     status, fail_step, border_max = sim.status, sim.fail_step, sim.border_max
     S = len(samples["step"])
-    lags = np.arange(S) * sample_dt
+    lags = lag_times(cfg)
+    assert len(lags) == S
     psi6 = np.full((S, spec.B), np.nan)
     defects = np.full((S, spec.B), np.nan)
     rows, msd_out = [], {"lag_time": lags.tolist(), "value": []}
@@ -480,11 +560,6 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[
         psi6[:, b], defects[:, b] = bo.psi6, bo.defects
         m = msd_fft(pos)
         msd_out["value"].append(m.tolist())
-        ok = bool(status[b] == "ok")
-        nan = float("nan")
-        de = d_eff(m, lags, float(v0[b]), model.Dr, tuple(an["deff_window"])).value if ok else nan
-        inter = intermittency(bo.defects, sample_dt, model.Dr, th.defects, th.min_duration)
-        st = pool_psi6([S], [float(bo.psi6.mean())], [float(bo.psi6.var())]) if ok else None
         row = {
             "N": spec.N,
             "n": spec.n,
@@ -500,20 +575,40 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[
             "status": str(status[b]),
             "fail_step": int(fail_step[b]),
             "border_max": float(border_max[b]),
-            "D_eff": float(de),
-            "psi6_mean": float(bo.psi6.mean()) if ok else nan,
-            "psi6_var": float(bo.psi6.var()) if ok else nan,
-            "psi6_n": S if ok else 0,
-            "psi6_sem": st.sem if ok else nan,
-            "defects_mean": float(bo.defects.mean()) if ok else nan,
-            "n_jumps": int(inter.n_jumps) if ok else -1,
-            "fraction_liquid": float(inter.fraction_liquid) if ok else nan,
         }
-        if ok:
-            row["label_dynamical"] = dynamical_label(row["D_eff"], th)
-            row["label_A"] = label_method_a(row["D_eff"], row["psi6_sem"], th)
-            row["label_B"] = label_method_b(row["D_eff"], row["n_jumps"], th, row["fraction_liquid"])
-        else:
-            row["label_dynamical"] = row["label_A"] = row["label_B"] = row["status"]
+        row.update(replica_analysis(cfg, row["status"], row["v0"], bo.psi6, bo.defects, m, lags))
         rows.append(row)
     return rows, {"psi6": psi6, "defects": defects}, msd_out
+
+
+def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(psi6 (S, B), defects (S, B), msd (B, S)) a finished batch kept; ``ValueError`` if they are missing,
+    damaged or (given ``man``) another batch's."""
+    import h5py
+
+    if man is not None:
+        problem = trajectory_problem(p, man, None)
+        if problem:
+            raise ValueError(problem)
+    try:
+        with h5py.File(p.trajectory, "r") as f:
+            psi6 = f["observables/psi6/value"][()]
+            defects = f["observables/defects/value"][()]
+        msd = np.asarray(json.loads(p.msd.read_text())["value"], dtype=np.float64)
+    except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
+        raise ValueError(f"the series of batch {p.id} are unreadable ({type(e).__name__}: {e})") from None
+    return psi6, defects, msd
+
+
+def relabel_rows(cfg: dict, rows: pd.DataFrame, psi6, defects, msd) -> pd.DataFrame:
+    """The replica rows of one batch with their analysis columns recomputed from the kept series under
+    this config's [analysis] settings (the simulation columns unchanged)."""
+    lags = lag_times(cfg)
+    out = rows.copy()
+    new = [
+        replica_analysis(cfg, str(r["status"]), float(r["v0"]), psi6[:, b], defects[:, b], msd[b], lags)
+        for b, (_, r) in enumerate(rows.iterrows())
+    ]
+    for col in ANALYSIS_COLUMNS:
+        out[col] = pd.Series([x[col] for x in new], index=out.index, dtype=object).infer_objects()
+    return out

@@ -104,7 +104,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "psi6_sem_threshold": ("float", 5e-4, 0.0, None),
         "defect_threshold": ("float", 0.05, 0.0, 6.0),
         "min_duration": ("float", 5.0, 0.0, None),
-        "min_jumps": ("int", 3, 1, 1 << 20),
+        "min_jumps": ("int", 2, 1, 1 << 20),
         "min_state_fraction": ("float", 0.1, 0.0, 0.5),
         "figure": ("bool", True, None, None),
     },
@@ -620,21 +620,38 @@ def thresholds_of(cfg: dict):
     )
 
 
-def physics_key(cfg: dict) -> dict:
-    """The part of the config that determines results (for the resume check)."""
+# sections whose values determine what is simulated; [analysis] only labels what was simulated, and a
+# change there relabels a finished RESULTS_DIR from its kept series instead of recomputing it
+SIMULATION_SECTIONS = ("system", "model", "grid", "protocol", "numerics")
+
+
+def _non_default(cfg: dict, sections, extra=()) -> dict:
+    """``section.key: value`` of the given sections (and extra keys) where the value is not the schema's
+    default, as plain JSON types.  Leaving defaults out keeps a stored config's identity when a later
+    version adds a key whose default reproduces the old behaviour."""
     out = {}
-    for sec, keys in cfg.items():
-        for k, v in keys.items():
-            if f"{sec}.{k}" not in RUN_ONLY:
+    missing = object()  # a key this version does not know always differs
+    for sec in sections:
+        for k, v in cfg.get(sec, {}).items():
+            if f"{sec}.{k}" not in RUN_ONLY and v != SCHEMA[sec].get(k, (None, missing))[1]:
                 out[f"{sec}.{k}"] = v
+    for name in extra:
+        sec, k = name.split(".")
+        if cfg.get(sec, {}).get(k, SCHEMA[sec][k][1]) != SCHEMA[sec][k][1]:
+            out[name] = cfg[sec][k]
     return json.loads(json.dumps(out))
 
 
+def physics_key(cfg: dict) -> dict:
+    """What a RESULTS_DIR must agree on to be resumed: the simulation (:data:`SIMULATION_SECTIONS`), the
+    shard it holds and what it keeps (``run.shard``, ``run.keep``); keys at their default left out."""
+    return _non_default(cfg, SIMULATION_SECTIONS, sorted(NOT_HASHED))
+
+
 def config_hash(cfg: dict) -> str:
-    """SHA-256 (16 hex digits) of the result-determining config, the same on every machine and every
-    shard of the sweep (``run.shard`` and ``run.keep`` are left out)."""
-    key = {k: v for k, v in physics_key(cfg).items() if k not in NOT_HASHED}
-    text = json.dumps(key, sort_keys=True, separators=(",", ":"))
+    """SHA-256 (16 hex digits) of what is simulated, the same on every machine and for every shard of a
+    sweep and every analysis setting (``run.shard``, ``run.keep`` and ``[analysis]`` are left out)."""
+    text = json.dumps(_non_default(cfg, SIMULATION_SECTIONS), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

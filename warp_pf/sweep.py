@@ -341,7 +341,9 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv) -> int:
         atomic_write_json(out / "plan.json", plan_document(cfg, batches))
         print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)
         results = executor.run(cfg, batches, out, device)
-        points = finish(cfg, out, batches)
+        relabel_problems: list[str] = []
+        points = finish(cfg, out, batches, relabel_problems)
+        results = [*results, *(BatchResult(-1, "relabel", problem=p) for p in relabel_problems)]
     except KeyboardInterrupt:
         print(
             "interrupted: finished batches and the last checkpoints are kept; rerun the same command to resume",

@@ -11,8 +11,14 @@ A point (N, d, Pe) pools its healthy replicas:
   so this equals the fit of the replica-averaged MSD);
 * ``psi6_mean``, ``psi6_sem``: mean and SPEC §5 standard error of the pooled |Ψ6| series
   (:func:`analysis.phases.pool_psi6`); ``psi6_replica_spread``: std of the replica means / √replicas;
-* ``n_jumps``, ``fraction_liquid`` (method B): jumps summed over replicas, liquid fraction of the
-  pooled time (:func:`analysis.phases.pool_intermittency`).
+* method B per replica: ``n_intermittent`` counts the healthy replicas whose own defect signal is
+  intermittent (:func:`analysis.phases.is_intermittent`); the point is SL when most of them are and
+  D̄_eff is above threshold (:func:`analysis.phases.label_point_b`); ``n_jumps`` (summed) and
+  ``fraction_liquid`` (of the pooled time) are informative.
+
+A batch whose analysis columns were computed with other [analysis] settings than this config's is
+*relabelled*: its columns are recomputed from the series the batch kept (``trajectories/``), so a
+change of thresholds or of method B needs no rerun.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from . import config as C
-from .batch import REPLICA_COLUMNS, BatchPaths, read_table
+from .batch import REPLICA_COLUMNS, BatchPaths, analysis_key, read_series, read_table, relabel_rows
 from .io import atomic_write_csv
 from .plan import BatchSpec, manifest
 
@@ -44,6 +50,7 @@ POINT_COLUMNS = [
     "defects_mean",
     "n_jumps",
     "fraction_liquid",
+    "n_intermittent",
     "label_dynamical",
     "label_A",
     "label_B",
@@ -53,16 +60,45 @@ POINT_COLUMNS = [
 ]
 
 
-def collect(cfg: dict, out: Path, batches: list[BatchSpec]) -> pd.DataFrame:
+class RelabelError(ValueError):
+    """A finished batch's analysis columns are stale and its series cannot be read to recompute them."""
+
+
+def batch_rows(cfg: dict, out: Path, b: BatchSpec, man: dict | None = None) -> pd.DataFrame:
+    """The replica rows of a finished batch under this config's [analysis] settings (relabelled from the
+    kept series when the batch was analysed with others).  ``ValueError`` / ``FileNotFoundError`` if the
+    batch has no valid table; :class:`RelabelError` if it must be relabelled and cannot be."""
+    p = BatchPaths(Path(out), b.id)
+    man = man if man is not None else manifest(cfg, b)
+    rows = read_table(p.table, man)
+    if rows.attrs.get("analysis") != analysis_key(cfg):
+        try:
+            psi6, defects, msd = read_series(p, man)
+        except ValueError as e:
+            raise RelabelError(f"batch {b.id} was analysed with other [analysis] settings and {e}") from None
+        rows = relabel_rows(cfg, rows, psi6, defects, msd)
+    return rows
+
+
+def collect(cfg: dict, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
     """All replica rows of the finished batches, in a fixed order (N, d, Pe, replica).
 
-    A batch without a valid table is left out (the sweep reports it)."""
+    A batch without a valid table is left out (the sweep reports it); one that cannot be relabelled
+    keeps its stored columns and is reported in ``problems``."""
     frames = []
     for b in batches:
         try:
+            frames.append(batch_rows(cfg, out, b))
+        except RelabelError as e:
+            if problems is not None:
+                problems.append(str(e))
             frames.append(read_table(BatchPaths(Path(out), b.id).table, manifest(cfg, b)))
         except (ValueError, FileNotFoundError):
             continue
+    return sort_rows(frames)
+
+
+def sort_rows(frames: list[pd.DataFrame]) -> pd.DataFrame:
     if not frames:
         return pd.DataFrame(columns=REPLICA_COLUMNS)
     rows = pd.concat(frames, ignore_index=True)
@@ -74,7 +110,7 @@ def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
     from analysis.phases import (
         dynamical_label,
         label_method_a,
-        label_method_b,
+        label_point_b,
         pool_intermittency,
         pool_psi6,
         structural_label,
@@ -107,10 +143,11 @@ def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
                 defects_mean=float(ok["defects_mean"].to_numpy(float).mean()),
                 n_jumps=jumps,
                 fraction_liquid=frac,
+                n_intermittent=int(ok["intermittent"].astype(bool).sum()),
             )
             r["label_dynamical"] = dynamical_label(r["D_eff"], th)
             r["label_A"] = label_method_a(r["D_eff"], r["psi6_sem"], th)
-            r["label_B"] = label_method_b(r["D_eff"], jumps, th, frac)
+            r["label_B"] = label_point_b(r["D_eff"], r["n_intermittent"], n_ok, th)
             r["label_structural"] = structural_label(st.mean)
         else:
             r.update(
@@ -121,6 +158,7 @@ def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
                 defects_mean=np.nan,
                 n_jumps=-1,
                 fraction_liquid=np.nan,
+                n_intermittent=0,
                 label_dynamical="failed",
                 label_A="failed",
                 label_B="failed",
@@ -132,10 +170,12 @@ def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
     return pd.DataFrame(out, columns=POINT_COLUMNS)
 
 
-def finish(cfg: dict, out: Path, batches: list[BatchSpec]) -> pd.DataFrame:
-    """Write ``replicas.csv``, ``points.csv`` and the phase-diagram figure; returns the points."""
+def finish(cfg: dict, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
+    """Write ``replicas.csv``, ``points.csv`` and the phase-diagram figure; returns the points.
+
+    Batches that could not be relabelled are reported in ``problems``."""
     out = Path(out)
-    rows = collect(cfg, out, batches)
+    rows = collect(cfg, out, batches, problems)
     atomic_write_csv(out / "replicas.csv", rows)
     points = aggregate(rows, cfg)
     atomic_write_csv(out / "points.csv", points)
