@@ -101,8 +101,9 @@ def test_min_jumps_and_state_fraction_change_the_replica_label():
     assert label_method_b(1e-2, 3, Thresholds(min_state_fraction=0.4), 0.35) == "liquid"
 
 
-def _point_b(series, d_eff=1e-2, t=Thresholds()):
+def _point_b(series, d_eff=1e-2):
     """(n_intermittent, label_B) of a point from its replicas' defect signals, as the sweep computes them."""
+    t = Thresholds()
     runs = [intermittency(s, DT, DR, t.defects, t.min_duration) for s in series]
     n_int = sum(is_intermittent(r.n_jumps, r.fraction_liquid, t) for r in runs)
     return n_int, label_point_b(d_eff, n_int, len(series), t)
