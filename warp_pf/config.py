@@ -388,6 +388,16 @@ def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
     return cfg
 
 
+def reload(stored: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
+    """Validate a resolved config again (a RESULTS_DIR's ``config.json``), with overrides."""
+    if not isinstance(stored, dict):
+        raise ConfigError("config.json: expected a table of sections")
+    raw = {
+        sec: {k: v for k, v in keys.items() if v is not None} for sec, keys in stored.items() if isinstance(keys, dict)
+    }
+    return resolve(raw, overrides)
+
+
 def _check_grid(cfg: dict) -> None:
     g = cfg["grid"]
     sizes = sizes_of(cfg)
