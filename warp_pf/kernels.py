@@ -13,7 +13,8 @@ Layout (B replicas, N cells, subdomains of L × L sites, box Ly × Lx):
   no extra pass.
 * ``h[b, y, x] = Σ_n φ_n²``: one global field per replica, three buffers in
   rotation: a step reads one, scatters φ² into the next and clears the third
-  (read by the step before, scattered into by the step after).
+  (read by the step before, scattered into by the step after).  With
+  ``h_sum = "fixed"`` the buffers are int64 counts of ``H_QUANTUM`` (see below).
 * ``sums[b, n, :]``: per-cell reductions of the latest fields, made by one
   thread block per cell (no per-site atomics on a per-cell address); the first
   moments are taken about the subdomain centre.
@@ -26,6 +27,27 @@ linear part of the update (Laplacian and advection) as one 13-point stencil whos
 weights are computed once per cell, and finish the cell in the same block: health
 check, centre of mass, re-centring and the angle noise.  A forward-Euler step is
 one launch (``update``); the area-implicit step is two (``predict``, ``correct``).
+
+Fixed-point h (``h_sum = "fixed"``, for bitwise reproducible GPU runs).  Float atomics
+on CUDA add in whatever order the blocks arrive, so h — and through it every field —
+differs at round-off from run to run.  Integer addition is associative, so the fixed
+variant scatters each site's φ² as ``round(min(φ², H_CAP) / H_QUANTUM)`` into int64
+buffers with 64-bit integer atomics and reads h back as ``count · H_QUANTUM``: the sum,
+and the whole run, no longer depend on the order in which cells add.
+
+* Resolution ``H_QUANTUM = 2⁻⁴⁰`` ≈ 9.1e-13 (rounding ≤ 2⁻⁴¹ ≈ 4.5e-13 per cell and
+  site).  In float32, h ≈ φ0² = 4 in a cell's bulk has a half-ulp of 2⁻²² ≈ 2.4e-7, half
+  a million times coarser; every float32 φ² ≥ 2⁻¹⁷ is a multiple of 2⁻⁴⁰ already, so the
+  fixed sum is the exact sum of the float32 squares, rounded once when read (at least
+  as accurate as the float atomics).  In float64 the quantum is the error (h to ~1e-12,
+  against 4e-16 from float64 atomics): reproducible, not the last digits.
+* Range: one cell's contribution is capped at ``H_CAP = 2⁸`` (|φ| < 16 = 8 φ0).  The
+  largest |φ| measured is the transient of the initial disks growing to their area,
+  3.6 ≈ 1.8 φ0 at any d (0.1 … 1000), a healthy confluent cell stays near φ0; a cell that
+  reaches the cap is far past any state the health checks let run.  A site sums at most
+  N cells, so N · 2⁸ · 2⁴⁰ < 2⁶³ holds for N ≤ ``H_MAX_CELLS = 2¹⁵ − 1``: the int64 sum
+  cannot overflow (the simulator refuses larger N and φ0 > 4, which would put the
+  transient within a factor 2 of the cap).
 """
 
 import functools
@@ -48,6 +70,15 @@ PAD = 4
 
 # Floats below this are flushed to zero: subnormals made CPU kernels ~24× slower.
 FLUSH = 1.0e-30
+
+# Fixed-point h (h_sum = "fixed"): resolution, cap of one cell's φ², most cells per replica
+H_FRAC_BITS = 40
+H_QUANTUM = 2.0**-H_FRAC_BITS
+H_SCALE = 2.0**H_FRAC_BITS  # counts per unit of φ²
+H_CAP_BITS = 8
+H_CAP = 2.0**H_CAP_BITS
+H_MAX_CELLS = 2 ** (63 - H_FRAC_BITS - H_CAP_BITS) - 1  # N · H_CAP · H_SCALE < 2⁶³
+H_PHI0_MAX = 4.0  # largest φ0 the cap is checked for (transient 1.8 φ0 stays 2× below √H_CAP)
 
 
 @wp.func
@@ -73,9 +104,8 @@ def gauss(seed: wp.int32, step: wp.int32, like: Any):
     return r * wp.cos(two_pi * type(like)(u2))
 
 
-@functools.cache
-def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict:
-    """The per-cell kernels for one subdomain side, stencil pair and precision.
+def step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float") -> dict:
+    """The per-cell kernels for one subdomain side, stencil pair, precision and h accumulation.
 
     Parameters
     ----------
@@ -83,15 +113,24 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     laplacian : 9 (isotropic 9-point) or 5 (5-point)
     advection : 3 (third-order upwind) or 2 (central)
     precision : "float32" or "float64"
+    h_sum : "float" (h in the working precision, float atomics) or "fixed" (int64 counts of
+        ``H_QUANTUM``, integer atomics: order-independent)
 
     Returns
     -------
     dict with the kernels ``update``, ``predict``, ``correct`` and ``measure``, each
     launched tiled over (B, N) with one thread block per cell, and ``LP``, the side of
     the stored (padded) subdomain buffer.  They live in a module
-    of their own (``warp_pf_step_L{L}_{laplacian}{advection}_{precision}``), compiled
-    on first use.
+    of their own (``warp_pf_step_L{L}_{laplacian}{advection}_{precision}``, ``…_hfixed``
+    for fixed-point h), compiled on first use.
     """
+    return _step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum))
+
+
+@functools.cache
+def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str) -> dict:
+    if h_sum not in ("float", "fixed"):
+        raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
     T = wp.float32 if precision == "float32" else wp.float64
     M = L - 4  # evolving sites per row: the two outer rings are held at 0
     LP = 4 * ((L + 2 * PAD + 3) // 4)  # stored row length: a multiple of 4 keeps rows 16-byte aligned
@@ -101,10 +140,12 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     LAST = L - 3
     NINE = laplacian == 9
     UPWIND = advection == 3
-    module = f"warp_pf_step_L{L}_{laplacian}{advection}_{precision}"
+    FIXED = h_sum == "fixed"
+    module = f"warp_pf_step_L{L}_{laplacian}{advection}_{precision}" + ("_hfixed" if FIXED else "")
     a3 = wp.array3d(dtype=T)
     a2 = wp.array2d(dtype=T)
     a1 = wp.array(dtype=T)
+    ha = wp.array(dtype=wp.int64) if FIXED else a1  # flat h buffers
     i3 = wp.array3d(dtype=wp.int32)
     i1 = wp.array(dtype=wp.int32)
     vec3 = wp.types.vector(3, T)
@@ -244,18 +285,29 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         )
 
     @wp.func
-    def clear(h_zero: a1, hb: int, hn: int, n: int, N: int, lane: int, nb: int):
+    def clear(h_zero: ha, hb: int, hn: int, n: int, N: int, lane: int, nb: int):
         """Block n's share of zeroing the replica's h buffer that the next step scatters into."""
         chunk = (hn + N - 1) / N
         k = lane
         while k < chunk:
             q = n * chunk + k
             if q < hn:
-                h_zero[unsigned(hb + q)] = T(0.0)
+                if wp.static(FIXED):
+                    h_zero[unsigned(hb + q)] = wp.int64(0)
+                else:
+                    h_zero[unsigned(hb + q)] = T(0.0)
             k += nb
 
     @wp.func
-    def begin(clock: i1, clock_out: i1, h_zero: a1, box: wp.vec2i, b: int, n: int, N: int, lane: int, nb: int):
+    def h_at(h: ha, hk: int):
+        """h at flat index ``hk``, in the working precision."""
+        if wp.static(FIXED):
+            return T(h[hk]) * T(H_QUANTUM)
+        else:
+            return h[hk]
+
+    @wp.func
+    def begin(clock: i1, clock_out: i1, h_zero: ha, box: wp.vec2i, b: int, n: int, N: int, lane: int, nb: int):
         """Start of a step: the step count (advanced in the next clock buffer) and the h clearing."""
         step = clock[0]
         if b == 0 and n == 0 and lane == 0:
@@ -272,7 +324,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
 
     @wp.func
     def tally(
-        h_out: a1,
+        h_out: ha,
         hk: int,
         i: int,
         j: int,
@@ -282,7 +334,11 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     ):
         """Scatter φ² of one site into h (flat index ``hk``) and add it to this thread's per-cell sums."""
         v2 = v * v
-        wp.atomic_add(h_out, hk, v2)
+        if wp.static(FIXED):
+            # non-negative, and at most H_CAP / H_QUANTUM = 2⁴⁸ (a NaN becomes H_CAP: fmin)
+            wp.atomic_add(h_out, hk, wp.int64(wp.round(wp.min(v2, T(H_CAP)) * T(H_SCALE))))
+        else:
+            wp.atomic_add(h_out, hk, v2)
         border_out = border
         if i == 2 or j == 2 or i == LAST or j == LAST:
             border_out = wp.max(border, wp.abs(v))
@@ -368,14 +424,14 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="update_cells")
     def update(
         rows: a2,
-        h: a1,
+        h: ha,
         prm: a2,
         cell_seed: wp.array2d(dtype=wp.int32),
         clock: i1,
         box: wp.vec2i,
         phi_out: a1,
-        h_out: a1,
-        h_zero: a1,
+        h_out: ha,
+        h_zero: ha,
         clock_out: i1,
         cells: Cells,
     ):
@@ -427,7 +483,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
             i, j = site(k)
             hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
             p = wp.tile_extract(t, i, j + cs)
-            v = p + stencil(t, i, j + cs, w) - local_rate(p, h[hk], ga, c1, c2, ge) + garea * p
+            v = p + stencil(t, i, j + cs, w) - local_rate(p, h_at(h, hk), ga, c1, c2, ge) + garea * p
             if wp.abs(v) < T(FLUSH):
                 v = T(0.0)
             phi_out[unsigned(out0 + i * LP + j)] = v
@@ -440,7 +496,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="predict_cells")
     def predict(
         rows: a2,
-        h: a1,
+        h: ha,
         prm: a2,
         clock: i1,
         box: wp.vec2i,
@@ -482,7 +538,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
             i, j = site(k)
             hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
             p = wp.tile_extract(t, i, j + cs)
-            a = p + stencil(t, i, j + cs, w) - local_rate(p, h[hk], ga, c1, c2, ge)
+            a = p + stencil(t, i, j + cs, w) - local_rate(p, h_at(h, hk), ga, c1, c2, ge)
             phi_out[unsigned(out0 + i * LP + j)] = a
             bb = coef * p
             sq = sq + vec3(a * a, a * bb, bb * bb)
@@ -502,8 +558,8 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         clock: i1,
         box: wp.vec2i,
         phi_out: a1,
-        h_out: a1,
-        h_zero: a1,
+        h_out: ha,
+        h_zero: ha,
         clock_out: i1,
         cells: Cells,
     ):
@@ -571,7 +627,7 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         cell_seed: wp.array2d(dtype=wp.int32),
         clock: i1,
         box: wp.vec2i,
-        h_out: a1,
+        h_out: ha,
         cells: Cells,
     ):
         """Reductions, ``h`` and the cells' finish (no noise) of a given state (initialisation)."""
@@ -609,4 +665,5 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str) -> dict
         "Cells": Cells,
         "module": module,
         "LP": LP,
+        "h_dtype": wp.int64 if FIXED else T,
     }

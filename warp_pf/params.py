@@ -21,6 +21,7 @@ LAPLACIANS = {"9pt": 9, "5pt": 5}
 ADVECTIONS = {"upwind3": 3, "central": 2}
 PRECISIONS = ("float32", "float64")
 INTEGRATORS = ("euler", "area_implicit")
+H_SUMS = ("float", "fixed")
 
 
 class ConfigError(ValueError):
@@ -123,6 +124,10 @@ class Numerics:
         radius 7 start at 0.34; a healthy confluent cell stays within a few per cent of 1)
     integrator : "euler" (forward Euler, default) or "area_implicit" (forward Euler with the
         per-cell area term taken at the new time: removes the area-mode bound, two passes per step)
+    h_sum : how h = Σφ² is accumulated: "float" (default: float atomics in the working precision;
+        on CUDA their order is not fixed, so two GPU runs differ at round-off) or "fixed" (64-bit
+        integer atomics on a fixed-point grid of 2⁻⁴⁰: the sum does not depend on the order in which
+        cells add, so GPU runs are bitwise reproducible; see :mod:`warp_pf.kernels`)
     """
 
     dt: float = 0.5
@@ -134,6 +139,7 @@ class Numerics:
     border_tol: float = 0.25
     area_range: tuple[float, float] = field(default=(0.2, 1.5))
     integrator: str = "euler"
+    h_sum: str = "float"
 
     def __post_init__(self):
         check_range("numerics.dt", self.dt, 0.0, None, lo_open=True)
@@ -141,6 +147,7 @@ class Numerics:
         check_choice("numerics.laplacian", self.laplacian, LAPLACIANS)
         check_choice("numerics.advection", self.advection, ADVECTIONS)
         check_choice("numerics.integrator", self.integrator, INTEGRATORS)
+        check_choice("numerics.h_sum", self.h_sum, H_SUMS)
         if int(self.L) != self.L:
             raise ConfigError(f"numerics.L = {self.L!r}: must be an integer")
         check_range("numerics.L", self.L, 9, 255)

@@ -107,7 +107,9 @@ class Simulator:
     force : run settings past the stability bound (for stability studies)
     step : value of the step counter (resumed runs)
     shift : (B, N, 2) pending re-centring shifts (resumed runs)
-    h : (B, Ly, Lx) h field consistent with ``phi`` (resumed runs; rebuilt if None)
+    h : (B, Ly, Lx) h field consistent with ``phi`` (resumed runs; rebuilt if None): float, or
+        with ``numerics.h_sum = "fixed"`` the int64 counts of ``kernels.H_QUANTUM`` that
+        :meth:`state_dict` saves (a float h is converted either way; one step rebuilds h from φ)
     dt : (B,) per-replica time steps (default ``numerics.dt`` for all); for stability studies
     block_dim : threads per cell block on CUDA
     """
@@ -147,6 +149,17 @@ class Simulator:
         B, N, L, _ = phi.shape
         if L != nm.L:
             raise ConfigError(f"phi subdomain side {L} differs from numerics.L = {nm.L}")
+        if nm.h_sum == "fixed":
+            if N > K.H_MAX_CELLS:
+                raise ConfigError(
+                    f"numerics.h_sum = 'fixed' holds at most {K.H_MAX_CELLS} cells per replica "
+                    f"(int64 range of a site's sum), got N = {N}; use h_sum = 'float'"
+                )
+            if self.model.phi0 > K.H_PHI0_MAX:
+                raise ConfigError(
+                    f"numerics.h_sum = 'fixed' caps one cell's φ² at {K.H_CAP:g}, checked for "
+                    f"model.phi0 ≤ {K.H_PHI0_MAX:g}; got phi0 = {self.model.phi0:g}; use h_sum = 'float'"
+                )
         if box.Lx < L or box.Ly < L:
             raise ConfigError(
                 f"box {box.Lx}×{box.Ly} is smaller than the subdomain L = {L}: a cell would overlap itself"
@@ -180,13 +193,15 @@ class Simulator:
         self.wdtype = wdt
 
         # stored with a zero margin of K.PAD sites; the two outer rings are held at 0
-        self._kern = K.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision)
+        self._kern = K.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision, nm.h_sum)
         P, LP = K.PAD, self._kern["LP"]
         padded = np.zeros((B, N, LP, LP), dtype)
         padded[:, :, P + 2 : P + L - 2, P + 2 : P + L - 2] = phi[:, :, 2 : L - 2, 2 : L - 2]
         self.phi = [wp.array(padded, dtype=wdt, device=dev), wp.zeros(padded.shape, dtype=wdt, device=dev)]
-        # three h buffers in rotation (read, scatter into, clear for the next step)
-        self.h = [wp.zeros((B, box.Ly, box.Lx), dtype=wdt, device=dev) for _ in range(3)]
+        # three h buffers in rotation (read, scatter into, clear for the next step); int64 counts
+        # of K.H_QUANTUM with h_sum = "fixed"
+        hdt = self._kern["h_dtype"]
+        self.h = [wp.zeros((B, box.Ly, box.Lx), dtype=hdt, device=dev) for _ in range(3)]
         # flat views: the kernels index the per-site arrays with one integer
         self._phi_flat = [p.flatten() for p in self.phi]
         self._phi_rows = [p.reshape((B * N * LP, LP)) for p in self.phi]
@@ -219,9 +234,18 @@ class Simulator:
                 raise ConfigError("a state with pending shifts needs its saved h, sums and com")
             self._measure()
         else:
-            self.h[self._hq].assign(np.asarray(h, dtype))
+            self.h[self._hq].assign(self._h_stored(np.asarray(h)))
             self.sums.assign(np.asarray(sums, dtype)[:, :, : K.N_SUMS])
             self.com.assign(np.asarray(com, dtype))
+
+    def _h_stored(self, h: np.ndarray) -> np.ndarray:
+        """A given h (float, or int64 fixed-point counts) as this simulator's h buffers hold it."""
+        fixed = self.numerics.h_sum == "fixed"
+        if np.issubdtype(h.dtype, np.integer):
+            return h.astype(np.int64) if fixed else (h * K.H_QUANTUM).astype(self.numerics.np_dtype)
+        if fixed:
+            return np.round(np.minimum(h.astype(np.float64), self.N * K.H_CAP) * K.H_SCALE).astype(np.int64)
+        return h.astype(self.numerics.np_dtype)
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -496,8 +520,11 @@ class Simulator:
         return np.ascontiguousarray(buf.numpy()[:, :, P : P + self.L, P : P + self.L])
 
     def global_h(self) -> np.ndarray:
-        """h(r) = Σ φ² of the current fields, (B, Ly, Lx)."""
-        return self.h[self._hq].numpy().copy()
+        """h(r) = Σ φ² of the current fields, (B, Ly, Lx), in the working precision."""
+        h = self.h[self._hq].numpy()
+        if self.numerics.h_sum == "fixed":
+            return (h * K.H_QUANTUM).astype(self.numerics.np_dtype)
+        return h.copy()
 
     @property
     def status(self) -> np.ndarray:
@@ -530,7 +557,11 @@ class Simulator:
 
     # ------------------------------------------------------------------ checkpoints
     def state_dict(self) -> dict:
-        """Everything the next step reads, as NumPy arrays (for checkpoints)."""
+        """Everything the next step reads, as NumPy arrays (for checkpoints).
+
+        ``h`` is saved as the buffers hold it: with ``numerics.h_sum = "fixed"`` the int64
+        counts, exact, so a resumed run continues bit for bit.
+        """
         meta = {
             "model": self.model.to_dict(),
             "numerics": self.numerics.to_dict(),
