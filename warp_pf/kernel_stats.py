@@ -23,7 +23,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
-from .params import ADVECTIONS, LAPLACIANS
+from .params import ADVECTIONS, H_SUMS, LAPLACIANS
 
 
 def tool(name: str) -> str | None:
@@ -54,7 +54,7 @@ class KernelStats:
         return min(65536 // (max(self.registers, 1) * block_dim), 2048 // block_dim, 32)
 
 
-def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: int = 90) -> str:
+def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: int = 90, h_sum: str = "float") -> str:
     """Compile the step module to an sm_``arch`` cubin; returns its path."""
     import warp as wp
 
@@ -62,14 +62,16 @@ def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: 
     from .simulator import init_warp
 
     init_warp()
-    kern = step_kernels(L, LAPLACIANS[laplacian], ADVECTIONS[advection], precision)
+    kern = step_kernels(L, LAPLACIANS[laplacian], ADVECTIONS[advection], precision, h_sum)
     m = wp.get_module(kern["module"])
     m._compile(output_arch=arch, use_ptx=False)
-    pattern = os.path.join(wp.config.kernel_cache_dir, f"wp_{kern['module']}_*", f"*.sm{arch}.cubin")
-    cubins = sorted(glob.glob(pattern), key=os.path.getmtime)
-    if not cubins:
-        raise RuntimeError(f"no sm_{arch} cubin was produced for {kern['module']}")
-    return cubins[-1]
+    # the cache directory of exactly this source (name + content hash): other checkouts compile
+    # modules of the same name, and "…_float32_*" would also match the "…_float32_hfixed" module
+    ident = m.get_module_identifier(block_dim=m.resolve_options(wp.config)["block_dim"])
+    cubins = glob.glob(os.path.join(wp.config.kernel_cache_dir, ident, f"*.sm{arch}.cubin"))
+    if len(cubins) != 1:
+        raise RuntimeError(f"expected one sm_{arch} cubin for {kern['module']} in {ident}, found {cubins}")
+    return cubins[0]
 
 
 def _resources(cubin: str, cuobjdump: str) -> dict[str, dict[str, int]]:
@@ -110,12 +112,14 @@ def _site_loop(ins: list[tuple[int, str]]) -> int:
     return max((sum(1 for x, _ in ins if t <= x <= a) for t, a in inner), default=0)
 
 
-def kernel_stats(L: int = 41, laplacian: str = "9pt", advection: str = "upwind3", precision: str = "float32"):
+def kernel_stats(
+    L: int = 41, laplacian: str = "9pt", advection: str = "upwind3", precision: str = "float32", h_sum: str = "float"
+):
     """Per-kernel :class:`KernelStats` of one step module (forward kernels only)."""
     cuobjdump = tool("cuobjdump")
     if cuobjdump is None:
         raise FileNotFoundError("cuobjdump not found: pip install nvidia-cuda-cuobjdump nvidia-cuda-nvdisasm")
-    cubin = compile_cubin(L, laplacian, advection, precision)
+    cubin = compile_cubin(L, laplacian, advection, precision, h_sum=h_sum)
     out = {}
     for fn, r in _resources(cubin, cuobjdump).items():
         m = re.match(r"([a-z_]+?)_[0-9a-f]+_cuda_kernel_forward$", fn)
@@ -141,17 +145,19 @@ def main(argv=None) -> int:
     p.add_argument("--advection", default="upwind3", choices=list(ADVECTIONS))
     p.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     p.add_argument("--block-dim", type=int, default=256)
+    p.add_argument("--h-sum", nargs="+", default=["float"], choices=list(H_SUMS), help="numerics.h_sum variants")
     a = p.parse_args(argv)
     print(
-        f"{'kernel':<15} {'prec':<8} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
+        f"{'kernel':<15} {'prec':<8} {'h_sum':<6} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
         f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9}"
     )
     for prec in a.precision:
-        for s in kernel_stats(a.L, a.laplacian, a.advection, prec).values():
-            print(
-                f"{s.name:<15} {prec:<8} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
-                f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9}"
-            )
+        for hs in a.h_sum:
+            for s in kernel_stats(a.L, a.laplacian, a.advection, prec, hs).values():
+                print(
+                    f"{s.name:<15} {prec:<8} {hs:<6} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
+                    f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9}"
+                )
     return 0
 
 
