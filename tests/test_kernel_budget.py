@@ -5,9 +5,11 @@ read back with cuobjdump (``warp_pf.kernel_stats``).  The budgets are what the
 rewrite of issue 11 reached, with a small margin: the kernels are built with a register
 cap (64 in float32: 4 blocks of 256 threads per SM, 50 % occupancy; 96 in float64), so
 the guard is on spills and on the site loop, the number of instructions each evolving
-site costs (1337 in float32 before the rewrite, 99 after).  A change that
-spills, adds registers past a budget or lengthens a site loop fails here, long
-before anyone profiles it on a GPU.
+site costs (1337 in float32 before the rewrite, 99 after; the loop that reads and writes
+global memory, not the longer shared-memory reduction of predict and correct).  A change
+that spills, adds registers past a budget or lengthens a site loop fails here, long
+before anyone profiles it on a GPU.  Both h accumulations are guarded: float atomics
+(default) and the int64 fixed point of ``numerics.h_sum = "fixed"``.
 """
 
 from __future__ import annotations
@@ -16,10 +18,14 @@ import pytest
 
 from warp_pf.kernel_stats import kernel_stats, tool
 
-# kernel: (registers, site-loop instructions) for float32 / float64, 9-point Laplacian + upwind
+# (precision, h_sum) → kernel: (registers, site-loop instructions), 9-point Laplacian + upwind.
+# Measured (site loop): float32 97 / 75 / 65, float64 138 / 75 / 108 (its generic-address float
+# atomic brings a shared-memory spin path); fixed h: float32 106 / 77 / 71, float64 128 / 77 / 90.
 BUDGET = {
-    "float32": {"update_cells": (64, 104), "predict_cells": (64, 106), "correct_cells": (64, 90)},
-    "float64": {"update_cells": (96, 140), "predict_cells": (96, 106), "correct_cells": (96, 140)},
+    ("float32", "float"): {"update_cells": (64, 104), "predict_cells": (64, 80), "correct_cells": (64, 70)},
+    ("float64", "float"): {"update_cells": (96, 146), "predict_cells": (96, 80), "correct_cells": (96, 116)},
+    ("float32", "fixed"): {"update_cells": (64, 112), "predict_cells": (64, 82), "correct_cells": (64, 76)},
+    ("float64", "fixed"): {"update_cells": (96, 136), "predict_cells": (96, 82), "correct_cells": (96, 96)},
 }
 
 
@@ -27,18 +33,19 @@ BUDGET = {
 def stats():
     if tool("cuobjdump") is None:
         pytest.fail("cuobjdump not found: pip install -e '.[test]' (nvidia-cuda-cuobjdump, nvidia-cuda-nvdisasm)")
-    return {prec: kernel_stats(41, "9pt", "upwind3", prec) for prec in BUDGET}
+    return {key: kernel_stats(41, "9pt", "upwind3", *key) for key in BUDGET}
 
 
-@pytest.mark.parametrize("precision", list(BUDGET))
-def test_update_kernels_stay_within_their_register_and_instruction_budget(stats, precision):
-    got = stats[precision]
-    for name, (regs, loop) in BUDGET[precision].items():
-        s = got[name]
-        assert s.local_bytes == 0, f"{name} ({precision}) spills {s.local_bytes} B to local memory"
-        assert s.registers <= regs, f"{name} ({precision}): {s.registers} registers > budget {regs}"
-        assert 0 < s.site_loop <= loop, f"{name} ({precision}): site loop {s.site_loop} instructions > {loop}"
+@pytest.mark.parametrize("key", list(BUDGET), ids=lambda k: "-".join(k))
+def test_update_kernels_stay_within_their_register_and_instruction_budget(stats, key):
+    got = stats[key]
+    for name, (regs, loop) in BUDGET[key].items():
+        s, what = got[name], f"{name} ({', '.join(key)})"
+        assert s.local_bytes == 0, f"{what} spills {s.local_bytes} B to local memory"
+        assert s.registers <= regs, f"{what}: {s.registers} registers > budget {regs}"
+        assert 0 < s.site_loop <= loop, f"{what}: site loop {s.site_loop} instructions > {loop}"
 
 
-def test_float32_update_keeps_four_blocks_of_256_per_sm(stats):
-    assert stats["float32"]["update_cells"].blocks_per_sm(256) >= 4
+@pytest.mark.parametrize("h_sum", ["float", "fixed"])
+def test_float32_update_keeps_four_blocks_of_256_per_sm(stats, h_sum):
+    assert stats["float32", h_sum]["update_cells"].blocks_per_sm(256) >= 4

@@ -4,8 +4,10 @@ Compiles the step kernels of one (L, stencils, precision) to sm_90 (H100/H200) m
 code with the NVRTC that ships inside warp-lang — no driver or GPU needed — and reads,
 per kernel, the registers, spills (local memory) and stack from ``cuobjdump
 -res-usage`` and the SASS instructions of its loops from ``cuobjdump -sass``.  The
-site loop is the largest loop of a kernel; its length is the static number of
-instructions a thread issues per evolving site (the loop body runs once per site).
+site loop is the longest loop that reads or writes global memory (φ, h) with no such
+loop inside it; its length is the static number of instructions a thread issues per
+evolving site (the loop body runs once per site).  ``--h-sum float fixed`` compares the
+two h accumulations (``numerics.h_sum``).
 
 Needs the two disassemblers from PyPI: ``pip install nvidia-cuda-cuobjdump
 nvidia-cuda-nvdisasm`` (the ``test`` extra has them).  ``tests/test_kernel_budget.py``
@@ -98,17 +100,27 @@ def _sass(cubin: str, fn: str, cuobjdump: str) -> list[tuple[int, str]]:
     return [(int(m.group(1), 16), m.group(2)) for m in re.finditer(r"/\*([0-9a-f]{4,})\*/\s+(.*?);", out)]
 
 
-def _site_loop(ins: list[tuple[int, str]]) -> int:
-    """Instructions of the longest innermost loop (a backward branch and its target, no loop inside).
+# global loads and stores: a site loop reads φ or h and writes φ or h; a tile reduction works in
+# shared memory, and the spin loop that generic float64 atomics carry (for a shared address) uses
+# generic LD/ST/ATOM
+_GLOBAL = re.compile(r"^(?:@!?U?P\w+\s+)?(?:LDG|STG|REDG)\b")
 
-    The outer grid-stride loop over blocks encloses everything and is not counted.
+
+def _site_loop(ins: list[tuple[int, str]]) -> int:
+    """Instructions of the longest loop over sites: one that loads or stores global memory, none inside it.
+
+    A loop is a backward branch and its target.  Not counted: the block reductions
+    (``tile_sum`` of the per-cell sums, longer than the site loop in some kernels) and the
+    outer grid-stride loop over blocks, which encloses the site loops.  A site loop that
+    holds an atomic's spin loop (float64 ``atomic_add``) counts it in.
     """
     loops = []
     for addr, text in ins:
         m = re.search(r"\bBRA\s+(?:\S+,\s*)?`?\(?\.?L?_?x?_?(0x[0-9a-f]+)", text)
         if m and re.sub(r"^@!?U?P\w+\s+", "", text).startswith("BRA") and int(m.group(1), 16) < addr:
             loops.append((int(m.group(1), 16), addr))
-    inner = [(t, a) for t, a in loops if not any(t <= t2 and a2 <= a and (t2, a2) != (t, a) for t2, a2 in loops)]
+    sites = [(t, a) for t, a in loops if any(_GLOBAL.match(text) for x, text in ins if t <= x <= a)]
+    inner = [(t, a) for t, a in sites if not any(t <= t2 and a2 <= a and (t2, a2) != (t, a) for t2, a2 in sites)]
     return max((sum(1 for x, _ in ins if t <= x <= a) for t, a in inner), default=0)
 
 
