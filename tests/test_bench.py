@@ -34,10 +34,10 @@ def test_rate_counts_every_cell_site_of_the_timed_steps(device, integrator):
 
 def test_cli_writes_one_row_per_configuration(tmp_path, capsys):
     out = tmp_path / "rows.json"
-    args = ["--device", "cpu", "--B", "1", "2", "--n", "3", "--steps", "3", "--relax", "2"]
+    args = ["--device", "cpu", "--B", "1", "2", "--n", "3", "--steps", "3", "--relax", "2", "--h-sum", "float", "fixed"]
     rc = bench.main([*args, "--json", str(out)])
     assert rc == 0
     rows = json.loads(out.read_text())
-    assert [r["B"] for r in rows] == [1, 2]
+    assert [(r["B"], r["h_sum"]) for r in rows] == [(1, "float"), (2, "float"), (1, "fixed"), (2, "fixed")]
     assert all(0 < r["bandwidth_fraction"] < 1 for r in rows)
     assert "site-upd/s" in capsys.readouterr().out

@@ -5,7 +5,8 @@ monolayer at the paper's defaults, and the memory bandwidth that implies against
 a device-to-device copy measured in the same run.  The minimal traffic of one
 forward-Euler cell-site update is one read and one write of φ (the stencil re-reads
 hit cache); the area-implicit integrator's two passes need five accesses; the h
-field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².
+field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².  ``--h-sum float fixed``
+also times the int64 fixed-point h (``numerics.h_sum = "fixed"``, bitwise reproducible runs).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 import warp as wp
 
 from .io import atomic_write_json
-from .params import Numerics
+from .params import H_SUMS, Numerics
 from .simulator import Simulator, resolve_device
 
 
@@ -59,8 +60,9 @@ def bench_one(
     relax: int,
     integrator: str = "euler",
     profile: bool = False,
+    h_sum: str = "float",
 ) -> dict:
-    nm = Numerics(precision=precision, integrator=integrator)
+    nm = Numerics(precision=precision, integrator=integrator, h_sum=h_sum)
     pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
     sim = Simulator.lattice(pts, n=n, seeds=list(range(B)), numerics=nm, device=device, block_dim=block_dim)
     sim.relax(relax)
@@ -75,7 +77,8 @@ def bench_one(
     sites = B * sim.N * sim.L**2
     rate = sites * steps / dt
     itemsize = np.dtype(nm.np_dtype).itemsize
-    h_bytes = 4 * B * sim.box.Lx * sim.box.Ly * itemsize  # read h, zero h_next, scatter (≈2 per site)
+    h_item = 8 if h_sum == "fixed" else itemsize  # fixed point: int64 counts
+    h_bytes = 4 * B * sim.box.Lx * sim.box.Ly * h_item  # read h, zero h_next, scatter (≈2 per site)
     # euler: read φ, write φ; area_implicit: read φ, write the explicit part, read both, write φ
     accesses = 2 if integrator == "euler" else 5
     bytes_per_step = accesses * sites * itemsize + h_bytes
@@ -86,6 +89,7 @@ def bench_one(
         "device": sim.device,
         "precision": precision,
         "integrator": integrator,
+        "h_sum": h_sum,
         "block_dim": sim.block_dim,
         "steps": steps,
         "seconds": dt,
@@ -107,6 +111,9 @@ def main(argv=None) -> int:
     p.add_argument("--relax", type=int, default=200, help="untimed relaxation steps first")
     p.add_argument("--block-dim", type=int, nargs="+", default=[128])
     p.add_argument("--integrator", nargs="+", default=["euler"], choices=["euler", "area_implicit"])
+    p.add_argument(
+        "--h-sum", nargs="+", default=["float"], choices=list(H_SUMS), help="numerics.h_sum: float atomics or int64"
+    )
     p.add_argument("--profile", action="store_true", help="CUDA: also print device time per kernel")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
@@ -115,25 +122,24 @@ def main(argv=None) -> int:
     bw = copy_bandwidth(device, 1 << 30 if device.startswith("cuda") else 1 << 26, 10 if device != "cpu" else 3)
     print(f"device {device} ({wp.get_device(device).name}); copy bandwidth {bw / 1e9:.0f} GB/s (read + write)")
     rows = []
-    hdr = f"{'B':>5} {'N':>5} {'prec':>8} {'integrator':>13} {'blk':>4} {'steps/s':>9} {'site-upd/s':>11}"
+    hdr = f"{'B':>5} {'N':>5} {'prec':>8} {'integrator':>13} {'h_sum':>5} {'blk':>4} {'steps/s':>9} {'site-upd/s':>11}"
     hdr += f" {'GB/s':>7} {'%copy':>6}"
     print(hdr)
-    for integ in a.integrator:
-        for prec in a.precision:
-            for bd in a.block_dim:
-                for B in a.B:
-                    r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ, a.profile)
-                    r["copy_bytes_per_s"] = bw
-                    r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
-                    rows.append(r)
-                    print(
-                        f"{B:>5} {r['N']:>5} {prec:>8} {integ:>13} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
-                        f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
-                        f"{100 * r['bandwidth_fraction']:>5.1f}%",
-                        flush=True,
-                    )
-                    for name, ms in r["kernel_ms_per_step"].items():
-                        print(f"      {name:<40} {ms:9.4f} ms/step")
+    configs = [(i, p, h, bd) for i in a.integrator for p in a.precision for h in a.h_sum for bd in a.block_dim]
+    for integ, prec, hs, bd in configs:
+        for B in a.B:
+            r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ, a.profile, hs)
+            r["copy_bytes_per_s"] = bw
+            r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
+            rows.append(r)
+            print(
+                f"{B:>5} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
+                f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
+                f"{100 * r['bandwidth_fraction']:>5.1f}%",
+                flush=True,
+            )
+            for name, ms in r["kernel_ms_per_step"].items():
+                print(f"      {name:<40} {ms:9.4f} ms/step")
     if a.json:
         atomic_write_json(a.json, rows)
     return 0
