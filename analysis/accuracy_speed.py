@@ -6,9 +6,9 @@ Chart.  A fixed scene, N = 36 confluent cells at (d, Pe) = (0.1, 2.0) and (2.0, 
 is relaxed once (float64, Δt = 0.5, 10⁴ steps at Pe = 0, plus 2·10³ motile steps) and
 then advanced over the same physical time T by every variant: Δt from 0.05 past the
 stability limit, float32 / float64, 5- / 9-point Laplacian, central / third-order
-upwind advection, subdomain L = 33 / 41 / 51.  Each variant changes one choice of the
-default (Δt = 0.5, float32, 9pt, upwind3, L = 41); the Δt scan is done in both
-precisions.
+upwind advection, subdomain L = 33 / 41 / 51, float or fixed-point h (``h_sum``).  Each
+variant changes one choice of the default (Δt = 0.5, float32, 9pt, upwind3, L = 41, float
+h); the Δt scan is done in both precisions.
 
 Reference: the same physical scene on a grid twice as fine (δx/2: R, ξ, the box, the
 lattice, the subdomain and v0 doubled in lattice units, λ × 4 so that the area term per
@@ -54,6 +54,7 @@ DEFAULT = {
     "advection": "upwind3",
     "L": 41,
     "integrator": "euler",
+    "h_sum": "float",
 }
 SAME_GRID_REFERENCE = {
     "dt": 0.05,
@@ -62,6 +63,7 @@ SAME_GRID_REFERENCE = {
     "advection": "upwind3",
     "L": 51,
     "integrator": "euler",
+    "h_sum": "float",
 }
 REFINE = 2  # the reference grid is REFINE times finer
 REFERENCE = dict(SAME_GRID_REFERENCE, dt=SAME_GRID_REFERENCE["dt"] / REFINE**2, L=REFINE * 50 + 1)
@@ -74,6 +76,7 @@ def variants(quick: bool) -> list[dict]:
     out += [dict(DEFAULT, laplacian="5pt"), dict(DEFAULT, advection="central")]
     out += [dict(DEFAULT, L=L) for L in (33, 51)]
     out += [dict(DEFAULT, laplacian="5pt", advection="central")]
+    out += [dict(DEFAULT, h_sum="fixed")]  # bitwise reproducible GPU runs: what they cost
     out += [SAME_GRID_REFERENCE]
     imp = [0.5, 1.0, 2.0] if quick else [0.5, 1.0, 1.2, 2.0, 3.0, 4.0]
     out += [dict(DEFAULT, integrator="area_implicit", dt=dt) for dt in imp]
@@ -252,7 +255,11 @@ def chart(device: str, out: Path, quick: bool, copies: int) -> pd.DataFrame:
         print(f"{v} → {res['status']} {res['wall_per_time'] * 1e3:.3f} ms per δt", flush=True)
     df = pd.DataFrame(rows)
     df["variant"] = df.apply(
-        lambda r: f"dt={r['dt']:g} {r.precision} {r.laplacian} {r.advection} L={r.L} {r.integrator}", axis=1
+        lambda r: (
+            f"dt={r['dt']:g} {r.precision} {r.laplacian} {r.advection} L={r.L} {r.integrator}"
+            + ("" if r.h_sum == "float" else f" h_sum={r.h_sum}")
+        ),
+        axis=1,
     )
     df["pareto"] = False
     for _, g in df.groupby(["d", "Pe"]):
@@ -300,7 +307,7 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
         for j, col in enumerate(("err_position", "err_psi6")):
             ax = axes[j, k]
             for prec, mk in (("float32", "o"), ("float64", "s")):
-                base = (g.laplacian == "9pt") & (g.advection == "upwind3") & (g.L == 41)
+                base = (g.laplacian == "9pt") & (g.advection == "upwind3") & (g.L == 41) & (g.h_sum == "float")
                 s = g[(g.precision == prec) & base & (g.integrator == "euler")]
                 ax.plot(s["wall_per_time"], s[col], mk + "-", ms=4, lw=0.8, label=f"Δt scan, {prec}")
                 for _, r in s.iterrows():
@@ -313,9 +320,10 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
                 ax.annotate(
                     f"{r['dt']:g}", (r.wall_per_time, r[col]), fontsize=6, xytext=(2, -8), textcoords="offset points"
                 )
-            other = g[(g.laplacian != "9pt") | (g.advection != "upwind3") | (g.L != 41)]
+            other = g[(g.laplacian != "9pt") | (g.advection != "upwind3") | (g.L != 41) | (g.h_sum != "float")]
             for _, r in other.iterrows():
-                ax.plot(r.wall_per_time, r[col], "D", ms=5, label=f"{r.laplacian} {r.advection} L={r.L}")
+                lab = f"{r.laplacian} {r.advection} L={r.L}" + (" fixed-point h" if r.h_sum != "float" else "")
+                ax.plot(r.wall_per_time, r[col], "D", ms=5, label=lab)
             p = g[g.pareto].sort_values("wall_per_time")
             ax.step(p["wall_per_time"], p[col], "k--", lw=0.6, where="post", label="Pareto front (centre error)")
             ax.set_xscale("log")
