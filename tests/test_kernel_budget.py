@@ -42,6 +42,7 @@ def test_update_kernels_stay_within_their_register_and_instruction_budget(stats,
     for name, (regs, loop) in BUDGET[key].items():
         s, what = got[name], f"{name} ({', '.join(key)})"
         assert s.local_bytes == 0, f"{what} spills {s.local_bytes} B to local memory"
+        assert s.site_local == 0, f"{what}: {s.site_local} local-memory loads/stores per site (spilled to the stack)"
         assert s.registers <= regs, f"{what}: {s.registers} registers > budget {regs}"
         assert 0 < s.site_loop <= loop, f"{what}: site loop {s.site_loop} instructions > {loop}"
 

@@ -50,6 +50,7 @@ class KernelStats:
     shared_bytes: int
     instructions: int
     site_loop: int
+    site_local: int = 0  # LDL/STL in the site loop: spills to the ABI stack, which ``local_bytes`` does not count
 
     def blocks_per_sm(self, block_dim: int) -> int:
         """Resident blocks per SM that the register file allows (65536 registers, 2048 threads)."""
@@ -106,8 +107,9 @@ def _sass(cubin: str, fn: str, cuobjdump: str) -> list[tuple[int, str]]:
 _GLOBAL = re.compile(r"^(?:@!?U?P\w+\s+)?(?:LDG|STG|REDG)\b")
 
 
-def _site_loop(ins: list[tuple[int, str]]) -> int:
-    """Instructions of the longest loop over sites: one that loads or stores global memory, none inside it.
+def _site_loop(ins: list[tuple[int, str]]) -> tuple[int, int]:
+    """Instructions of the longest loop over sites (one that loads or stores global memory, none
+    inside it), and how many of them are local-memory loads and stores (LDL/STL).
 
     A loop is a backward branch and its target.  Not counted: the block reductions
     (``tile_sum`` of the per-cell sums, longer than the site loop in some kernels) and the
@@ -121,7 +123,11 @@ def _site_loop(ins: list[tuple[int, str]]) -> int:
             loops.append((int(m.group(1), 16), addr))
     sites = [(t, a) for t, a in loops if any(_GLOBAL.match(text) for x, text in ins if t <= x <= a)]
     inner = [(t, a) for t, a in sites if not any(t <= t2 and a2 <= a and (t2, a2) != (t, a) for t2, a2 in sites)]
-    return max((sum(1 for x, _ in ins if t <= x <= a) for t, a in inner), default=0)
+    if not inner:
+        return 0, 0
+    t, a = max(inner, key=lambda ta: sum(1 for x, _ in ins if ta[0] <= x <= ta[1]))
+    body = [re.sub(r"^@!?U?P\w+\s+", "", text) for x, text in ins if t <= x <= a]
+    return len(body), sum(1 for text in body if re.match(r"(LDL|STL)\b", text))
 
 
 def kernel_stats(
@@ -145,7 +151,7 @@ def kernel_stats(
             r.get("STACK", 0),
             r.get("SHARED", 0),
             len(ins),
-            _site_loop(ins),
+            *_site_loop(ins),
         )
     return out
 
@@ -161,14 +167,15 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     print(
         f"{'kernel':<15} {'prec':<8} {'h_sum':<6} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
-        f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9}"
+        f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9} {'loop LDL/STL':>12}"
     )
     for prec in a.precision:
         for hs in a.h_sum:
             for s in kernel_stats(a.L, a.laplacian, a.advection, prec, hs).values():
                 print(
                     f"{s.name:<15} {prec:<8} {hs:<6} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
-                    f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9}"
+                    f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9} "
+                    f"{s.site_local:>12}"
                 )
     return 0
 
