@@ -4,8 +4,10 @@ Compiles the step kernels of one (L, stencils, precision) to sm_90 (H100/H200) m
 code with the NVRTC that ships inside warp-lang — no driver or GPU needed — and reads,
 per kernel, the registers, spills (local memory) and stack from ``cuobjdump
 -res-usage`` and the SASS instructions of its loops from ``cuobjdump -sass``.  The
-site loop is the largest loop of a kernel; its length is the static number of
-instructions a thread issues per evolving site (the loop body runs once per site).
+site loop is the longest loop that reads or writes global memory (φ, h) with no such
+loop inside it; its length is the static number of instructions a thread issues per
+evolving site (the loop body runs once per site).  ``--h-sum float fixed`` compares the
+two h accumulations (``numerics.h_sum``).
 
 Needs the two disassemblers from PyPI: ``pip install nvidia-cuda-cuobjdump
 nvidia-cuda-nvdisasm`` (the ``test`` extra has them).  ``tests/test_kernel_budget.py``
@@ -23,7 +25,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
-from .params import ADVECTIONS, LAPLACIANS
+from .params import ADVECTIONS, H_SUMS, LAPLACIANS
 
 
 def tool(name: str) -> str | None:
@@ -48,13 +50,14 @@ class KernelStats:
     shared_bytes: int
     instructions: int
     site_loop: int
+    site_local: int = 0  # LDL/STL in the site loop: spills to the ABI stack, which ``local_bytes`` does not count
 
     def blocks_per_sm(self, block_dim: int) -> int:
         """Resident blocks per SM that the register file allows (65536 registers, 2048 threads)."""
         return min(65536 // (max(self.registers, 1) * block_dim), 2048 // block_dim, 32)
 
 
-def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: int = 90) -> str:
+def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: int = 90, h_sum: str = "float") -> str:
     """Compile the step module to an sm_``arch`` cubin; returns its path."""
     import warp as wp
 
@@ -62,14 +65,16 @@ def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: 
     from .simulator import init_warp
 
     init_warp()
-    kern = step_kernels(L, LAPLACIANS[laplacian], ADVECTIONS[advection], precision)
+    kern = step_kernels(L, LAPLACIANS[laplacian], ADVECTIONS[advection], precision, h_sum)
     m = wp.get_module(kern["module"])
     m._compile(output_arch=arch, use_ptx=False)
-    pattern = os.path.join(wp.config.kernel_cache_dir, f"wp_{kern['module']}_*", f"*.sm{arch}.cubin")
-    cubins = sorted(glob.glob(pattern), key=os.path.getmtime)
-    if not cubins:
-        raise RuntimeError(f"no sm_{arch} cubin was produced for {kern['module']}")
-    return cubins[-1]
+    # the cache directory of exactly this source (name + content hash): other checkouts compile
+    # modules of the same name, and "…_float32_*" would also match the "…_float32_hfixed" module
+    ident = m.get_module_identifier(block_dim=m.resolve_options(wp.config)["block_dim"])
+    cubins = glob.glob(os.path.join(wp.config.kernel_cache_dir, ident, f"*.sm{arch}.cubin"))
+    if len(cubins) != 1:
+        raise RuntimeError(f"expected one sm_{arch} cubin for {kern['module']} in {ident}, found {cubins}")
+    return cubins[0]
 
 
 def _resources(cubin: str, cuobjdump: str) -> dict[str, dict[str, int]]:
@@ -96,26 +101,43 @@ def _sass(cubin: str, fn: str, cuobjdump: str) -> list[tuple[int, str]]:
     return [(int(m.group(1), 16), m.group(2)) for m in re.finditer(r"/\*([0-9a-f]{4,})\*/\s+(.*?);", out)]
 
 
-def _site_loop(ins: list[tuple[int, str]]) -> int:
-    """Instructions of the longest innermost loop (a backward branch and its target, no loop inside).
+# global loads and stores: a site loop reads φ or h and writes φ or h; a tile reduction works in
+# shared memory, and the spin loop that generic float64 atomics carry (for a shared address) uses
+# generic LD/ST/ATOM
+_GLOBAL = re.compile(r"^(?:@!?U?P\w+\s+)?(?:LDG|STG|REDG)\b")
 
-    The outer grid-stride loop over blocks encloses everything and is not counted.
+
+def _site_loop(ins: list[tuple[int, str]]) -> tuple[int, int]:
+    """Instructions of the longest loop over sites (one that loads or stores global memory, none
+    inside it), and how many of them are local-memory loads and stores (LDL/STL).
+
+    A loop is a backward branch and its target.  Not counted: the block reductions
+    (``tile_sum`` of the per-cell sums, longer than the site loop in some kernels) and the
+    outer grid-stride loop over blocks, which encloses the site loops.  A site loop that
+    holds an atomic's spin loop (float64 ``atomic_add``) counts it in.
     """
     loops = []
     for addr, text in ins:
         m = re.search(r"\bBRA\s+(?:\S+,\s*)?`?\(?\.?L?_?x?_?(0x[0-9a-f]+)", text)
         if m and re.sub(r"^@!?U?P\w+\s+", "", text).startswith("BRA") and int(m.group(1), 16) < addr:
             loops.append((int(m.group(1), 16), addr))
-    inner = [(t, a) for t, a in loops if not any(t <= t2 and a2 <= a and (t2, a2) != (t, a) for t2, a2 in loops)]
-    return max((sum(1 for x, _ in ins if t <= x <= a) for t, a in inner), default=0)
+    sites = [(t, a) for t, a in loops if any(_GLOBAL.match(text) for x, text in ins if t <= x <= a)]
+    inner = [(t, a) for t, a in sites if not any(t <= t2 and a2 <= a and (t2, a2) != (t, a) for t2, a2 in sites)]
+    if not inner:
+        return 0, 0
+    t, a = max(inner, key=lambda ta: sum(1 for x, _ in ins if ta[0] <= x <= ta[1]))
+    body = [re.sub(r"^@!?U?P\w+\s+", "", text) for x, text in ins if t <= x <= a]
+    return len(body), sum(1 for text in body if re.match(r"(LDL|STL)\b", text))
 
 
-def kernel_stats(L: int = 41, laplacian: str = "9pt", advection: str = "upwind3", precision: str = "float32"):
+def kernel_stats(
+    L: int = 41, laplacian: str = "9pt", advection: str = "upwind3", precision: str = "float32", h_sum: str = "float"
+):
     """Per-kernel :class:`KernelStats` of one step module (forward kernels only)."""
     cuobjdump = tool("cuobjdump")
     if cuobjdump is None:
         raise FileNotFoundError("cuobjdump not found: pip install nvidia-cuda-cuobjdump nvidia-cuda-nvdisasm")
-    cubin = compile_cubin(L, laplacian, advection, precision)
+    cubin = compile_cubin(L, laplacian, advection, precision, h_sum=h_sum)
     out = {}
     for fn, r in _resources(cubin, cuobjdump).items():
         m = re.match(r"([a-z_]+?)_[0-9a-f]+_cuda_kernel_forward$", fn)
@@ -129,7 +151,7 @@ def kernel_stats(L: int = 41, laplacian: str = "9pt", advection: str = "upwind3"
             r.get("STACK", 0),
             r.get("SHARED", 0),
             len(ins),
-            _site_loop(ins),
+            *_site_loop(ins),
         )
     return out
 
@@ -141,17 +163,20 @@ def main(argv=None) -> int:
     p.add_argument("--advection", default="upwind3", choices=list(ADVECTIONS))
     p.add_argument("--precision", nargs="+", default=["float32", "float64"], choices=["float32", "float64"])
     p.add_argument("--block-dim", type=int, default=256)
+    p.add_argument("--h-sum", nargs="+", default=["float"], choices=list(H_SUMS), help="numerics.h_sum variants")
     a = p.parse_args(argv)
     print(
-        f"{'kernel':<15} {'prec':<8} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
-        f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9}"
+        f"{'kernel':<15} {'prec':<8} {'h_sum':<6} {'regs':>4} {'spill B':>7} {'stack B':>7} {'smem B':>6} "
+        f"{'blocks/SM':>9} {'SASS':>5} {'site loop':>9} {'loop LDL/STL':>12}"
     )
     for prec in a.precision:
-        for s in kernel_stats(a.L, a.laplacian, a.advection, prec).values():
-            print(
-                f"{s.name:<15} {prec:<8} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
-                f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9}"
-            )
+        for hs in a.h_sum:
+            for s in kernel_stats(a.L, a.laplacian, a.advection, prec, hs).values():
+                print(
+                    f"{s.name:<15} {prec:<8} {hs:<6} {s.registers:>4} {s.local_bytes:>7} {s.stack_bytes:>7} "
+                    f"{s.shared_bytes:>6} {s.blocks_per_sm(a.block_dim):>9} {s.instructions:>5} {s.site_loop:>9} "
+                    f"{s.site_local:>12}"
+                )
     return 0
 
 
