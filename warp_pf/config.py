@@ -25,6 +25,7 @@ import numpy as np
 
 from .params import (
     ADVECTIONS,
+    H_SUMS,
     INTEGRATORS,
     LAPLACIANS,
     PRECISIONS,
@@ -86,6 +87,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "area_range": ("pair", [0.2, 1.5], 0.0, 100.0),
         "force_unstable": ("bool", False, None, None),
         "integrator": ("choice", "euler", INTEGRATORS, None),
+        "h_sum": ("choice", "float", H_SUMS, None),
     },
     "run": {
         "device": ("device", "auto", None, None),
