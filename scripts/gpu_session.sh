@@ -64,15 +64,19 @@ for step in "$@"; do
     sweep)
       python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tee "$OUT/sweep.log" | tail -8 ;;
     shard:*)
-      # shard:ENSEMBLE:I/K[:SECONDS] — one shard of ensembles/ENSEMBLE.toml (run.keep = "series"), stopped
-      # (SIGINT: checkpoint kept) after SECONDS (default 480); its RESULTS_DIR comes back whole under $RES
-      IFS=: read -r _ ens sh secs <<< "$step"; secs=${secs:-480}
+      # shard:ENSEMBLE:I/K[:SECONDS] — one shard of ensembles/ENSEMBLE.toml, checkpointed and stopped by
+      # --stop-after SECONDS (default 470) if unfinished; it resumes from .travel/NAME when that was carried.
+      # The RESULTS_DIR comes back as $OUT/NAME.tgz (checkpoints left out if they would pass 15 MB).
+      IFS=: read -r _ ens sh secs <<< "$step"; secs=${secs:-470}
       name="${ens}_shard${sh%/*}of${sh#*/}"; dir=/tmp/shards/$name
-      mkdir -p /tmp/shards; [ -d "$RES/$name" ] && cp -a "$RES/$name" "$dir"  # resume what an earlier step left
-      timeout -s INT "$secs" python3 -m warp_pf.sweep "ensembles/$ens.toml" --device cuda --shard "$sh" --out "$dir" \
-        2>&1 | tee "$OUT/$name.log" | tail -30
+      mkdir -p /tmp/shards; [ -d "$dir" ] || { [ -d ".travel/$name" ] && cp -a ".travel/$name" "$dir"; }
+      timeout -s INT $((secs + 60)) python3 -m warp_pf.sweep "ensembles/$ens.toml" --device cuda --shard "$sh" \
+        --out "$dir" --stop-after "$secs" 2>&1 | grep -v "^\[batch" | tee "$OUT/$name.log" | tail -40
       echo "sweep exit ${PIPESTATUS[0]}" | tee -a "$OUT/$name.log"
-      rm -rf "$RES/$name"; cp -a "$dir" "$RES/$name"; du -sh "$RES/$name" ;;
+      if [ "$(du -sm "$dir" | cut -f1)" -lt 15 ]; then tar czf "$FINAL_OUT/$name.tgz" -C /tmp/shards "$name"
+      else echo "checkpoints too large to travel: left out" | tee -a "$OUT/$name.log"
+        tar czf "$FINAL_OUT/$name.tgz" -C /tmp/shards --exclude "$name/batches" "$name"; fi
+      ls -la "$FINAL_OUT/$name.tgz" ;;
     *) echo "unknown step $step" ;;
   esac
   tar czf "$FINAL_OUT/results.tgz" -C "$RES" .

@@ -276,11 +276,32 @@ def _prepare_dir(p: BatchPaths, man: dict, say) -> None:
         atomic_write_json(mpath, man)
 
 
-def run_batch(cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=None, log=_stderr) -> BatchResult:
+class Deadline:
+    """When a run must have stopped (``time.time()`` seconds), and how long stopping takes.
+
+    A batch stops once the time left is less than what the next chunk and a checkpoint are
+    expected to take (both measured as it runs, twice over for safety, plus ``reserve``)."""
+
+    def __init__(self, at: float | None, reserve: float = 5.0):
+        self.at, self.reserve = at, reserve
+        self.chunk = self.save = 0.0
+
+    def due(self) -> bool:
+        return self.at is not None and time.time() + 2 * (self.chunk + self.save) + self.reserve >= self.at
+
+    def left(self) -> float:
+        return float("inf") if self.at is None else self.at - time.time()
+
+
+def run_batch(
+    cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=None, log=_stderr, deadline: float | None = None
+) -> BatchResult:
     """Run (or resume, or just check) one batch; idempotent, safe to call again after any interruption.
 
     ``progress(step)`` is called with the batch's step after every chunk; ``log(msg)`` gets
-    what the batch did that the user should know (reused, damaged files, fallbacks).
+    what the batch did that the user should know (reused, damaged files, fallbacks).  With a
+    ``deadline`` (``time.time()`` seconds) the batch checkpoints and returns with action
+    ``"stopped"`` before it; a rerun resumes it.
     """
     p = BatchPaths(Path(out), spec.id)
     man = manifest(cfg, spec)
@@ -315,9 +336,15 @@ def run_batch(cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=No
                 )
                 say(result.problem)
                 return result
+    clock = Deadline(deadline)
+    if clock.due():
+        result.action = "not started"
+        return result
     for attempt in range(2):
         try:
-            _run(cfg, spec, p, man, device, progress, say)
+            if not _run(cfg, spec, p, man, device, progress, say, clock):
+                result.action = "stopped"
+                return result
             break
         except BatchDamaged as e:
             if attempt:
@@ -338,7 +365,8 @@ def _complete(p: BatchPaths, man: dict, cfg: dict) -> bool:
     return bool(cands) and int(cands[0][1]["step"]) == total
 
 
-def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say) -> None:
+def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say, clock: Deadline) -> bool:
+    """Run the batch to its end (True), or until ``clock`` is due (False: checkpointed, resumable)."""
     from .simulator import resolve_device
 
     device = resolve_device(device)
@@ -357,7 +385,19 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     report(sim.step)
     t0, step0 = time.perf_counter(), sim.step
 
-    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid
+    def save() -> None:
+        t = time.perf_counter()
+        ckpts.save(sim, segments)
+        clock.save = time.perf_counter() - t
+
+    def timed(fn, *args, **kw):
+        t = time.perf_counter()
+        out = fn(*args, **kw)
+        clock.chunk = time.perf_counter() - t
+        report(sim.step)
+        return out
+
+    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid (and when time is up)
     while sim.step < R + E:
         s = sim.step
         phase_end = R if s < R else R + E
@@ -365,24 +405,33 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         sim.set_motility(s >= R)
         while sim.step < target:
             k = min(chunk, target - sim.step)
-            sim.advance(k, chunk=k)
-            report(sim.step)
-        ckpts.save(sim, segments)
+            timed(sim.advance, k, chunk=k)
+            if clock.due() and sim.step < target:
+                save()
+                say(f"stopped on time at step {sim.step}; rerun to resume")
+                return False
+        save()
     sim.set_motility(True)
 
-    # production in segments of checkpoint_every steps, each saved before the checkpoint that counts it
+    # production in segments of checkpoint_every steps (shorter where time ran out), each saved before
+    # the checkpoint that counts it; samples are taken on the absolute step grid, so a segment cut
+    # short changes nothing in the series
     sub = max(every, chunk // every * every)
     while sim.step < total:
         seg = min(ck, total - sim.step)
         parts, done = [], 0
         while done < seg:
             k = min(sub, seg - done)
-            parts.append(sim.run(k, every, record_fields_every=fe))
+            parts.append(timed(sim.run, k, every, record_fields_every=fe))
             done += k
-            report(sim.step)
+            if clock.due() and done < seg:
+                break
         digest = atomic_save_npz(p.bdir / f"seg_{len(segments):05d}.npz", **_merge(parts, sim, fe))
         segments.append(digest)
-        ckpts.save(sim, segments)
+        save()
+        if clock.due() and sim.step < total:
+            say(f"stopped on time at step {sim.step}; rerun to resume")
+            return False
     wall = time.perf_counter() - t0
     rate = spec.B * sim.N * sim.L**2 * (sim.step - step0) / wall if sim.step > step0 and wall > 0 else float("nan")
 
@@ -407,6 +456,7 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         indent=None,
     )
     _remove_batch_dir(p)
+    return True
 
 
 def _remove_batch_dir(p: BatchPaths) -> None:

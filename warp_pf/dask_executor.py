@@ -46,8 +46,8 @@ def _device_for_worker(device: str) -> str:
     return f"cuda:{k % n}"
 
 
-def _task(cfg: dict, spec, out: str, device: str) -> BatchResult:
-    return run_batch(cfg, spec, out, _device_for_worker(device))
+def _task(cfg: dict, spec, out: str, device: str, deadline: float | None = None) -> BatchResult:
+    return run_batch(cfg, spec, out, _device_for_worker(device), deadline=deadline)
 
 
 class DaskExecutor:
@@ -88,7 +88,7 @@ class DaskExecutor:
                 self._cluster.close()
             self.client, self._cluster, self._own = None, None, False
 
-    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[BatchResult]:
+    def run(self, cfg: dict, batches: list, out: Path, device: str, deadline: float | None = None) -> list[BatchResult]:
         from distributed import as_completed
 
         opened_here = self.client is None
@@ -102,6 +102,7 @@ class DaskExecutor:
                     b,
                     str(out),
                     device,
+                    deadline,
                     key=f"warp_pf-batch-{b.id}-{manifest_id(manifest(cfg, b))}-{where}",
                     retries=self.retries,
                     pure=False,

@@ -5,7 +5,8 @@ which writes the batch's results itself (atomically, idempotently), so an execut
 has to call it somewhere and may call it again after a failure: a rerun picks up the
 batch's last checkpoint.  The tables are then built from the files
 (:func:`warp_pf.tables.finish`), whatever ran the batches.  Adding an engine means adding
-one class with ``open``, ``run`` and ``close``; this module depends on the batch module
+one class with ``open``, ``run`` and ``close`` (``run`` passes the ``deadline`` of ``--stop-after``
+on to every batch, which checkpoints and stops before it); this module depends on the batch module
 only, never on the CLI.
 """
 
@@ -21,7 +22,9 @@ from .progress import Progress
 class Executor(Protocol):
     def open(self) -> None: ...
 
-    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[BatchResult]: ...
+    def run(
+        self, cfg: dict, batches: list, out: Path, device: str, deadline: float | None = None
+    ) -> list[BatchResult]: ...
 
     def close(self) -> None: ...
 
@@ -35,7 +38,7 @@ class LocalExecutor:
     def close(self) -> None:
         pass
 
-    def run(self, cfg: dict, batches: list, out: Path, device: str) -> list[BatchResult]:
+    def run(self, cfg: dict, batches: list, out: Path, device: str, deadline: float | None = None) -> list[BatchResult]:
         pr = cfg["protocol"]
         steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
         results = []
@@ -43,7 +46,7 @@ class LocalExecutor:
             label = f"batch {b.id + 1}/{len(batches)} (N={b.n**2}, L={b.L}, B={b.B})"
             bar = Progress(steps, b.B * b.n**2 * b.L**2, label)
             try:
-                results.append(run_batch(cfg, b, out, device, progress=bar))
+                results.append(run_batch(cfg, b, out, device, progress=bar, deadline=deadline))
             finally:
                 bar.close()
         return results

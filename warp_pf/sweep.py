@@ -10,7 +10,8 @@ One TOML file describes a sweep over the (d, Pe) grid with replicas (schema in
 Exit codes: 0 all done; 2 refused (bad input, resources, a RESULTS_DIR in use or holding
 other results) before anything is written; 3 the sweep ran to the end and wrote everything
 it computed, but some points have no healthy replica or some trajectory is missing or
-damaged (listed on stderr); 1 an I/O error stopped it (rerun to resume); 130 interrupted.
+damaged (listed on stderr); 4 stopped on time by ``--stop-after`` (checkpointed; rerun to resume);
+1 an I/O error stopped it (rerun to resume); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ from .plan import (
 )
 from .tables import finish
 
-EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+T_START = time.time()  # --stop-after counts from here (the import of the CLI)
+EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 
 # entries that mark a directory as a warp_pf RESULTS_DIR
 RESULT_ENTRIES = {
@@ -287,7 +289,15 @@ def versions(device: str) -> dict:
     }
 
 
-def run_sweep(cfg: dict, device: str, batches: list[BatchSpec], new_run: bool = False, executor=None, argv=None) -> int:
+def run_sweep(
+    cfg: dict,
+    device: str,
+    batches: list[BatchSpec],
+    new_run: bool = False,
+    executor=None,
+    argv=None,
+    deadline: float | None = None,
+) -> int:
     """Everything after validation: executor, lock, output directory, batches, tables, exit code.
 
     The executor connects (or starts its cluster) before the lock is taken, so an unreachable
@@ -310,14 +320,14 @@ def run_sweep(cfg: dict, device: str, batches: list[BatchSpec], new_run: bool = 
             print(f"error: {e}", file=sys.stderr)
             return EXIT_REFUSED
         try:
-            return _run_locked(cfg, device, batches, new_run, executor, lock, argv)
+            return _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline)
         finally:
             lock.release()
     finally:
         executor.close()
 
 
-def _run_locked(cfg, device, batches, new_run, executor, lock, argv) -> int:
+def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=None) -> int:
     out = Path(cfg["run"]["output"])
     try:
         lock = prepare_results_dir(out, cfg, new_run, lock, argv)
@@ -340,7 +350,7 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv) -> int:
         atomic_write_json(out / "versions.json", versions(device))
         atomic_write_json(out / "plan.json", plan_document(cfg, batches))
         print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)
-        results = executor.run(cfg, batches, out, device)
+        results = executor.run(cfg, batches, out, device, deadline)
         relabel_problems: list[str] = []
         points = finish(cfg, out, batches, relabel_problems)
         results = [*results, *(BatchResult(-1, "relabel", problem=p) for p in relabel_problems)]
@@ -358,6 +368,16 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv) -> int:
         return EXIT_ERROR
     finally:
         lock.release()
+    stopped = [r.id for r in results if r.action in ("stopped", "not started")]
+    if stopped:
+        done = len(batches) - len(stopped)
+        print(
+            f"stopped on time (--stop-after): {done} of {len(batches)} batch(es) finished, tables written for "
+            f"them; batches {stopped} are checkpointed or not started — rerun the same command (here or on a "
+            f"copy of {out}) to resume",
+            file=sys.stderr,
+        )
+        return EXIT_STOPPED
     return report(cfg, out, batches, results, points)
 
 
@@ -426,11 +446,23 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="override run.output")
     p.add_argument("--new-run", action="store_true", help="move an existing run with another config aside")
     p.add_argument(
+        "--stop-after",
+        type=float,
+        metavar="SECONDS",
+        help=f"checkpoint and exit (code {EXIT_STOPPED}) before SECONDS have passed; rerun to resume",
+    )
+    p.add_argument(
         "--shard",
         metavar="I/K",
         help="run only shard I of K (0 ≤ I < K): whole points, balanced by cost; merge with python -m warp_pf.merge",
     )
     a = p.parse_args(argv)
+    deadline = None
+    if a.stop_after is not None:
+        if not (a.stop_after > 0 and a.stop_after < 1e9):
+            print(f"error: --stop-after = {a.stop_after:g}: allowed (0, 1e9) seconds", file=sys.stderr)
+            return EXIT_REFUSED
+        deadline = T_START + a.stop_after
     try:
         overrides = [C.parse_override(s) for s in a.set]
         if a.device is not None:
@@ -459,7 +491,9 @@ def main(argv=None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
-    return run_sweep(cfg, device, batches, a.new_run, argv=["python -m warp_pf.sweep", *(argv or sys.argv[1:])])
+    return run_sweep(
+        cfg, device, batches, a.new_run, argv=["python -m warp_pf.sweep", *(argv or sys.argv[1:])], deadline=deadline
+    )
 
 
 if __name__ == "__main__":
