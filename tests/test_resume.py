@@ -218,11 +218,16 @@ def test_missing_or_damaged_trajectory_is_reported_with_exit_3(tmp_path, capsys,
     elif damage == "truncate":
         traj.write_bytes(traj.read_bytes()[:5000])
     else:
-        (out / "trajectories" / "batch_000_msd.json").unlink()
+        with h5py.File(out / "trajectories" / "batch_000.h5", "a") as f:
+            del f["observables/msd"]
     capsys.readouterr()
     assert main([str(cfg)]) == 3
     err = capsys.readouterr().err
-    what = {"delete": "batch_000.h5 is missing", "truncate": "trajectory is damaged", "msd": "_msd.json is missing"}
+    what = {
+        "delete": "batch_000.h5 is missing",
+        "truncate": "trajectory is damaged",
+        "msd": "trajectory is damaged.*msd",
+    }
     assert re.search(rf"incomplete: .*{what[damage]}.*delete tables/batch_000\.json and rerun", err), err
     assert "exit 3" in err
     assert table_text(out / "points.csv") == table_text(ref_one / "points.csv")  # the tables are still complete

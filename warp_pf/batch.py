@@ -6,8 +6,8 @@ Files of batch ``XXX`` in RESULTS_DIR::
     batches/batch_XXX/ckpt_{0,1}.npz     two checkpoint generations, each with
     batches/batch_XXX/ckpt_{0,1}.json    its SHA-256 and the SHA-256 of every segment it counts
     batches/batch_XXX/seg_NNNNN.npz      production segments (checkpoint_every steps each)
-    trajectories/batch_XXX.h5            H5MD trajectory (manifest as a root attribute)
-    trajectories/batch_XXX_msd.json      the replicas' MSD curves
+    trajectories/batch_XXX.h5            H5MD trajectory with the observables and MSD curves (manifest as a
+                                         root attribute); positions only with run.keep = "full"
     tables/batch_XXX.json                the replicas' results at full precision + manifest
 
 ``tables/batch_XXX.json`` is written last and marks the batch finished; its rows are
@@ -87,10 +87,6 @@ class BatchPaths:
     def trajectory(self) -> Path:
         return self.out / "trajectories" / f"batch_{self.id:03d}.h5"
 
-    @property
-    def msd(self) -> Path:
-        return self.out / "trajectories" / f"batch_{self.id:03d}_msd.json"
-
 
 @dataclass
 class BatchResult:
@@ -146,14 +142,6 @@ def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
         return f"trajectory {p.trajectory.name} belongs to another batch ({diff})"
     if info["series_shape"][1:] != [len(man["d"])] or samples is not None and info["series_shape"][0] != samples:
         return f"trajectory {p.trajectory.name} has series of shape {info['series_shape']}"
-    try:
-        msd = json.loads(p.msd.read_text())
-        if msd.get("manifest_id") != manifest_id(man) or len(msd["value"]) != len(man["d"]):
-            return f"{p.msd.name} belongs to another batch"
-    except FileNotFoundError:
-        return f"{p.msd.name} is missing"
-    except (OSError, ValueError, KeyError, TypeError):
-        return f"{p.msd.name} is damaged"
     return None
 
 
@@ -447,9 +435,7 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         fields = None
     else:
         fields = _field_blocks(p.bdir, segments) if fe else None
-    write_h5md(p.trajectory, spec.box, samples, params, obs, cfg, fields, manifest=man)
-    msd["manifest_id"] = mid
-    atomic_write_json(p.msd, msd, indent=None)
+    write_h5md(p.trajectory, spec.box, samples, params, obs, cfg, fields, manifest=man, msd=(lag_times(cfg), msd))
     atomic_write_json(
         p.table,
         {"manifest": man, "provenance": provenance(), "analysis": analysis_key(cfg), "rows": rows},
@@ -589,8 +575,9 @@ def lag_times(cfg: dict) -> np.ndarray:
     return np.arange(pr["production_steps"] // pr["sample_every"]) * pr["sample_every"] * cfg["numerics"]["dt"]
 
 
-def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, dict]:
-    """Per-replica rows (plain dicts), the observables series and the MSD curves from the production samples."""
+def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, np.ndarray]:
+    """Per-replica rows (plain dicts), the observables series and the MSD curves (S, B) from the production
+    samples."""
     from analysis.msd import msd_fft
     from analysis.neighbors import BondOrder
 
@@ -603,13 +590,13 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[
     assert len(lags) == S
     psi6 = np.full((S, spec.B), np.nan)
     defects = np.full((S, spec.B), np.nan)
-    rows, msd_out = [], {"lag_time": lags.tolist(), "value": []}
+    rows, msd_out = [], np.full((S, spec.B), np.nan)
     for b in range(spec.B):
         pos = samples["position"][:, b]
         bo = BondOrder(spec.box).compute(pos)
         psi6[:, b], defects[:, b] = bo.psi6, bo.defects
         m = msd_fft(pos)
-        msd_out["value"].append(m.tolist())
+        msd_out[:, b] = m
         row = {
             "N": spec.N,
             "n": spec.n,
@@ -632,7 +619,7 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[
 
 
 def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(psi6 (S, B), defects (S, B), msd (B, S)) a finished batch kept; ``ValueError`` if they are missing,
+    """(psi6 (S, B), defects (S, B), msd (S, B)) a finished batch kept; ``ValueError`` if they are missing,
     damaged or (given ``man``) another batch's."""
     import h5py
 
@@ -644,7 +631,7 @@ def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.
         with h5py.File(p.trajectory, "r") as f:
             psi6 = f["observables/psi6/value"][()]
             defects = f["observables/defects/value"][()]
-        msd = np.asarray(json.loads(p.msd.read_text())["value"], dtype=np.float64)
+            msd = f["observables/msd/value"][()]
     except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
         raise ValueError(f"the series of batch {p.id} are unreadable ({type(e).__name__}: {e})") from None
     return psi6, defects, msd
@@ -656,7 +643,7 @@ def relabel_rows(cfg: dict, rows: pd.DataFrame, psi6, defects, msd) -> pd.DataFr
     lags = lag_times(cfg)
     out = rows.copy()
     new = [
-        replica_analysis(cfg, str(r["status"]), float(r["v0"]), psi6[:, b], defects[:, b], msd[b], lags)
+        replica_analysis(cfg, str(r["status"]), float(r["v0"]), psi6[:, b], defects[:, b], msd[:, b], lags)
         for b, (_, r) in enumerate(rows.iterrows())
     ]
     for col in ANALYSIS_COLUMNS:

@@ -10,6 +10,7 @@ Trajectory layout (H5MD 1.1 conventions, one file per batch of replicas)::
                                   (the three above only with run.keep = "full")
     observables/psi6/             step, time, value (S, B)     |Ψ6|(t)
     observables/defects/          step, time, value (S, B)     ⟨|ΔN_nn|⟩(t)
+    observables/msd/              lag_time (S,) [δt], value (S, B)  MSD of the cells' centres [δx²]
     parameters/                   d, Pe, alpha, K, v0, seed, replica, status, L (B,); attrs config (JSON)
     fields/                       (optional) step (F,), value (F, B, N, L, L), offsets (F, B, N, 2)
 
@@ -162,11 +163,13 @@ def write_h5md(
     config: dict,
     fields: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
     manifest: dict | None = None,
+    msd: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Write one batch's trajectory atomically (temporary file, then rename).
 
     ``fields`` is an iterable of ``(step (f,), value (f, B, N, L, L), offsets (f, B, N, 2))``
-    blocks, appended in order, so a long run's snapshots never have to be in memory at once.
+    blocks, appended in order, so a long run's snapshots never have to be in memory at once;
+    ``msd`` is ``(lag_time (S,), value (S, B))``.
     """
     path = Path(path)
     with _temporary(path, ".h5.tmp") as (fd, tmp):
@@ -191,6 +194,12 @@ def write_h5md(
             obs = f.create_group("observables")
             for name, val in observables.items():
                 _series(obs, name, st, t, np.asarray(val))
+            if msd is not None:
+                m = obs.create_group("msd")
+                m.create_dataset("lag_time", data=np.asarray(msd[0], dtype=np.float64), fletcher32=True)
+                m.create_dataset(
+                    "value", data=np.asarray(msd[1], np.float64), compression="gzip", shuffle=True, fletcher32=True
+                )
             par = f.create_group("parameters")
             for k, v in parameters.items():
                 v = np.asarray(v)
@@ -246,6 +255,10 @@ def h5md_manifest(path: str | os.PathLike) -> dict:
                 raise ValueError(f"{Path(path).name}: no manifest (written by an older warp_pf?)")
             man = json.loads(f.attrs["warp_pf_manifest"])
             shape = f["observables/psi6/value"].shape
+            if "observables/msd/value" not in f:
+                raise ValueError(f"{Path(path).name}: no MSD curves (observables/msd)")
+            if f["observables/msd/value"].shape != shape:
+                raise ValueError(f"{Path(path).name}: MSD of shape {f['observables/msd/value'].shape}, series {shape}")
             kept = "full" if "position" in f["particles/cells"] else "series"
     except ValueError:
         raise
@@ -266,6 +279,7 @@ def read_h5md(path: str | os.PathLike) -> dict:
         out["step"] = f["observables/psi6/step"][()]
         out["time"] = f["observables/psi6/time"][()]
         out["observables"] = {k: f["observables"][k]["value"][()] for k in f["observables"]}
+        out["lag_time"] = f["observables/msd/lag_time"][()]
         out["parameters"] = {k: f["parameters"][k][()] for k in f["parameters"]}
         out["config"] = json.loads(f["parameters"].attrs["config"])
         if "fields" in f:
