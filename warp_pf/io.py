@@ -31,6 +31,7 @@ import json
 import os
 import tempfile
 import threading
+import zipfile
 from collections.abc import Iterable
 from contextlib import contextmanager
 from pathlib import Path
@@ -108,12 +109,25 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 24) -> str:
     return h.hexdigest()
 
 
-def atomic_save_npz(path: str | os.PathLike, **arrays) -> str:
-    """Write an ``.npz`` atomically; returns the SHA-256 of the file as written (for later verification)."""
+def _savez_deflated(f, arrays: dict) -> None:
+    """An ``.npz`` (what ``np.load`` reads) with every array deflated at zlib level 1: fast enough for a
+    checkpoint every few seconds of GPU time, and most of what deflate can gain on these fields."""
+    with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as z:
+        for name, a in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(a), allow_pickle=False)
+
+
+def atomic_save_npz(path: str | os.PathLike, compress: bool = True, **arrays) -> str:
+    """Write an ``.npz`` atomically (deflated unless ``compress=False``); returns the SHA-256 of the file as
+    written (for later verification)."""
     path = Path(path)
     with _temporary(path, ".tmp") as (fd, tmp):
         with os.fdopen(fd, "w+b") as f:
-            np.savez(f, **arrays)
+            if compress:
+                _savez_deflated(f, arrays)
+            else:
+                np.savez(f, **arrays)
             f.flush()
             os.fsync(f.fileno())
             f.seek(0)

@@ -208,8 +208,74 @@ def batch_cost(cfg: dict, n: int, box: tuple[int, int], L: int, B: int, device: 
     )
 
 
+def _read_int(path: str) -> int | None:
+    try:
+        text = Path(path).read_text().split()[0]
+    except (OSError, IndexError):
+        return None
+    return int(text) if text.isdigit() else None  # "max" (cgroup v2 without a limit) is no number
+
+
+def _cgroup_room() -> int | None:
+    """Memory this process's cgroup (v2, else v1) may still take: limit − usage, or None without a limit.
+
+    A SLURM job's memory limit is a cgroup limit: MemAvailable says what the node has, not the job."""
+    rel = None
+    try:
+        for line in Path("/proc/self/cgroup").read_text().splitlines():
+            hid, ctrl, path = line.split(":", 2)
+            if hid == "0" or "memory" in ctrl.split(","):
+                rel = path
+                if "memory" in ctrl.split(","):
+                    break
+    except (OSError, ValueError):
+        return None
+    if rel is None:
+        return None
+    rooms = []
+    for base, limit, usage in (
+        ("/sys/fs/cgroup", "memory.max", "memory.current"),
+        ("/sys/fs/cgroup/memory", "memory.limit_in_bytes", "memory.usage_in_bytes"),
+    ):
+        here = Path(base + rel)
+        while True:  # the tightest limit on the way up to the root counts
+            lim, use = _read_int(str(here / limit)), _read_int(str(here / usage))
+            if lim is not None and lim < 1 << 60 and use is not None:
+                rooms.append(lim - use)
+            if here == Path(base) or here.parent == here:
+                break
+            here = here.parent
+    return min(rooms) if rooms else None
+
+
+def _address_space_room() -> int | None:
+    """What ``RLIMIT_AS`` still allows this process to map (soft limit − current virtual size), or None."""
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, ValueError, OSError):
+        return None
+    if soft == resource.RLIM_INFINITY:
+        return None
+    vm = 0
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmSize:"):
+                vm = int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return max(0, soft - vm)
+
+
 def host_available() -> int | None:
-    """Memory the OS can give this process now (MemAvailable), or None where unknown."""
+    """Memory this process can still get: the least of MemAvailable, the cgroup's room (a SLURM job's
+    limit) and what ``ulimit -v`` (RLIMIT_AS) leaves; None where none of them is known."""
+    known = [x for x in (_meminfo_available(), _cgroup_room(), _address_space_room()) if x is not None]
+    return min(known) if known else None
+
+
+def _meminfo_available() -> int | None:
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():
             if line.startswith("MemAvailable:"):
@@ -457,8 +523,8 @@ def check_resources(
 
 
 # ---------------------------------------------------------------------- time
-def measured_rate(device_name: str, B: int | None = None) -> float | None:
-    """The measured rate of a device for a batch of B replicas (log-interpolated in B, clamped)."""
+def measured_rate(device_name: str, B: float | None = None) -> float | None:
+    """The measured rate of a device for a batch of B replicas of N = 100 (log-interpolated in B, clamped)."""
     for key, rates in MEASURED_RATES.items():
         if key.lower() in device_name.lower():
             if not isinstance(rates, dict):
@@ -470,14 +536,19 @@ def measured_rate(device_name: str, B: int | None = None) -> float | None:
 
 
 def calibrate_cpu(cfg: dict, spec: BatchSpec, seconds: float = 0.3) -> float:
-    """Cell-site updates per second of this CPU, measured now on (up to) two replicas of ``spec``."""
+    """Cell-site updates per second of this CPU, measured now on a small stand-in for ``spec``.
+
+    Two replicas of the batch's first points, L and numerics, but only as many cells as a box that
+    holds the subdomain needs (the step costs ∝ N·L² per replica, so the rate carries over to any
+    N): a fraction of a second and a few MB, whatever the sweep's size."""
     from .geometry import Box, triangular_lattice
     from .simulator import Simulator
 
     B = min(2, spec.B)
-    box = Box(*spec.box)
+    n = next((k for k in range(2, spec.n + 1) if min(C.box_of(cfg, k)) > spec.L), spec.n)
+    box = Box(*C.box_of(cfg, n))
     sim = Simulator.from_centres(
-        triangular_lattice(spec.n, box),
+        triangular_lattice(n, box),
         box,
         list(zip(spec.d[:B], spec.Pe[:B], strict=True)),
         seeds=spec.seed[:B],
@@ -578,24 +649,95 @@ def describe_plan(cfg: dict, batches: list[BatchSpec], res: Resources | None = N
     return "\n".join(lines)
 
 
-def time_estimate(cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool) -> str:
-    """One line: the estimated time from a measured rate, or why there is none."""
-    steps = cfg["protocol"]["relax_steps"] + cfg["protocol"]["equilibrate_steps"] + cfg["protocol"]["production_steps"]
-    total = sum(b.B * b.N * b.L**2 for b in batches) * steps
+STARTUP_SECONDS = {"cuda": 20.0, "cpu": 2.0}  # per batch: kernel compilation (cached after the first) and capture
+
+
+class RateModel:
+    """Cell-site updates/s of a device for a batch, and where the number comes from.
+
+    A GPU's rate comes only from :data:`MEASURED_RATES` (measured at N = 100, so a batch is looked
+    up by its number of cells, B·N/100 replicas of N = 100); the CPU's is measured now on a small
+    stand-in (:func:`calibrate_cpu`)."""
+
+    def __init__(self, name: str, gpu: bool, cpu_rate: float | None = None):
+        self.name, self.gpu, self.cpu_rate = name, gpu, cpu_rate
+
+    @property
+    def known(self) -> bool:
+        return self.cpu_rate is not None if not self.gpu else measured_rate(self.name) is not None
+
+    def rate(self, b: BatchSpec) -> float:
+        return measured_rate(self.name, b.B * b.N / 100) if self.gpu else float(self.cpu_rate)
+
+    def seconds(self, cfg: dict, batches: list[BatchSpec]) -> float:
+        steps = total_steps(cfg)
+        start = STARTUP_SECONDS["cuda" if self.gpu else "cpu"]
+        return sum(b.B * b.N * b.L**2 * steps / self.rate(b) + start for b in batches)
+
+    def source(self) -> str:
+        if self.gpu:
+            return f"measured on {self.name} at these batch sizes, + {STARTUP_SECONDS['cuda']:g} s start per batch"
+        return "this CPU, measured just now on a small stand-in of the largest batch"
+
+
+def rate_model(cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None):
+    """The :class:`RateModel` of this sweep's device (or of ``for_device``, a GPU name such as 'H100',
+    for planning from a machine without it); None where the CPU is not to be timed."""
+    if for_device:
+        return RateModel(for_device, gpu=True)
     if device.startswith("cuda"):
         free = device_free(device)
-        name = free[1] if free else device
-        if measured_rate(name) is None:
-            return f"time: no measured GPU rate for {name}, so no estimate (warp_pf.plan.MEASURED_RATES)"
-        seconds = sum(b.B * b.N * b.L**2 * steps / measured_rate(name, b.B) for b in batches)
-        return (
-            f"time: ≈ {fmt_duration(seconds)} at {total / seconds:.2e} cell-site updates/s "
-            f"(measured on {name} at these batch sizes)"
-        )
-    if not calibrate:
+        return RateModel(free[1] if free else device, gpu=True)
+    if not calibrate or not batches:
+        return None
+    return RateModel("CPU", gpu=False, cpu_rate=calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2)))
+
+
+def time_estimate(
+    cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None
+) -> str:
+    """The estimated time from a measured rate, or why there is none (one line; two when a CPU would
+    take more than a day)."""
+    model = rate_model(cfg, batches, device, calibrate, for_device)
+    if model is None:
         return ""
-    rate = calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2))
-    return (
-        f"time: ≈ {fmt_duration(total / rate)} at {rate:.2e} cell-site updates/s "
-        "(this CPU, measured just now on two replicas of the largest batch)"
-    )
+    if not model.known:
+        return f"time: no measured GPU rate for {model.name}, so no estimate (warp_pf.plan.MEASURED_RATES)"
+    total = sum(b.B * b.N * b.L**2 for b in batches) * total_steps(cfg)
+    seconds = model.seconds(cfg, batches)
+    line = f"time: ≈ {fmt_duration(seconds)} at {total / seconds:.2e} cell-site updates/s ({model.source()})"
+    if not model.gpu and seconds > 86400:
+        line += (
+            f"\nthis is {fmt_duration(seconds)} of CPU time: run it on a GPU (--device cuda; "
+            "--dry-run --for-device H100 estimates it from here), or cut it into shards for a cluster "
+            "(--dry-run --shards K / --shard-seconds S, then --shard i/K per job and python -m warp_pf.merge)"
+        )
+    return line
+
+
+def shard_table(cfg: dict, device: str, k: int, model) -> tuple[list[str], float]:
+    """Lines describing the k shards of the sweep (points, batches, updates, time), and the longest time."""
+    lines, worst = [], 0.0
+    for i in range(k):
+        ci = json.loads(json.dumps(cfg))
+        ci["run"]["shard"] = f"{i}/{k}"
+        bs = plan(ci, device)
+        upd = sum(b.B * b.N * b.L**2 for b in bs) * total_steps(cfg)
+        secs = model.seconds(cfg, bs) if model is not None and model.known else float("nan")
+        worst = max(worst, secs) if secs == secs else worst
+        pts = sum(b.B for b in bs) // cfg["grid"]["replicas"]
+        lines.append(
+            f"  shard {i}/{k}: {pts} points, {len(bs)} batch(es) (L = {sorted({b.L for b in bs})}), "
+            f"{upd:.3e} cell-site updates" + (f", ≈ {fmt_duration(secs)}" if secs == secs else "")
+        )
+    return lines, worst
+
+
+def shards_for(cfg: dict, device: str, seconds: float, model) -> int | None:
+    """The smallest shard count whose every shard fits ``seconds`` at the model's rate (None: none does)."""
+    for k in range(1, len(point_order(cfg)) + 1):
+        if (np.bincount(shard_assignment(cfg, k), minlength=k) == 0).any():
+            continue
+        if shard_table(cfg, device, k, model)[1] <= seconds:
+            return k
+    return None

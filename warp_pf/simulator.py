@@ -26,6 +26,7 @@ import warp as wp
 
 from . import kernels as K
 from .geometry import Box, initial_disks, paper_box, triangular_lattice
+from .io import atomic_save_npz
 from .params import (
     ADVECTIONS,
     DT,
@@ -81,14 +82,6 @@ def cell_seeds(seed: int, n_cells: int) -> np.ndarray:
 def replica_rng(seed: int) -> np.random.Generator:
     """Generator for a replica's initial jitter and angles."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), 0x1417]))
-
-
-def atomic_save_npz(path: str | os.PathLike, **arrays) -> None:
-    """Write an ``.npz`` so that a crash never leaves a half-written file behind."""
-    from .io import atomic_open
-
-    with atomic_open(path) as f:
-        np.savez(f, **arrays)
 
 
 class Simulator:

@@ -21,6 +21,7 @@ import fcntl
 import json
 import os
 import platform
+import signal
 import socket
 import sys
 import tempfile
@@ -43,13 +44,17 @@ from .plan import (
     manifest,
     plan,
     plan_document,
+    rate_model,
+    shard_table,
+    shards_for,
     stored_plan,
     time_estimate,
 )
 from .tables import finish
 
 T_START = time.time()  # --stop-after counts from here (the import of the CLI)
-EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
 # entries that mark a directory as a warp_pf RESULTS_DIR
 RESULT_ENTRIES = {
@@ -209,15 +214,15 @@ def _aside(out: Path) -> Path:
     return aside
 
 
-def prepare_results_dir(out: Path, cfg: dict, new_run: bool, lock: ResultsLock, argv=None) -> ResultsLock:
-    """Under the lock: refuse (or with ``new_run`` move aside) a RESULTS_DIR holding other results."""
+def results_dir_problems(out: Path, cfg: dict) -> list[str]:
+    """Why ``out`` holds results this config must not resume (another config, shard or code version)."""
     problems = []
     stored = out / "config.json"
     if stored.exists():
         try:
             old = json.loads(stored.read_text())
             a, b = C.physics_key(old), C.physics_key(cfg)
-        except (OSError, ValueError, TypeError, AttributeError) as e:
+        except (OSError, ValueError, TypeError, AttributeError, KeyError) as e:
             problems.append(
                 f"an unreadable config.json ({type(e).__name__}); delete it to have the batches' manifests "
                 "checked instead"
@@ -231,6 +236,41 @@ def prepare_results_dir(out: Path, cfg: dict, new_run: bool, lock: ResultsLock, 
     if foreign:
         more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
         problems.append("results of another config or code version: " + "; ".join(foreign[:3]) + more)
+    return problems
+
+
+def lock_holder(out: Path) -> str | None:
+    """Who holds the lock of ``out`` now (None: nobody), without taking it or writing anything."""
+    try:
+        fd = os.open(out / ".lock", os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return _read_holder(fd)
+    finally:
+        os.close(fd)  # also releases the shared lock just taken
+    return None
+
+
+def check_results_dir(out: Path, cfg: dict, new_run: bool = False) -> None:
+    """What the run would refuse about ``out``, checked without writing (the dry run's check)."""
+    holder = lock_holder(out) if out.is_dir() else None
+    if holder:
+        raise ConfigError(
+            f"{out} is in use by another sweep ({holder}); wait for it to finish, or use another run.output"
+        )
+    problems = results_dir_problems(out, cfg) if out.is_dir() else []
+    if problems and not new_run:
+        raise ConfigError(
+            f"{out} holds {' and '.join(problems)}; use another run.output, or --new-run to move the old results aside"
+        )
+
+
+def prepare_results_dir(out: Path, cfg: dict, new_run: bool, lock: ResultsLock, argv=None) -> ResultsLock:
+    """Under the lock: refuse (or with ``new_run`` move aside) a RESULTS_DIR holding other results."""
+    problems = results_dir_problems(out, cfg)
     if problems:
         if not new_run:
             raise ConfigError(
@@ -354,12 +394,14 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         relabel_problems: list[str] = []
         points = finish(cfg, out, batches, relabel_problems)
         results = [*results, *(BatchResult(-1, "relabel", problem=p) for p in relabel_problems)]
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:
+        term = isinstance(e, Terminated)
         print(
-            "interrupted: finished batches and the last checkpoints are kept; rerun the same command to resume",
+            f"{'terminated (SIGTERM)' if term else 'interrupted'}: finished batches and the last checkpoints are "
+            "kept; rerun the same command to resume",
             file=sys.stderr,
         )
-        return EXIT_INTERRUPTED
+        return EXIT_TERMINATED if term else EXIT_INTERRUPTED
     except OSError as e:
         print(
             f"error: {e}\nfinished batches and the last checkpoints are kept; rerun the same command to resume",
@@ -427,9 +469,30 @@ def report(cfg: dict, out: Path, batches: list[BatchSpec], results: list[BatchRe
     return EXIT_OK
 
 
+HELP = f"""Run a sweep of the (d, Pe) grid described by a grid.toml (schema: README, "grid.toml schema").
+
+The flow: config (validate) -> plan (batches, resource checks) -> batches (run, checkpoint, write) ->
+tables (replicas.csv, points.csv, figures).  A sweep can be cut into shards (--shard I/K), each a
+complete RESULTS_DIR, merged with python -m warp_pf.merge; --stop-after makes a run fit a time slot.
+
+exit codes: {EXIT_OK} all done; {EXIT_REFUSED} refused before anything was written (bad input, resources, a
+RESULTS_DIR in use or holding other results); {EXIT_INCOMPLETE} ran to the end but some point has no
+healthy replica or some trajectory needs attention (listed); {EXIT_STOPPED} stopped on time by
+--stop-after (checkpointed: rerun to resume); {EXIT_ERROR} an I/O error (rerun to resume);
+{EXIT_INTERRUPTED} interrupted by Ctrl-C, {EXIT_TERMINATED} by SIGTERM (both keep everything finished)."""
+
+
+def _terminated(signum, frame):
+    raise Terminated
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what ``timeout`` and SLURM send): handled like Ctrl-C."""
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m warp_pf.sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m warp_pf.sweep", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("config", help="grid.toml")
     p.add_argument(
@@ -454,15 +517,43 @@ def main(argv=None) -> int:
     p.add_argument(
         "--shard",
         metavar="I/K",
-        help="run only shard I of K (0 ≤ I < K): whole points, balanced by cost; merge with python -m warp_pf.merge",
+        help="run only shard I of K (0 <= I < K): whole points, balanced by cost; merge with python -m warp_pf.merge",
+    )
+    p.add_argument("--shards", type=int, metavar="K", help="with --dry-run: each of K shards' updates and time")
+    p.add_argument(
+        "--shard-seconds",
+        type=float,
+        metavar="S",
+        help="with --dry-run: the smallest shard count whose shards each fit S seconds",
+    )
+    p.add_argument(
+        "--for-device",
+        metavar="NAME",
+        help="with --dry-run: estimate times at the measured rate of this GPU (e.g. H100) instead of this device",
     )
     a = p.parse_args(argv)
-    deadline = None
-    if a.stop_after is not None:
-        if not (a.stop_after > 0 and a.stop_after < 1e9):
-            print(f"error: --stop-after = {a.stop_after:g}: allowed (0, 1e9) seconds", file=sys.stderr)
+    if not a.dry_run and (a.shards or a.shard_seconds or a.for_device):
+        print("error: --shards, --shard-seconds and --for-device plan only: add --dry-run", file=sys.stderr)
+        return EXIT_REFUSED
+    if a.shards is not None and not 1 <= a.shards <= 100_000:
+        print(f"error: --shards = {a.shards}: allowed [1, 100000]", file=sys.stderr)
+        return EXIT_REFUSED
+    for name, v in (("--stop-after", a.stop_after), ("--shard-seconds", a.shard_seconds)):
+        if v is not None and not 0 < v < 1e9:
+            print(f"error: {name} = {v:g}: allowed (0, 1e9) seconds", file=sys.stderr)
             return EXIT_REFUSED
-        deadline = T_START + a.stop_after
+    deadline = None if a.stop_after is None else T_START + a.stop_after
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        return _main(a, argv, deadline)
+    except Terminated:  # before the sweep's own handler was reached (planning)
+        print("terminated (SIGTERM) before anything was written", file=sys.stderr)
+        return EXIT_TERMINATED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(a, argv, deadline) -> int:
     try:
         overrides = [C.parse_override(s) for s in a.set]
         if a.device is not None:
@@ -476,17 +567,12 @@ def main(argv=None) -> int:
         device = run_device(cfg)
         out = Path(cfg["run"]["output"])
         check_output_path(out)
+        if a.dry_run:
+            check_results_dir(out, cfg, a.new_run)
         batches = plan(cfg, device)
         finished = scan_results(out, cfg)[1] if out.is_dir() else set()
         if a.dry_run:
-            stored = stored_plan(out / "plan.json", cfg) if out.is_dir() else None
-            batches = stored or batches
-            res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
-            text = describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=True))
-            if finished:
-                text += f"\n{len(finished)} of {len(batches)} batch(es) already finished in {out}"
-            print(text)
-            return EXIT_OK
+            return dry_run(cfg, device, out, batches, finished, a)
         check_resources(cfg, batches, device, out, finished)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -494,6 +580,37 @@ def main(argv=None) -> int:
     return run_sweep(
         cfg, device, batches, a.new_run, argv=["python -m warp_pf.sweep", *(argv or sys.argv[1:])], deadline=deadline
     )
+
+
+def dry_run(cfg: dict, device: str, out: Path, batches: list[BatchSpec], finished: set[int], a) -> int:
+    """Print the plan (and the shards' sizes when asked); nothing is written."""
+    stored = stored_plan(out / "plan.json", cfg) if out.is_dir() else None
+    batches = stored or batches
+    res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
+    text = describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, True, a.for_device))
+    if finished:
+        text += f"\n{len(finished)} of {len(batches)} batch(es) already finished in {out}"
+    print(text)
+    if a.shards or a.shard_seconds:
+        whole = json.loads(json.dumps(cfg))
+        whole["run"]["shard"] = ""
+        model = rate_model(whole, plan(whole, device), device, True, a.for_device)
+        known = model is not None and model.known
+        k = a.shards
+        if a.shard_seconds:
+            if not known:
+                print(f"no measured rate for {model.name if model else device}: cannot size shards by time")
+                return EXIT_OK
+            k = shards_for(whole, device, a.shard_seconds, model)
+            if k is None:
+                print(f"no shard count fits {a.shard_seconds:g} s: a single point takes longer; use --stop-after")
+                return EXIT_OK
+            print(f"{k} shard(s) fit {a.shard_seconds:g} s each (at {model.source()}):")
+        else:
+            check_shard(whole | {"run": {**whole["run"], "shard": f"0/{k}"}})
+            print(f"{k} shard(s)" + (f" (at {model.source()}):" if known else " (no measured rate: no times):"))
+        print("\n".join(shard_table(whole, device, k, model if known else None)[0]))
+    return EXIT_OK
 
 
 if __name__ == "__main__":
