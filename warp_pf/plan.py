@@ -705,7 +705,8 @@ def time_estimate(
         return f"time: no measured GPU rate for {model.name}, so no estimate (warp_pf.plan.MEASURED_RATES)"
     total = sum(b.B * b.N * b.L**2 for b in batches) * total_steps(cfg)
     seconds = model.seconds(cfg, batches)
-    line = f"time: ≈ {fmt_duration(seconds)} at {total / seconds:.2e} cell-site updates/s ({model.source()})"
+    compute = seconds - len(batches) * STARTUP_SECONDS["cuda" if model.gpu else "cpu"]
+    line = f"time: ≈ {fmt_duration(seconds)} at {total / compute:.2e} cell-site updates/s ({model.source()})"
     if not model.gpu and seconds > 86400:
         line += (
             f"\nthis is {fmt_duration(seconds)} of CPU time: run it on a GPU (--device cuda; "
