@@ -155,9 +155,10 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
     for s in shards:
         for b in s.batches:
             try:
-                frames.append(batch_rows(cfg | {"run": s.cfg["run"]}, s.path, b))
+                rows = batch_rows(cfg | {"run": s.cfg["run"]}, s.path, b)
             except RelabelError as e:
                 raise _refuse(s.path, str(e)) from None
+            frames.append(rows.assign(shard=s.cfg["run"]["shard"]))  # where it ran, beside its batch
     rows = sort_rows(frames)
     points = aggregate(rows, cfg)
     out.mkdir(parents=True, exist_ok=True)

@@ -52,7 +52,6 @@ from .plan import (
 )
 from .tables import finish
 
-T_START = time.time()  # --stop-after counts from here (the import of the CLI)
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
@@ -542,7 +541,8 @@ def main(argv=None) -> int:
         if v is not None and not 0 < v < 1e9:
             print(f"error: {name} = {v:g}: allowed (0, 1e9) seconds", file=sys.stderr)
             return EXIT_REFUSED
-    deadline = None if a.stop_after is None else T_START + a.stop_after
+    # --stop-after counts from here: after Python's start-up and the imports (about a second)
+    deadline = None if a.stop_after is None else time.time() + a.stop_after
     previous = signal.signal(signal.SIGTERM, _terminated)
     try:
         return _main(a, argv, deadline)

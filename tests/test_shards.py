@@ -1,0 +1,294 @@
+"""Shards, results that travel, runs that stop on time — on the CPU, with exact (bitwise) answers.
+
+A sweep cut into k shards and merged must give the unsharded tables cell for cell (only where a
+replica ran — its batch and shard — and its timing differ); a RESULTS_DIR that keeps only the
+series must relabel to what a fresh run with the new analysis settings writes; a run stopped by
+--stop-after, copied elsewhere and resumed there must give the uninterrupted tables.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warp_pf import config as C
+from warp_pf import plan as P
+from warp_pf.merge import main as merge_main
+from warp_pf.sweep import main
+
+from .test_sweep import TIMING_COLUMNS
+
+BODY = """
+[system]
+n = 3
+[grid]
+d = [0.1, 0.5, 2.0]
+Pe = [1.0, 3.0]
+replicas = 2
+seed = 7
+[protocol]
+relax_steps = 200
+equilibrate_steps = 100
+production_steps = 400
+sample_every = 50
+checkpoint_every = 200
+[numerics]
+L = 41
+[run]
+device = "cpu"
+output = "{out}"
+keep = "{keep}"
+chunk = 50
+[analysis]
+figure = false
+"""
+WHERE = {"batch", "shard", *TIMING_COLUMNS}  # where and how fast a replica ran, not what it gave
+
+
+def write(tmp_path: Path, name: str, keep: str = "series") -> tuple[Path, Path]:
+    out = tmp_path / name
+    p = tmp_path / f"{name}.toml"
+    p.write_text(BODY.format(out=out, keep=keep))
+    return p, out
+
+
+def cells(path: Path, drop=WHERE) -> list[list[str]]:
+    """A CSV's cells as written, the columns in ``drop`` left out."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    keep = [i for i, c in enumerate(rows[0]) if c not in drop]
+    return [[r[i] for i in keep] for r in rows]
+
+
+@pytest.fixture(scope="module")
+def whole(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("whole")
+    cfg, out = write(tmp, "whole")
+    assert main([str(cfg)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def shards3(tmp_path_factory) -> list[Path]:
+    tmp = tmp_path_factory.mktemp("shards3")
+    cfg, _ = write(tmp, "s")
+    outs = []
+    for i in range(3):
+        out = tmp / f"s{i}"
+        assert main([str(cfg), "--shard", f"{i}/3", "--out", str(out)]) == 0
+        outs.append(out)
+    return outs
+
+
+def test_shards_are_whole_points_balanced_by_cost_and_cover_the_sweep():
+    raw = {"system": {"n": 6}, "grid": {"d": [0.1, 0.5, 1.0, 2.0, 4.0], "Pe": [0.0, 1.0, 2.0, 3.0]}}
+    cfg = C.resolve(raw)
+    assert len({L for _, L, _, _ in P.point_order(cfg)}) == 3  # points of L = 41, 51 and 61 to balance
+    pts = P.point_order(cfg)
+    cost = {(d, pe): 36 * L * L for _, L, d, pe in pts}
+    total = sum(cost.values())
+    for k in (1, 2, 3, 4, 7):
+        owner = P.shard_assignment(cfg, k)
+        assert sorted(set(owner)) == list(range(k))
+        shares = np.bincount(owner, weights=[cost[(d, pe)] for _, _, d, pe in pts], minlength=k)
+        # contiguous cut at the cost midpoints: every shard within one point's cost of total / k
+        assert np.abs(shares - total / k).max() <= max(cost.values())
+        tasks = []
+        for i in range(k):
+            ci = C.resolve(raw | {"run": {"shard": f"{i}/{k}"}})
+            tasks += P.shard_tasks(ci)
+        assert sorted(tasks) == sorted(P.shard_tasks(cfg))  # every task in exactly one shard
+
+
+def test_a_replicas_numbers_do_not_depend_on_its_shard_or_batch(whole, shards3, tmp_path):
+    """Bitwise: the same (seed, N, d, Pe, replica) gives the same rows and series in any shard."""
+    rows = cells(whole / "replicas.csv")
+    got = [r for s in shards3 for r in cells(s / "replicas.csv")[1:]]
+    assert sorted(got) == sorted(rows[1:])
+    with h5py.File(whole / "trajectories" / "batch_000.h5") as f:
+        ref = {
+            (d, pe, r): (f["observables/psi6/value"][:, b], f["observables/msd/value"][:, b])
+            for b, (d, pe, r) in enumerate(
+                zip(f["parameters/d"], f["parameters/Pe"], f["parameters/replica"], strict=True)
+            )
+        }
+    for s in shards3:
+        for traj in (s / "trajectories").glob("batch_*.h5"):
+            with h5py.File(traj) as f:
+                par = zip(f["parameters/d"], f["parameters/Pe"], f["parameters/replica"], strict=True)
+                for b, key in enumerate(par):
+                    assert np.array_equal(f["observables/psi6/value"][:, b], ref[key][0])
+                    assert np.array_equal(f["observables/msd/value"][:, b], ref[key][1])
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_merge_of_all_shards_equals_the_unsharded_tables(whole, shards3, tmp_path, k):
+    if k == 3:
+        dirs = shards3
+    else:
+        cfg, _ = write(tmp_path, "s")
+        dirs = [tmp_path / f"s{i}" for i in range(k)]
+        for i, d in enumerate(dirs):
+            assert main([str(cfg), "--shard", f"{i}/{k}", "--out", str(d)]) == 0
+    merged = tmp_path / "merged"
+    assert merge_main([*map(str, dirs[::-1]), "--out", str(merged)]) == 0  # any order
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(merged / name) == cells(whole / name), name
+    doc = json.loads((merged / "merge.json").read_text())
+    assert [s["shard"] for s in doc["sources"]] == [f"{i}/{k}" for i in range(k)][::-1]
+    assert doc["missing_points"] == []
+    shards = {r[-1] for r in cells(merged / "replicas.csv", drop=TIMING_COLUMNS)[1:]}
+    assert shards == {f"{i}/{k}" for i in range(k)}  # the merged table says where each replica ran
+
+
+def test_merge_refuses_what_is_not_one_sweep(whole, shards3, tmp_path, capsys):
+    def refused(*args) -> str:
+        capsys.readouterr()
+        assert merge_main([*map(str, args), "--out", str(tmp_path / "m")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("error: "), err
+        return err
+
+    s0, s1, s2 = shards3
+    assert "shard 1/3 is given twice" in refused(s0, s1, s1)
+    assert f"{whole}: point" in refused(s0, whole) and "shards overlap" in refused(s0, whole)
+    err = refused(s0, s2)
+    assert "missing shards 1/3" in err and "--partial" in err
+    # another config: same grid, other physics
+    cfg, _ = write(tmp_path, "other")
+    other = tmp_path / "other"
+    assert main([str(cfg), "--shard", "1/3", "--out", str(other), "--set", "model.lam=5000"]) == 0
+    err = refused(s0, other, s2)
+    assert str(other) in err and "model.lam" in err
+    # another code version (as an older warp_pf would have written it)
+    older = tmp_path / "older"
+    shutil.copytree(s1, older)
+    for t in (older / "tables").glob("batch_*.json"):
+        doc = json.loads(t.read_text())
+        doc["manifest"]["code_version"] = "0.0.1"
+        t.write_text(json.dumps(doc))
+    err = refused(s0, older, s2)
+    assert str(older) in err and "code_version '0.0.1'" in err
+    # an unfinished shard
+    unfinished = tmp_path / "unfinished"
+    shutil.copytree(s1, unfinished)
+    next((unfinished / "tables").glob("batch_*.json")).unlink()
+    err = refused(s0, unfinished, s2)
+    assert str(unfinished) in err and "unfinished: batch 0" in err
+    assert "not a directory" in refused(s0, tmp_path / "nowhere")
+    assert "config.json is missing" in refused(tmp_path)
+
+
+def test_partial_merge_writes_the_points_present_and_lists_the_missing(whole, shards3, tmp_path, capsys):
+    s0, _, s2 = shards3
+    out = tmp_path / "partial"
+    assert merge_main([str(s0), str(s2), "--out", str(out), "--partial"]) == 3
+    err = capsys.readouterr().err
+    doc = json.loads((out / "merge.json").read_text())
+    n_missing = len(cells(s1_points := shards3[1] / "points.csv")) - 1
+    assert f"partial: {n_missing} of 6 points missing (shards 1/3)" in err
+    assert doc["missing_shards"] == ["1/3"]
+    missing = [[int(r[0]), float(r[1]), float(r[2])] for r in cells(s1_points)[1:]]
+    assert doc["missing_points"] == missing
+    have = cells(out / "points.csv")
+    assert have[1:] == [r for r in cells(whole / "points.csv")[1:] if r not in cells(s1_points)[1:]]
+
+
+def test_series_mode_keeps_the_series_and_relabels_without_a_rerun(whole, tmp_path, capsys):
+    """Changing an analysis threshold recomputes the labels from the kept series: the tables equal a
+    fresh run made with that threshold, and nothing is simulated again."""
+    with h5py.File(whole / "trajectories" / "batch_000.h5") as f:
+        assert "position" not in f["particles/cells"] and "fields" not in f
+        assert f["observables/psi6/value"].shape == f["observables/msd/value"].shape == (8, 12)
+    new = ["--set", "analysis.d_eff_threshold=2e-3", "--set", "analysis.psi6_sem_threshold=3.7e-3"]
+    fresh_cfg, fresh = write(tmp_path, "fresh")
+    assert main([str(fresh_cfg), *new]) == 0
+    relabelled = tmp_path / "relabelled"
+    shutil.copytree(whole, relabelled)
+    before = (relabelled / "tables" / "batch_000.json").read_bytes()
+    capsys.readouterr()
+    cfg, _ = write(tmp_path, "relabelled")
+    assert main([str(cfg), *new]) == 0
+    assert "[batch" not in capsys.readouterr().err  # no step was run
+    assert (relabelled / "tables" / "batch_000.json").read_bytes() == before  # the batch record is kept
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(relabelled / name) == cells(fresh / name), name
+    assert cells(relabelled / "points.csv") != cells(whole / "points.csv")  # the threshold did change labels
+    # the merge relabels the same way
+    merged = tmp_path / "merged"
+    assert merge_main([str(whole), "--out", str(merged), *new]) == 0
+    assert cells(merged / "points.csv") == cells(fresh / "points.csv")
+
+
+def stop_after_checks(monkeypatch, n: int) -> None:
+    """Make a --stop-after deadline fall due at its n-th check (one per chunk), whatever this CPU's speed."""
+    from warp_pf import batch as BATCH
+
+    calls = {"n": 0}
+    real = BATCH.Deadline.due
+
+    def due(self):
+        if self.at is None:
+            return real(self)
+        calls["n"] += 1
+        return calls["n"] >= n
+
+    monkeypatch.setattr(BATCH.Deadline, "due", due)
+
+
+def test_stopped_run_copied_elsewhere_resumes_to_the_uninterrupted_tables(whole, tmp_path, capsys, monkeypatch):
+    cfg, out = write(tmp_path, "stopped")
+    stop_after_checks(monkeypatch, 4)  # the third chunk of relaxation (the first check is before the start)
+    assert main([str(cfg), "--stop-after", "1000"]) == 4
+    monkeypatch.undo()
+    err = capsys.readouterr().err
+    assert "stopped on time (--stop-after)" in err and "rerun the same command" in err
+    ck = json.loads(next((out / "batches").glob("batch_*/ckpt_*.json")).read_text())
+    assert ck["step"] == 150  # off the checkpoint grid (200): the stop saved its own
+    moved = tmp_path / "elsewhere" / "stopped"
+    shutil.copytree(out, moved)
+    shutil.rmtree(out)
+    assert main([str(cfg), "--out", str(moved)]) == 0
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(moved / name) == cells(whole / name), name
+
+
+def test_stop_in_production_cuts_a_short_segment_and_resumes_bitwise(whole, tmp_path, monkeypatch):
+    cfg, out = write(tmp_path, "prod")
+    # checks: 1 before the start, 6 chunks of relaxation and equilibration, then 50-step production chunks
+    stop_after_checks(monkeypatch, 9)
+    assert main([str(cfg), "--stop-after", "1000"]) == 4
+    monkeypatch.undo()
+    segs = sorted((out / "batches").glob("batch_*/seg_*.npz"))
+    assert len(segs) == 1  # a segment of 100 steps, not the 200 of checkpoint_every
+    with np.load(segs[0]) as z:
+        assert list(z["step"]) == [350, 400]
+    assert main([str(cfg)]) == 0
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(out / name) == cells(whole / name), name
+
+
+def test_dry_run_sizes_shards_by_time(tmp_path, capsys, monkeypatch):
+    cfg, _ = write(tmp_path, "dry")
+    monkeypatch.setitem(P.MEASURED_RATES, "TESTCARD", 1e6)
+    assert main([str(cfg), "--dry-run", "--for-device", "TESTCARD", "--shards", "2"]) == 0
+    text = capsys.readouterr().out
+    rows = [ln for ln in text.splitlines() if ln.startswith("  shard ")]
+    assert len(rows) == 2 and all("cell-site updates, ≈" in r for r in rows)
+    upd = [float(r.split(", ")[-2].split()[0]) for r in rows]
+    assert sum(upd) == pytest.approx(6 * 2 * 9 * 41**2 * 700, rel=1e-3)  # the shards add up to the sweep
+    # one point: 2 replicas · 9 cells · 41² sites · 700 steps at 1e6 /s ≈ 21 s, + 20 s start per batch
+    assert main([str(cfg), "--dry-run", "--for-device", "TESTCARD", "--shard-seconds", "100"]) == 0
+    text = capsys.readouterr().out
+    # a shard of j points (one batch) takes 21.2 j + 20 s: three fit 100 s, four do not
+    assert "2 shard(s) fit 100 s each" in text
+    assert main([str(cfg), "--dry-run", "--for-device", "NOCARD", "--shard-seconds", "100"]) == 0
+    assert "no measured rate for NOCARD" in capsys.readouterr().out
+    assert main([str(cfg), "--shards", "2"]) == 2
+    assert "add --dry-run" in capsys.readouterr().err
