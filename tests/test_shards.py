@@ -292,3 +292,57 @@ def test_dry_run_sizes_shards_by_time(tmp_path, capsys, monkeypatch):
     assert "no measured rate for NOCARD" in capsys.readouterr().out
     assert main([str(cfg), "--shards", "2"]) == 2
     assert "add --dry-run" in capsys.readouterr().err
+
+
+SBATCH_STUB = r"""#!/usr/bin/env bash
+# sbatch as plain shell: runs --wrap now, once per --array index, and prints a job id
+array="" wrap=""
+while [ $# -gt 0 ]; do
+  case $1 in
+    --array=*) array=${1#--array=} ;;
+    --wrap) wrap=$2; shift ;;
+  esac
+  shift
+done
+echo "$*" >> "$(dirname "$0")/calls"
+if [ -n "$array" ]; then
+  for ((i = ${array%-*}; i <= ${array#*-}; i++)); do
+    SLURM_ARRAY_TASK_ID=$i bash -c "$wrap" >> "$(dirname "$0")/job.log" 2>&1 || exit 1
+  done
+else
+  bash -c "$wrap" >> "$(dirname "$0")/job.log" 2>&1 || exit 1
+fi
+echo "4242;cluster"
+"""
+
+
+def test_slurm_array_script_runs_the_shards_then_the_merge(whole, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    stubs = tmp_path / "stubs"
+    stubs.mkdir()
+    (stubs / "sbatch").write_text(SBATCH_STUB)
+    (stubs / "srun").write_text('#!/usr/bin/env bash\nexec "$@"\n')
+    for f in stubs.iterdir():
+        f.chmod(0o755)
+    cfg, _ = write(tmp_path, "array")
+    root = tmp_path / "array_results"
+    env = dict(
+        os.environ,
+        WARP_PF_SBATCH=str(stubs / "sbatch"),
+        WARP_PF_SRUN=str(stubs / "srun"),
+        WARP_PF_PYTHON=sys.executable,
+        WARP_PF_DEVICE="cpu",
+        WARP_PF_TIME="00:20:00",
+    )
+    script = Path(__file__).resolve().parents[1] / "ensembles" / "slurm_array.sh"
+    r = subprocess.run(["bash", str(script), str(cfg), "2", str(root)], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "shards: job array 4242 (0-1); merge: job 4242" in r.stdout
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(root / "merged" / name) == cells(whole / name), name
+    assert sorted(p.name for p in root.glob("shard_*")) == ["shard_0", "shard_1"]
+    bad = subprocess.run(["bash", str(script), str(cfg), "0", str(root)], env=env, capture_output=True, text=True)
+    assert bad.returncode == 2 and "K = '0'" in bad.stderr
