@@ -614,6 +614,7 @@ def describe_plan(cfg: dict, batches: list[BatchSpec], res: Resources | None = N
             f"  batch {b.id:3d}: N = {b.N:4d}, L = {b.L}, box {b.box[0]}×{b.box[1]}, {b.B} replicas; "
             f"{fmt_bytes(c.device)} on the device, host ≤ {fmt_bytes(c.host)}, trajectory ≤ {fmt_bytes(c.trajectory)}"
             + (f" (fields {fmt_bytes(c.fields)})" if c.fields else "")
+            + f", checkpoint ≤ {fmt_bytes(b.B * state_bytes(b.n, b.box, b.L, itemsize(cfg)))}"
             + f"; {c.site_updates:.3e} cell-site updates"
         )
     total = sum(c.site_updates for c in costs)
