@@ -55,6 +55,7 @@ from typing import Any
 
 import warp as wp
 
+from . import layout
 from .params import ALPHA, AREA0, DR, DT, EPS, INV_GAMMA, KAPPA, LAMBDA, PHI0, V0
 
 # per-cell reductions (non-finite values show up in the area sum Σφ²)
@@ -65,8 +66,9 @@ N_SUMS = 5
 OK, AREA_RUNAWAY, LEFT_SUBDOMAIN, NON_FINITE = 0, 1, 2, 3
 NO_FAIL = 2**31 - 1  # fail_step of a healthy replica
 
-# Zero margin around each stored subdomain: the largest re-centring shift applied in one step.
-PAD = 4
+# Zero margin around each stored subdomain (the largest re-centring shift applied in one step), and the
+# padded row length: warp_pf.layout, which the planner shares.
+PAD = layout.PAD
 
 # Floats below this are flushed to zero: subnormals made CPU kernels ~24× slower.
 FLUSH = 1.0e-30
@@ -133,7 +135,7 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
     T = wp.float32 if precision == "float32" else wp.float64
     M = L - 4  # evolving sites per row: the two outer rings are held at 0
-    LP = 4 * ((L + 2 * PAD + 3) // 4)  # stored row length: a multiple of 4 keeps rows 16-byte aligned
+    LP = layout.padded_side(L)  # stored row length: a multiple of 4 keeps rows 16-byte aligned
     MAXREG = 64 if precision == "float32" else 96  # 4 (float32) or 2 (float64) blocks of 256 threads per SM
     NI = M * M
     C = 0.5 * (L - 1)  # subdomain centre, moments are taken about it

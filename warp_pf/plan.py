@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from . import config as C
+from . import layout
 from .params import ConfigError
 
 # Cell-site updates per second (B·N·L²·steps / s) measured with ``python -m warp_pf.bench`` on the
@@ -154,19 +155,19 @@ def manifest_difference(found: dict, expected: dict) -> str:
 
 # ---------------------------------------------------------------------- sizes
 def itemsize(cfg: dict) -> int:
-    return 4 if cfg["numerics"]["precision"] == "float32" else 8
+    return layout.itemsize(cfg["numerics"]["precision"])
 
 
-def bytes_per_replica(n: int, box: tuple[int, int], L: int, itemsize: int) -> int:
-    """Device memory of one replica: two φ buffers, two h buffers, per-cell arrays."""
-    N = n * n
-    return 2 * N * L * L * itemsize + 2 * box[0] * box[1] * itemsize + N * 64
+def bytes_per_replica(cfg: dict, n: int, box: tuple[int, int], L: int) -> int:
+    """Device memory of one replica, as the simulator allocates it (:mod:`warp_pf.layout`)."""
+    nm = cfg["numerics"]
+    return layout.replica_device_bytes(n * n, L, box, nm["precision"], nm["h_sum"])
 
 
 def state_bytes(n: int, box: tuple[int, int], L: int, itemsize: int) -> int:
-    """One replica in a checkpoint: φ, h and the per-cell arrays."""
+    """One replica in a checkpoint (before compression): φ, h and the per-cell arrays."""
     N = n * n
-    return N * L * L * itemsize + box[0] * box[1] * itemsize + N * 64
+    return N * L * L * itemsize + box[0] * box[1] * 8 + N * 64
 
 
 @dataclass
@@ -190,14 +191,15 @@ def batch_cost(cfg: dict, n: int, box: tuple[int, int], L: int, B: int, device: 
     F_seg = min(F, pr["checkpoint_every"] // pr["fields_every"] + 1) if F else 0
     snap = N * (L * L * isz + 2 * 4)  # one replica's snapshot: fields + offsets
     steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
-    dev = B * bytes_per_replica(n, box, L, isz)
+    dev = B * bytes_per_replica(cfg, n, box, L)
     series_h5 = S * B * N * (16 + 4 + 4) + 2 * S * B * 8 + 2 * S * 16
     series_host = S * B * N * (16 + 8 + 8) + 2 * S * B * 8 + 2 * S * 16
     fields = F * B * snap
     ckpt = 2 * B * state_bytes(n, box, L, isz)
     host = BASELINE_HOST_BYTES + series_host + 3 * F_seg * B * snap + B * state_bytes(n, box, L, isz)
     if not device.startswith("cuda"):
-        host += dev  # the simulator's arrays live in host memory
+        # the simulator's arrays live in host memory, and its build holds the initial and padded fields
+        host += dev + B * layout.replica_build_bytes(n * n, L, cfg["numerics"]["precision"])
     return Cost(
         device=dev,
         host=host,
@@ -316,7 +318,7 @@ def batch_capacity(cfg: dict, n: int, L: int, device: str) -> int:
     """Most replicas of (n, L) in one batch: run.max_batch, half the free device memory, the host's share."""
     box = C.box_of(cfg, n)
     cap = cfg["run"]["max_batch"]
-    per = bytes_per_replica(n, box, L, itemsize(cfg))
+    per = bytes_per_replica(cfg, n, box, L)
     free = device_free(device)
     if free is not None:
         cap = min(cap, max(1, int(0.5 * free[0] // per)))
@@ -469,7 +471,7 @@ def check_resources(
     free = device_free(device)
     if free is not None:
         for b, c in zip(batches, costs, strict=True):
-            one = bytes_per_replica(b.n, b.box, b.L, itemsize(cfg))
+            one = bytes_per_replica(cfg, b.n, b.box, b.L)
             if one > 0.9 * free[0]:
                 raise ConfigError(
                     f"one replica of N = {b.N} with L = {b.L} needs {fmt_bytes(one)} of device memory; "

@@ -1,0 +1,156 @@
+"""The runner under hostile conditions: memory limits, a busy or foreign RESULTS_DIR in a dry run,
+SIGTERM, the help text, sweeps far too long for a CPU."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from warp_pf.sweep import ResultsLock, main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL = """
+[system]
+n = 3
+[grid]
+d = [0.1, 2.0]
+Pe = [1.0]
+replicas = 1
+[protocol]
+relax_steps = 100
+equilibrate_steps = 100
+production_steps = {prod}
+sample_every = 50
+checkpoint_every = 100
+[numerics]
+L = 41
+[run]
+device = "cpu"
+output = "{out}"
+[analysis]
+figure = false
+"""
+
+
+def write(tmp_path: Path, name: str = "res", prod: int = 400) -> tuple[Path, Path]:
+    out = tmp_path / name
+    p = tmp_path / f"{name}.toml"
+    p.write_text(SMALL.format(out=out, prod=prod))
+    return p, out
+
+
+def run_cli(*args, limit_as: int | None = None, **kw) -> subprocess.CompletedProcess:
+    pre = None
+    if limit_as is not None:
+
+        def pre():
+            import resource
+
+            resource.setrlimit(resource.RLIMIT_AS, (limit_as, limit_as))
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run(
+        [sys.executable, "-m", "warp_pf.sweep", *map(str, args)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        preexec_fn=pre,
+        timeout=300,
+        **kw,
+    )
+
+
+def test_a_plan_that_cannot_fit_an_address_space_limit_is_refused_before_anything_is_written(tmp_path):
+    """Under `ulimit -v 6 GB`, one replica of N = 90 000 on the CPU device (≈ 2 GB of φ buffers, 5.6 GB
+    at its peak while built) cannot run: the dry run and the run refuse with exit 2 naming the memory,
+    no traceback, no RESULTS_DIR (before: a traceback from the calibration, a half-made directory)."""
+    cfg = tmp_path / "big.toml"
+    out = tmp_path / "big"
+    cfg.write_text(
+        f'[system]\nn = 300\n[grid]\nd = [0.1]\nPe = [1.0]\nreplicas = 8\n[numerics]\nL = 41\n[run]\noutput = "{out}"\n'
+        "[protocol]\nproduction_steps = 100000\n"
+    )
+    limit = 6 << 30
+    t = time.perf_counter()
+    for args in (["--dry-run"], []):
+        r = run_cli(cfg, "--device", "cpu", *args, limit_as=limit)
+        assert r.returncode == 2, r.stderr
+        lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("Warp ")]  # Warp's no-driver note
+        assert "Traceback" not in r.stderr and len(lines) == 1, r.stderr
+        assert re.search(r"needs about 5\.\d GiB of host memory; \d\.\d GiB is available", r.stderr), r.stderr
+    assert time.perf_counter() - t < 60
+    # without the limit the dry run sizes it from a small stand-in, in seconds, and says it is for a GPU
+    dry = run_cli(cfg, "--dry-run", "--device", "cpu")
+    assert dry.returncode == 0 and "days of CPU time: run it on a GPU" in dry.stdout and "--shard" in dry.stdout
+    assert not out.exists()
+
+
+def test_dry_run_refuses_what_the_run_would_refuse_about_the_output(tmp_path, capsys):
+    cfg, out = write(tmp_path)
+    assert main([str(cfg), "--set", "protocol.production_steps=800"]) == 0
+    capsys.readouterr()
+    # another config in it
+    assert main([str(cfg), "--dry-run"]) == 2
+    assert "different config" in capsys.readouterr().err
+    assert main([str(cfg), "--dry-run", "--new-run"]) == 0  # the run would move it aside
+    capsys.readouterr()
+    # in use by another sweep
+    with ResultsLock.acquire(out, ["another sweep"]):
+        assert main([str(cfg), "--dry-run", "--set", "protocol.production_steps=800"]) == 2
+        err = capsys.readouterr().err
+        assert "in use by another sweep" in err and "another sweep" in err
+    assert main([str(cfg), "--dry-run", "--set", "protocol.production_steps=800"]) == 0
+    capsys.readouterr()
+    # not writable (as root every directory is writable: use a path under a file instead)
+    assert main([str(cfg), "--dry-run", "--out", str(cfg / "sub")]) == 2
+    assert "is a file" in capsys.readouterr().err
+
+
+def test_sigterm_is_handled_like_ctrl_c_and_keeps_what_is_finished(tmp_path):
+    cfg, out = write(tmp_path, prod=200_000)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen(
+        [sys.executable, "-m", "warp_pf.sweep", str(cfg)], cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True
+    )
+    t0 = time.time()
+    while not list(out.glob("batches/batch_000/ckpt_*.json")) and p.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.05)
+    assert p.poll() is None, p.stderr.read()
+    p.send_signal(signal.SIGTERM)
+    assert p.wait(timeout=60) == 143
+    err = p.stderr.read()
+    last = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("[batch")][-1]
+    assert last.startswith("terminated (SIGTERM): finished batches and the last checkpoints are kept"), err
+    assert list(out.glob("batches/batch_000/ckpt_*.npz"))  # the checkpoint survives to resume from
+
+
+def test_help_is_plain_text_with_the_exit_codes():
+    r = run_cli("--help")
+    assert r.returncode == 0
+    assert "``" not in r.stdout and ":mod:" not in r.stdout and ":func:" not in r.stdout
+    for code in ("0 all done", "2 refused", "3 ran to the end", "4 stopped on time", "143 by SIGTERM"):
+        assert code in " ".join(r.stdout.split()), code
+
+
+def test_the_planned_device_memory_is_what_the_simulator_allocates(cuda_device):
+    """The planner's estimate (warp_pf.layout) against the memory Warp reports taken on the GPU."""
+    import warp as wp
+
+    from warp_pf import Numerics, Simulator, layout
+
+    dev = wp.get_device(cuda_device)
+    wp.synchronize_device(dev)
+    before = dev.free_memory
+    sim = Simulator.lattice([(0.1, 1.0)] * 8, n=10, seeds=list(range(8)), numerics=Numerics(L=41), device=cuda_device)
+    wp.synchronize_device(dev)
+    used = before - dev.free_memory
+    est = 8 * layout.replica_device_bytes(100, 41, (sim.box.Lx, sim.box.Ly), "float32")
+    # allocations are rounded to the allocator's 2 MiB pages; the graphs and staging add little
+    assert est <= used + (2 << 20) and used <= 1.2 * est + (8 << 20), (est, used)
