@@ -430,12 +430,26 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         r["site_updates_per_s"] = rate
     params = {k: np.array([r[k] for r in rows]) for k in ("d", "Pe", "alpha", "K", "v0", "seed", "replica", "L")}
     params["status"] = np.array([r["status"] for r in rows]).astype(str)
+    structure = None
     if cfg["run"]["keep"] == "series":  # what the tables, labels and figures are computed from, no more
+        if fe:  # the snapshots' per-cell structure rows instead of the fields
+            structure = structure_rows(spec.box, samples, _field_blocks(p.bdir, segments))
         samples = {k: samples[k] for k in ("step", "time")}
         fields = None
     else:
         fields = _field_blocks(p.bdir, segments) if fe else None
-    write_h5md(p.trajectory, spec.box, samples, params, obs, cfg, fields, manifest=man, msd=(lag_times(cfg), msd))
+    write_h5md(
+        p.trajectory,
+        spec.box,
+        samples,
+        params,
+        obs,
+        cfg,
+        fields,
+        manifest=man,
+        msd=(lag_times(cfg), msd),
+        structure=structure,
+    )
     atomic_write_json(
         p.table,
         {"manifest": man, "provenance": provenance(), "analysis": analysis_key(cfg), "rows": rows},
@@ -616,6 +630,38 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[
         row.update(replica_analysis(cfg, row["status"], row["v0"], bo.psi6, bo.defects, m, lags))
         rows.append(row)
     return rows, {"psi6": psi6, "defects": defects}, msd_out
+
+
+STRUCTURE_COLUMNS = ("n_nn", "d_nn", "chi", "area", "q", "ecc")
+
+
+def structure_rows(box: tuple[int, int], samples: dict, blocks) -> dict:
+    """Per-snapshot, per-cell structure of a batch from its field snapshots: neighbour count ``n_nn`` and
+    mean neighbour distance ``d_nn`` (Voronoi bonds of the centres), local overlap ``chi``, area ``area``
+    of the φ = 1 contour, shape index ``q`` and eccentricity ``ecc`` (docs/model.md §5), each (F, B, N),
+    with ``step`` (F,): what ``run.keep = "series"`` keeps of the fields."""
+    from analysis.neighbors import BondOrder
+    from analysis.structure import eccentricity, local_overlap, shape_index
+
+    out: dict[str, list] = {k: [] for k in ("step", *STRUCTURE_COLUMNS)}
+    for step, value, offsets in blocks:
+        idx = np.searchsorted(samples["step"], step)
+        for k in range(len(step)):
+            B, N = value.shape[1], value.shape[2]
+            frame = {c: np.full((B, N), np.nan, np.float32) for c in STRUCTURE_COLUMNS}
+            for b in range(B):
+                bo = BondOrder(box, workers=1).compute(samples["position"][idx[k], b][None])
+                frame["n_nn"][b], frame["d_nn"][b] = bo.n_nn[0], bo.d_nn[0]
+                frame["chi"][b] = local_overlap(value[k, b], offsets[k, b], box)
+                for n in range(N):
+                    sh = shape_index(value[k, b, n])
+                    frame["area"][b, n] = sh.area if sh.closed else np.nan
+                    frame["q"][b, n] = sh.shape_index
+                    frame["ecc"][b, n] = eccentricity(value[k, b, n])
+            out["step"].append(int(step[k]))
+            for c in STRUCTURE_COLUMNS:
+                out[c].append(frame[c])
+    return {k: np.asarray(v) for k, v in out.items()}
 
 
 def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

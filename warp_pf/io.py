@@ -13,6 +13,8 @@ Trajectory layout (H5MD 1.1 conventions, one file per batch of replicas)::
     observables/msd/              lag_time (S,) [δt], value (S, B)  MSD of the cells' centres [δx²]
     parameters/                   d, Pe, alpha, K, v0, seed, replica, status, L (B,); attrs config (JSON)
     fields/                       (optional) step (F,), value (F, B, N, L, L), offsets (F, B, N, 2)
+    structure/                    (run.keep = "series" with snapshots) step (F,); n_nn, d_nn, chi, area,
+                                  q, ecc (F, B, N): per-cell structure at the snapshots, instead of fields
 
 The replica axis is the second axis of every time series; ``parameters`` gives
 what each replica index means.  The root attribute ``warp_pf_manifest`` (JSON) says
@@ -178,12 +180,14 @@ def write_h5md(
     fields: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
     manifest: dict | None = None,
     msd: tuple[np.ndarray, np.ndarray] | None = None,
+    structure: dict | None = None,
 ) -> None:
     """Write one batch's trajectory atomically (temporary file, then rename).
 
     ``fields`` is an iterable of ``(step (f,), value (f, B, N, L, L), offsets (f, B, N, 2))``
     blocks, appended in order, so a long run's snapshots never have to be in memory at once;
-    ``msd`` is ``(lag_time (S,), value (S, B))``.
+    ``msd`` is ``(lag_time (S,), value (S, B))``; ``structure`` the per-snapshot, per-cell rows
+    ``{step: (F,), name: (F, B, N)}`` kept instead of the fields (``run.keep = "series"``).
     """
     path = Path(path)
     with _temporary(path, ".h5.tmp") as (fd, tmp):
@@ -221,6 +225,12 @@ def write_h5md(
             par.attrs["config"] = json.dumps(config, default=_jsonable)
             if fields is not None:
                 _write_fields(f, fields)
+            if structure is not None and len(structure["step"]):
+                sg = f.create_group("structure")
+                for k, v in structure.items():
+                    v = np.asarray(v)
+                    opts = {"compression": "gzip", "shuffle": True} if v.ndim > 1 else {}
+                    sg.create_dataset(k, data=v, fletcher32=True, **opts)
             f.flush()
         fd2 = os.open(tmp, os.O_RDONLY)
         try:
@@ -298,6 +308,8 @@ def read_h5md(path: str | os.PathLike) -> dict:
         out["config"] = json.loads(f["parameters"].attrs["config"])
         if "fields" in f:
             out["fields"] = {k: f["fields"][k][()] for k in f["fields"]}
+        if "structure" in f:
+            out["structure"] = {k: f["structure"][k][()] for k in f["structure"]}
     return out
 
 
