@@ -91,26 +91,24 @@ class MSD:
 def replica_msds(path) -> tuple[dict, np.ndarray, list[np.ndarray]]:
     """(read_h5md dict, lag times [δt], per-replica MSD curves [δx²]) of one batch trajectory.
 
-    From the positions where the trajectory keeps them (run.keep = "full"), else from the
-    curves the sweep stored beside it (``batch_XXX_msd.json``, the same :func:`msd_fft` of
-    the same positions).  Raises ``FileNotFoundError`` when it has neither.
+    The curves the sweep stored in the file (``observables/msd``: the same :func:`msd_fft` of the
+    same positions, present whatever ``run.keep``).  Raises ``FileNotFoundError`` for a file
+    without them (written by an older warp_pf) whose positions are not kept either.
     """
-    import json
     from pathlib import Path
 
     from warp_pf.io import read_h5md
 
     path = Path(path)
     t = read_h5md(path)
+    if "msd" in t["observables"]:
+        m = np.asarray(t["observables"]["msd"], dtype=np.float64)
+        return t, np.asarray(t["lag_time"], dtype=np.float64), [m[:, b] for b in range(m.shape[1])]
     if "position" in t:
         dt = t["time"][1] - t["time"][0]
         curves = [MSD().compute(t["position"][:, b], dt) for b in range(t["position"].shape[1])]
         return t, curves[0].lag_time, [c.msd for c in curves]
-    stored = path.with_name(path.stem + "_msd.json")
-    if not stored.exists():
-        raise FileNotFoundError(f"{path.name} keeps no positions (run.keep = 'series') and {stored.name} is missing")
-    m = json.loads(stored.read_text())
-    return t, np.asarray(m["lag_time"], dtype=np.float64), [np.asarray(v, dtype=np.float64) for v in m["value"]]
+    raise FileNotFoundError(f"{path.name} keeps neither MSD curves (observables/msd) nor positions")
 
 
 def main(argv=None) -> int:

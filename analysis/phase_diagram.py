@@ -20,7 +20,7 @@ last sampled value (no tile reaches outside the sampled range), ticks sit at the
 values, and the colours are colour-blind safe (cividis/viridis maps, Okabe–Ito markers).
 When RESULTS_DIR/config.json sets the label thresholds away from the paper's (a short run
 scales them, see ensembles/demo.toml), the figures say so.  Everything is read from the
-tables, the observables of the trajectories and the ``_msd.json`` curves, so a RESULTS_DIR
+tables and the observables of the trajectories (MSD curves included), so a RESULTS_DIR
 kept with ``run.keep = "series"`` (no positions, no fields) draws the same figures.
 """
 
@@ -340,8 +340,8 @@ def draw_sl_methods(points: pd.DataFrame, figdir: str | Path, config: dict | Non
 def _load_batches(results: Path):
     """Per batch: (parameters, time, |Ψ6|(t), ⟨|ΔN_nn|⟩(t), config, MSD curves or None).
 
-    Only the observables and parameters of the trajectory are read (present whatever
-    run.keep), and the MSD curves come from ``batch_XXX_msd.json``.
+    Only the observables (the MSD curves among them, ``observables/msd``) and parameters of the
+    trajectory are read: present whatever run.keep.
     """
     import h5py
 
@@ -353,8 +353,10 @@ def _load_batches(results: Path):
             psi6 = h["observables/psi6/value"][()]
             defects = h["observables/defects/value"][()]
             cfg = json.loads(h["parameters"].attrs["config"])
-        msd_path = f.with_name(f.stem + "_msd.json")
-        msd = json.loads(msd_path.read_text()) if msd_path.exists() else None
+            msd = None
+            if "observables/msd" in h:
+                v = h["observables/msd/value"][()]
+                msd = {"lag_time": h["observables/msd/lag_time"][()], "value": [v[:, b] for b in range(v.shape[1])]}
         out.append((par, t, psi6, defects, cfg, msd))
     return out
 
@@ -420,7 +422,7 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
 
 
 def draw_msd(results: Path) -> list[Path]:
-    """Replica-averaged MSD(t)/R² against D_r t, one curve per (d, Pe), from the ``_msd.json`` curves."""
+    """Replica-averaged MSD(t)/R² against D_r t, one curve per (d, Pe), from the stored MSD curves."""
     data = _load_batches(results)
     curves: dict[tuple[float, float], list[np.ndarray]] = {}
     lag = None
@@ -446,7 +448,7 @@ def draw_msd(results: Path) -> list[Path]:
             label=f"d={key[0]:g}, Pe={key[1]:g}",
         )
     if not keys:
-        ax.text(0.5, 0.5, "no MSD curves (batch_XXX_msd.json)", ha="center", va="center", transform=ax.transAxes)
+        ax.text(0.5, 0.5, "no MSD curves (observables/msd)", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel(r"lag $D_r t$")
     ax.set_ylabel(r"MSD / $R^2$ (rest frame)")
     if 0 < len(keys) <= 12:

@@ -6,8 +6,8 @@ Files of batch ``XXX`` in RESULTS_DIR::
     batches/batch_XXX/ckpt_{0,1}.npz     two checkpoint generations, each with
     batches/batch_XXX/ckpt_{0,1}.json    its SHA-256 and the SHA-256 of every segment it counts
     batches/batch_XXX/seg_NNNNN.npz      production segments (checkpoint_every steps each)
-    trajectories/batch_XXX.h5            H5MD trajectory (manifest as a root attribute)
-    trajectories/batch_XXX_msd.json      the replicas' MSD curves
+    trajectories/batch_XXX.h5            H5MD trajectory with the observables and MSD curves (manifest as a
+                                         root attribute); positions only with run.keep = "full"
     tables/batch_XXX.json                the replicas' results at full precision + manifest
 
 ``tables/batch_XXX.json`` is written last and marks the batch finished; its rows are
@@ -60,6 +60,7 @@ REPLICA_COLUMNS = [
     "defects_mean",
     "n_jumps",
     "fraction_liquid",
+    "intermittent",
     "label_dynamical",
     "label_A",
     "label_B",
@@ -85,10 +86,6 @@ class BatchPaths:
     @property
     def trajectory(self) -> Path:
         return self.out / "trajectories" / f"batch_{self.id:03d}.h5"
-
-    @property
-    def msd(self) -> Path:
-        return self.out / "trajectories" / f"batch_{self.id:03d}_msd.json"
 
 
 @dataclass
@@ -126,7 +123,10 @@ def read_table(path: Path, man: dict | None = None) -> pd.DataFrame:
             raise ValueError(f"{path.name} belongs to another batch ({diff})")
         if len(rows) != len(man["d"]):
             raise ValueError(f"{path.name} has {len(rows)} rows for {len(man['d'])} replicas")
-    return pd.DataFrame(rows, columns=REPLICA_COLUMNS)
+    df = pd.DataFrame(rows, columns=REPLICA_COLUMNS)
+    df.attrs["analysis"] = doc.get("analysis")  # the [analysis] settings its analysis columns were computed with
+    df.attrs["manifest"] = found
+    return df
 
 
 def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
@@ -140,16 +140,8 @@ def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
     diff = manifest_difference(info["manifest"], man)
     if diff:
         return f"trajectory {p.trajectory.name} belongs to another batch ({diff})"
-    if info["series_shape"] != [samples, len(man["d"])]:
+    if info["series_shape"][1:] != [len(man["d"])] or samples is not None and info["series_shape"][0] != samples:
         return f"trajectory {p.trajectory.name} has series of shape {info['series_shape']}"
-    try:
-        msd = json.loads(p.msd.read_text())
-        if msd.get("manifest_id") != manifest_id(man) or len(msd["value"]) != len(man["d"]):
-            return f"{p.msd.name} belongs to another batch"
-    except FileNotFoundError:
-        return f"{p.msd.name} is missing"
-    except (OSError, ValueError, KeyError, TypeError):
-        return f"{p.msd.name} is damaged"
     return None
 
 
@@ -272,11 +264,32 @@ def _prepare_dir(p: BatchPaths, man: dict, say) -> None:
         atomic_write_json(mpath, man)
 
 
-def run_batch(cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=None, log=_stderr) -> BatchResult:
+class Deadline:
+    """When a run must have stopped (``time.time()`` seconds), and how long stopping takes.
+
+    A batch stops once the time left is less than what the next chunk and a checkpoint are
+    expected to take (both measured as it runs, twice over for safety, plus ``reserve``)."""
+
+    def __init__(self, at: float | None, reserve: float = 5.0):
+        self.at, self.reserve = at, reserve
+        self.chunk = self.save = 0.0
+
+    def due(self) -> bool:
+        return self.at is not None and time.time() + 2 * (self.chunk + self.save) + self.reserve >= self.at
+
+    def left(self) -> float:
+        return float("inf") if self.at is None else self.at - time.time()
+
+
+def run_batch(
+    cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=None, log=_stderr, deadline: float | None = None
+) -> BatchResult:
     """Run (or resume, or just check) one batch; idempotent, safe to call again after any interruption.
 
     ``progress(step)`` is called with the batch's step after every chunk; ``log(msg)`` gets
-    what the batch did that the user should know (reused, damaged files, fallbacks).
+    what the batch did that the user should know (reused, damaged files, fallbacks).  With a
+    ``deadline`` (``time.time()`` seconds) the batch checkpoints and returns with action
+    ``"stopped"`` before it; a rerun resumes it.
     """
     p = BatchPaths(Path(out), spec.id)
     man = manifest(cfg, spec)
@@ -311,9 +324,15 @@ def run_batch(cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=No
                 )
                 say(result.problem)
                 return result
+    clock = Deadline(deadline)
+    if clock.due():
+        result.action = "not started"
+        return result
     for attempt in range(2):
         try:
-            _run(cfg, spec, p, man, device, progress, say)
+            if not _run(cfg, spec, p, man, device, progress, say, clock):
+                result.action = "stopped"
+                return result
             break
         except BatchDamaged as e:
             if attempt:
@@ -334,7 +353,8 @@ def _complete(p: BatchPaths, man: dict, cfg: dict) -> bool:
     return bool(cands) and int(cands[0][1]["step"]) == total
 
 
-def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say) -> None:
+def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say, clock: Deadline) -> bool:
+    """Run the batch to its end (True), or until ``clock`` is due (False: checkpointed, resumable)."""
     from .simulator import resolve_device
 
     device = resolve_device(device)
@@ -353,7 +373,19 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     report(sim.step)
     t0, step0 = time.perf_counter(), sim.step
 
-    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid
+    def save() -> None:
+        t = time.perf_counter()
+        ckpts.save(sim, segments)
+        clock.save = time.perf_counter() - t
+
+    def timed(fn, *args, **kw):
+        t = time.perf_counter()
+        out = fn(*args, **kw)
+        clock.chunk = time.perf_counter() - t
+        report(sim.step)
+        return out
+
+    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid (and when time is up)
     while sim.step < R + E:
         s = sim.step
         phase_end = R if s < R else R + E
@@ -361,24 +393,33 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         sim.set_motility(s >= R)
         while sim.step < target:
             k = min(chunk, target - sim.step)
-            sim.advance(k, chunk=k)
-            report(sim.step)
-        ckpts.save(sim, segments)
+            timed(sim.advance, k, chunk=k)
+            if clock.due() and sim.step < target:
+                save()
+                say(f"stopped on time at step {sim.step}; rerun to resume")
+                return False
+        save()
     sim.set_motility(True)
 
-    # production in segments of checkpoint_every steps, each saved before the checkpoint that counts it
+    # production in segments of checkpoint_every steps (shorter where time ran out), each saved before
+    # the checkpoint that counts it; samples are taken on the absolute step grid, so a segment cut
+    # short changes nothing in the series
     sub = max(every, chunk // every * every)
     while sim.step < total:
         seg = min(ck, total - sim.step)
         parts, done = [], 0
         while done < seg:
             k = min(sub, seg - done)
-            parts.append(sim.run(k, every, record_fields_every=fe))
+            parts.append(timed(sim.run, k, every, record_fields_every=fe))
             done += k
-            report(sim.step)
+            if clock.due() and done < seg:
+                break
         digest = atomic_save_npz(p.bdir / f"seg_{len(segments):05d}.npz", **_merge(parts, sim, fe))
         segments.append(digest)
-        ckpts.save(sim, segments)
+        save()
+        if clock.due() and sim.step < total:
+            say(f"stopped on time at step {sim.step}; rerun to resume")
+            return False
     wall = time.perf_counter() - t0
     rate = spec.B * sim.N * sim.L**2 * (sim.step - step0) / wall if sim.step > step0 and wall > 0 else float("nan")
 
@@ -389,16 +430,33 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         r["site_updates_per_s"] = rate
     params = {k: np.array([r[k] for r in rows]) for k in ("d", "Pe", "alpha", "K", "v0", "seed", "replica", "L")}
     params["status"] = np.array([r["status"] for r in rows]).astype(str)
+    structure = None
     if cfg["run"]["keep"] == "series":  # what the tables, labels and figures are computed from, no more
+        if fe:  # the snapshots' per-cell structure rows instead of the fields
+            structure = structure_rows(spec.box, samples, _field_blocks(p.bdir, segments))
         samples = {k: samples[k] for k in ("step", "time")}
         fields = None
     else:
         fields = _field_blocks(p.bdir, segments) if fe else None
-    write_h5md(p.trajectory, spec.box, samples, params, obs, cfg, fields, manifest=man)
-    msd["manifest_id"] = mid
-    atomic_write_json(p.msd, msd, indent=None)
-    atomic_write_json(p.table, {"manifest": man, "provenance": provenance(), "rows": rows}, indent=None)
+    write_h5md(
+        p.trajectory,
+        spec.box,
+        samples,
+        params,
+        obs,
+        cfg,
+        fields,
+        manifest=man,
+        msd=(lag_times(cfg), msd),
+        structure=structure,
+    )
+    atomic_write_json(
+        p.table,
+        {"manifest": man, "provenance": provenance(), "analysis": analysis_key(cfg), "rows": rows},
+        indent=None,
+    )
     _remove_batch_dir(p)
+    return True
 
 
 def _remove_batch_dir(p: BatchPaths) -> None:
@@ -456,35 +514,103 @@ def _field_blocks(bdir: Path, segments: list[str]):
             yield z["field_step"], z["fields"], z["field_offsets"]
 
 
-def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, dict]:
-    """Per-replica observables of SPEC §5 from the production samples (rows as plain dicts)."""
-    from analysis.msd import d_eff, msd_fft
-    from analysis.neighbors import BondOrder
-    from analysis.phases import dynamical_label, intermittency, label_method_a, label_method_b, pool_psi6
+# the columns of a replica row that the analysis computes from the kept series (a change of [analysis]
+# recomputes them, see :func:`relabel_rows`); the others are what the simulation reported
+ANALYSIS_COLUMNS = (
+    "D_eff",
+    "psi6_mean",
+    "psi6_var",
+    "psi6_n",
+    "psi6_sem",
+    "defects_mean",
+    "n_jumps",
+    "fraction_liquid",
+    "intermittent",
+    "label_dynamical",
+    "label_A",
+    "label_B",
+)
 
-    an = cfg["analysis"]
-    th = C.thresholds_of(cfg)
+
+def analysis_key(cfg: dict) -> dict:
+    """The [analysis] settings the analysis columns depend on (not the figure switch)."""
+    return {k: v for k, v in cfg["analysis"].items() if k != "figure"}
+
+
+def replica_analysis(cfg: dict, status: str, v0: float, psi6, defects, msd, lags) -> dict:
+    """The analysis columns of one replica from its |Ψ6|(t), ⟨|ΔN_nn|⟩(t) and MSD curve (SPEC §5).
+
+    A replica that is not healthy (``status`` ≠ 'ok') gets NaN numbers and its status as labels.
+    """
+    from analysis.msd import d_eff
+    from analysis.phases import (
+        dynamical_label,
+        intermittency,
+        is_intermittent,
+        label_method_a,
+        label_method_b,
+        pool_psi6,
+    )
+
+    an, th = cfg["analysis"], C.thresholds_of(cfg)
+    Dr, dt = cfg["model"]["Dr"], cfg["numerics"]["dt"]
+    sample_dt = cfg["protocol"]["sample_every"] * dt
+    psi6, defects = np.asarray(psi6, np.float64), np.asarray(defects, np.float64)
+    nan = float("nan")
+    if status != "ok":
+        out = dict.fromkeys(ANALYSIS_COLUMNS, nan)
+        out.update(psi6_n=0, n_jumps=-1, intermittent=False)
+        out["label_dynamical"] = out["label_A"] = out["label_B"] = status
+        return out
+    S = psi6.size
+    de = d_eff(np.asarray(msd, np.float64), np.asarray(lags, np.float64), float(v0), Dr, tuple(an["deff_window"]))
+    inter = intermittency(defects, sample_dt, Dr, th.defects, th.min_duration)
+    st = pool_psi6([S], [float(psi6.mean())], [float(psi6.var())])
+    out = {
+        "D_eff": float(de.value),
+        "psi6_mean": float(psi6.mean()),
+        "psi6_var": float(psi6.var()),
+        "psi6_n": S,
+        "psi6_sem": st.sem,
+        "defects_mean": float(defects.mean()),
+        "n_jumps": int(inter.n_jumps),
+        "fraction_liquid": float(inter.fraction_liquid),
+        "intermittent": is_intermittent(inter.n_jumps, inter.fraction_liquid, th),
+    }
+    out["label_dynamical"] = dynamical_label(out["D_eff"], th)
+    out["label_A"] = label_method_a(out["D_eff"], out["psi6_sem"], th)
+    out["label_B"] = label_method_b(out["D_eff"], out["n_jumps"], th, out["fraction_liquid"])
+    return out
+
+
+def lag_times(cfg: dict) -> np.ndarray:
+    """The MSD's lag times [δt]: one per production sample."""
+    pr = cfg["protocol"]
+    return np.arange(pr["production_steps"] // pr["sample_every"]) * pr["sample_every"] * cfg["numerics"]["dt"]
+
+
+def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, np.ndarray]:
+    """Per-replica rows (plain dicts), the observables series and the MSD curves (S, B) from the production
+    samples."""
+    from analysis.msd import msd_fft
+    from analysis.neighbors import BondOrder
+
     model, nm = sim.model, sim.numerics
     table = param_table(model, nm, np.asarray(spec.d), np.asarray(spec.Pe))
     alpha, kappa, v0 = table[:, ALPHA], table[:, KAPPA], table[:, V0]
-    sample_dt = cfg["protocol"]["sample_every"] * nm.dt
     status, fail_step, border_max = sim.status, sim.fail_step, sim.border_max
     S = len(samples["step"])
-    lags = np.arange(S) * sample_dt
+    lags = lag_times(cfg)
+    assert len(lags) == S
     psi6 = np.full((S, spec.B), np.nan)
     defects = np.full((S, spec.B), np.nan)
-    rows, msd_out = [], {"lag_time": lags.tolist(), "value": []}
+    rows, msd_out = [], np.full((S, spec.B), np.nan)
     for b in range(spec.B):
         pos = samples["position"][:, b]
         bo = BondOrder(spec.box).compute(pos)
         psi6[:, b], defects[:, b] = bo.psi6, bo.defects
         m = msd_fft(pos)
-        msd_out["value"].append(m.tolist())
-        ok = bool(status[b] == "ok")
-        nan = float("nan")
-        de = d_eff(m, lags, float(v0[b]), model.Dr, tuple(an["deff_window"])).value if ok else nan
-        inter = intermittency(bo.defects, sample_dt, model.Dr, th.defects, th.min_duration)
-        st = pool_psi6([S], [float(bo.psi6.mean())], [float(bo.psi6.var())]) if ok else None
+        msd_out[:, b] = m
         row = {
             "N": spec.N,
             "n": spec.n,
@@ -500,20 +626,72 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[
             "status": str(status[b]),
             "fail_step": int(fail_step[b]),
             "border_max": float(border_max[b]),
-            "D_eff": float(de),
-            "psi6_mean": float(bo.psi6.mean()) if ok else nan,
-            "psi6_var": float(bo.psi6.var()) if ok else nan,
-            "psi6_n": S if ok else 0,
-            "psi6_sem": st.sem if ok else nan,
-            "defects_mean": float(bo.defects.mean()) if ok else nan,
-            "n_jumps": int(inter.n_jumps) if ok else -1,
-            "fraction_liquid": float(inter.fraction_liquid) if ok else nan,
         }
-        if ok:
-            row["label_dynamical"] = dynamical_label(row["D_eff"], th)
-            row["label_A"] = label_method_a(row["D_eff"], row["psi6_sem"], th)
-            row["label_B"] = label_method_b(row["D_eff"], row["n_jumps"], th, row["fraction_liquid"])
-        else:
-            row["label_dynamical"] = row["label_A"] = row["label_B"] = row["status"]
+        row.update(replica_analysis(cfg, row["status"], row["v0"], bo.psi6, bo.defects, m, lags))
         rows.append(row)
     return rows, {"psi6": psi6, "defects": defects}, msd_out
+
+
+STRUCTURE_COLUMNS = ("n_nn", "d_nn", "chi", "area", "q", "ecc")
+
+
+def structure_rows(box: tuple[int, int], samples: dict, blocks) -> dict:
+    """Per-snapshot, per-cell structure of a batch from its field snapshots: neighbour count ``n_nn`` and
+    mean neighbour distance ``d_nn`` (Voronoi bonds of the centres), local overlap ``chi``, area ``area``
+    of the φ = 1 contour, shape index ``q`` and eccentricity ``ecc`` (docs/model.md §5), each (F, B, N),
+    with ``step`` (F,): what ``run.keep = "series"`` keeps of the fields."""
+    from analysis.neighbors import BondOrder
+    from analysis.structure import eccentricity, local_overlap, shape_index
+
+    out: dict[str, list] = {k: [] for k in ("step", *STRUCTURE_COLUMNS)}
+    for step, value, offsets in blocks:
+        idx = np.searchsorted(samples["step"], step)
+        for k in range(len(step)):
+            B, N = value.shape[1], value.shape[2]
+            frame = {c: np.full((B, N), np.nan, np.float32) for c in STRUCTURE_COLUMNS}
+            for b in range(B):
+                bo = BondOrder(box, workers=1).compute(samples["position"][idx[k], b][None])
+                frame["n_nn"][b], frame["d_nn"][b] = bo.n_nn[0], bo.d_nn[0]
+                frame["chi"][b] = local_overlap(value[k, b], offsets[k, b], box)
+                for n in range(N):
+                    sh = shape_index(value[k, b, n])
+                    frame["area"][b, n] = sh.area if sh.closed else np.nan
+                    frame["q"][b, n] = sh.shape_index
+                    frame["ecc"][b, n] = eccentricity(value[k, b, n])
+            out["step"].append(int(step[k]))
+            for c in STRUCTURE_COLUMNS:
+                out[c].append(frame[c])
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(psi6 (S, B), defects (S, B), msd (S, B)) a finished batch kept; ``ValueError`` if they are missing,
+    damaged or (given ``man``) another batch's."""
+    import h5py
+
+    if man is not None:
+        problem = trajectory_problem(p, man, None)
+        if problem:
+            raise ValueError(problem)
+    try:
+        with h5py.File(p.trajectory, "r") as f:
+            psi6 = f["observables/psi6/value"][()]
+            defects = f["observables/defects/value"][()]
+            msd = f["observables/msd/value"][()]
+    except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
+        raise ValueError(f"the series of batch {p.id} are unreadable ({type(e).__name__}: {e})") from None
+    return psi6, defects, msd
+
+
+def relabel_rows(cfg: dict, rows: pd.DataFrame, psi6, defects, msd) -> pd.DataFrame:
+    """The replica rows of one batch with their analysis columns recomputed from the kept series under
+    this config's [analysis] settings (the simulation columns unchanged)."""
+    lags = lag_times(cfg)
+    out = rows.copy()
+    new = [
+        replica_analysis(cfg, str(r["status"]), float(r["v0"]), psi6[:, b], defects[:, b], msd[:, b], lags)
+        for b, (_, r) in enumerate(rows.iterrows())
+    ]
+    for col in ANALYSIS_COLUMNS:
+        out[col] = pd.Series([x[col] for x in new], index=out.index, dtype=object).infer_objects()
+    return out

@@ -25,6 +25,7 @@ import numpy as np
 
 from .params import (
     ADVECTIONS,
+    H_SUMS,
     INTEGRATORS,
     LAPLACIANS,
     PRECISIONS,
@@ -86,6 +87,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "area_range": ("pair", [0.2, 1.5], 0.0, 100.0),
         "force_unstable": ("bool", False, None, None),
         "integrator": ("choice", "euler", INTEGRATORS, None),
+        "h_sum": ("choice", "float", H_SUMS, None),
     },
     "run": {
         "device": ("device", "auto", None, None),
@@ -104,7 +106,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "psi6_sem_threshold": ("float", 5e-4, 0.0, None),
         "defect_threshold": ("float", 0.05, 0.0, 6.0),
         "min_duration": ("float", 5.0, 0.0, None),
-        "min_jumps": ("int", 3, 1, 1 << 20),
+        "min_jumps": ("int", 2, 1, 1 << 20),
         "min_state_fraction": ("float", 0.1, 0.0, 0.5),
         "figure": ("bool", True, None, None),
     },
@@ -388,6 +390,16 @@ def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
     return cfg
 
 
+def reload(stored: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
+    """Validate a resolved config again (a RESULTS_DIR's ``config.json``), with overrides."""
+    if not isinstance(stored, dict):
+        raise ConfigError("config.json: expected a table of sections")
+    raw = {
+        sec: {k: v for k, v in keys.items() if v is not None} for sec, keys in stored.items() if isinstance(keys, dict)
+    }
+    return resolve(raw, overrides)
+
+
 def _check_grid(cfg: dict) -> None:
     g = cfg["grid"]
     sizes = sizes_of(cfg)
@@ -620,21 +632,38 @@ def thresholds_of(cfg: dict):
     )
 
 
-def physics_key(cfg: dict) -> dict:
-    """The part of the config that determines results (for the resume check)."""
+# sections whose values determine what is simulated; [analysis] only labels what was simulated, and a
+# change there relabels a finished RESULTS_DIR from its kept series instead of recomputing it
+SIMULATION_SECTIONS = ("system", "model", "grid", "protocol", "numerics")
+
+
+def _non_default(cfg: dict, sections, extra=()) -> dict:
+    """``section.key: value`` of the given sections (and extra keys) where the value is not the schema's
+    default, as plain JSON types.  Leaving defaults out keeps a stored config's identity when a later
+    version adds a key whose default reproduces the old behaviour."""
     out = {}
-    for sec, keys in cfg.items():
-        for k, v in keys.items():
-            if f"{sec}.{k}" not in RUN_ONLY:
+    missing = object()  # a key this version does not know always differs
+    for sec in sections:
+        for k, v in cfg.get(sec, {}).items():
+            if f"{sec}.{k}" not in RUN_ONLY and v != SCHEMA[sec].get(k, (None, missing))[1]:
                 out[f"{sec}.{k}"] = v
+    for name in extra:
+        sec, k = name.split(".")
+        if cfg.get(sec, {}).get(k, SCHEMA[sec][k][1]) != SCHEMA[sec][k][1]:
+            out[name] = cfg[sec][k]
     return json.loads(json.dumps(out))
 
 
+def physics_key(cfg: dict) -> dict:
+    """What a RESULTS_DIR must agree on to be resumed: the simulation (:data:`SIMULATION_SECTIONS`), the
+    shard it holds and what it keeps (``run.shard``, ``run.keep``); keys at their default left out."""
+    return _non_default(cfg, SIMULATION_SECTIONS, sorted(NOT_HASHED))
+
+
 def config_hash(cfg: dict) -> str:
-    """SHA-256 (16 hex digits) of the result-determining config, the same on every machine and every
-    shard of the sweep (``run.shard`` and ``run.keep`` are left out)."""
-    key = {k: v for k, v in physics_key(cfg).items() if k not in NOT_HASHED}
-    text = json.dumps(key, sort_keys=True, separators=(",", ":"))
+    """SHA-256 (16 hex digits) of what is simulated, the same on every machine and for every shard of a
+    sweep and every analysis setting (``run.shard``, ``run.keep`` and ``[analysis]`` are left out)."""
+    text = json.dumps(_non_default(cfg, SIMULATION_SECTIONS), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -10,8 +10,11 @@ Trajectory layout (H5MD 1.1 conventions, one file per batch of replicas)::
                                   (the three above only with run.keep = "full")
     observables/psi6/             step, time, value (S, B)     |Ψ6|(t)
     observables/defects/          step, time, value (S, B)     ⟨|ΔN_nn|⟩(t)
+    observables/msd/              lag_time (S,) [δt], value (S, B)  MSD of the cells' centres [δx²]
     parameters/                   d, Pe, alpha, K, v0, seed, replica, status, L (B,); attrs config (JSON)
     fields/                       (optional) step (F,), value (F, B, N, L, L), offsets (F, B, N, 2)
+    structure/                    (run.keep = "series" with snapshots) step (F,); n_nn, d_nn, chi, area,
+                                  q, ecc (F, B, N): per-cell structure at the snapshots, instead of fields
 
 The replica axis is the second axis of every time series; ``parameters`` gives
 what each replica index means.  The root attribute ``warp_pf_manifest`` (JSON) says
@@ -30,6 +33,7 @@ import json
 import os
 import tempfile
 import threading
+import zipfile
 from collections.abc import Iterable
 from contextlib import contextmanager
 from pathlib import Path
@@ -107,12 +111,25 @@ def sha256_file(path: str | os.PathLike, chunk: int = 1 << 24) -> str:
     return h.hexdigest()
 
 
-def atomic_save_npz(path: str | os.PathLike, **arrays) -> str:
-    """Write an ``.npz`` atomically; returns the SHA-256 of the file as written (for later verification)."""
+def _savez_deflated(f, arrays: dict) -> None:
+    """An ``.npz`` (what ``np.load`` reads) with every array deflated at zlib level 1: fast enough for a
+    checkpoint every few seconds of GPU time, and most of what deflate can gain on these fields."""
+    with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1, allowZip64=True) as z:
+        for name, a in arrays.items():
+            with z.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(a), allow_pickle=False)
+
+
+def atomic_save_npz(path: str | os.PathLike, compress: bool = True, **arrays) -> str:
+    """Write an ``.npz`` atomically (deflated unless ``compress=False``); returns the SHA-256 of the file as
+    written (for later verification)."""
     path = Path(path)
     with _temporary(path, ".tmp") as (fd, tmp):
         with os.fdopen(fd, "w+b") as f:
-            np.savez(f, **arrays)
+            if compress:
+                _savez_deflated(f, arrays)
+            else:
+                np.savez(f, **arrays)
             f.flush()
             os.fsync(f.fileno())
             f.seek(0)
@@ -162,11 +179,15 @@ def write_h5md(
     config: dict,
     fields: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
     manifest: dict | None = None,
+    msd: tuple[np.ndarray, np.ndarray] | None = None,
+    structure: dict | None = None,
 ) -> None:
     """Write one batch's trajectory atomically (temporary file, then rename).
 
     ``fields`` is an iterable of ``(step (f,), value (f, B, N, L, L), offsets (f, B, N, 2))``
-    blocks, appended in order, so a long run's snapshots never have to be in memory at once.
+    blocks, appended in order, so a long run's snapshots never have to be in memory at once;
+    ``msd`` is ``(lag_time (S,), value (S, B))``; ``structure`` the per-snapshot, per-cell rows
+    ``{step: (F,), name: (F, B, N)}`` kept instead of the fields (``run.keep = "series"``).
     """
     path = Path(path)
     with _temporary(path, ".h5.tmp") as (fd, tmp):
@@ -191,6 +212,12 @@ def write_h5md(
             obs = f.create_group("observables")
             for name, val in observables.items():
                 _series(obs, name, st, t, np.asarray(val))
+            if msd is not None:
+                m = obs.create_group("msd")
+                m.create_dataset("lag_time", data=np.asarray(msd[0], dtype=np.float64), fletcher32=True)
+                m.create_dataset(
+                    "value", data=np.asarray(msd[1], np.float64), compression="gzip", shuffle=True, fletcher32=True
+                )
             par = f.create_group("parameters")
             for k, v in parameters.items():
                 v = np.asarray(v)
@@ -198,6 +225,12 @@ def write_h5md(
             par.attrs["config"] = json.dumps(config, default=_jsonable)
             if fields is not None:
                 _write_fields(f, fields)
+            if structure is not None and len(structure["step"]):
+                sg = f.create_group("structure")
+                for k, v in structure.items():
+                    v = np.asarray(v)
+                    opts = {"compression": "gzip", "shuffle": True} if v.ndim > 1 else {}
+                    sg.create_dataset(k, data=v, fletcher32=True, **opts)
             f.flush()
         fd2 = os.open(tmp, os.O_RDONLY)
         try:
@@ -246,6 +279,10 @@ def h5md_manifest(path: str | os.PathLike) -> dict:
                 raise ValueError(f"{Path(path).name}: no manifest (written by an older warp_pf?)")
             man = json.loads(f.attrs["warp_pf_manifest"])
             shape = f["observables/psi6/value"].shape
+            if "observables/msd/value" not in f:
+                raise ValueError(f"{Path(path).name}: no MSD curves (observables/msd)")
+            if f["observables/msd/value"].shape != shape:
+                raise ValueError(f"{Path(path).name}: MSD of shape {f['observables/msd/value'].shape}, series {shape}")
             kept = "full" if "position" in f["particles/cells"] else "series"
     except ValueError:
         raise
@@ -266,10 +303,13 @@ def read_h5md(path: str | os.PathLike) -> dict:
         out["step"] = f["observables/psi6/step"][()]
         out["time"] = f["observables/psi6/time"][()]
         out["observables"] = {k: f["observables"][k]["value"][()] for k in f["observables"]}
+        out["lag_time"] = f["observables/msd/lag_time"][()]
         out["parameters"] = {k: f["parameters"][k][()] for k in f["parameters"]}
         out["config"] = json.loads(f["parameters"].attrs["config"])
         if "fields" in f:
             out["fields"] = {k: f["fields"][k][()] for k in f["fields"]}
+        if "structure" in f:
+            out["structure"] = {k: f["structure"][k][()] for k in f["structure"]}
     return out
 
 
