@@ -303,7 +303,8 @@ def read_h5md(path: str | os.PathLike) -> dict:
         out["step"] = f["observables/psi6/step"][()]
         out["time"] = f["observables/psi6/time"][()]
         out["observables"] = {k: f["observables"][k]["value"][()] for k in f["observables"]}
-        out["lag_time"] = f["observables/msd/lag_time"][()]
+        if "observables/msd" in f:
+            out["lag_time"] = f["observables/msd/lag_time"][()]
         out["parameters"] = {k: f["parameters"][k][()] for k in f["parameters"]}
         out["config"] = json.loads(f["parameters"].attrs["config"])
         if "fields" in f:
