@@ -346,3 +346,27 @@ def test_slurm_array_script_runs_the_shards_then_the_merge(whole, tmp_path):
     assert sorted(p.name for p in root.glob("shard_*")) == ["shard_0", "shard_1"]
     bad = subprocess.run(["bash", str(script), str(cfg), "0", str(root)], env=env, capture_output=True, text=True)
     assert bad.returncode == 2 and "K = '0'" in bad.stderr
+
+
+def test_series_mode_keeps_the_structure_rows_a_full_run_gives_from_its_fields(tmp_path):
+    """With field snapshots, run.keep = "series" stores per-cell structure rows (computed segment by
+    segment, so no segment holds fields) equal to those computed from a full run's stored fields."""
+    from warp_pf.batch import STRUCTURE_COLUMNS, structure_rows
+    from warp_pf.io import read_h5md
+
+    extra = ["--set", "protocol.fields_every=100", "--set", "grid.d=[0.1]"]
+    runs = {}
+    for keep in ("full", "series"):
+        cfg, out = write(tmp_path, keep, keep=keep)
+        assert main([str(cfg), *extra]) == 0
+        runs[keep] = read_h5md(out / "trajectories" / "batch_000.h5")
+    full, series = runs["full"], runs["series"]
+    assert "fields" in full and "fields" not in series and "position" not in series
+    f = full["fields"]
+    want = structure_rows(tuple(full["box"].astype(int)), full, [(f["step"], f["value"], f["offsets"])])
+    got = series["structure"]
+    assert list(got["step"]) == [400, 500, 600, 700]
+    for k in ("step", *STRUCTURE_COLUMNS):
+        assert np.array_equal(got[k], want[k], equal_nan=True), k
+    q = got["q"][np.isfinite(got["q"])]
+    assert q.size and (q > 3.5).all() and (q < 4.2).all()  # between a circle's 3.545 and a strongly bent cell

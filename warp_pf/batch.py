@@ -414,7 +414,8 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
             done += k
             if clock.due() and done < seg:
                 break
-        digest = atomic_save_npz(p.bdir / f"seg_{len(segments):05d}.npz", **_merge(parts, sim, fe))
+        seg_arrays = _merge(parts, sim, fe, spec.box if cfg["run"]["keep"] == "series" else None)
+        digest = atomic_save_npz(p.bdir / f"seg_{len(segments):05d}.npz", **seg_arrays)
         segments.append(digest)
         save()
         if clock.due() and sim.step < total:
@@ -432,8 +433,8 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     params["status"] = np.array([r["status"] for r in rows]).astype(str)
     structure = None
     if cfg["run"]["keep"] == "series":  # what the tables, labels and figures are computed from, no more
-        if fe:  # the snapshots' per-cell structure rows instead of the fields
-            structure = structure_rows(spec.box, samples, _field_blocks(p.bdir, segments))
+        if fe:  # the snapshots' per-cell structure rows (made segment by segment) instead of the fields
+            structure = _gather_structure(p.bdir, segments)
         samples = {k: samples[k] for k in ("step", "time")}
         fields = None
     else:
@@ -467,12 +468,22 @@ def _remove_batch_dir(p: BatchPaths) -> None:
         pass
 
 
-def _merge(parts: list[dict], sim, fe) -> dict:
-    """One segment from the sub-runs that reported progress."""
+def _merge(parts: list[dict], sim, fe, structure_box: tuple[int, int] | None = None) -> dict:
+    """One segment from the sub-runs that reported progress.
+
+    With ``structure_box`` (run.keep = "series") the snapshots are reduced to their per-cell structure
+    rows right away (``structure_step``, ``structure_<name>``), so a segment, and a RESULTS_DIR that
+    travels mid-run, never holds the fields."""
     out = {k: np.concatenate([np.asarray(t[k]) for t in parts]) for k in SERIES}
     if fe:
         snaps = [t for t in parts if "fields" in t and len(t["field_step"])]
-        if snaps:
+        if structure_box is not None:
+            rows = structure_rows(
+                structure_box, out, ((t["field_step"], t["fields"], t["field_offsets"]) for t in snaps)
+            )
+            for k, v in rows.items():
+                out[f"structure_{k}"] = v.astype(np.int64) if k == "step" else v
+        elif snaps:
             out["fields"] = np.concatenate([t["fields"] for t in snaps])
             out["field_offsets"] = np.concatenate([t["field_offsets"] for t in snaps])
             out["field_step"] = np.concatenate([t["field_step"] for t in snaps]).astype(np.int64)
@@ -505,6 +516,15 @@ def _gather(bdir: Path, segments: list[str], S: int) -> dict:
     if n != S:
         raise BatchDamaged(f"segments hold {n} of the {S} samples of production")
     return out
+
+
+def _gather_structure(bdir: Path, segments: list[str]) -> dict:
+    parts = [_load_segment(bdir, k, digest) for k, digest in enumerate(segments)]
+    names = ("step", *STRUCTURE_COLUMNS)
+    have = [z for z in parts if "structure_step" in z and len(z["structure_step"])]
+    if not have:
+        return {k: np.zeros((0,)) for k in names}
+    return {k: np.concatenate([z[f"structure_{k}"] for z in have]) for k in names}
 
 
 def _field_blocks(bdir: Path, segments: list[str]):
