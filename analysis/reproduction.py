@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+N36_SHARDS = 6  # the N = 36 diagram runs as 6 shards of ≤ 6 GPU-minutes each at the H100's measured rates
+
 # The paper's named points (main text, Figs. 2-3, Movies 3-4): (d, Pe) → the phase it reports.
 NAMED = [
     (0.1, 1.6, "solid", "Fig. 3a, solid"),
@@ -352,7 +354,7 @@ def report(data: Path, figdir: Path) -> str:
         missing.append(
             "- N = 36 diagram: "
             + (
-                "all 4 shards (`scripts/gpu_session.sh shard:repro_n36:I/4`)"
+                f"all {N36_SHARDS} shards (`scripts/gpu_session.sh shard:repro_n36:I/{N36_SHARDS}`)"
                 if n36 is None
                 else f"shards {', '.join(n36.merge.get('missing_shards') or ['?'])}"
             )

@@ -3,7 +3,7 @@
 # to $HOME/wstage by the previous call), then run the given steps, logging under $OUT.
 #   bash scripts/gpu_session.sh bench tests corner ncu accuracy bench_extra sweep
 #   bash scripts/gpu_session.sh bench_min tests corner ncu        # ≈ 5 min: what a short lease needs
-#   bash scripts/gpu_session.sh shard:repro_n36:0/4:480           # one shard of an ensemble, ≤ 8 min
+#   bash scripts/gpu_session.sh shard:repro_n36:0/6:420           # one shard of an ensemble, ≤ 8 min
 # Steps: `bench` / `bench_min` (python -m warp_pf.bench, float32/float64, Euler/area-implicit, with the
 # per-kernel profile); `tests` (pytest -k cuda: CPU vs CUDA agreement); `corner` (issue 12: the soft,
 # fast corner at N = 100 with L = 41 and with numerics.L = auto); `ncu` (Nsight Compute on one launch
