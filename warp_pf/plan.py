@@ -192,9 +192,13 @@ def batch_cost(cfg: dict, n: int, box: tuple[int, int], L: int, B: int, device: 
     snap = N * (L * L * isz + 2 * 4)  # one replica's snapshot: fields + offsets
     steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
     dev = B * bytes_per_replica(cfg, n, box, L)
-    series_h5 = S * B * N * (16 + 4 + 4) + 2 * S * B * 8 + 2 * S * 16
-    series_host = S * B * N * (16 + 8 + 8) + 2 * S * B * 8 + 2 * S * 16
+    observables = 3 * S * B * 8 + 3 * S * 8  # |Ψ6|, ⟨|ΔN_nn|⟩, MSD (S, B) float64; steps, times, lags
+    series_h5 = S * B * N * (16 + 4 + 4) + observables
+    series_host = S * B * N * (16 + 8 + 8) + observables
     fields = F * B * snap
+    if cfg["run"]["keep"] == "series":  # observables, and per-cell structure rows instead of the fields
+        series_h5 = observables
+        fields = F * B * N * 6 * 4
     ckpt = 2 * B * state_bytes(n, box, L, isz)
     host = BASELINE_HOST_BYTES + series_host + 3 * F_seg * B * snap + B * state_bytes(n, box, L, isz)
     if not device.startswith("cuda"):
@@ -615,7 +619,11 @@ def describe_plan(cfg: dict, batches: list[BatchSpec], res: Resources | None = N
         lines.append(
             f"  batch {b.id:3d}: N = {b.N:4d}, L = {b.L}, box {b.box[0]}×{b.box[1]}, {b.B} replicas; "
             f"{fmt_bytes(c.device)} on the device, host ≤ {fmt_bytes(c.host)}, trajectory ≤ {fmt_bytes(c.trajectory)}"
-            + (f" (fields {fmt_bytes(c.fields)})" if c.fields else "")
+            + (
+                f" ({'structure rows' if cfg['run']['keep'] == 'series' else 'fields'} {fmt_bytes(c.fields)})"
+                if c.fields
+                else ""
+            )
             + f", checkpoint ≤ {fmt_bytes(b.B * state_bytes(b.n, b.box, b.L, itemsize(cfg)))}"
             + f"; {c.site_updates:.3e} cell-site updates"
         )
