@@ -37,7 +37,9 @@ from .params import ALPHA, KAPPA, V0, param_table
 from .plan import BatchSpec, manifest, manifest_difference, manifest_id, provenance
 
 TIMING_COLUMNS = ("wall_time", "site_updates_per_s")
-REPLICA_COLUMNS = [
+# a replica row: what the simulation reported, what the analysis computes from the kept series
+# (ANALYSIS_COLUMNS, recomputed by a relabel), and how long it took
+SIMULATION_COLUMNS = (
     "N",
     "n",
     "L",
@@ -52,6 +54,8 @@ REPLICA_COLUMNS = [
     "status",
     "fail_step",
     "border_max",
+)
+ANALYSIS_COLUMNS = (
     "D_eff",
     "psi6_mean",
     "psi6_var",
@@ -64,9 +68,8 @@ REPLICA_COLUMNS = [
     "label_dynamical",
     "label_A",
     "label_B",
-    "wall_time",
-    "site_updates_per_s",
-]
+)
+REPLICA_COLUMNS = [*SIMULATION_COLUMNS, *ANALYSIS_COLUMNS, *TIMING_COLUMNS]
 SERIES = ("step", "time", "position", "theta", "area")
 
 
@@ -534,22 +537,6 @@ def _field_blocks(bdir: Path, segments: list[str]):
             yield z["field_step"], z["fields"], z["field_offsets"]
 
 
-# the columns of a replica row that the analysis computes from the kept series (a change of [analysis]
-# recomputes them, see :func:`relabel_rows`); the others are what the simulation reported
-ANALYSIS_COLUMNS = (
-    "D_eff",
-    "psi6_mean",
-    "psi6_var",
-    "psi6_n",
-    "psi6_sem",
-    "defects_mean",
-    "n_jumps",
-    "fraction_liquid",
-    "intermittent",
-    "label_dynamical",
-    "label_A",
-    "label_B",
-)
 
 
 def analysis_key(cfg: dict) -> dict:
