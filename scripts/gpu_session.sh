@@ -66,17 +66,16 @@ for step in "$@"; do
     shard:*)
       # shard:ENSEMBLE:I/K[:SECONDS] — one shard of ensembles/ENSEMBLE.toml, checkpointed and stopped by
       # --stop-after SECONDS (default 470) if unfinished; it resumes from .travel/NAME when that was carried.
-      # The RESULTS_DIR comes back as $OUT/NAME.tgz (checkpoints left out if they would pass 15 MB).
+      # The RESULTS_DIR comes back as $OUT/NAME.tgz.partNN (cat them: scripts/land_results.sh does).
       IFS=: read -r _ ens sh secs <<< "$step"; secs=${secs:-470}
       name="${ens}_shard${sh%/*}of${sh#*/}"; dir=/tmp/shards/$name
       mkdir -p /tmp/shards; [ -d "$dir" ] || { [ -d ".travel/$name" ] && cp -a ".travel/$name" "$dir"; }
       timeout -s INT $((secs + 60)) python3 -m warp_pf.sweep "ensembles/$ens.toml" --device cuda --shard "$sh" \
         --out "$dir" --stop-after "$secs" 2>&1 | grep -v "^\[batch" | tee "$OUT/$name.log" | tail -40
       echo "sweep exit ${PIPESTATUS[0]}" | tee -a "$OUT/$name.log"
-      if [ "$(du -sm "$dir" | cut -f1)" -lt 15 ]; then tar czf "$FINAL_OUT/$name.tgz" -C /tmp/shards "$name"
-      else echo "checkpoints too large to travel: left out" | tee -a "$OUT/$name.log"
-        tar czf "$FINAL_OUT/$name.tgz" -C /tmp/shards --exclude "$name/batches" "$name"; fi
-      ls -la "$FINAL_OUT/$name.tgz" ;;
+      # whole, in parts of 15 MB (a file comes back if ≤ 16 MiB; 8 files a call), checkpoints included
+      tar czf - -C /tmp/shards "$name" | split -b 15000000 -d - "$FINAL_OUT/$name.tgz.part"
+      ls -la "$FINAL_OUT/$name".tgz.part* ;;
     *) echo "unknown step $step" ;;
   esac
   tar czf "$FINAL_OUT/results.tgz" -C "$RES" .
