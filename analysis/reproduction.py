@@ -26,7 +26,7 @@ N36_SHARDS = 6  # the N = 36 diagram runs as 6 shards of ≤ 6 GPU-minutes each 
 # The paper's named points (main text, Figs. 2-3, Movies 3-4): (d, Pe) → the phase it reports.
 NAMED = [
     (0.1, 1.6, "solid", "Fig. 3a, solid"),
-    (0.1, 2.4, "SL", "Fig. 3a,d: intermittent, bimodal |Ψ6| PDF"),
+    (0.1, 2.4, "SL", "Fig. 3a,d: intermittent, bimodal \\|Ψ6\\| PDF"),
     (0.1, 3.0, "liquid", "Fig. 3a, liquid"),
     (2.0, 0.6, "solid", "Fig. 1, Movie 3: solid"),
     (2.0, 2.0, "liquid", "Fig. 1, Movie 4: liquid"),
@@ -131,20 +131,22 @@ def named_table(piece: Piece, sample_dt: float) -> list[str]:
     for d, pe, want, where in NAMED:
         p = _point(piece.points, d, pe)
         if p is None:
-            rows.append(f"| ({d:g}, {pe:g}) | {want} ({where}) | not run yet | | | | | | — |")
+            rows.append(f"| ({d:g}, {pe:.1f}) | {want} ({where}) | not run yet | | | | | | — |")
             continue
         r = reps[np.isclose(reps["d"], d) & np.isclose(reps["Pe"], pe) & (reps["status"] == "ok")]
         spread = float(r["D_eff"].std(ddof=1) / np.sqrt(len(r))) if len(r) > 1 else np.nan
-        got = {p["label_dynamical"], p["label_A"], p["label_B"]}
-        if want == "SL":
-            ok = "yes" if "SL" in got else "no"
+        extra = ""
+        if want == "SL":  # the dynamical label cannot say SL: A and B decide
+            ok = ", ".join(f"{m} {'yes' if p[c] == 'SL' else 'no'}" for m, c in (("A", "label_A"), ("B", "label_B")))
             bc = _bimodality(piece, d, pe)
             extra = f"; bimodality coeff. {bc:.2f} ({'>' if bc > 5 / 9 else '≤'} 5/9)"
         else:
-            ok = "yes" if p["label_dynamical"] == want and p["label_A"] == want else "no"
-            extra = ""
+            ok = ", ".join(
+                f"{m} {'yes' if p[c] == want else 'no'}"
+                for m, c in (("dyn.", "label_dynamical"), ("A", "label_A"), ("B", "label_B"))
+            )
         rows.append(
-            f"| ({d:g}, {pe:g}) | {want} ({where}) | {p['label_dynamical']} / {p['label_A']} / {p['label_B']}"
+            f"| ({d:g}, {pe:.1f}) | {want} ({where}) | {p['label_dynamical']} / {p['label_A']} / {p['label_B']}"
             f"{extra} | {p['D_eff']:.2e} (± {spread:.1e}) | {p['psi6_mean']:.3f} | {p['psi6_sem']:.1e} | "
             f"{int(p['n_intermittent'])}/{int(p['n_ok'])} | {int(p['n_ok'])} × "
             f"{int(r['psi6_n'].iloc[0]) if len(r) else 0} | {ok} |"
@@ -360,7 +362,7 @@ def report(data: Path, figdir: Path) -> str:
             )
         )
     if n100 is None:
-        missing.append("- N = 100 named points: the whole run (one batch of 21 replicas, resumed call to call)")
+        missing.append("- N = 100 named points: the whole run (ensembles/repro_n100_points.toml, call to call)")
     missing.append("- The short-run check (N = 100 truncated to D_r t = 100 and relabelled): needs the N = 100 run")
     L += missing
     return "\n".join(L) + "\n"
