@@ -3,11 +3,10 @@
 Model of Loewe, Chiang, Marenduzzo & Marchetti, PRL 125, 038003 (2020).
 """
 
+from ._version import __version__
 from .geometry import Box, paper_box, triangular_lattice
 from .params import ConfigError, ModelParams, Numerics, stability
 from .simulator import Simulator
-
-__version__ = "0.1.0"
 
 __all__ = [
     "Box",

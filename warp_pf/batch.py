@@ -537,8 +537,6 @@ def _field_blocks(bdir: Path, segments: list[str]):
             yield z["field_step"], z["fields"], z["field_offsets"]
 
 
-
-
 def analysis_key(cfg: dict) -> dict:
     """The [analysis] settings the analysis columns depend on (not the figure switch)."""
     return {k: v for k, v in cfg["analysis"].items() if k != "figure"}

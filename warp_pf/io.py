@@ -42,6 +42,8 @@ import h5py
 import numpy as np
 import pandas as pd
 
+from ._version import __version__
+
 _umask_lock = threading.Lock()
 
 
@@ -315,6 +317,4 @@ def read_h5md(path: str | os.PathLike) -> dict:
 
 
 def _version() -> str:
-    from . import __version__
-
     return __version__

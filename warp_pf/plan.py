@@ -26,6 +26,7 @@ import numpy as np
 
 from . import config as C
 from . import layout
+from ._version import __version__
 from .params import ConfigError
 
 # Cell-site updates per second (B·N·L²·steps / s) measured with ``python -m warp_pf.bench`` on the
@@ -83,8 +84,6 @@ class BatchSpec:
 
 # ---------------------------------------------------------------------- identity
 def code_version() -> str:
-    from . import __version__
-
     return __version__
 
 
