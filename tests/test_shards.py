@@ -370,3 +370,36 @@ def test_series_mode_keeps_the_structure_rows_a_full_run_gives_from_its_fields(t
         assert np.array_equal(got[k], want[k], equal_nan=True), k
     q = got["q"][np.isfinite(got["q"])]
     assert q.size and (q > 3.5).all() and (q < 4.2).all()  # between a circle's 3.545 and a strongly bent cell
+
+
+def test_msd_every_thins_only_the_msd_and_series_segments_hold_no_full_trajectory(tmp_path, monkeypatch):
+    """protocol.msd_every = 100 (every second sample): the MSD is that of the positions on that grid of
+    absolute steps, the other observables keep every sample; a series-mode segment holds the MSD's
+    positions only."""
+    from analysis.msd import msd_fft
+    from warp_pf.io import read_h5md
+
+    extra = ["--set", "protocol.production_steps=800", "--set", "protocol.msd_every=100", "--set", "grid.d=[0.1]"]
+    got = {}
+    for keep in ("full", "series"):
+        cfg, out = write(tmp_path, keep, keep=keep)
+        if keep == "series":  # stop once in production to look at a segment, then finish
+            stop_after_checks(monkeypatch, 10)
+            assert main([str(cfg), *extra, "--stop-after", "1000"]) == 4
+            monkeypatch.undo()
+            with np.load(next((out / "batches").glob("batch_*/seg_00000.npz"))) as z:
+                assert "position" not in z.files and len(z["msd_position"]) == len(z["msd_step"]) > 0
+                assert list(z["msd_step"]) == [s for s in z["step"] if (s - 300) % 100 == 0]
+        assert main([str(cfg), *extra]) == 0
+        got[keep] = read_h5md(out / "trajectories" / "batch_000.h5")
+    full, series = got["full"], got["series"]
+    assert full["observables"]["psi6"].shape == (16, 4) and full["observables"]["msd"].shape == (8, 4)
+    dt = 0.5
+    assert np.array_equal(series["lag_time"], np.arange(8) * 100 * dt)
+    on_grid = (full["step"] - 300) % 100 == 0
+    for b in range(4):
+        assert np.array_equal(full["observables"]["msd"][:, b], msd_fft(full["position"][on_grid, b]))
+    for k in ("psi6", "defects", "msd"):
+        assert np.array_equal(series["observables"][k], full["observables"][k]), k
+    with pytest.raises(C.ConfigError, match="msd_every = 150 must be a multiple of protocol.sample_every"):
+        C.resolve(C.load_toml(write(tmp_path, "bad")[0]), [("protocol.msd_every", 150)])

@@ -70,7 +70,11 @@ ANALYSIS_COLUMNS = (
     "label_B",
 )
 REPLICA_COLUMNS = [*SIMULATION_COLUMNS, *ANALYSIS_COLUMNS, *TIMING_COLUMNS]
-SERIES = ("step", "time", "position", "theta", "area")
+FULL_SERIES = ("position", "theta", "area")  # per cell and sample: kept with run.keep = "full" only
+# what a production segment holds for every sample (the observables are computed segment by segment,
+# so a segment of a series-mode run never holds positions but those the MSD needs)
+SAMPLE_SERIES = ("step", "time", "psi6", "defects")
+MSD_SERIES = ("msd_step", "msd_position")
 
 
 @dataclass
@@ -417,7 +421,7 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
             done += k
             if clock.due() and done < seg:
                 break
-        seg_arrays = _merge(parts, sim, fe, spec.box if cfg["run"]["keep"] == "series" else None)
+        seg_arrays = _merge(parts, fe, spec.box, cfg)
         digest = atomic_save_npz(p.bdir / f"seg_{len(segments):05d}.npz", **seg_arrays)
         segments.append(digest)
         save()
@@ -427,7 +431,7 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     wall = time.perf_counter() - t0
     rate = spec.B * sim.N * sim.L**2 * (sim.step - step0) / wall if sim.step > step0 and wall > 0 else float("nan")
 
-    samples = _gather(p.bdir, segments, S=P // every)
+    samples = _gather(p.bdir, segments, cfg)
     rows, obs, msd = analyse_batch(cfg, spec, sim, samples)
     for r in rows:
         r["wall_time"] = wall
@@ -438,7 +442,6 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     if cfg["run"]["keep"] == "series":  # what the tables, labels and figures are computed from, no more
         if fe:  # the snapshots' per-cell structure rows (made segment by segment) instead of the fields
             structure = _gather_structure(p.bdir, segments)
-        samples = {k: samples[k] for k in ("step", "time")}
         fields = None
     else:
         fields = _field_blocks(p.bdir, segments) if fe else None
@@ -471,18 +474,47 @@ def _remove_batch_dir(p: BatchPaths) -> None:
         pass
 
 
-def _merge(parts: list[dict], sim, fe, structure_box: tuple[int, int] | None = None) -> dict:
-    """One segment from the sub-runs that reported progress.
+def msd_every(cfg: dict) -> int:
+    """Steps between the positions the MSD is computed from (``protocol.msd_every``, 0: every sample)."""
+    pr = cfg["protocol"]
+    return pr["msd_every"] or pr["sample_every"]
 
-    With ``structure_box`` (run.keep = "series") the snapshots are reduced to their per-cell structure
-    rows right away (``structure_step``, ``structure_<name>``), so a segment, and a RESULTS_DIR that
-    travels mid-run, never holds the fields."""
-    out = {k: np.concatenate([np.asarray(t[k]) for t in parts]) for k in SERIES}
+
+def _merge(parts: list[dict], fe, box: tuple[int, int], cfg: dict) -> dict:
+    """One production segment from the sub-runs that reported progress.
+
+    |Ψ6|(t) and ⟨|ΔN_nn|⟩(t) are computed here, frame by frame (the same numbers as from the whole
+    series), and the positions kept for the MSD are those on the ``msd_every`` grid of absolute steps,
+    so a segment does not depend on where a run was cut.  With run.keep = "series" that is all it
+    holds of the positions, and field snapshots are reduced to their structure rows right away
+    (``structure_step``, ``structure_<name>``): a RESULTS_DIR that travels mid-run carries neither
+    full trajectories nor fields."""
+    from analysis.neighbors import BondOrder
+
+    pos = np.concatenate([np.asarray(t["position"]) for t in parts])
+    out = {k: np.concatenate([np.asarray(t[k]) for t in parts]) for k in ("step", "time")}
+    S, B, N = pos.shape[:3]
+    # all replicas' frames in one call (same box and N): the frames are independent, and many of them
+    # let BondOrder spread the work over processes
+    bo = BondOrder(box).compute(pos.transpose(1, 0, 2, 3).reshape(B * S, N, 2))
+    out["psi6"] = bo.psi6.reshape(B, S).T.copy()
+    out["defects"] = bo.defects.reshape(B, S).T.copy()
+    pr = cfg["protocol"]
+    keep = (out["step"] - (pr["relax_steps"] + pr["equilibrate_steps"])) % msd_every(cfg) == 0
+    out["msd_step"] = out["step"][keep].astype(np.int64)
+    out["msd_position"] = pos[keep]
+    series = cfg["run"]["keep"] == "series"
+    if not series:
+        out["position"] = pos
+        for k in ("theta", "area"):
+            out[k] = np.concatenate([np.asarray(t[k]) for t in parts])
     if fe:
         snaps = [t for t in parts if "fields" in t and len(t["field_step"])]
-        if structure_box is not None:
+        if series:
             rows = structure_rows(
-                structure_box, out, ((t["field_step"], t["fields"], t["field_offsets"]) for t in snaps)
+                box,
+                {"step": out["step"], "position": pos},
+                ((t["field_step"], t["fields"], t["field_offsets"]) for t in snaps),
             )
             for k, v in rows.items():
                 out[f"structure_{k}"] = v.astype(np.int64) if k == "step" else v
@@ -502,22 +534,28 @@ def _load_segment(bdir: Path, k: int, digest: str) -> dict:
         raise BatchDamaged(f"production segment {e}") from None
 
 
-def _gather(bdir: Path, segments: list[str], S: int) -> dict:
-    """The production series of all segments (verified), without the field snapshots."""
-    out: dict = {}
-    n = 0
+def _gather(bdir: Path, segments: list[str], cfg: dict) -> dict:
+    """The production series of all segments (verified), without the field snapshots: every sample's
+    step, time, |Ψ6|, ⟨|ΔN_nn|⟩ (and positions, angles, areas when kept), and the MSD's positions."""
+    pr = cfg["protocol"]
+    want = {"step": pr["production_steps"] // pr["sample_every"], "msd_step": pr["production_steps"] // msd_every(cfg)}
+    keys = [*SAMPLE_SERIES, *MSD_SERIES] + (list(FULL_SERIES) if cfg["run"]["keep"] == "full" else [])
+    parts: dict[str, list] = {k: [] for k in keys}
     for k, digest in enumerate(segments):
         z = _load_segment(bdir, k, digest)
-        m = len(z["step"])
-        if not out:
-            out = {key: np.empty((S, *z[key].shape[1:]), dtype=z[key].dtype) for key in SERIES}
-        if n + m > S:
-            raise BatchDamaged(f"segments hold more than the {S} samples of production")
-        for key in SERIES:
-            out[key][n : n + m] = z[key]
-        n += m
-    if n != S:
-        raise BatchDamaged(f"segments hold {n} of the {S} samples of production")
+        missing = [key for key in keys if key not in z]
+        if missing:
+            raise BatchDamaged(f"segment {k} lacks {missing}")
+        for key in keys:
+            parts[key].append(z[key])
+    if not segments:
+        raise BatchDamaged("no production segments")
+    out = {k: np.concatenate(v) for k, v in parts.items()}
+    for key, n in want.items():
+        if len(out[key]) != n:
+            raise BatchDamaged(
+                f"segments hold {len(out[key])} of the {n} {key.replace('_step', '')} samples of production"
+            )
     return out
 
 
@@ -589,32 +627,25 @@ def replica_analysis(cfg: dict, status: str, v0: float, psi6, defects, msd, lags
 
 
 def lag_times(cfg: dict) -> np.ndarray:
-    """The MSD's lag times [δt]: one per production sample."""
-    pr = cfg["protocol"]
-    return np.arange(pr["production_steps"] // pr["sample_every"]) * pr["sample_every"] * cfg["numerics"]["dt"]
+    """The MSD's lag times [δt]: one per ``msd_every`` steps of production."""
+    every = msd_every(cfg)
+    return np.arange(cfg["protocol"]["production_steps"] // every) * every * cfg["numerics"]["dt"]
 
 
 def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, np.ndarray]:
     """Per-replica rows (plain dicts), the observables series and the MSD curves (S, B) from the production
     samples."""
     from analysis.msd import msd_fft
-    from analysis.neighbors import BondOrder
 
     model, nm = sim.model, sim.numerics
     table = param_table(model, nm, np.asarray(spec.d), np.asarray(spec.Pe))
     alpha, kappa, v0 = table[:, ALPHA], table[:, KAPPA], table[:, V0]
     status, fail_step, border_max = sim.status, sim.fail_step, sim.border_max
-    S = len(samples["step"])
     lags = lag_times(cfg)
-    assert len(lags) == S
-    psi6 = np.full((S, spec.B), np.nan)
-    defects = np.full((S, spec.B), np.nan)
-    rows, msd_out = [], np.full((S, spec.B), np.nan)
+    psi6, defects = samples["psi6"], samples["defects"]
+    rows, msd_out = [], np.full((len(lags), spec.B), np.nan)
     for b in range(spec.B):
-        pos = samples["position"][:, b]
-        bo = BondOrder(spec.box).compute(pos)
-        psi6[:, b], defects[:, b] = bo.psi6, bo.defects
-        m = msd_fft(pos)
+        m = msd_fft(samples["msd_position"][:, b])
         msd_out[:, b] = m
         row = {
             "N": spec.N,
@@ -632,7 +663,7 @@ def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[
             "fail_step": int(fail_step[b]),
             "border_max": float(border_max[b]),
         }
-        row.update(replica_analysis(cfg, row["status"], row["v0"], bo.psi6, bo.defects, m, lags))
+        row.update(replica_analysis(cfg, row["status"], row["v0"], psi6[:, b], defects[:, b], m, lags))
         rows.append(row)
     return rows, {"psi6": psi6, "defects": defects}, msd_out
 

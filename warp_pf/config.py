@@ -75,6 +75,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "sample_every": ("int", 1000, 1, 2**31 - 2),
         "fields_every": ("int", 0, 0, 2**31 - 2),
         "checkpoint_every": ("int", 100_000, 1, 2**31 - 2),
+        "msd_every": ("int", 0, 0, 2**31 - 2),
     },
     "numerics": {
         "dt": ("float", 0.5, 1e-9, 100.0),
@@ -506,7 +507,15 @@ def _cross_checks(cfg: dict) -> None:
                 f"protocol.fields_every = {pr['fields_every']} gives no snapshot during production "
                 f"(steps {start} to {total}); use a smaller value or 0"
             )
-    S = pr["production_steps"] // pr["sample_every"]
+    if pr["msd_every"]:
+        if pr["msd_every"] % pr["sample_every"] or pr["production_steps"] % pr["msd_every"]:
+            raise ConfigError(
+                f"protocol.msd_every = {pr['msd_every']} must be a multiple of protocol.sample_every = "
+                f"{pr['sample_every']} and divide protocol.production_steps = {pr['production_steps']} (or be 0)"
+            )
+        if pr["production_steps"] // pr["msd_every"] < 8:
+            raise ConfigError("protocol: production_steps / msd_every must give at least 8 MSD samples for the fit")
+    S = pr["production_steps"] // (pr["msd_every"] or pr["sample_every"])
     a, b = cfg["analysis"]["deff_window"]
     in_window = math.floor(b * (S - 1) + 1e-9) - math.ceil(a * (S - 1) - 1e-9) + 1
     if in_window < 2:

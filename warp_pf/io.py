@@ -283,7 +283,7 @@ def h5md_manifest(path: str | os.PathLike) -> dict:
             shape = f["observables/psi6/value"].shape
             if "observables/msd/value" not in f:
                 raise ValueError(f"{Path(path).name}: no MSD curves (observables/msd)")
-            if f["observables/msd/value"].shape != shape:
+            if f["observables/msd/value"].shape[1:] != shape[1:]:
                 raise ValueError(f"{Path(path).name}: MSD of shape {f['observables/msd/value'].shape}, series {shape}")
             kept = "full" if "position" in f["particles/cells"] else "series"
     except ValueError:

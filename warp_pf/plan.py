@@ -41,7 +41,7 @@ MEASURED_RATES: dict[str, float | dict[int, float]] = {
 }
 
 BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
-PLAN_FORMAT = 2
+PLAN_FORMAT = 3  # 3: segments hold the observables and the MSD positions (protocol.msd_every)
 
 
 @dataclass
