@@ -10,6 +10,16 @@
 # of each step kernel, B = 64); `accuracy` (the accuracy chart on CUDA); `bench_extra` (block sizes,
 # B = 432); `baseline` (the bench of an older warp_pf carried in .baseline/, e.g. `git archive REV
 # warp_pf analysis | tar x -C .baseline`, on the same card); `sweep` (the demo on CUDA).
+#
+# A lease, call by call (the machine waits only ~30 s between calls; write nothing new in between):
+#   1. carry [".devwarp/a"]:  mkdir -p $HOME/wstage && cp .devwarp/a/* $HOME/wstage/
+#   2. carry [".devwarp/b"]:  bash scripts/gpu_session.sh shard:repro_n36:0/6:420      (unpacks Warp first)
+#   3. bash scripts/gpu_session.sh bench_min tests       only while the step kernels are unmeasured
+#   4. bash scripts/gpu_session.sh shard:repro_n36:1/6:420 … one shard a call, in order, until 5/6
+#   N = 100 named points: shard:repro_n100_points:0/1:480; an unfinished run comes back in parts, lands
+#   in .travel/ (scripts/land_results.sh) and resumes in a later call on a machine that already has Warp,
+#   carry [".travel/repro_n100_points_shard0of1"] (chunk b and a travelling dir do not fit one call).
+# After each call: scripts/land_results.sh FILES_AT, python -m analysis.reproduction, commit.
 set -uo pipefail
 # Every step writes under $RES; after each step $RES is packed into $OUT/results.tgz (one file
 # back, however many a step writes; a call cut short still returns the steps it finished).
