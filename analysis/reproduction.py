@@ -31,8 +31,9 @@ NAMED = [
     (2.0, 0.6, "solid", "Fig. 1, Movie 3: solid"),
     (2.0, 2.0, "liquid", "Fig. 1, Movie 4: liquid"),
 ]
-# Table S1: KS distance D between the χ distributions (p < 1e-4 everywhere), two runs per point
-TABLE_S1 = {
+# The SM's KS table (its Table S2; Table S1 is the parameter list): KS distance D between the χ
+# distributions (p < 1e-4 everywhere), two runs per point
+KS_TABLE = {
     (0.1, 2.4): {"all_vs_pos": 0.31, "all_vs_neg": 0.48, "pos_vs_neg": 0.71},
     (0.1, 3.0): {"all_vs_pos": 0.27, "all_vs_neg": 0.39, "pos_vs_neg": 0.63},
     (0.3, 1.8): {"all_vs_pos": 0.034, "all_vs_neg": 0.20, "pos_vs_neg": 0.21},
@@ -63,13 +64,19 @@ class Piece:
 def load_piece(name: str, dirs: list[Path]) -> Piece | None:
     """Merge the finished shard directories ``dirs`` (partial); None when there are none."""
     from warp_pf.merge import merge
+    from warp_pf.params import ConfigError
 
     dirs = [d for d in dirs if (d / "config.json").exists()]
     if not dirs:
         return None
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "merged"
-        merge(dirs, out, [("analysis.figure", False)], partial=True, log=lambda m: None)
+        try:
+            merge(dirs, out, [("analysis.figure", False)], partial=True, log=lambda m: None)
+        except ConfigError as e:
+            if "no finished shard" in str(e):
+                return None
+            raise
         pts = pd.read_csv(out / "points.csv")
         reps = pd.read_csv(out / "replicas.csv")
         cfg = json.loads((out / "config.json").read_text())
@@ -340,13 +347,13 @@ def report(data: Path, figdir: Path) -> str:
         L += ["", "## Shape index and eccentricity (Figs. S5, S6)", ""]
         L += structure_lines(n36)
         L += [""]
-    L += ["## Overlap and defects (Table S1, Figs. S14–S16)", ""]
+    L += ["## Overlap and defects (the SM's KS table, Table S2; Figs. S14–S16)", ""]
     if n100 is None:
         L += [
             "Not run yet: the N = 100 named points (field snapshots every 1e5 steps at (0.3, 1.8) and "
             "(0.3, 2.6)) feed `python -m analysis.structure`. The paper's KS distances, for comparison: "
             + "; ".join(
-                f"({d:g}, {pe:g}): " + ", ".join(f"{k} {v:g}" for k, v in t.items()) for (d, pe), t in TABLE_S1.items()
+                f"({d:g}, {pe:g}): " + ", ".join(f"{k} {v:g}" for k, v in t.items()) for (d, pe), t in KS_TABLE.items()
             )
             + ".",
         ]

@@ -182,7 +182,8 @@ def test_merge_refuses_what_is_not_one_sweep(whole, shards3, tmp_path, capsys):
     err = refused(s0, unfinished, s2)
     assert str(unfinished) in err and "unfinished: batch 0" in err
     assert "not a directory" in refused(s0, tmp_path / "nowhere")
-    assert "config.json is missing" in refused(tmp_path)
+    (tmp_path / "empty").mkdir()
+    assert "config.json is missing" in refused(tmp_path / "empty")
 
 
 def test_partial_merge_writes_the_points_present_and_lists_the_missing(whole, shards3, tmp_path, capsys):
@@ -296,6 +297,7 @@ def test_dry_run_sizes_shards_by_time(tmp_path, capsys, monkeypatch):
 
 SBATCH_STUB = r"""#!/usr/bin/env bash
 # sbatch as plain shell: runs --wrap now, once per --array index, and prints a job id
+echo "$*" >> "$(dirname "$0")/calls"
 array="" wrap=""
 while [ $# -gt 0 ]; do
   case $1 in
@@ -304,7 +306,6 @@ while [ $# -gt 0 ]; do
   esac
   shift
 done
-echo "$*" >> "$(dirname "$0")/calls"
 if [ -n "$array" ]; then
   for ((i = ${array%-*}; i <= ${array#*-}; i++)); do
     SLURM_ARRAY_TASK_ID=$i bash -c "$wrap" >> "$(dirname "$0")/job.log" 2>&1 || exit 1
@@ -335,7 +336,7 @@ def test_slurm_array_script_runs_the_shards_then_the_merge(whole, tmp_path):
         WARP_PF_SRUN=str(stubs / "srun"),
         WARP_PF_PYTHON=sys.executable,
         WARP_PF_DEVICE="cpu",
-        WARP_PF_TIME="00:20:00",
+        WARP_PF_TIME="20:00",  # SLURM's M:S: 20 minutes, less 5 for start-up and the checkpoint
     )
     script = Path(__file__).resolve().parents[1] / "ensembles" / "slurm_array.sh"
     r = subprocess.run(["bash", str(script), str(cfg), "2", str(root)], env=env, capture_output=True, text=True)
@@ -344,6 +345,11 @@ def test_slurm_array_script_runs_the_shards_then_the_merge(whole, tmp_path):
     for name in ("points.csv", "replicas.csv"):
         assert cells(root / "merged" / name) == cells(whole / name), name
     assert sorted(p.name for p in root.glob("shard_*")) == ["shard_0", "shard_1"]
+    calls = (stubs / "calls").read_text()
+    assert "--time=20:00" in calls and "--stop-after 900" in calls and "--dependency=afterany:4242" in calls
+    env["WARP_PF_TIME"] = "1:30"  # M:S: 90 seconds cannot hold the 5-minute margin
+    short = subprocess.run(["bash", str(script), str(cfg), "2", str(root)], env=env, capture_output=True, text=True)
+    assert short.returncode == 2 and "leaves no time to compute" in short.stderr
     bad = subprocess.run(["bash", str(script), str(cfg), "0", str(root)], env=env, capture_output=True, text=True)
     assert bad.returncode == 2 and "K = '0'" in bad.stderr
 
@@ -403,3 +409,52 @@ def test_msd_every_thins_only_the_msd_and_series_segments_hold_no_full_trajector
         assert np.array_equal(series["observables"][k], full["observables"][k]), k
     with pytest.raises(C.ConfigError, match="msd_every = 150 must be a multiple of protocol.sample_every"):
         C.resolve(C.load_toml(write(tmp_path, "bad")[0]), [("protocol.msd_every", 150)])
+
+
+def test_merge_checks_its_output_and_needs_one_analysis_setting(whole, shards3, tmp_path, capsys, monkeypatch):
+    s0, s1, s2 = shards3
+
+    def refused(args, what):
+        capsys.readouterr()
+        assert merge_main([*map(str, args)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and what in err, err
+
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "notes.txt").write_text("mine")
+    refused([s0, s1, s2, "--out", ""], "--out is empty")
+    refused([s0, s1, s2, "--out", junk], "holds no earlier merge")
+    refused([s0, s1, s2, "--out", junk / "notes.txt" / "x"], "is a file")
+    refused([s0, s1, s2, "--out", s1 / "sub"], "is inside the shard")
+    again = tmp_path / "again"
+    assert merge_main([str(s0), str(s1), str(s2), "--out", str(again)]) == 0
+    assert merge_main([str(s0), str(s1), str(s2), "--out", str(again)]) == 0  # an earlier merge is rebuilt
+    # a shard relabelled with another threshold: the merge must be told which one to use
+    other = tmp_path / "s1_relabelled"
+    shutil.copytree(s1, other)
+    cfg, _ = write(tmp_path, "s")
+    assert main([str(cfg), "--shard", "1/3", "--out", str(other), "--set", "analysis.d_eff_threshold=1e-3"]) == 0
+    refused([s0, other, s2, "--out", tmp_path / "m1"], "analysis.d_eff_threshold = 0.001 here, 0.0005 in")
+    for order in ([s0, other, s2], [other, s2, s0]):
+        out = tmp_path / f"m_{order[0].name}"
+        assert merge_main([*map(str, order), "--out", str(out), "--set", "analysis.d_eff_threshold=1e-3"]) == 0
+        assert json.loads((out / "merge.json").read_text())["analysis"]["d_eff_threshold"] == 1e-3
+    assert cells(tmp_path / "m_s0" / "points.csv") == cells(tmp_path / "m_s1_relabelled" / "points.csv")
+
+
+def test_partial_merge_counts_an_unfinished_shard_as_missing(shards3, tmp_path, capsys, monkeypatch):
+    s0, _, s2 = shards3
+    cfg, _ = write(tmp_path, "s")
+    stopped = tmp_path / "stopped"
+    stop_after_checks(monkeypatch, 3)
+    assert main([str(cfg), "--shard", "1/3", "--out", str(stopped), "--stop-after", "1000"]) == 4
+    monkeypatch.undo()
+    capsys.readouterr()
+    assert merge_main([str(s0), str(stopped), str(s2), "--out", str(tmp_path / "m")]) == 2
+    assert "unfinished: batch 0" in capsys.readouterr().err
+    assert merge_main([str(s0), str(stopped), str(s2), "--out", str(tmp_path / "m"), "--partial"]) == 3
+    err = capsys.readouterr().err
+    assert f"{stopped} (shard 1/3) is unfinished" in err and "(shards 1/3)" in err
+    doc = json.loads((tmp_path / "m" / "merge.json").read_text())
+    assert doc["unfinished"] == [str(stopped)] and doc["missing_shards"] == ["1/3"]

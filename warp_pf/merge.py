@@ -9,7 +9,10 @@ of the sweep must be present; with it, the points present are written and the mi
 listed on stderr and in ``merge.json``.
 
 Exit codes: 0 merged; 2 refused (one line naming the directory and the field); 3 merged with
-``--partial`` and points missing.  The output directory holds ``config.json`` (the sweep's,
+``--partial`` and points missing (an unfinished shard's points count as missing then).  Shards
+analysed with different [analysis] settings are refused unless ``--set`` says which to use: the
+merge relabels every shard with one setting, recorded in ``merge.json``.  ``--out`` must be new,
+empty or an earlier merge's directory, outside every shard.  The output directory holds ``config.json`` (the sweep's,
 without a shard), ``merge.json`` (the sources: directory, shard, code version, git commit,
 device; the missing points) and the tables and figures; it is written atomically file by file
 and can be rebuilt at any time by running the merge again.
@@ -29,6 +32,7 @@ from . import config as C
 from .io import atomic_write_csv, atomic_write_json
 from .params import ConfigError
 from .plan import BatchSpec, code_version, point_order, shard_assignment, stored_plan
+from .sweep import check_output_path
 from .tables import RelabelError, aggregate, batch_rows, sort_rows
 
 EXIT_OK, EXIT_REFUSED, EXIT_PARTIAL = 0, 2, 3
@@ -85,6 +89,11 @@ def _first_difference(a: dict, b: dict) -> str:
     return f"{k} = {ka.get(k, 'default')!r} here, {kb.get(k, 'default')!r} there"
 
 
+def unfinished(s: Shard) -> list[int]:
+    """The batches of a shard without results (a shard stopped on time, or still running)."""
+    return [b.id for b in s.batches if not (s.path / "tables" / f"batch_{b.id:03d}.json").exists()]
+
+
 def check_shards(shards: list[Shard]) -> None:
     """Refuse shards that cannot form one result (see the module doc)."""
     first = shards[0]
@@ -128,10 +137,32 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
     if not dirs:
         raise ConfigError("no shard directories given")
     shards = [open_shard(Path(d)) for d in dirs]
-    check_shards(shards)
     bad = [k for k, _ in overrides if not k.startswith("analysis.")]
     if bad:
         raise ConfigError(f"--set {bad[0]}: the merge can only change [analysis] keys (the rest was simulated)")
+    waiting = [(s, unfinished(s)) for s in shards]
+    waiting = [(s, ids) for s, ids in waiting if ids]
+    for s, ids in waiting:
+        if not partial:
+            raise _refuse(s.path, f"unfinished: batch {ids[0]} has no results (resume it: rerun its sweep command)")
+        print(
+            f"partial: {s.path} (shard {s.name}) is unfinished (batches {ids}): its points are missing", file=sys.stderr
+        )
+    shards = [s for s in shards if not unfinished(s)]
+    if not shards:
+        raise ConfigError("no finished shard to merge")
+    check_shards(shards)
+    given = {k for k, _ in overrides}
+    for s in shards[1:]:  # the analysis the merge relabels with must not depend on the order of the shards
+        a, b = shards[0].cfg["analysis"], s.cfg["analysis"]
+        diff = [k for k in sorted(a) if k != "figure" and a[k] != b[k] and f"analysis.{k}" not in given]
+        if diff:
+            k = diff[0]
+            raise _refuse(
+                s.path,
+                f"analysis.{k} = {b[k]!r} here, {a[k]!r} in {shards[0].path}: say which to use "
+                f"(--set analysis.{k}=VALUE); the merge relabels every shard with it",
+            )
     whole = json.loads(json.dumps(shards[0].cfg))
     whole["run"]["shard"] = ""
     whole["run"]["output"] = str(out)
@@ -179,6 +210,8 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
                 }
                 for s in shards
             ],
+            "analysis": {k: v for k, v in cfg["analysis"].items() if k != "figure"},
+            "unfinished": [str(s.path) for s, _ in waiting],
             "missing_points": [[n * n, d, pe] for n, d, pe in miss],
             "missing_shards": missing_shards,
         },
@@ -197,6 +230,26 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
         )
         return EXIT_PARTIAL
     return EXIT_OK
+
+
+def check_out(out_arg: str, dirs: list[str]) -> Path:
+    """The merge's output directory: new, empty or an earlier merge's; never inside a shard."""
+    if not out_arg.strip():
+        raise ConfigError("--out is empty; give the directory the merged tables go to")
+    out = Path(out_arg)
+    try:
+        check_output_path(out)  # a file, under a file, not writable
+    except ConfigError as e:
+        if "not a warp_pf RESULTS_DIR" not in str(e):
+            raise ConfigError(str(e).replace("run.output", "--out")) from None
+    if out.is_dir() and any(out.iterdir()) and not (out / "merge.json").exists():
+        raise ConfigError(f"--out {out}: a non-empty directory that holds no earlier merge; choose a new or empty one")
+    here = out.resolve()
+    for d in dirs:
+        shard = Path(d).resolve()
+        if here == shard or shard in here.parents:
+            raise ConfigError(f"--out {out}: is inside the shard {d}; choose a directory outside the shards")
+    return out
 
 
 def main(argv=None) -> int:
@@ -218,11 +271,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     try:
         overrides = [C.parse_override(s) for s in a.set]
-        out = Path(a.out)
-        if out.exists() and not out.is_dir():
-            raise ConfigError(f"--out {out}: is a file, not a directory")
-        if out.resolve() in {Path(d).resolve() for d in a.dirs}:
-            raise ConfigError(f"--out {out}: is one of the shards; choose a new directory")
+        out = check_out(a.out, a.dirs)
         return merge([Path(d) for d in a.dirs], out, overrides, a.partial)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -39,6 +39,8 @@ MEASURED_RATES: dict[str, float | dict[int, float]] = {
     # B = 1, 8 at block 256, B = 64, 256 at block 128); the final kernels do less per step (README)
     "H100": {1: 9.1e9, 8: 4.4e10, 64: 9.8e10, 256: 1.16e11},
 }
+# which kernels each entry measured (the dry run says so beside its estimate)
+MEASURED_KERNELS = {"H100": "the first rewrite of the step, fbeb9c8; the final kernels are unmeasured"}
 
 BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
 PLAN_FORMAT = 3  # 3: segments hold the observables and the MSD positions (protocol.msd_every)
@@ -604,8 +606,11 @@ def describe_plan(cfg: dict, batches: list[BatchSpec], res: Resources | None = N
         for k, v in g["Pe_for_n"].items():
             lines.append(f"      Pe for n = {k}: {v}")
     npts = sum(len(C.points_of(cfg, n)) for n in sizes)
+    sh = C.shard_of(cfg)
+    mine = len({(b.n, d, pe) for b in batches for d, pe in zip(b.d, b.Pe, strict=True)})
     lines += [
-        f"      {npts} (N, d, Pe) points × {g['replicas']} replicas, N in {[n * n for n in sizes]}",
+        f"      {npts} (N, d, Pe) point{'s' if npts != 1 else ''} × {g['replicas']} replicas, N in "
+        f"{[n * n for n in sizes]}" + (f"; this is shard {sh[0]}/{sh[1]}: {mine} of the points" if sh else ""),
         f"protocol: relax {pr['relax_steps']}, equilibrate {pr['equilibrate_steps']}, produce "
         f"{pr['production_steps']} steps, sample every {pr['sample_every']} "
         f"({pr['production_steps'] // pr['sample_every']} samples), checkpoint every {pr['checkpoint_every']}"
@@ -686,7 +691,11 @@ class RateModel:
 
     def source(self) -> str:
         if self.gpu:
-            return f"measured on {self.name} at these batch sizes, + {STARTUP_SECONDS['cuda']:g} s start per batch"
+            what = next((v for k, v in MEASURED_KERNELS.items() if k.lower() in self.name.lower()), "")
+            return (
+                f"{self.name}'s rates measured at these batch sizes{f' ({what})' if what else ''}, "
+                f"+ {STARTUP_SECONDS['cuda']:g} s start per batch"
+            )
         return "this CPU, measured just now on a small stand-in of the largest batch"
 
 

@@ -174,7 +174,10 @@ def scan_results(out: Path, cfg: dict) -> tuple[list[str], set[int]]:
         if man.get("config_hash") != h:
             foreign.append(f"{where} (config {man.get('config_hash')}, this one is {h})")
         elif man.get("shard", "") != cfg["run"]["shard"]:
-            foreign.append(f"{where} (shard {man.get('shard') or 'none'}, this one is {cfg['run']['shard'] or 'none'})")
+            foreign.append(
+                f"{where} (shard {man.get('shard') or 'none: the whole sweep'}, this one is "
+                f"{cfg['run']['shard'] or 'none: the whole sweep'})"
+            )
         elif man.get("code_version") != v:
             foreign.append(f"{where} (computed by warp_pf {man.get('code_version')}, this is {v})")
         else:
@@ -229,13 +232,18 @@ def results_dir_problems(out: Path, cfg: dict) -> list[str]:
         else:
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
             if diff:
-                shown = ", ".join(f"{k}: {a.get(k)!r} → {b.get(k)!r}" for k in diff[:6])
+                shown = ", ".join(f"{k}: {_shown(a, k)} → {_shown(b, k)}" for k in diff[:6])
                 problems.append(f"a run with a different config ({shown}{' …' if len(diff) > 6 else ''})")
     foreign, _ = scan_results(out, cfg)
     if foreign:
         more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
         problems.append("results of another config or code version: " + "; ".join(foreign[:3]) + more)
     return problems
+
+
+def _shown(key: dict, k: str) -> str:
+    """A config value as a diff shows it (keys at their default are left out of the physics key)."""
+    return repr(key[k]) if k in key else "default"
 
 
 def lock_holder(out: Path) -> str | None:
@@ -433,7 +441,10 @@ def report(cfg: dict, out: Path, batches: list[BatchSpec], results: list[BatchRe
     cols = ["N", "d", "Pe", "L", "D_eff", "psi6_mean", "psi6_sem", "label_dynamical", "label_A", "label_B"]
     if len(points):
         print(points[cols].to_string(index=False))
-    print(f"results in {out}/ (points.csv, replicas.csv, trajectories/, figures/)")
+    print(
+        f"results in {out}/ (points.csv, replicas.csv, trajectories/"
+        + (", figures/)" if cfg["analysis"]["figure"] else ")")
+    )
     missing = []
     for b in batches:
         try:
@@ -518,8 +529,9 @@ def main(argv=None) -> int:
         metavar="I/K",
         help="run only shard I of K (0 <= I < K): whole points, balanced by cost; merge with python -m warp_pf.merge",
     )
-    p.add_argument("--shards", type=int, metavar="K", help="with --dry-run: each of K shards' updates and time")
-    p.add_argument(
+    sizing = p.add_mutually_exclusive_group()
+    sizing.add_argument("--shards", type=int, metavar="K", help="with --dry-run: each of K shards' updates and time")
+    sizing.add_argument(
         "--shard-seconds",
         type=float,
         metavar="S",
@@ -584,6 +596,13 @@ def _main(a, argv, deadline) -> int:
 
 def dry_run(cfg: dict, device: str, out: Path, batches: list[BatchSpec], finished: set[int], a) -> int:
     """Print the plan (and the shards' sizes when asked); nothing is written."""
+    whole = json.loads(json.dumps(cfg))
+    whole["run"]["shard"] = ""
+    if a.shards:  # refuse an impossible shard count before printing anything
+        try:
+            check_shard(whole | {"run": {**whole["run"], "shard": f"0/{a.shards}"}})
+        except ConfigError as e:
+            raise ConfigError(f"--shards {a.shards}: {str(e).split(': ', 1)[1]}") from None
     stored = stored_plan(out / "plan.json", cfg) if out.is_dir() else None
     batches = stored or batches
     res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
@@ -592,11 +611,11 @@ def dry_run(cfg: dict, device: str, out: Path, batches: list[BatchSpec], finishe
         text += f"\n{len(finished)} of {len(batches)} batch(es) already finished in {out}"
     print(text)
     if a.shards or a.shard_seconds:
-        whole = json.loads(json.dumps(cfg))
-        whole["run"]["shard"] = ""
         model = rate_model(whole, plan(whole, device), device, True, a.for_device)
         known = model is not None and model.known
         k = a.shards
+        if cfg["run"]["shard"]:
+            print(f"(the shards below cut the whole sweep, not shard {cfg['run']['shard']})")
         if a.shard_seconds:
             if not known:
                 print(f"no measured rate for {model.name if model else device}: cannot size shards by time")
@@ -607,7 +626,6 @@ def dry_run(cfg: dict, device: str, out: Path, batches: list[BatchSpec], finishe
                 return EXIT_OK
             print(f"{k} shard(s) fit {a.shard_seconds:g} s each (at {model.source()}):")
         else:
-            check_shard(whole | {"run": {**whole["run"], "shard": f"0/{k}"}})
             print(f"{k} shard(s)" + (f" (at {model.source()}):" if known else " (no measured rate: no times):"))
         print("\n".join(shard_table(whole, device, k, model if known else None)[0]))
     return EXIT_OK
