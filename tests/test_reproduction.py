@@ -1,0 +1,61 @@
+"""analysis.reproduction: the report compares what the committed pieces say with the paper's claims."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from analysis.reproduction import NAMED, report
+from warp_pf.sweep import main
+
+BODY = """
+[system]
+n = 3
+[grid]
+points = [[0.1, 1.6], [0.1, 2.4], [0.1, 3.0], [2.0, 0.6]]
+replicas = 1
+seed = 3
+[protocol]
+relax_steps = 200
+equilibrate_steps = 100
+production_steps = 400
+sample_every = 50
+checkpoint_every = 200
+[numerics]
+L = 41
+[run]
+device = "cpu"
+keep = "series"
+output = "unused"
+[analysis]
+figure = false
+psi6_sem_threshold = 5e-3
+"""
+
+
+def test_report_lists_each_named_point_with_its_labels_and_what_is_missing(tmp_path):
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(BODY)
+    data = tmp_path / "data"
+    # one of two shards of the "CPU short run" landed, the other not yet
+    assert main([str(cfg), "--shard", "0/2", "--out", str(data / "cpu_short_n36" / "shard_0of2")]) == 0
+    text = report(data, tmp_path / "figures")
+    pts = pd.read_csv(data / "cpu_short_n36" / "shard_0of2" / "points.csv")
+    assert "2 of 4 points (2 replicas) from 1 piece(s) [0/2]; missing shards 1/2" in text
+    assert "N = 36 phase diagram (GPU; paper grid, 3 replicas, D_r t = 100)**: nothing finished yet" in text
+    rows = {ln.split(" | ")[0].strip("| "): ln for ln in text.splitlines() if ln.startswith("| (")}
+    for d, pe, want, _ in NAMED:
+        line = rows[f"({d:g}, {pe:.1f})"]
+        p = pts[(pts["d"] == d) & (pts["Pe"] == pe)]
+        if p.empty:
+            assert "not run yet" in line
+            continue
+        p = p.iloc[0]
+        assert f"{p['label_dynamical']} / {p['label_A']} / {p['label_B']}" in line
+        if want == "SL":
+            assert line.endswith(
+                f"A {'yes' if p['label_A'] == 'SL' else 'no'}, B {'yes' if p['label_B'] == 'SL' else 'no'} |"
+            )
+        else:
+            assert f"dyn. {'yes' if p['label_dynamical'] == want else 'no'}" in line
+    assert "(scaled for the short run: 1/√samples)" in text
+    assert "- N = 36 diagram: all 6 shards" in text
