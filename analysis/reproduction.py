@@ -101,6 +101,11 @@ def provenance_lines(piece: Piece) -> list[str]:
     return out
 
 
+def _v(x: float) -> str:
+    """A grid value as the paper writes it: 2.0, 0.25, 3.0."""
+    return f"{x:.1f}" if float(x).is_integer() else f"{x:g}"
+
+
 def _point(pts: pd.DataFrame, d: float, pe: float) -> pd.Series | None:
     m = pts[np.isclose(pts["d"], d) & np.isclose(pts["Pe"], pe)]
     return None if m.empty else m.iloc[0]
@@ -138,7 +143,7 @@ def named_table(piece: Piece, sample_dt: float) -> list[str]:
     for d, pe, want, where in NAMED:
         p = _point(piece.points, d, pe)
         if p is None:
-            rows.append(f"| ({d:g}, {pe:.1f}) | {want} ({where}) | not run yet | | | | | | — |")
+            rows.append(f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | not run yet | | | | | | — |")
             continue
         r = reps[np.isclose(reps["d"], d) & np.isclose(reps["Pe"], pe) & (reps["status"] == "ok")]
         spread = float(r["D_eff"].std(ddof=1) / np.sqrt(len(r))) if len(r) > 1 else np.nan
@@ -153,7 +158,7 @@ def named_table(piece: Piece, sample_dt: float) -> list[str]:
                 for m, c in (("dyn.", "label_dynamical"), ("A", "label_A"), ("B", "label_B"))
             )
         rows.append(
-            f"| ({d:g}, {pe:.1f}) | {want} ({where}) | {p['label_dynamical']} / {p['label_A']} / {p['label_B']}"
+            f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | {p['label_dynamical']} / {p['label_A']} / {p['label_B']}"
             f"{extra} | {p['D_eff']:.2e} (± {spread:.1e}) | {p['psi6_mean']:.3f} | {p['psi6_sem']:.1e} | "
             f"{int(p['n_intermittent'])}/{int(p['n_ok'])} | {int(p['n_ok'])} × "
             f"{int(r['psi6_n'].iloc[0]) if len(r) else 0} | {ok} |"
@@ -318,6 +323,13 @@ def report(data: Path, figdir: Path) -> str:
         status_line(cpu, "CPU short-run table (N = 36, D_r t = 20; a first look, replaced by the GPU runs)"),
         "",
     ]
+    notes = {
+        "cpu_short_n36": "At D_r t = 20 a replica holds at most four dwells of the 5/D_r that method B keeps "
+        "(5e4 of its 2e5 production steps), and the paper shows the intermittency of (0.1, 2.4) on a full-"
+        "length series (Fig. 3a): a solid label there in so short a run says it cannot see the "
+        "switching, not that there is none. The GPU runs "
+        "(D_r t = 100 at N = 36, 1000 at N = 100) replace this table.",
+    }
     for piece, title in ((n100, "N = 100"), (n36, "N = 36"), (cpu, "N = 36, CPU short run (D_r t = 20)")):
         if piece is None:
             continue
@@ -334,6 +346,8 @@ def report(data: Path, figdir: Path) -> str:
             "replicas' D_eff.",
             "",
         ]
+        if piece.name in notes:
+            L += [notes[piece.name], ""]
         L += ["Sources:", *provenance_lines(piece), ""]
     if n36 is not None:
         L += ["## The N = 36 boundary (Figs. 2, S7a, S8a,c)", ""]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from analysis.reproduction import NAMED, report
+from analysis.reproduction import NAMED, _v, report
 from warp_pf.sweep import main
 
 BODY = """
@@ -44,7 +44,7 @@ def test_report_lists_each_named_point_with_its_labels_and_what_is_missing(tmp_p
     assert "N = 36 phase diagram (GPU; paper grid, 3 replicas, D_r t = 100)**: nothing finished yet" in text
     rows = {ln.split(" | ")[0].strip("| "): ln for ln in text.splitlines() if ln.startswith("| (")}
     for d, pe, want, _ in NAMED:
-        line = rows[f"({d:g}, {pe:.1f})"]
+        line = rows[f"({_v(d)}, {_v(pe)})"]
         p = pts[(pts["d"] == d) & (pts["Pe"] == pe)]
         if p.empty:
             assert "not run yet" in line

@@ -544,8 +544,8 @@ def _gather(bdir: Path, segments: list[str], cfg: dict) -> dict:
     for k, digest in enumerate(segments):
         z = _load_segment(bdir, k, digest)
         missing = [key for key in keys if key not in z]
-        if missing:
-            raise BatchDamaged(f"segment {k} lacks {missing}")
+        if missing:  # e.g. written by a version whose segments held positions only
+            raise BatchDamaged(f"segment {k} lacks {missing} (an older segment layout)")
         for key in keys:
             parts[key].append(z[key])
     if not segments:

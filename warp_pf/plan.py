@@ -43,7 +43,7 @@ MEASURED_RATES: dict[str, float | dict[int, float]] = {
 MEASURED_KERNELS = {"H100": "the first rewrite of the step, fbeb9c8; the final kernels are unmeasured"}
 
 BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
-PLAN_FORMAT = 3  # 3: segments hold the observables and the MSD positions (protocol.msd_every)
+PLAN_FORMAT = 2
 
 
 @dataclass
