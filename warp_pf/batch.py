@@ -132,7 +132,6 @@ def read_table(path: Path, man: dict | None = None) -> pd.DataFrame:
             raise ValueError(f"{path.name} has {len(rows)} rows for {len(man['d'])} replicas")
     df = pd.DataFrame(rows, columns=REPLICA_COLUMNS)
     df.attrs["analysis"] = doc.get("analysis")  # the [analysis] settings its analysis columns were computed with
-    df.attrs["manifest"] = found
     return df
 
 
@@ -283,9 +282,6 @@ class Deadline:
 
     def due(self) -> bool:
         return self.at is not None and time.time() + 2 * (self.chunk + self.save) + self.reserve >= self.at
-
-    def left(self) -> float:
-        return float("inf") if self.at is None else self.at - time.time()
 
 
 def run_batch(
@@ -441,7 +437,7 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     structure = None
     if cfg["run"]["keep"] == "series":  # what the tables, labels and figures are computed from, no more
         if fe:  # the snapshots' per-cell structure rows (made segment by segment) instead of the fields
-            structure = _gather_structure(p.bdir, segments)
+            structure = samples["structure"]
         fields = None
     else:
         fields = _field_blocks(p.bdir, segments) if fe else None
@@ -536,11 +532,13 @@ def _load_segment(bdir: Path, k: int, digest: str) -> dict:
 
 def _gather(bdir: Path, segments: list[str], cfg: dict) -> dict:
     """The production series of all segments (verified), without the field snapshots: every sample's
-    step, time, |Ψ6|, ⟨|ΔN_nn|⟩ (and positions, angles, areas when kept), and the MSD's positions."""
+    step, time, |Ψ6|, ⟨|ΔN_nn|⟩ (and positions, angles, areas when kept), the MSD's positions, and
+    (series mode) the snapshots' structure rows under ``structure``, all read in one pass."""
     pr = cfg["protocol"]
     want = {"step": pr["production_steps"] // pr["sample_every"], "msd_step": pr["production_steps"] // msd_every(cfg)}
     keys = [*SAMPLE_SERIES, *MSD_SERIES] + (list(FULL_SERIES) if cfg["run"]["keep"] == "full" else [])
     parts: dict[str, list] = {k: [] for k in keys}
+    rows: dict[str, list] = {k: [] for k in ("step", *STRUCTURE_COLUMNS)}
     for k, digest in enumerate(segments):
         z = _load_segment(bdir, k, digest)
         missing = [key for key in keys if key not in z]
@@ -548,24 +546,19 @@ def _gather(bdir: Path, segments: list[str], cfg: dict) -> dict:
             raise BatchDamaged(f"segment {k} lacks {missing} (an older segment layout)")
         for key in keys:
             parts[key].append(z[key])
+        if "structure_step" in z and len(z["structure_step"]):
+            for key in rows:
+                rows[key].append(z[f"structure_{key}"])
     if not segments:
         raise BatchDamaged("no production segments")
     out = {k: np.concatenate(v) for k, v in parts.items()}
+    out["structure"] = {k: np.concatenate(v) if v else np.zeros((0,)) for k, v in rows.items()}
     for key, n in want.items():
         if len(out[key]) != n:
             raise BatchDamaged(
                 f"segments hold {len(out[key])} of the {n} {key.replace('_step', '')} samples of production"
             )
     return out
-
-
-def _gather_structure(bdir: Path, segments: list[str]) -> dict:
-    parts = [_load_segment(bdir, k, digest) for k, digest in enumerate(segments)]
-    names = ("step", *STRUCTURE_COLUMNS)
-    have = [z for z in parts if "structure_step" in z and len(z["structure_step"])]
-    if not have:
-        return {k: np.zeros((0,)) for k in names}
-    return {k: np.concatenate([z[f"structure_{k}"] for z in have]) for k in names}
 
 
 def _field_blocks(bdir: Path, segments: list[str]):

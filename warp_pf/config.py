@@ -663,6 +663,11 @@ def _non_default(cfg: dict, sections, extra=()) -> dict:
     return json.loads(json.dumps(out))
 
 
+def simulation_key(cfg: dict) -> dict:
+    """``section.key: value`` of what is simulated, defaults left out: what the config hash covers."""
+    return _non_default(cfg, SIMULATION_SECTIONS)
+
+
 def physics_key(cfg: dict) -> dict:
     """What a RESULTS_DIR must agree on to be resumed: the simulation (:data:`SIMULATION_SECTIONS`), the
     shard it holds and what it keeps (``run.shard``, ``run.keep``); keys at their default left out."""
@@ -672,7 +677,7 @@ def physics_key(cfg: dict) -> dict:
 def config_hash(cfg: dict) -> str:
     """SHA-256 (16 hex digits) of what is simulated, the same on every machine and for every shard of a
     sweep and every analysis setting (``run.shard``, ``run.keep`` and ``[analysis]`` are left out)."""
-    text = json.dumps(_non_default(cfg, SIMULATION_SECTIONS), sort_keys=True, separators=(",", ":"))
+    text = json.dumps(simulation_key(cfg), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -83,7 +83,7 @@ def open_shard(path: Path) -> Shard:
 
 
 def _first_difference(a: dict, b: dict) -> str:
-    ka, kb = C._non_default(a, C.SIMULATION_SECTIONS), C._non_default(b, C.SIMULATION_SECTIONS)
+    ka, kb = C.simulation_key(a), C.simulation_key(b)
     diff = sorted(k for k in set(ka) | set(kb) if ka.get(k) != kb.get(k))
     k = diff[0] if diff else "?"
     return f"{k} = {ka.get(k, 'default')!r} here, {kb.get(k, 'default')!r} there"
@@ -174,8 +174,8 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
     if miss and len(ks) == 1:
         k = ks[0]
         owner = shard_assignment(cfg, k)
-        order = [(n, d, pe) for n, _, d, pe in point_order(cfg)]
-        missing_shards = sorted({f"{owner[order.index(p)]}/{k}" for p in miss}, key=lambda s: int(s.split("/")[0]))
+        shard_of = {(n, d, pe): o for (n, _, d, pe), o in zip(point_order(cfg), owner, strict=True)}
+        missing_shards = [f"{i}/{k}" for i in sorted({shard_of[p] for p in miss})]
     if miss and not partial:
         what = f"shards {', '.join(missing_shards)}" if missing_shards else f"{len(miss)} points"
         raise ConfigError(
