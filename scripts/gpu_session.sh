@@ -44,7 +44,10 @@ for step in "$@"; do
       # of area-implicit and float64 at B = 64
       python3 -m warp_pf.bench --B 1 8 64 256 --n 10 --profile --json "$OUT/bench_f32.json" 2>&1 | tee "$OUT/bench.log"
       python3 -m warp_pf.bench --B 64 --n 10 --integrator area_implicit --profile --json "$OUT/bench_implicit.json" 2>&1 | tee -a "$OUT/bench.log"
-      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log" ;;
+      python3 -m warp_pf.bench --B 64 --n 10 --precision float64 --json "$OUT/bench_f64.json" 2>&1 | tee -a "$OUT/bench.log"
+      # the ensembles' own shapes, alone and as concurrent batches in turns (run.concurrent)
+      python3 -m warp_pf.bench --n 6 --B 48 --concurrent 1 2 4 --json "$OUT/bench_conc_n36.json" 2>&1 | tee -a "$OUT/bench.log"
+      python3 -m warp_pf.bench --n 10 --B 21 --concurrent 1 2 --json "$OUT/bench_conc_n100.json" 2>&1 | tee -a "$OUT/bench.log" ;;
     bench_extra)
       python3 -m warp_pf.bench --B 8 64 256 --n 10 --block-dim 64 --json "$OUT/bench_blockdim.json" 2>&1 | tee -a "$OUT/bench.log"
       python3 -m warp_pf.bench --B 432 --n 10 --json "$OUT/bench_b432.json" 2>&1 | tee -a "$OUT/bench.log" ;;

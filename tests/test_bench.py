@@ -41,3 +41,11 @@ def test_cli_writes_one_row_per_configuration(tmp_path, capsys):
     assert [(r["B"], r["h_sum"]) for r in rows] == [(1, "float"), (2, "float"), (1, "fixed"), (2, "fixed")]
     assert all(0 < r["bandwidth_fraction"] < 1 for r in rows)
     assert "site-upd/s" in capsys.readouterr().out
+
+
+def test_concurrent_batches_are_timed_together_and_counted_whole(device):
+    B, n, steps, k = 2, 3, 6, 3
+    r = bench.bench_one(B, n, device, "float32", steps, 64, relax=4, concurrent=k)
+    assert r["concurrent"] == k and r["status_ok"]
+    assert r["site_updates_per_s"] * r["seconds"] == pytest.approx(k * B * n * n * 41**2 * steps, rel=1e-12)
+    assert r["steps_per_s"] * r["seconds"] == pytest.approx(steps, rel=1e-12)

@@ -458,3 +458,74 @@ def test_partial_merge_counts_an_unfinished_shard_as_missing(shards3, tmp_path, 
     assert f"{stopped} (shard 1/3) is unfinished" in err and "(shards 1/3)" in err
     doc = json.loads((tmp_path / "m" / "merge.json").read_text())
     assert doc["unfinished"] == [str(stopped)] and doc["missing_shards"] == ["1/3"]
+
+
+def test_concurrent_batches_in_turns_give_the_sequential_tables_and_stop_and_resume_alike(whole, tmp_path, monkeypatch):
+    from warp_pf import executors as EX
+
+    seen: list[tuple[str, int]] = []
+    real = EX.Progress.__call__
+
+    def spy(self, step):
+        seen.append((self.label, int(step)))
+        return real(self, step)
+
+    monkeypatch.setattr(EX.Progress, "__call__", spy)
+    cfg, out = write(tmp_path, "turns")
+    # 12 replicas in batches of 4: three batches, two at a time, the third once a slot is free
+    extra = ["--set", "run.concurrent=2", "--set", "run.max_batch=4"]
+    assert main([str(cfg), *extra]) == 0
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(out / name) == cells(whole / name), name
+    labels = sorted({lab for lab, _ in seen})
+    assert len(labels) == 3
+    first, second = (next(i for i, (lab, _) in enumerate(seen) if lab == want) for want in labels[:2])
+    done_first = max(i for i, (lab, _) in enumerate(seen) if lab == labels[0])
+    assert second < done_first, "the second batch must run while the first is still running"
+    third = next(i for i, (lab, _) in enumerate(seen) if lab == labels[2])
+    assert third > min(max(i for i, (lab, _) in enumerate(seen) if lab == want) for want in labels[:2])
+
+    monkeypatch.undo()
+    cfg, out = write(tmp_path, "turns_stopped")
+    stop_after_checks(monkeypatch, 6)  # both running batches stop in relaxation; the third never starts
+    assert main([str(cfg), *extra, "--stop-after", "1000"]) == 4
+    monkeypatch.undo()
+    assert len(list((out / "batches").glob("batch_*/ckpt_*.json"))) == 2
+    assert main([str(cfg), *extra]) == 0
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(out / name) == cells(whole / name), name
+
+
+def test_the_time_estimate_of_concurrent_batches_uses_the_rate_of_their_cells_together(tmp_path, capsys, monkeypatch):
+    cfg, _ = write(tmp_path, "dry_turns")
+    # a card whose rate grows with the cells in flight: 18 cells (0.18 replicas of N = 100) at 1e6, 72 at 4e6
+    monkeypatch.setitem(P.MEASURED_RATES, "TESTCARD", {0.18: 1e6, 0.72: 4e6})
+    base = [str(cfg), "--dry-run", "--for-device", "TESTCARD", "--set", "run.max_batch=2"]
+
+    def rate(*extra) -> float:
+        assert main([*base, *extra]) == 0
+        line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("time:"))
+        return float(line.split(" at ")[1].split()[0])
+
+    assert rate() == pytest.approx(1e6, rel=1e-3)  # six batches of 18 cells, one after the other
+    one = 2 * 9 * 41**2 * 700  # updates of one batch
+    # four at a time (72 cells, 4e6), then the last two (36 cells: log-interpolated, 2.5e6)
+    expected = 6 * one / (4 * one / 4e6 + 2 * one / 2.5e6)
+    assert rate("--set", "run.concurrent=4") == pytest.approx(expected, rel=5e-3)  # printed to 3 digits
+
+
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["run.concurrent=0"], "run.concurrent"),
+        (["run.concurrent=17"], "run.concurrent"),
+        (["run.executor='dask'", "run.workers=1", "run.concurrent=2"], "run.concurrent is for run.executor = 'local'"),
+    ],
+)
+def test_bad_concurrency_is_refused_before_anything_runs(tmp_path, capsys, extra, message):
+    cfg, out = write(tmp_path, "bad_turns")
+    args = [a for kv in extra for a in ("--set", kv)]
+    assert main([str(cfg), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()

@@ -25,6 +25,7 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Generator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from . import config as C
 from .io import atomic_save_npz, atomic_write_json, h5md_manifest, load_verified_npz, sha256_file, write_h5md
 from .params import ALPHA, KAPPA, V0, param_table
 from .plan import BatchSpec, manifest, manifest_difference, manifest_id, provenance
+from .turns import drain
 
 TIMING_COLUMNS = ("wall_time", "site_updates_per_s")
 # a replica row: what the simulation reported, what the analysis computes from the kept series
@@ -192,7 +194,7 @@ class Checkpoints:
                 say(f"checkpoint generation {slot} has no valid record; not used")
         return sorted(out, key=lambda c: -int(c[1]["step"]))
 
-    def resume(self, device: str, say):
+    def resume(self, device: str, say, stream: bool = False):
         """(simulator, segment digests) from the newest generation that verifies, or (None, [])."""
         from .simulator import Simulator
 
@@ -209,7 +211,7 @@ class Checkpoints:
                         raise ValueError(f"the segment {seg.name} it counts is missing")
                     if sha256_file(seg) != digest:
                         raise ValueError(f"the segment {seg.name} it counts is damaged")
-                sim = Simulator.load_checkpoint(self.npz(slot), device=device)
+                sim = Simulator.load_checkpoint(self.npz(slot), device=device, stream=stream)
             except FileNotFoundError:
                 say(f"checkpoint ckpt_{slot}.npz (step {step}) is missing{older}")
                 continue
@@ -228,7 +230,7 @@ class Checkpoints:
 
 
 # ---------------------------------------------------------------------- one batch
-def build(cfg: dict, spec: BatchSpec, device: str):
+def build(cfg: dict, spec: BatchSpec, device: str, stream: bool = False):
     from .geometry import Box, triangular_lattice
     from .simulator import Simulator
 
@@ -245,6 +247,7 @@ def build(cfg: dict, spec: BatchSpec, device: str):
         jitter=sy["jitter"],
         device=device,
         force=cfg["numerics"]["force_unstable"],
+        stream=stream,
     )
 
 
@@ -294,6 +297,22 @@ def run_batch(
     ``deadline`` (``time.time()`` seconds) the batch checkpoints and returns with action
     ``"stopped"`` before it; a rerun resumes it.
     """
+    return drain(batch_turns(cfg, spec, out, device, progress, log, deadline))
+
+
+def batch_turns(
+    cfg: dict,
+    spec: BatchSpec,
+    out,
+    device: str = "auto",
+    progress=None,
+    log=_stderr,
+    deadline: float | None = None,
+    stream: bool = False,
+) -> Generator[None, None, BatchResult]:
+    """:func:`run_batch` in turns (:mod:`warp_pf.turns`): yields each time it has queued a chunk of
+    steps, returns the :class:`BatchResult`.  ``stream``: the batch's simulator runs on a CUDA
+    stream of its own, so batches driven in turns overlap on the card."""
     p = BatchPaths(Path(out), spec.id)
     man = manifest(cfg, spec)
     result = BatchResult(spec.id, "computed")
@@ -333,7 +352,7 @@ def run_batch(
         return result
     for attempt in range(2):
         try:
-            if not _run(cfg, spec, p, man, device, progress, say, clock):
+            if not (yield from _run(cfg, spec, p, man, device, progress, say, clock, stream)):
                 result.action = "stopped"
                 return result
             break
@@ -356,8 +375,11 @@ def _complete(p: BatchPaths, man: dict, cfg: dict) -> bool:
     return bool(cands) and int(cands[0][1]["step"]) == total
 
 
-def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say, clock: Deadline) -> bool:
-    """Run the batch to its end (True), or until ``clock`` is due (False: checkpointed, resumable)."""
+def _run(
+    cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say, clock: Deadline, stream: bool
+) -> Generator[None, None, bool]:
+    """Run the batch to its end (True), or until ``clock`` is due (False: checkpointed, resumable);
+    yields after queuing each chunk of steps."""
     from .simulator import resolve_device
 
     device = resolve_device(device)
@@ -369,9 +391,9 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
     every, ck, chunk = pr["sample_every"], pr["checkpoint_every"], cfg["run"]["chunk"]
     fe = pr["fields_every"] or None
     total = R + E + P
-    sim, segments = ckpts.resume(device, say)
+    sim, segments = ckpts.resume(device, say, stream)
     if sim is None:
-        sim, segments = build(cfg, spec, device), []
+        sim, segments = build(cfg, spec, device, stream), []
     report = progress or (lambda step: None)
     report(sim.step)
     t0, step0 = time.perf_counter(), sim.step
@@ -381,9 +403,11 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         ckpts.save(sim, segments)
         clock.save = time.perf_counter() - t
 
-    def timed(fn, *args, **kw):
+    def timed(turns):
+        # the wall time of a chunk from queuing to done, other batches' turns in between included:
+        # how long the next chunk takes here, which is what the deadline needs
         t = time.perf_counter()
-        out = fn(*args, **kw)
+        out = yield from turns
         clock.chunk = time.perf_counter() - t
         report(sim.step)
         return out
@@ -396,7 +420,7 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         sim.set_motility(s >= R)
         while sim.step < target:
             k = min(chunk, target - sim.step)
-            timed(sim.advance, k, chunk=k)
+            yield from timed(sim.advancing(k, chunk=k))
             if clock.due() and sim.step < target:
                 save()
                 say(f"stopped on time at step {sim.step}; rerun to resume")
@@ -413,7 +437,7 @@ def _run(cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, prog
         parts, done = [], 0
         while done < seg:
             k = min(sub, seg - done)
-            parts.append(timed(sim.run, k, every, record_fields_every=fe))
+            parts.append((yield from timed(sim.sampling(k, every, record_fields_every=fe))))
             done += k
             if clock.due() and done < seg:
                 break

@@ -7,6 +7,8 @@ forward-Euler cell-site update is one read and one write of φ (the stencil re-r
 hit cache); the area-implicit integrator's two passes need five accesses; the h
 field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².  ``--h-sum float fixed``
 also times the int64 fixed-point h (``numerics.h_sum = "fixed"``, bitwise reproducible runs).
+``--concurrent 1 2 4`` times k batches of B replicas advanced in turns, each on its own CUDA
+stream (``run.concurrent``, :mod:`warp_pf.turns`); the rate counts the cells of all k.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import warp as wp
 from .io import atomic_write_json
 from .params import H_SUMS, Numerics
 from .simulator import Simulator, resolve_device
+from .turns import interleave
 
 
 def copy_bandwidth(device: str, nbytes: int = 1 << 30, reps: int = 10) -> float:
@@ -61,24 +64,40 @@ def bench_one(
     integrator: str = "euler",
     profile: bool = False,
     h_sum: str = "float",
+    concurrent: int = 1,
 ) -> dict:
     nm = Numerics(precision=precision, integrator=integrator, h_sum=h_sum)
     pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
-    sim = Simulator.lattice(pts, n=n, seeds=list(range(B)), numerics=nm, device=device, block_dim=block_dim)
-    sim.relax(relax)
+    sims = [
+        Simulator.lattice(
+            pts,
+            n=n,
+            seeds=[k * B + b for b in range(B)],
+            numerics=nm,
+            device=device,
+            block_dim=block_dim,
+            stream=concurrent > 1,
+        )
+        for k in range(concurrent)
+    ]
     chunk = min(steps, 100)
-    sim.advance(chunk, chunk=chunk)  # capture + warm-up
+    for sim in sims:
+        sim.relax(relax)
+        sim.advance(chunk, chunk=chunk)  # capture + warm-up
+        sim.synchronize()
+    sim = sims[0]
     wp.synchronize_device(sim.device)
     t = time.perf_counter()
-    sim.advance(steps, chunk=chunk)
+    # each queues all its steps on its own stream, then each waits: k batches in flight at once
+    interleave([lambda s=s: s.advancing(steps, chunk) for s in sims], concurrent)
     wp.synchronize_device(sim.device)
     dt = time.perf_counter() - t
-    kernels = profile_kernels(sim) if profile and sim.device.startswith("cuda") else {}
-    sites = B * sim.N * sim.L**2
+    kernels = profile_kernels(sim) if profile and concurrent == 1 and sim.device.startswith("cuda") else {}
+    sites = concurrent * B * sim.N * sim.L**2
     rate = sites * steps / dt
     itemsize = np.dtype(nm.np_dtype).itemsize
     h_item = 8 if h_sum == "fixed" else itemsize  # fixed point: int64 counts
-    h_bytes = 4 * B * sim.box.Lx * sim.box.Ly * h_item  # read h, zero h_next, scatter (≈2 per site)
+    h_bytes = 4 * concurrent * B * sim.box.Lx * sim.box.Ly * h_item  # read h, zero h_next, scatter (≈2 per site)
     # euler: read φ, write φ; area_implicit: read φ, write the explicit part, read both, write φ
     accesses = 2 if integrator == "euler" else 5
     bytes_per_step = accesses * sites * itemsize + h_bytes
@@ -90,13 +109,14 @@ def bench_one(
         "precision": precision,
         "integrator": integrator,
         "h_sum": h_sum,
+        "concurrent": concurrent,
         "block_dim": sim.block_dim,
         "steps": steps,
         "seconds": dt,
         "steps_per_s": steps / dt,
         "site_updates_per_s": rate,
         "implied_bytes_per_s": bytes_per_step * steps / dt,
-        "status_ok": bool(np.all(sim.status == "ok")),
+        "status_ok": all(bool(np.all(s.status == "ok")) for s in sims),
         "kernel_ms_per_step": kernels,
     }
 
@@ -114,7 +134,10 @@ def main(argv=None) -> int:
     p.add_argument(
         "--h-sum", nargs="+", default=["float"], choices=list(H_SUMS), help="numerics.h_sum: float atomics or int64"
     )
-    p.add_argument("--profile", action="store_true", help="CUDA: also print device time per kernel")
+    p.add_argument(
+        "--concurrent", type=int, nargs="+", default=[1], help="batches of B advanced at once in turns (run.concurrent)"
+    )
+    p.add_argument("--profile", action="store_true", help="CUDA: also print device time per kernel (--concurrent 1)")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
     device = resolve_device(a.device)
@@ -122,18 +145,19 @@ def main(argv=None) -> int:
     bw = copy_bandwidth(device, 1 << 30 if device.startswith("cuda") else 1 << 26, 10 if device != "cpu" else 3)
     print(f"device {device} ({wp.get_device(device).name}); copy bandwidth {bw / 1e9:.0f} GB/s (read + write)")
     rows = []
-    hdr = f"{'B':>5} {'N':>5} {'prec':>8} {'integrator':>13} {'h_sum':>5} {'blk':>4} {'steps/s':>9} {'site-upd/s':>11}"
+    hdr = f"{'B':>5} {'k':>2} {'N':>5} {'prec':>8} {'integrator':>13} {'h_sum':>5} {'blk':>4} {'steps/s':>9}"
+    hdr += f" {'site-upd/s':>11}"
     hdr += f" {'GB/s':>7} {'%copy':>6}"
     print(hdr)
     configs = [(i, p, h, bd) for i in a.integrator for p in a.precision for h in a.h_sum for bd in a.block_dim]
     for integ, prec, hs, bd in configs:
-        for B in a.B:
-            r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ, a.profile, hs)
+        for B, k in [(B, k) for B in a.B for k in a.concurrent]:
+            r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ, a.profile, hs, k)
             r["copy_bytes_per_s"] = bw
             r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
             rows.append(r)
             print(
-                f"{B:>5} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
+                f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
                 f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
                 f"{100 * r['bandwidth_fraction']:>5.1f}%",
                 flush=True,

@@ -100,6 +100,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "chunk": ("int", 1000, 1, 1 << 20),
         "shard": ("shard", "", None, None),
         "keep": ("choice", "full", ("full", "series"), None),
+        "concurrent": ("int", 1, 1, 16),
     },
     "analysis": {
         "deff_window": ("pair", [0.25, 0.75], 0.0, 1.0),
@@ -123,6 +124,7 @@ RUN_ONLY = {
     "run.workers",
     "run.output",
     "run.chunk",
+    "run.concurrent",
     "analysis.figure",
 }
 # keys that select which part of a sweep a RESULTS_DIR holds, or how much of it is kept: a resume must
@@ -528,6 +530,8 @@ def _cross_checks(cfg: dict) -> None:
         raise ConfigError("run.executor = 'dask' needs run.scheduler (an address) or run.workers (> 0, a LocalCluster)")
     if run["executor"] == "local" and (run["scheduler"] or run["workers"]):
         raise ConfigError("run.scheduler and run.workers are for run.executor = 'dask'; set it or remove them")
+    if run["executor"] == "dask" and run["concurrent"] > 1:
+        raise ConfigError("run.concurrent is for run.executor = 'local' (a Dask worker runs one batch at a time)")
     if run["scheduler"] and run["workers"]:
         raise ConfigError("run.scheduler (an existing cluster) and run.workers (a LocalCluster) are exclusive")
     _check_model(cfg)

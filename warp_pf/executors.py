@@ -15,8 +15,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
-from .batch import BatchResult, run_batch
+from .batch import BatchResult, batch_turns
 from .progress import Progress
+from .turns import interleave
 
 
 class Executor(Protocol):
@@ -30,7 +31,12 @@ class Executor(Protocol):
 
 
 class LocalExecutor:
-    """Batches one after the other, in this process, with a progress bar."""
+    """Batches in this process, each with a progress bar: one after the other, or with
+    ``run.concurrent = k`` up to k at once in turns (:func:`warp_pf.turns.interleave`), each on a
+    CUDA stream of its own, so batches too small to fill the card share it."""
+
+    def __init__(self, concurrent: int = 1):
+        self.concurrent = int(concurrent)
 
     def open(self) -> None:
         pass
@@ -41,21 +47,26 @@ class LocalExecutor:
     def run(self, cfg: dict, batches: list, out: Path, device: str, deadline: float | None = None) -> list[BatchResult]:
         pr = cfg["protocol"]
         steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
-        results = []
-        for b in batches:
-            label = f"batch {b.id + 1}/{len(batches)} (N={b.n**2}, L={b.L}, B={b.B})"
-            bar = Progress(steps, b.B * b.n**2 * b.L**2, label)
-            try:
-                results.append(run_batch(cfg, b, out, device, progress=bar, deadline=deadline))
-            finally:
-                bar.close()
-        return results
+        k = min(self.concurrent, max(len(batches), 1))
+
+        def task(b):
+            def turns():
+                label = f"batch {b.id + 1}/{len(batches)} (N={b.n**2}, L={b.L}, B={b.B})"
+                bar = Progress(steps, b.B * b.n**2 * b.L**2, label, position=b.id % k if k > 1 else None)
+                try:
+                    return (yield from batch_turns(cfg, b, out, device, progress=bar, deadline=deadline, stream=k > 1))
+                finally:
+                    bar.close()
+
+            return turns
+
+        return interleave([task(b) for b in batches], k)
 
 
 def make_executor(cfg: dict) -> Executor:
     kind = cfg["run"]["executor"]
     if kind == "local":
-        return LocalExecutor()
+        return LocalExecutor(cfg["run"]["concurrent"])
     if kind == "dask":
         from .dask_executor import DaskExecutor
 

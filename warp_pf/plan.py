@@ -315,7 +315,12 @@ def concurrency(cfg: dict) -> int | None:
     run = cfg["run"]
     if run["executor"] == "dask":
         return None if run["scheduler"] else run["workers"]
-    return 1
+    return run["concurrent"]
+
+
+def device_share(cfg: dict) -> int:
+    """Batches that share one device at a time (``run.concurrent`` locally; a Dask worker has its own)."""
+    return cfg["run"]["concurrent"] if cfg["run"]["executor"] == "local" else 1
 
 
 # ---------------------------------------------------------------------- packing
@@ -326,7 +331,7 @@ def batch_capacity(cfg: dict, n: int, L: int, device: str) -> int:
     per = bytes_per_replica(cfg, n, box, L)
     free = device_free(device)
     if free is not None:
-        cap = min(cap, max(1, int(0.5 * free[0] // per)))
+        cap = min(cap, max(1, int(0.5 * free[0] / device_share(cfg) // per)))
     avail, k = host_available(), concurrency(cfg)
     if avail is not None and k:
         one = batch_cost(cfg, n, box, L, 1, device).host - BASELINE_HOST_BYTES
@@ -487,6 +492,13 @@ def check_resources(
                     f"batch {b.id} ({b.B} replicas of N = {b.N}) needs {fmt_bytes(c.device)} of device memory; "
                     f"{free[1]} has {fmt_bytes(free[0])} free ({hint})"
                 )
+        share = device_share(cfg)
+        together = sum(sorted((c.device for c in costs), reverse=True)[:share])
+        if share > 1 and len(batches) > 1 and together > 0.9 * free[0]:
+            raise ConfigError(
+                f"run.concurrent = {share}: the largest batches at once need {fmt_bytes(together)} of device "
+                f"memory; {free[1]} has {fmt_bytes(free[0])} free (lower run.concurrent or run.max_batch)"
+            )
     run = cfg["run"]
     if run["executor"] == "dask" and run["workers"]:
         cores = os.cpu_count() or 1
@@ -498,11 +510,12 @@ def check_resources(
     avail, k = host_available(), concurrency(cfg)
     if avail is not None and k:
         worst = max(costs, key=lambda c: c.host)
+        times = f" × {k} {'workers' if run['executor'] == 'dask' else 'batches at once'}" if k > 1 else ""
         if k * worst.host > avail:
             b = batches[costs.index(worst)]
             raise ConfigError(
                 f"batch {b.id} ({b.B} replicas of N = {b.N}, L = {b.L}) needs about {fmt_bytes(worst.host)} of host "
-                f"memory{f' × {k} workers' if k > 1 else ''}; {fmt_bytes(avail)} is available"
+                f"memory{times}; {fmt_bytes(avail)} is available"
                 + ("" if worst.fields > worst.host / 4 else f" ({hint})" if b.B > 1 or stored else "")
                 + (
                     f" (field snapshots alone: {fmt_bytes(worst.fields)}; raise protocol.fields_every)"
@@ -685,9 +698,22 @@ class RateModel:
         return measured_rate(self.name, b.B * b.N / 100) if self.gpu else float(self.cpu_rate)
 
     def seconds(self, cfg: dict, batches: list[BatchSpec]) -> float:
+        """Compute and start-up time of the batches; with ``run.concurrent = k`` on a GPU, k batches
+        at a time share the card at the rate of their cells together (a model: the card's rate at
+        that many cells, never measured for concurrent batches), the start-ups one after another."""
         steps = total_steps(cfg)
         start = STARTUP_SECONDS["cuda" if self.gpu else "cpu"]
-        return sum(b.B * b.N * b.L**2 * steps / self.rate(b) + start for b in batches)
+        k = device_share(cfg) if self.gpu else 1
+        total = 0.0
+        for i in range(0, len(batches), k):
+            wave = batches[i : i + k]
+            if len(wave) == 1:
+                total += wave[0].B * wave[0].N * wave[0].L ** 2 * steps / self.rate(wave[0])
+            else:
+                cells = sum(b.B * b.N for b in wave)
+                rate = measured_rate(self.name, cells / 100)
+                total += sum(b.B * b.N * b.L**2 for b in wave) * steps / rate
+        return total + start * len(batches)
 
     def source(self) -> str:
         if self.gpu:

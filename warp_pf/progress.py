@@ -21,6 +21,7 @@ class Progress:
         tty: bool | None = None,
         interval: float = 10.0,
         clock=time.perf_counter,
+        position: int | None = None,
     ):
         self.total, self.sites, self.label = int(total_steps), int(sites_per_step), label
         self.stream = stream if stream is not None else sys.stderr
@@ -30,6 +31,7 @@ class Progress:
         self.step = 0
         self.t0 = self.last = 0.0
         self.bar = None
+        self.position = position  # the bar's line on a terminal when several batches run at once
 
     def rate(self) -> float:
         """Steps per second since the origin (0 before any step was done here)."""
@@ -55,6 +57,7 @@ class Progress:
                     unit="step",
                     dynamic_ncols=True,
                     file=self.stream,
+                    position=self.position,
                 )
             elif step:
                 print(f"[{self.label}] resuming at step {step}/{self.total}", file=self.stream, flush=True)

@@ -19,6 +19,7 @@ from __future__ import annotations
 import gc
 import json
 import os
+from collections.abc import Generator
 from dataclasses import replace
 
 import numpy as np
@@ -40,6 +41,7 @@ from .params import (
     check_stability,
     param_table,
 )
+from .turns import drain
 
 STATUS_NAMES = {
     K.OK: "ok",
@@ -105,6 +107,9 @@ class Simulator:
         :meth:`state_dict` saves (a float h is converted either way; one step rebuilds h from φ)
     dt : (B,) per-replica time steps (default ``numerics.dt`` for all); for stability studies
     block_dim : threads per cell block on CUDA
+    stream : on CUDA, run on a stream of its own (so that several simulators advancing in turn
+        overlap on the card, see :meth:`advancing`); every launch, graph and copy of this
+        simulator then goes to that stream and host reads wait for it alone.  No effect on CPU.
     """
 
     def __init__(
@@ -130,6 +135,7 @@ class Simulator:
         border_max: np.ndarray | None = None,
         dt=None,
         block_dim: int = 128,
+        stream: bool = False,
     ):
         self.model = model or ModelParams()
         self.numerics = numerics or Numerics()
@@ -177,6 +183,9 @@ class Simulator:
         self.B, self.N, self.L = B, N, L
         self.device = resolve_device(device)
         self.block_dim = int(block_dim) if self.device != "cpu" else 1
+        self.stream = wp.Stream(self.device) if stream and self.device != "cpu" else None
+        self._pinned: dict[tuple, object] = {}  # host buffers of the reads on a private stream
+        self._steps = int(step)  # the device clock's value, mirrored so reading it needs no sync
         self._table = param_table(self.model, nm, self.d, self.Pe)
         self._table[:, DT] = dts
         self.dt = dts
@@ -225,11 +234,14 @@ class Simulator:
         if h is None or sums is None or com is None:
             if shift is not None and np.any(sh):
                 raise ConfigError("a state with pending shifts needs its saved h, sums and com")
-            self._measure()
         else:
             self.h[self._hq].assign(self._h_stored(np.asarray(h)))
             self.sums.assign(np.asarray(sums, dtype)[:, :, : K.N_SUMS])
             self.com.assign(np.asarray(com, dtype))
+        if self.stream is not None:  # the uploads above ran on the device's current stream
+            self.stream.wait_stream(wp.get_device(dev).stream)
+        if h is None or sums is None or com is None:
+            self._measure()
 
     def _h_stored(self, h: np.ndarray) -> np.ndarray:
         """A given h (float, or int64 fixed-point counts) as this simulator's h buffers hold it."""
@@ -323,8 +335,9 @@ class Simulator:
     def _measure(self) -> None:
         """Rebuild h, reductions and centres from the current fields (no time step, no noise)."""
         q = self._hq
-        for k in range(3):
-            self.h[k].zero_()
+        with wp.ScopedStream(self.stream, sync_enter=False):
+            for k in range(3):
+                self.h[k].zero_()
         wp.launch_tiled(
             self._kern["measure"],
             dim=(self.B, self.N),
@@ -332,6 +345,7 @@ class Simulator:
             outputs=[self._h_flat[q], self._cells()],
             block_dim=self.block_dim,
             device=self.device,
+            stream=self.stream,
         )
 
     def _step(self) -> None:
@@ -352,6 +366,7 @@ class Simulator:
                 outputs=[self._phi_flat[dst], *tail_out],
                 block_dim=self.block_dim,
                 device=self.device,
+                stream=self.stream,
             )
         else:
             wp.launch_tiled(
@@ -361,6 +376,7 @@ class Simulator:
                 outputs=[self._phi_flat[dst], self.quad],
                 block_dim=self.block_dim,
                 device=self.device,
+                stream=self.stream,
             )
             wp.launch_tiled(
                 self._kern["correct"],
@@ -369,6 +385,7 @@ class Simulator:
                 outputs=[self._phi_flat[dst], *tail_out],
                 block_dim=self.block_dim,
                 device=self.device,
+                stream=self.stream,
             )
         self._cur = dst
         self._hq = (q + 1) % 3
@@ -379,7 +396,7 @@ class Simulator:
             gc.collect()
             cur, hq = self._cur, self._hq
             try:
-                with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
+                with wp.ScopedCapture(device=self.device, stream=self.stream, force_module_load=True) as cap:
                     for _ in range(n_steps):
                         self._step()
             finally:
@@ -415,15 +432,36 @@ class Simulator:
         if not capture:
             for _ in range(steps):
                 self._step()
+            self._steps += steps
             return
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         done = 0
         while done < steps:
             k = min(chunk, steps - done)
-            wp.capture_launch(self._graph(k))
+            wp.capture_launch(self._graph(k), stream=self.stream)
             self._cur = (self._cur + k) % 2
             self._hq = (self._hq + k) % 3
+            self._steps += k
             done += k
+
+    def synchronize(self) -> None:
+        """Wait until this simulator's queued work is done (its own stream only, where it has one)."""
+        if self.stream is not None:
+            wp.synchronize_stream(self.stream)
+        elif self.device != "cpu":
+            wp.synchronize_device(self.device)
+
+    def advancing(self, steps: int, chunk: int = 100) -> Generator[None, None, None]:
+        """:meth:`advance` in turns: queue the steps, yield, then wait for them.
+
+        A scheduler that drives several simulators (each with ``stream=True``) through such
+        generators queues every simulator's work before it waits for any, so their batches run
+        on the card at the same time; on the CPU a launch runs when it is issued, so turns
+        only interleave and every result is the same as run one after the other.
+        """
+        self.advance(steps, chunk)
+        yield
+        self.synchronize()
 
     # ------------------------------------------------------------------ protocol
     def set_motility(self, on: bool) -> None:
@@ -431,7 +469,8 @@ class Simulator:
         t = self._table.copy()
         if not on:
             t[:, V0] = 0.0
-        self.prm.assign(t.astype(self.numerics.np_dtype))
+        host = wp.array(t.astype(self.numerics.np_dtype), dtype=self.wdtype, device="cpu")
+        wp.copy(self.prm, host, stream=self.stream)  # ordered after the launches that read prm
         self._motile = bool(on)
 
     def set_speeds(self, v0) -> None:
@@ -451,7 +490,7 @@ class Simulator:
             self.set_motility(True)
 
     def run(self, steps: int, sample_every: int, record_fields_every: int | None = None) -> dict:
-        """Advance ``steps`` and sample every ``sample_every`` steps.
+        """Advance ``steps`` and sample every ``sample_every`` steps (:meth:`sampling` at once).
 
         Returns
         -------
@@ -461,6 +500,13 @@ class Simulator:
         ``status`` (B,) at the end; with ``record_fields_every`` also ``fields`` (F, B, N, L, L),
         ``field_offsets`` (F, B, N, 2) and ``field_step`` (F,).
         """
+        return drain(self.sampling(steps, sample_every, record_fields_every))
+
+    def sampling(
+        self, steps: int, sample_every: int, record_fields_every: int | None = None
+    ) -> Generator[None, None, dict]:
+        """:meth:`run` in turns: yields after queuing each sampling interval (see :meth:`advancing`)
+        and returns what :meth:`run` returns."""
         steps, sample_every = int(steps), int(sample_every)
         if sample_every <= 0 or steps % sample_every:
             raise ConfigError(f"steps = {steps} must be a positive multiple of sample_every = {sample_every}")
@@ -469,7 +515,7 @@ class Simulator:
         out: dict[str, list] = {"step": [], "position": [], "theta": [], "area": []}
         fields: dict[str, list] = {"fields": [], "field_offsets": [], "field_step": []}
         for _ in range(steps // sample_every):
-            self.advance(sample_every)
+            yield from self.advancing(sample_every)
             s = self.sample()
             for k in out:
                 out[k].append(s[k])
@@ -488,33 +534,51 @@ class Simulator:
     # ------------------------------------------------------------------ read-out
     @property
     def step(self) -> int:
-        return int(self._clock[self._cur].numpy()[0])
+        """The step counter (the device clock's value, kept on the host as well)."""
+        return self._steps
+
+    def _host(self, a) -> np.ndarray:
+        """A device array as a NumPy array, once the work queued before this read is done.
+
+        ``wp.array.numpy()`` copies on the legacy default stream, which waits for every blocking
+        stream of the device; on a private stream the copy goes through a pinned buffer on that
+        stream, so a read waits for this simulator only.
+        """
+        if self.stream is None:
+            return a.numpy()
+        key = (a.shape, a.dtype)
+        if key not in self._pinned:
+            self._pinned[key] = wp.empty(a.shape, dtype=a.dtype, device="cpu", pinned=True)
+        buf = self._pinned[key]
+        wp.copy(buf, a, stream=self.stream)
+        wp.synchronize_stream(self.stream)
+        return self._host(buf).copy()
 
     def sample(self) -> dict:
         """The recorded quantities now (one small device-to-host copy)."""
-        off = self.offset.numpy().astype(np.float64)
-        pos = off + self.com.numpy().astype(np.float64)
-        sums = self.sums.numpy()
+        off = self._host(self.offset).astype(np.float64)
+        pos = off + self._host(self.com).astype(np.float64)
+        sums = self._host(self.sums)
         return {
             "step": self.step,
             "position": pos,
-            "theta": self.theta.numpy().astype(np.float64),
+            "theta": self._host(self.theta).astype(np.float64),
             "area": sums[:, :, K.S_AREA].astype(np.float64) / self.model.area0,
         }
 
     def fields(self) -> tuple[np.ndarray, np.ndarray]:
         """Current fields (B, N, L, L) and the (x, y) offsets of the frame they are in."""
-        off = self.offset.numpy() - self.shift.numpy()
+        off = self._host(self.offset) - self._host(self.shift)
         return self._window(self.phi[self._cur]), off
 
     def _window(self, buf) -> np.ndarray:
         """The L × L subdomains of a padded field buffer, as a NumPy copy."""
         P = K.PAD
-        return np.ascontiguousarray(buf.numpy()[:, :, P : P + self.L, P : P + self.L])
+        return np.ascontiguousarray(self._host(buf)[:, :, P : P + self.L, P : P + self.L])
 
     def global_h(self) -> np.ndarray:
         """h(r) = Σ φ² of the current fields, (B, Ly, Lx), in the working precision."""
-        h = self.h[self._hq].numpy()
+        h = self._host(self.h[self._hq])
         if self.numerics.h_sum == "fixed":
             return (h * K.H_QUANTUM).astype(self.numerics.np_dtype)
         return h.copy()
@@ -522,7 +586,7 @@ class Simulator:
     @property
     def status(self) -> np.ndarray:
         """Per-replica status names ('ok', 'non_finite', 'left_subdomain', 'area_runaway')."""
-        return np.array([STATUS_NAMES[int(c)] for c in self.status_arr.numpy()])
+        return np.array([STATUS_NAMES[int(c)] for c in self._host(self.status_arr)])
 
     @property
     def border_max(self) -> np.ndarray:
@@ -531,12 +595,12 @@ class Simulator:
         How close cells came to their subdomain's edge; a replica is stopped once this
         passes ``numerics.border_tol``.
         """
-        return self.border_max_arr.numpy().astype(np.float64)
+        return self._host(self.border_max_arr).astype(np.float64)
 
     @property
     def fail_step(self) -> np.ndarray:
         """Step at which each replica was stopped (-1 if it is healthy)."""
-        fs = self.fail_step_arr.numpy().astype(np.int64)
+        fs = self._host(self.fail_step_arr).astype(np.int64)
         return np.where(fs == NO_FAIL, -1, fs)
 
     def health_report(self) -> list[str]:
@@ -563,15 +627,15 @@ class Simulator:
         }
         return {
             "phi": self._window(self.phi[self._cur]),
-            "h": self.h[self._hq].numpy(),
-            "sums": self.sums.numpy(),
-            "com": self.com.numpy(),
-            "offsets": self.offset.numpy(),
-            "shift": self.shift.numpy(),
-            "theta": self.theta.numpy(),
-            "status": self.status_arr.numpy(),
-            "fail_step": self.fail_step_arr.numpy(),
-            "border_max": self.border_max_arr.numpy(),
+            "h": self._host(self.h[self._hq]),
+            "sums": self._host(self.sums),
+            "com": self._host(self.com),
+            "offsets": self._host(self.offset),
+            "shift": self._host(self.shift),
+            "theta": self._host(self.theta),
+            "status": self._host(self.status_arr),
+            "fail_step": self._host(self.fail_step_arr),
+            "border_max": self._host(self.border_max_arr),
             "step": np.array(self.step),
             "d": self.d,
             "Pe": self.Pe,
