@@ -1,7 +1,7 @@
-"""Observables of the paper (SPEC §5) as small functions and freud-style objects on NumPy arrays.
+"""Experiment drivers of a warp_pf clone: they run the simulator or read committed results, and
+analyse them with :mod:`warp_pf.analysis`.
 
-Modules: ``msd`` (rest-frame MSD, D̄_eff), ``neighbors`` (periodic Delaunay, Ψ6, ΔN_nn),
-``phases`` (|Ψ6| standard errors, intermittency, labels), ``structure`` (S(q), shape
-index, eccentricity, overlap χ, KS tests), ``fss`` (finite-size scaling),
-``phase_diagram`` (figures), ``accuracy_speed`` (numerics chart).
+``accuracy_speed`` (the accuracy–cost chart and stability map of docs/accuracy.md) and
+``reproduction`` (docs/reproduction.md and its figures from docs/data/).  Run them from the
+repository root (``python -m analysis.reproduction``); they are not installed with the package.
 """

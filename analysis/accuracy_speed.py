@@ -46,6 +46,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from warp_pf import ModelParams, Numerics, Simulator, stability
+from warp_pf.analysis.msd import msd_fft
+from warp_pf.analysis.neighbors import BondOrder
+from warp_pf.analysis.phase_diagram import save_figure
+from warp_pf.geometry import Box
+from warp_pf.simulator import resolve_device
+
 SCENES = [(0.1, 2.0), (2.0, 1.0)]
 DEFAULT = {
     "dt": 0.5,
@@ -105,7 +112,6 @@ def resize(phi: np.ndarray, off: np.ndarray, L: int) -> tuple[np.ndarray, np.nda
 
 def prepare(device: str, relax: int, motile: int):
     """The relaxed confluent scene, float64: (fields, offsets, angles, box, model, grid refinement 1)."""
-    from warp_pf import ModelParams, Numerics, Simulator
 
     sim = Simulator.lattice(SCENES, n=6, seeds=[11, 12], numerics=Numerics(precision="float64"), device=device)
     sim.relax(relax)
@@ -127,8 +133,6 @@ def refine(init, factor: int = REFINE):
 
     from scipy.ndimage import map_coordinates
 
-    from warp_pf.geometry import Box
-
     phi, off, theta, box, model, scale = init
     L = phi.shape[-1]
     Lf = factor * (L - 1) + 1
@@ -143,8 +147,6 @@ def refine(init, factor: int = REFINE):
 
 
 def run_variant(v: dict, init, T: float, sample_T: float, device: str, copies: int) -> dict:
-    from warp_pf import Numerics, Simulator
-
     phi, off, theta, box, model, scale = init
     phi, off = resize(phi, off, v["L"])
     frozen = replace(model, Dr=0.0)
@@ -191,9 +193,6 @@ def run_variant(v: dict, init, T: float, sample_T: float, device: str, copies: i
 
 
 def errors(res: dict, ref: dict, box) -> list[dict]:
-    from analysis.msd import msd_fft
-    from analysis.neighbors import BondOrder
-
     out = []
     for k, (d, pe) in enumerate(SCENES):
         ok = res["status"][k] == "ok"
@@ -268,8 +267,6 @@ def chart(device: str, out: Path, quick: bool, copies: int) -> pd.DataFrame:
 
 
 def stability_map(device: str, steps: int) -> pd.DataFrame:
-    from warp_pf import ModelParams, Numerics, Simulator, stability
-
     ds = [0.02, 0.025, 0.03, 0.035, 0.05, 0.1, 0.3, 1.0, 3.0]
     dts = [0.25, 0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.9, 1.0, 1.2]
     pts = [(d, 0.0) for d in ds for _ in dts]
@@ -299,8 +296,6 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from analysis.phase_diagram import save_figure
 
     fig, axes = plt.subplots(2, 2, figsize=(11, 8.5), constrained_layout=True)
     for k, ((d, pe), g) in enumerate(df.groupby(["d", "Pe"])):
@@ -338,7 +333,6 @@ def draw(df: pd.DataFrame, smap: pd.DataFrame, out: Path) -> None:
     colors = {"ok": "#38a169", "non_finite": "#e53e3e", "left_subdomain": "#dd6b20", "area_runaway": "#805ad5"}
     for st, g in smap.groupby("status"):
         ax.scatter(g["d"], g["dt"], c=colors.get(st, "k"), label=st, s=30, zorder=3)
-    from warp_pf import ModelParams, Numerics, stability
 
     dgrid = np.geomspace(smap["d"].min(), smap["d"].max(), 200)
     m = ModelParams()
@@ -368,7 +362,6 @@ def main(argv=None) -> int:
     p.add_argument("--stability-steps", type=int, default=2000)
     p.add_argument("--skip-chart", action="store_true")
     a = p.parse_args(argv)
-    from warp_pf.simulator import resolve_device
 
     device = resolve_device(a.device)
     copies = a.copies or (32 if device.startswith("cuda") else 1)

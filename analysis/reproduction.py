@@ -21,6 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from warp_pf.analysis.phase_diagram import draw_phase_diagram
+from warp_pf.analysis.phases import bimodality_coefficient
+from warp_pf.merge import merge
+from warp_pf.params import ConfigError
+
 N36_SHARDS = 6  # the N = 36 diagram runs as 6 shards of ≤ 6 GPU-minutes each at the H100's measured rates
 
 # The paper's named points (main text, Figs. 2-3, Movies 3-4): (d, Pe) → the phase it reports.
@@ -63,8 +68,6 @@ class Piece:
 
 def load_piece(name: str, dirs: list[Path]) -> Piece | None:
     """Merge the finished shard directories ``dirs`` (partial); None when there are none."""
-    from warp_pf.merge import merge
-    from warp_pf.params import ConfigError
 
     dirs = [d for d in dirs if (d / "config.json").exists()]
     if not dirs:
@@ -113,7 +116,6 @@ def _point(pts: pd.DataFrame, d: float, pe: float) -> pd.Series | None:
 
 def _bimodality(piece: Piece, d: float, pe: float) -> float:
     """Sarle's bimodality coefficient of the pooled |Ψ6| series of a point (> 5/9 suggests two modes)."""
-    from analysis.phases import bimodality_coefficient
 
     series = _psi6_series(piece, d, pe)
     return bimodality_coefficient(np.concatenate(series)) if series else np.nan
@@ -277,7 +279,6 @@ def psi6_pdf_figure(piece: Piece, d: float, figdir: Path) -> Path | None:
 
 def diagram_figure(piece: Piece, figdir: Path) -> list[Path]:
     """Our phase diagram with both SL methods side by side (as Fig. S8)."""
-    from analysis.phase_diagram import draw_phase_diagram
 
     made = []
     for col in ("label_A", "label_B"):
@@ -365,7 +366,7 @@ def report(data: Path, figdir: Path) -> str:
     if n100 is None:
         L += [
             "Not run yet: the N = 100 named points (field snapshots every 1e5 steps at (0.3, 1.8) and "
-            "(0.3, 2.6)) feed `python -m analysis.structure`. The paper's KS distances, for comparison: "
+            "(0.3, 2.6)) feed `python -m warp_pf.analysis.structure`. The paper's KS distances, for comparison: "
             + "; ".join(
                 f"({d:g}, {pe:g}): " + ", ".join(f"{k} {v:g}" for k, v in t.items()) for (d, pe), t in KS_TABLE.items()
             )

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.fss import fit_fss
-from analysis.msd import MSD, d_eff, msd_fft
-from analysis.neighbors import BondOrder, bond_order, periodic_delaunay_bonds
-from analysis.phases import (
+from warp_pf.analysis.fss import fit_fss
+from warp_pf.analysis.msd import MSD, d_eff, msd_fft
+from warp_pf.analysis.neighbors import BondOrder, bond_order, periodic_delaunay_bonds
+from warp_pf.analysis.phases import (
     Thresholds,
     bimodality_coefficient,
     intermittency,
@@ -16,7 +16,7 @@ from analysis.phases import (
     label_method_b,
     psi6_stats,
 )
-from analysis.structure import (
+from warp_pf.analysis.structure import (
     allowed_wavevectors,
     eccentricity,
     ks_thinned,
@@ -325,7 +325,7 @@ def test_fss_fit_recovers_synthetic_exponents():
 
 
 def test_defect_ks_uses_frames_with_defects_and_signed_classes():
-    from analysis.structure import by_defect, defect_frames, defect_ks
+    from warp_pf.analysis.structure import by_defect, defect_frames, defect_ks
 
     rng = np.random.default_rng(8)
     F, N = 400, 100
@@ -355,7 +355,7 @@ def test_defect_ks_uses_frames_with_defects_and_signed_classes():
 
 
 def test_defect_ks_thins_correlated_frames_by_one_stride():
-    from analysis.structure import correlation_time, defect_frames, defect_ks
+    from warp_pf.analysis.structure import correlation_time, defect_frames, defect_ks
 
     rng = np.random.default_rng(9)
     F, N, a = 3000, 20, 0.9  # AR(1): τ_int = (1 + a)/(1 − a) = 19 frames
@@ -374,7 +374,7 @@ def test_defect_ks_thins_correlated_frames_by_one_stride():
 def test_fss_collapse_figure_from_a_points_table(tmp_path):
     import pandas as pd
 
-    from analysis.phase_diagram import draw_fss
+    from warp_pf.analysis.phase_diagram import draw_fss
 
     pe_star, nu, zeta = 1.967, 0.75, -0.044
     pe = np.linspace(1.85, 2.1, 26)
@@ -390,7 +390,7 @@ def test_fss_collapse_figure_from_a_points_table(tmp_path):
 def test_fss_collapse_figure_quotes_bootstrap_errors_from_replicas(tmp_path):
     import pandas as pd
 
-    from analysis.phase_diagram import _replica_matrix, draw_fss
+    from warp_pf.analysis.phase_diagram import _replica_matrix, draw_fss
 
     pe_star, nu, zeta = 1.967, 0.75, -0.044
     pe = np.linspace(1.85, 2.1, 26)
@@ -437,7 +437,7 @@ def _points_with_pe0():
 
 
 def test_pe0_points_are_labelled_by_structure():
-    from analysis.phase_diagram import display_labels
+    from warp_pf.analysis.phase_diagram import display_labels
 
     pts = _points_with_pe0()
     shown = display_labels(pts, "label_A")
@@ -453,7 +453,7 @@ def test_pe0_points_are_labelled_by_structure():
 def test_phase_diagram_figure_draws_and_records_pe0_by_structure(tmp_path):
     import pandas as pd
 
-    from analysis.phase_diagram import draw_phase_diagram
+    from warp_pf.analysis.phase_diagram import draw_phase_diagram
 
     paths = draw_phase_diagram(_points_with_pe0(), tmp_path)
     assert any(p.suffix == ".png" and p.stat().st_size > 10_000 for p in paths)

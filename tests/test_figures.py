@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import phase_diagram as PD
+from warp_pf.analysis import phase_diagram as PD
 
 
 def _points(ds=(0.1, 2.0), pes=(1.0, 2.0, 3.0), N=16):
@@ -101,8 +101,8 @@ def test_default_series_points_are_not_repeated():
 def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, capsys):
     import h5py
 
-    from analysis.msd import main as msd_main
-    from analysis.structure import main as structure_main
+    from warp_pf.analysis.msd import main as msd_main
+    from warp_pf.analysis.structure import main as structure_main
 
     res = tiny_results("series")
     with h5py.File(res / "trajectories" / "batch_000.h5") as f:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.fss import (
+from warp_pf.analysis.fss import (
     RESIDUALS,
     ensemble_pe_grid,
     fit_fss,
@@ -217,7 +217,7 @@ def test_fine_grids_from_the_pilot_overlap_in_x_whatever_pe_star_and_nu_are(trut
     x ∈ [−1.4, 12] at every N, the p < 0 side included, in steps δx < 1.1 (the paper-centred
     grid's are < 0.9) — for a Pe* 3 % above or below the paper's and ν ± 0.1, where the
     paper-centred grid leaves parts of that window empty."""
-    from analysis.fss import expand_range
+    from warp_pf.analysis.fss import expand_range
 
     grids = pilot_grids(_pilot_points(truth), 0.1)
     assert sorted(grids) == [6, 10, 16, 20, 30]
@@ -234,7 +234,7 @@ def test_fine_grids_from_the_pilot_overlap_in_x_whatever_pe_star_and_nu_are(trut
 
 def test_pilot_too_coarse_for_the_drop_is_flagged():
     # ν = 0.9: at N = 900 the whole drop (20–80 %) falls between two pilot points, 0.03 apart
-    from analysis.fss import pilot_drops
+    from warp_pf.analysis.fss import pilot_drops
 
     drops = pilot_drops(_pilot_points((1.87, 0.9, 0.0)), 0.1)
     assert drops[30].inside == 0 and drops[30].width == drops[30].step
@@ -258,7 +258,7 @@ def test_pilot_that_does_not_bracket_the_drop_is_refused():
 def test_the_pilot_cli_prints_a_table_the_fine_ensemble_can_take(tmp_path, capsys):
     import tomllib
 
-    from analysis.fss import expand_range, main
+    from warp_pf.analysis.fss import expand_range, main
 
     _pilot_points(PAPER).to_csv(tmp_path / "points.csv", index=False)
     assert main([str(tmp_path)]) == 0

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from analysis.phases import (
+from warp_pf.analysis.phases import (
     Thresholds,
     intermittency,
     is_intermittent,

@@ -1,11 +1,11 @@
-"""Movies of field snapshots (analysis.movie): a tiny sweep rendered, and the frame's contents checked."""
+"""Movies of field snapshots (warp_pf.analysis.movie): a tiny sweep rendered, and the frame's contents checked."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from analysis.movie import Replica, cell_polygons, draw_frame, find_replica, h_field, main, nn_colour
+from warp_pf.analysis.movie import Replica, cell_polygons, draw_frame, find_replica, h_field, main, nn_colour
 
 
 def test_movie_of_a_tiny_sweep_as_gif_and_mp4(tiny_results, tmp_path, capsys):
@@ -80,7 +80,7 @@ def test_a_frame_marks_every_defect_and_colours_cells_by_neighbours():
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
 
-    from analysis.neighbors import BondOrder
+    from warp_pf.analysis.neighbors import BondOrder
 
     rng = np.random.default_rng(5)
     box, N, L = (96, 83), 36, 41

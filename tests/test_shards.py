@@ -358,7 +358,7 @@ def test_series_mode_keeps_the_structure_rows_a_full_run_gives_from_its_fields(t
     """With field snapshots, run.keep = "series" stores per-cell structure rows (computed segment by
     segment, so no segment holds fields) equal to those computed from a full run's stored fields."""
     from warp_pf.batch import STRUCTURE_COLUMNS, structure_rows
-    from warp_pf.io import read_h5md
+    from warp_pf.h5md import read_h5md
 
     extra = ["--set", "protocol.fields_every=100", "--set", "grid.d=[0.1]"]
     runs = {}
@@ -382,8 +382,8 @@ def test_msd_every_thins_only_the_msd_and_series_segments_hold_no_full_trajector
     """protocol.msd_every = 100 (every second sample): the MSD is that of the positions on that grid of
     absolute steps, the other observables keep every sample; a series-mode segment holds the MSD's
     positions only."""
-    from analysis.msd import msd_fft
-    from warp_pf.io import read_h5md
+    from warp_pf.analysis.msd import msd_fft
+    from warp_pf.h5md import read_h5md
 
     extra = ["--set", "protocol.production_steps=800", "--set", "protocol.msd_every=100", "--set", "grid.d=[0.1]"]
     got = {}

@@ -12,6 +12,8 @@ import json
 import os
 import re
 import stat
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -158,7 +160,7 @@ def test_tiny_grid_end_to_end(tmp_path, capsys):
     err = capsys.readouterr().err
     assert re.search(r"step 700/700 .* site-upd/s ETA", err), err
     # the figure tool adds |Ψ6| series/PDFs and MSD curves from the same directory
-    from analysis.phase_diagram import main as figures
+    from warp_pf.analysis.phase_diagram import main as figures
 
     assert figures([str(out), "--points", "0.1,1.0", "2.0,3.0"]) == 0
     for name in ("psi6_series", "msd"):
@@ -502,6 +504,37 @@ def test_modules_import_downward_only():
     assert not re.search(r"table\[[^\]]*,\s*\d+\]", (ROOT / "warp_pf" / "batch.py").read_text())
 
 
+def _project_imports(path):
+    """(module imported, at top level?) for every import of the project's own modules in a file."""
+    tree = ast.parse(path.read_text())
+    funcs = [n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef | ast.AsyncFunctionDef)]
+    inside = {id(m) for f in funcs for m in ast.walk(f)}
+    top = {id(n) for n in ast.walk(tree)} - inside
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            name = "." * node.level + (node.module or "")
+            if node.level or name.split(".")[0] in ("warp_pf", "analysis"):
+                out.append((name, id(node) in top))
+        elif isinstance(node, ast.Import):
+            out += [(a.name, id(node) in top) for a in node.names if a.name.split(".")[0] in ("warp_pf", "analysis")]
+    return out
+
+
+def test_the_analysis_reads_arrays_and_files_only_and_imports_are_at_the_top():
+    """warp_pf.analysis imports no simulator, runner or driver module (only the result-file readers); the
+    installed package never imports the clone's drivers (top-level analysis/); the project's own modules are
+    imported at the top of a file, where a reader sees the dependency (the optional Dask executor aside)."""
+    allowed_in_analysis = {"..h5md", "..files", "..geometry", "..params"}
+    for path in sorted((ROOT / "warp_pf" / "analysis").glob("*.py")):
+        for name, _ in _project_imports(path):
+            assert name.startswith(".") and not name.startswith("..") or name in allowed_in_analysis, (path.name, name)
+    for path in sorted((ROOT / "warp_pf").rglob("*.py")):
+        for name, at_top in _project_imports(path):
+            assert not name.startswith("analysis"), (path.name, name)
+            assert at_top or name == ".dask_executor", f"{path.relative_to(ROOT)}: in-function import of {name}"
+
+
 def test_more_local_dask_workers_than_cores_is_refused(tmp_path, capsys, monkeypatch):
     cfg, out = write(tmp_path, replicas=1)
     monkeypatch.setattr(P.os, "cpu_count", lambda: 2)
@@ -546,3 +579,13 @@ def test_time_estimate_uses_the_rate_measured_at_each_batch_size(monkeypatch):
     assert P.measured_rate("NVIDIA H100 80GB HBM3", 128) == pytest.approx(9e10)  # halfway in log B
     assert P.measured_rate("NVIDIA H100 80GB HBM3", None) == 1e11
     assert P.measured_rate("NVIDIA A100", 64) is None
+
+
+def test_the_analysis_and_the_config_import_without_warp():
+    code = (
+        "import sys, warp_pf.analysis.phases, warp_pf.analysis.msd, warp_pf.analysis.structure, "
+        "warp_pf.analysis.phase_diagram, warp_pf.config; "
+        "print(sorted(m for m in sys.modules if m == 'warp' or m == 'warp_pf.simulator'))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]"

@@ -33,9 +33,16 @@ import numpy as np
 import pandas as pd
 
 from . import config as C
-from .io import atomic_save_npz, atomic_write_json, h5md_manifest, load_verified_npz, sha256_file, write_h5md
+from .analysis.msd import d_eff, msd_fft
+from .analysis.neighbors import BondOrder
+from .analysis.phases import dynamical_label, intermittency, is_intermittent, label_method_a, label_method_b, pool_psi6
+from .analysis.structure import eccentricity, local_overlap, shape_index
+from .files import atomic_save_npz, atomic_write_json, load_verified_npz, sha256_file
+from .geometry import Box, triangular_lattice
+from .h5md import h5md_manifest, write_h5md
 from .params import ALPHA, KAPPA, V0, param_table
 from .plan import BatchSpec, manifest, manifest_difference, manifest_id, provenance
+from .simulator import Simulator, resolve_device
 from .turns import drain
 
 TIMING_COLUMNS = ("wall_time", "site_updates_per_s")
@@ -196,7 +203,6 @@ class Checkpoints:
 
     def resume(self, device: str, say, stream: bool = False):
         """(simulator, segment digests) from the newest generation that verifies, or (None, [])."""
-        from .simulator import Simulator
 
         cands = self.candidates(say)
         for k, (slot, meta) in enumerate(cands):
@@ -231,9 +237,6 @@ class Checkpoints:
 
 # ---------------------------------------------------------------------- one batch
 def build(cfg: dict, spec: BatchSpec, device: str, stream: bool = False):
-    from .geometry import Box, triangular_lattice
-    from .simulator import Simulator
-
     box = Box(*spec.box)
     sy = cfg["system"]
     return Simulator.from_centres(
@@ -380,7 +383,6 @@ def _run(
 ) -> Generator[None, None, bool]:
     """Run the batch to its end (True), or until ``clock`` is due (False: checkpointed, resumable);
     yields after queuing each chunk of steps."""
-    from .simulator import resolve_device
 
     device = resolve_device(device)
     _prepare_dir(p, man, say)
@@ -509,7 +511,6 @@ def _merge(parts: list[dict], fe, box: tuple[int, int], cfg: dict) -> dict:
     holds of the positions, and field snapshots are reduced to their structure rows right away
     (``structure_step``, ``structure_<name>``): a RESULTS_DIR that travels mid-run carries neither
     full trajectories nor fields."""
-    from analysis.neighbors import BondOrder
 
     pos = np.concatenate([np.asarray(t["position"]) for t in parts])
     out = {k: np.concatenate([np.asarray(t[k]) for t in parts]) for k in ("step", "time")}
@@ -602,15 +603,6 @@ def replica_analysis(cfg: dict, status: str, v0: float, psi6, defects, msd, lags
 
     A replica that is not healthy (``status`` ≠ 'ok') gets NaN numbers and its status as labels.
     """
-    from analysis.msd import d_eff
-    from analysis.phases import (
-        dynamical_label,
-        intermittency,
-        is_intermittent,
-        label_method_a,
-        label_method_b,
-        pool_psi6,
-    )
 
     an, th = cfg["analysis"], C.thresholds_of(cfg)
     Dr, dt = cfg["model"]["Dr"], cfg["numerics"]["dt"]
@@ -652,7 +644,6 @@ def lag_times(cfg: dict) -> np.ndarray:
 def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, np.ndarray]:
     """Per-replica rows (plain dicts), the observables series and the MSD curves (S, B) from the production
     samples."""
-    from analysis.msd import msd_fft
 
     model, nm = sim.model, sim.numerics
     table = param_table(model, nm, np.asarray(spec.d), np.asarray(spec.Pe))
@@ -693,8 +684,6 @@ def structure_rows(box: tuple[int, int], samples: dict, blocks) -> dict:
     mean neighbour distance ``d_nn`` (Voronoi bonds of the centres), local overlap ``chi``, area ``area``
     of the φ = 1 contour, shape index ``q`` and eccentricity ``ecc`` (docs/model.md §5), each (F, B, N),
     with ``step`` (F,): what ``run.keep = "series"`` keeps of the fields."""
-    from analysis.neighbors import BondOrder
-    from analysis.structure import eccentricity, local_overlap, shape_index
 
     out: dict[str, list] = {k: [] for k in ("step", *STRUCTURE_COLUMNS)}
     for step, value, offsets in blocks:

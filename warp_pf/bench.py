@@ -20,7 +20,7 @@ import time
 import numpy as np
 import warp as wp
 
-from .io import atomic_write_json
+from .files import atomic_write_json
 from .params import H_SUMS, Numerics
 from .simulator import Simulator, resolve_device
 from .turns import interleave

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .analysis.phases import Thresholds
 from .params import (
     ADVECTIONS,
     H_SUMS,
@@ -632,8 +633,6 @@ def numerics_of(cfg: dict, L: int | None = None) -> Numerics:
 
 
 def thresholds_of(cfg: dict):
-    from analysis.phases import Thresholds
-
     an = cfg["analysis"]
     return Thresholds(
         d_eff=an["d_eff_threshold"],

@@ -18,6 +18,7 @@ from pathlib import Path
 from .batch import BatchResult, run_batch
 from .params import ConfigError
 from .plan import manifest, manifest_id
+from .simulator import init_warp
 
 
 def _device_for_worker(device: str) -> str:
@@ -29,8 +30,6 @@ def _device_for_worker(device: str) -> str:
     if device != "cuda:0":
         return device
     import warp as wp
-
-    from .simulator import init_warp
 
     init_warp()
     n = wp.get_cuda_device_count()

@@ -25,7 +25,9 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
+from .kernels import step_kernels
 from .params import ADVECTIONS, H_SUMS, LAPLACIANS
+from .simulator import init_warp
 
 
 def tool(name: str) -> str | None:
@@ -60,9 +62,6 @@ class KernelStats:
 def compile_cubin(L: int, laplacian: str, advection: str, precision: str, arch: int = 90, h_sum: str = "float") -> str:
     """Compile the step module to an sm_``arch`` cubin; returns its path."""
     import warp as wp
-
-    from .kernels import step_kernels
-    from .simulator import init_warp
 
     init_warp()
     kern = step_kernels(L, LAPLACIANS[laplacian], ADVECTIONS[advection], precision, h_sum)

@@ -29,7 +29,8 @@ from pathlib import Path
 import pandas as pd
 
 from . import config as C
-from .io import atomic_write_csv, atomic_write_json
+from .analysis.phase_diagram import draw_phase_diagram
+from .files import atomic_write_csv, atomic_write_json
 from .params import ConfigError
 from .plan import BatchSpec, code_version, point_order, shard_assignment, stored_plan
 from .sweep import check_output_path
@@ -217,8 +218,6 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
         },
     )
     if cfg["analysis"]["figure"] and len(points):
-        from analysis.phase_diagram import draw_phase_diagram
-
         draw_phase_diagram(points, out / "figures")
     log(f"merged {len(shards)} shard(s), {len(have)} points, {len(rows)} replicas into {out}/")
     if miss:

@@ -27,7 +27,9 @@ import numpy as np
 from . import config as C
 from . import layout
 from ._version import __version__
+from .geometry import Box, triangular_lattice
 from .params import ConfigError
+from .simulator import Simulator, init_warp
 
 # Cell-site updates per second (B·N·L²·steps / s) measured with ``python -m warp_pf.bench`` on the
 # production path (float32, forward Euler, N = 100, block_dim 128), keyed by a substring of the
@@ -301,8 +303,6 @@ def device_free(device: str) -> tuple[int, str] | None:
         return None
     import warp as wp
 
-    from .simulator import init_warp
-
     init_warp()
     if not wp.is_cuda_available():
         return None
@@ -561,8 +561,6 @@ def calibrate_cpu(cfg: dict, spec: BatchSpec, seconds: float = 0.3) -> float:
     Two replicas of the batch's first points, L and numerics, but only as many cells as a box that
     holds the subdomain needs (the step costs ∝ N·L² per replica, so the rate carries over to any
     N): a fraction of a second and a few MB, whatever the sweep's size."""
-    from .geometry import Box, triangular_lattice
-    from .simulator import Simulator
 
     B = min(2, spec.B)
     n = next((k for k in range(2, spec.n + 1) if min(C.box_of(cfg, k)) > spec.L), spec.n)

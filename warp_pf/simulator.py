@@ -26,8 +26,8 @@ import numpy as np
 import warp as wp
 
 from . import kernels as K
+from .files import atomic_save_npz
 from .geometry import Box, initial_disks, paper_box, triangular_lattice
-from .io import atomic_save_npz
 from .params import (
     ADVECTIONS,
     DT,

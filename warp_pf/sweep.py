@@ -32,8 +32,10 @@ import numpy as np
 import pandas as pd
 
 from . import config as C
-from .batch import TIMING_COLUMNS, BatchPaths, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
-from .io import atomic_write_json, h5md_manifest
+from .batch import TIMING_COLUMNS, BatchPaths, BatchResult, read_table  # noqa: F401  (TIMING_COLUMNS: public)
+from .executors import make_executor
+from .files import atomic_write_json
+from .h5md import h5md_manifest
 from .params import ConfigError
 from .plan import (
     BatchSpec,
@@ -44,12 +46,14 @@ from .plan import (
     manifest,
     plan,
     plan_document,
+    provenance,
     rate_model,
     shard_table,
     shards_for,
     stored_plan,
     time_estimate,
 )
+from .simulator import resolve_device
 from .tables import finish
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
@@ -298,7 +302,6 @@ def prepare_results_dir(out: Path, cfg: dict, new_run: bool, lock: ResultsLock, 
 # ---------------------------------------------------------------------- driver
 def run_device(cfg: dict) -> str:
     """The device the sweep runs on, checked to exist here."""
-    from .simulator import resolve_device
 
     want = cfg["run"]["device"]
     try:
@@ -318,8 +321,6 @@ def run_device(cfg: dict) -> str:
 
 def versions(device: str) -> dict:
     import warp as wp
-
-    from .plan import provenance
 
     try:
         name = wp.get_device(device).name
@@ -352,8 +353,6 @@ def run_sweep(
     """
     out = Path(cfg["run"]["output"])
     if executor is None:
-        from .executors import make_executor
-
         executor = make_executor(cfg)
     try:
         executor.open()
@@ -448,8 +447,6 @@ def report(cfg: dict, out: Path, batches: list[BatchSpec], results: list[BatchRe
     missing = []
     for b in batches:
         try:
-            from .batch import read_table
-
             read_table(BatchPaths(out, b.id).table, manifest(cfg, b))
         except (ValueError, FileNotFoundError):
             missing.append(b.id)

@@ -10,10 +10,10 @@ A point (N, d, Pe) pools its healthy replicas:
 * ``D_eff``: mean of the replicas' D̄_eff (the least-squares slope is linear in the MSD,
   so this equals the fit of the replica-averaged MSD);
 * ``psi6_mean``, ``psi6_sem``: mean and SPEC §5 standard error of the pooled |Ψ6| series
-  (:func:`analysis.phases.pool_psi6`); ``psi6_replica_spread``: std of the replica means / √replicas;
+  (:func:`warp_pf.analysis.phases.pool_psi6`); ``psi6_replica_spread``: std of the replica means / √replicas;
 * method B per replica: ``n_intermittent`` counts the healthy replicas whose own defect signal is
-  intermittent (:func:`analysis.phases.is_intermittent`); the point is SL when most of them are and
-  D̄_eff is above threshold (:func:`analysis.phases.label_point_b`); ``n_jumps`` (summed) and
+  intermittent (:func:`warp_pf.analysis.phases.is_intermittent`); the point is SL when most of them are and
+  D̄_eff is above threshold (:func:`warp_pf.analysis.phases.label_point_b`); ``n_jumps`` (summed) and
   ``fraction_liquid`` (of the pooled time) are informative.
 
 A batch whose analysis columns were computed with other [analysis] settings than this config's is
@@ -29,8 +29,17 @@ import numpy as np
 import pandas as pd
 
 from . import config as C
+from .analysis.phase_diagram import draw_phase_diagram
+from .analysis.phases import (
+    dynamical_label,
+    label_method_a,
+    label_point_b,
+    pool_intermittency,
+    pool_psi6,
+    structural_label,
+)
 from .batch import REPLICA_COLUMNS, BatchPaths, analysis_key, read_series, read_table, relabel_rows
-from .io import atomic_write_csv
+from .files import atomic_write_csv
 from .plan import BatchSpec, manifest
 
 POINT_COLUMNS = [
@@ -107,14 +116,6 @@ def sort_rows(frames: list[pd.DataFrame]) -> pd.DataFrame:
 
 def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
     """One row per (N, d, Pe) from the replica rows (healthy replicas only; see the module doc)."""
-    from analysis.phases import (
-        dynamical_label,
-        label_method_a,
-        label_point_b,
-        pool_intermittency,
-        pool_psi6,
-        structural_label,
-    )
 
     th = C.thresholds_of(cfg)
     out = []
@@ -180,7 +181,5 @@ def finish(cfg: dict, out: Path, batches: list[BatchSpec], problems: list[str] |
     points = aggregate(rows, cfg)
     atomic_write_csv(out / "points.csv", points)
     if cfg["analysis"]["figure"] and len(points):
-        from analysis.phase_diagram import draw_phase_diagram
-
         draw_phase_diagram(points, out / "figures")
     return points

@@ -1,4 +1,4 @@
-"""Figures of a sweep: ``python -m analysis.phase_diagram RESULTS_DIR [--points d,Pe ...]``.
+"""Figures of a sweep: ``python -m warp_pf.analysis.phase_diagram RESULTS_DIR [--points d,Pe ...]``.
 
 Draws into RESULTS_DIR/figures (PNG and vector PDF):
 
@@ -39,6 +39,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
+from .fss import fit_fss, fit_fss_replicas
+from .phases import pdf, structural_label
+
 # Okabe & Ito's palette (distinguishable with every common colour-vision deficiency), one
 # marker shape per label as well, so the labels never rest on colour alone
 LABEL_STYLE = {
@@ -50,7 +53,7 @@ LABEL_STYLE = {
 }
 #: heat maps: cividis (designed for colour-vision deficiency) for ⟨|Ψ6|⟩, viridis for the standard error
 PSI_CMAP, SEM_CMAP = "cividis", "viridis"
-#: the label thresholds of the paper (analysis.phases.Thresholds defaults)
+#: the label thresholds of the paper (warp_pf.analysis.phases.Thresholds defaults)
 PAPER_THRESHOLDS = {"d_eff_threshold": 5e-4, "psi6_sem_threshold": 5e-4}
 
 
@@ -173,7 +176,6 @@ def display_labels(points: pd.DataFrame, label_col: str = "label_A") -> pd.DataF
     ('solid' if ⟨|Ψ6|⟩ > 0.5, else 'liquid'; recomputed from ``psi6_mean`` when the
     column is missing).  Returns N, d, Pe, label, by_structure.
     """
-    from .phases import structural_label
 
     out = points[["N", "d", "Pe"]].copy()
     lab = points[label_col].astype(str).to_numpy()
@@ -382,7 +384,6 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
 
     Repeated points are drawn once; a point not in the sweep gets an empty row saying so.
     """
-    from .phases import pdf
 
     data = _load_batches(results)
     chosen = _unique_points(chosen)
@@ -472,11 +473,10 @@ def draw_fss(
 ) -> list[Path]:
     """FSS collapse at every d that has at least two N with at least four Pe each.
 
-    The residual is :func:`analysis.fss.fit_fss`'s default (the SM's, normalised).  The title
+    The residual is :func:`warp_pf.analysis.fss.fit_fss`'s default (the SM's, normalised).  The title
     gives the SM's 1 % residual-rise errors and, with the per-replica table (replicas.csv), the
-    bootstrap over replicas (:func:`analysis.fss.fit_fss_replicas`) beside them.
+    bootstrap over replicas (:func:`warp_pf.analysis.fss.fit_fss_replicas`) beside them.
     """
-    from .fss import fit_fss, fit_fss_replicas
 
     paths = []
     for d, g in points.groupby("d"):
@@ -515,7 +515,7 @@ def draw_fss(
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m analysis.phase_diagram",
+        prog="python -m warp_pf.analysis.phase_diagram",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

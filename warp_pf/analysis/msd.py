@@ -1,6 +1,6 @@
 """Mean-square displacement in the monolayer's rest frame and the effective diffusivity.
 
-``python -m analysis.msd RESULTS_DIR`` prints D̄_eff per replica of a sweep.
+``python -m warp_pf.analysis.msd RESULTS_DIR`` prints D̄_eff per replica of a sweep.
 """
 
 from __future__ import annotations
@@ -9,6 +9,8 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
+
+from ..h5md import read_h5md
 
 
 def rest_frame(positions: np.ndarray) -> np.ndarray:
@@ -97,8 +99,6 @@ def replica_msds(path) -> tuple[dict, np.ndarray, list[np.ndarray]]:
     """
     from pathlib import Path
 
-    from warp_pf.io import read_h5md
-
     path = Path(path)
     t = read_h5md(path)
     if "msd" in t["observables"]:
@@ -116,7 +116,7 @@ def main(argv=None) -> int:
     import argparse
     from pathlib import Path
 
-    p = argparse.ArgumentParser(prog="python -m analysis.msd", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.msd", description=main.__doc__)
     p.add_argument("results")
     p.add_argument("--window", type=float, nargs=2, default=None, help="fit window as fractions of the longest lag")
     a = p.parse_args(argv)

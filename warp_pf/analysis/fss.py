@@ -452,7 +452,7 @@ def main(argv=None) -> int:
 
     import pandas as pd
 
-    p = argparse.ArgumentParser(prog="python -m analysis.fss", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.fss", description=main.__doc__)
     p.add_argument("results", help="the pilot's RESULTS_DIR (e.g. results/fss_d0.1_pilot)")
     p.add_argument("--d", type=float, default=0.1, help="deformability of the FSS (default 0.1)")
     p.add_argument("--points", type=int, default=20, help="fine Pe values per N (default 20)")

@@ -1,6 +1,6 @@
 """Movies of a replica's field snapshots, like the SM's Movies 1–4.
 
-``python -m analysis.movie RESULTS_DIR --point d,Pe [--replica r] [--N N] [--out FILE] [--style contour|field]``
+``python -m warp_pf.analysis.movie RESULTS_DIR --point d,Pe [--replica r] [--N N] [--out FILE] [--style contour|field]``
 
 Each frame draws the monolayer on the periodic box at one field snapshot (``fields/`` of the
 trajectory, every ``protocol.fields_every`` steps of production):
@@ -37,6 +37,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
+from .neighbors import BondOrder
 from .structure import NO_FIELDS, field_centres  # noqa: E402
 
 #: fill of a cell by its number of neighbours (Okabe–Ito; 6-fold cells stay pale so defects stand out)
@@ -173,7 +174,6 @@ def h_field(value: np.ndarray, offsets: np.ndarray, box: tuple[int, int]) -> np.
 
 def neighbour_numbers(rep: Replica) -> np.ndarray:
     """(F, N) Delaunay coordination numbers of every snapshot."""
-    from .neighbors import BondOrder
 
     return BondOrder(rep.box, workers=1).compute(rep.centres).n_nn
 
@@ -301,7 +301,9 @@ def render(
 def main(argv=None) -> int:
     """Render a replica's field snapshots as a movie (SM Movies 1–4)."""
     p = argparse.ArgumentParser(
-        prog="python -m analysis.movie", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m warp_pf.analysis.movie",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("results", help="a sweep's output directory, run with protocol.fields_every > 0")
     p.add_argument("--point", required=True, metavar="d,Pe", help="the (d, Pe) point, e.g. 0.1,1.0 (Movie 1)")

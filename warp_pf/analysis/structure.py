@@ -14,7 +14,8 @@ import contourpy
 import numpy as np
 from scipy import stats
 
-from .neighbors import minimum_image
+from ..h5md import read_h5md
+from .neighbors import BondOrder, minimum_image
 
 
 def allowed_wavevectors(box: tuple[float, float], qmax: float) -> np.ndarray:
@@ -336,7 +337,6 @@ def snapshot_centres(t: dict, b: int) -> np.ndarray:
 
 def _replica_structure(t: dict, b: int) -> dict:
     """Per-frame, per-cell observables of replica ``b`` of one H5MD batch at its field snapshots."""
-    from .neighbors import BondOrder
 
     box = tuple(t["box"])
     fs = t["fields"]
@@ -378,8 +378,6 @@ def structure_table(results, runs: int | None = None):
 
     import h5py
     import pandas as pd
-
-    from warp_pf.io import read_h5md
 
     results = Path(results)
     labels: dict = {}
@@ -458,7 +456,7 @@ def main(argv=None) -> int:
 
     import pandas as pd
 
-    p = argparse.ArgumentParser(prog="python -m analysis.structure", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.structure", description=main.__doc__)
     p.add_argument("results")
     p.add_argument(
         "--runs", type=int, default=None, help="pool only the first RUNS healthy replicas per point (the SM: 2)"

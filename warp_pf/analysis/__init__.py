@@ -1,0 +1,10 @@
+"""Observables of the paper (SPEC §5) as small functions and freud-style objects on NumPy arrays.
+
+Modules: ``msd`` (rest-frame MSD, D̄_eff), ``neighbors`` (periodic Delaunay, Ψ6, ΔN_nn),
+``phases`` (|Ψ6| standard errors, intermittency, labels), ``structure`` (S(q), shape
+index, eccentricity, overlap χ, KS tests), ``fss`` (finite-size scaling),
+``phase_diagram`` (figures), ``movie`` (rendered trajectories).  They read arrays and
+result files (:mod:`warp_pf.h5md`), never the simulator; the runner imports them, not the
+other way round.  Experiments that need both (the accuracy chart, the reproduction report)
+are the drivers in the repository's top-level ``analysis/`` folder.
+"""
