@@ -64,7 +64,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         reps = [(d, pe) for d, pe, _ in pts for _ in range(a.replicas)]
         seeds = list(range(1, len(reps) + 1))
-        sim = Simulator.lattice(reps, n=a.n, seeds=seeds, numerics=Numerics(L=L), device=a.device)
+        # force: rule − 10 may be below min_subdomain, which is the point of the measurement
+        sim = Simulator.lattice(reps, n=a.n, seeds=seeds, numerics=Numerics(L=L), device=a.device, force=True)
         sim.relax(a.relax)
         samples = []
         for _ in range(a.steps // a.every):

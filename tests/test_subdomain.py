@@ -54,7 +54,8 @@ def test_just_below_each_threshold_the_rules_subdomain_leaves_room(d, pe, smalle
     tol = Numerics().border_tol
 
     def margin(L):
-        sim = Simulator.lattice([(d, pe)], n=4, seeds=[11], numerics=Numerics(L=L), device="cpu")
+        # force: the smaller side is below min_subdomain on purpose (the simulator refuses it otherwise)
+        sim = Simulator.lattice([(d, pe)], n=4, seeds=[11], numerics=Numerics(L=L), device="cpu", force=True)
         sim.relax(2000)
         r = 0.0
         for _ in range(8):

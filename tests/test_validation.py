@@ -11,7 +11,7 @@ from warp_pf import Box, ConfigError, ModelParams, Numerics, Simulator, stabilit
 @pytest.mark.parametrize(
     "kw,match",
     [
-        ({"dt": -0.1}, r"numerics\.dt = -0\.1 is out of range; allowed \(0, inf\)"),
+        ({"dt": -0.1}, r"numerics\.dt = -0\.1 is out of range; allowed \(0, 100\]"),
         ({"precision": "float16"}, r"numerics\.precision = 'float16': allowed values are"),
         ({"laplacian": "13pt"}, r"numerics\.laplacian"),
         ({"L": 5}, r"numerics\.L = 5 is out of range; allowed \[9, 255\]"),
@@ -33,6 +33,48 @@ def test_model_and_point_validation():
         Simulator.from_centres(np.array([[10.0, 10.0]]), Box(32, 32), [(1.0, 0.0)], device="cpu")
     with pytest.raises(ConfigError, match="seeds"):
         Simulator.lattice([(1.0, 0.0), (1.0, 1.0)], seeds=[1], n=3, device="cpu")
+
+
+@pytest.mark.parametrize(
+    "make,match",
+    [
+        (lambda: ModelParams(lam=0.0), r"model\.lam = 0 removes the area constraint"),
+        (lambda: ModelParams(eps=0.0), r"model\.eps = 0 makes α = ε/d zero"),
+        (lambda: ModelParams(xi=0.5), r"model\.xi = 0\.5: an interface narrower than one lattice site"),
+        (
+            lambda: Simulator.lattice([(1.0, 1.0)], n=3, model=ModelParams(Dr=0.0), device="cpu"),
+            r"model\.Dr = 0 leaves Pe = v0/\(D_r R\) undefined",
+        ),
+        (
+            lambda: Simulator.lattice([(1.0, 1.0)], n=3, numerics=Numerics(border_tol=2.5), device="cpu"),
+            r"numerics\.border_tol = 2\.5 is not below model\.phi0 = 2",
+        ),
+        (
+            lambda: Simulator.lattice([(1.0, 1.0)], n=3, numerics=Numerics(L=31), device="cpu"),
+            r"numerics\.L = 31 cannot hold a cell of radius model\.R = 12: .* use L ≥ 37",
+        ),
+        (
+            lambda: Simulator.lattice([(1.0, 1.0)], n=3, init_radius=3.0, device="cpu"),
+            r"init_radius = 3: the initial area ratio \(r/R\)² = 0\.0625 is outside numerics\.area_range",
+        ),
+        (
+            lambda: Simulator.lattice([(1.0, 1.0)], n=3, init_radius=14.6, numerics=Numerics(L=37), device="cpu"),
+            r"init_radius = 14\.6 does not fit numerics\.L = 37",
+        ),
+    ],
+)
+def test_the_models_rules_hold_for_the_api_as_for_grid_toml(make, match):
+    """The same rules, bounds and messages as a sweep's config (tests/test_sweep.py), before any compute."""
+    with pytest.raises(ConfigError, match=match):
+        make()
+
+
+def test_a_subdomain_too_small_for_a_cell_runs_only_when_forced():
+    sim = Simulator.lattice([(1.0, 0.0)], n=3, numerics=Numerics(L=33), device="cpu", force=True)
+    assert sim.L == 33
+    # D_r = 0 freezes the angles: allowed at Pe = 0, the speeds then set directly (the accuracy chart)
+    frozen = Simulator.lattice([(1.0, 0.0)], n=3, model=ModelParams(Dr=0.0), device="cpu")
+    frozen.set_speeds([1e-3])
 
 
 def test_stability_bound_refuses_and_force_overrides():

@@ -24,16 +24,22 @@ from typing import Any
 import numpy as np
 
 from .analysis.phases import Thresholds
+from .geometry import BOX_SIDE
 from .params import (
     ADVECTIONS,
     H_SUMS,
     INTEGRATORS,
+    L_RANGE,
     LAPLACIANS,
     PRECISIONS,
     ConfigError,
     ModelParams,
     Numerics,
+    check_cells,
+    check_initial_radius,
+    check_point,
     check_stability,
+    check_subdomain,
     subdomain_for,
 )
 
@@ -42,25 +48,21 @@ MAX_AXIS_VALUES = 10_000  # values of one grid axis
 MAX_TASKS = 100_000  # (N, d, Pe, replica) tasks of one sweep
 MAX_CONFIG_BYTES = 1 << 20  # a grid.toml is a few hundred bytes
 
-# (type, default, lo, hi); lo/hi None = open.  type "int" accepts integral floats (1e5).
+_MODEL, _NUMERICS = ModelParams(), Numerics()
+
+# (type, default, lo, hi); lo/hi None = open.  type "int" accepts integral floats (1e5).  The model's and
+# the numerics' defaults and bounds are those of ModelParams and Numerics (their rules hold for the API
+# too): the schema checks only the type of those keys, resolve() builds the dataclasses to check the rest.
 SCHEMA: dict[str, dict[str, tuple]] = {
     "system": {
         "n": ("int_or_list", 6, 2, 1000),
         "spacing": ("float", 16.0, 4.0, 1000.0),
-        "Lx": ("int_or_none", None, 16, 1 << 14),
-        "Ly": ("int_or_none", None, 16, 1 << 14),
+        "Lx": ("int_or_none", None, *BOX_SIDE),
+        "Ly": ("int_or_none", None, *BOX_SIDE),
         "init_radius": ("float", 7.0, 1.0, 100.0),
         "jitter": ("float", 0.5, 0.0, 4.0),
     },
-    "model": {
-        "eps": ("float", 0.1, 0.0, None),
-        "phi0": ("float", 2.0, 1e-6, None),
-        "R": ("float", 12.0, 1.0, None),
-        "lam": ("float", 6000.0, 0.0, None),
-        "gamma": ("float", 10.0, 1e-9, None),
-        "Dr": ("float", 1e-4, 0.0, None),
-        "xi": ("float", 2.0, 1e-6, None),
-    },
+    "model": {k: ("float", getattr(_MODEL, k), None, None) for k in ("eps", "phi0", "R", "lam", "gamma", "Dr", "xi")},
     "grid": {
         "d": ("axis", None, 1e-6, 100.0),
         "Pe": ("axis", None, 0.0, 1000.0),
@@ -79,17 +81,17 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "msd_every": ("int", 0, 0, 2**31 - 2),
     },
     "numerics": {
-        "dt": ("float", 0.5, 1e-9, 100.0),
-        "precision": ("choice", "float32", PRECISIONS, None),
-        "laplacian": ("choice", "9pt", tuple(LAPLACIANS), None),
-        "advection": ("choice", "upwind3", tuple(ADVECTIONS), None),
-        "L": ("L", "auto", 9, 255),
-        "recentre": ("float", 2.0, 0.5, 60.0),
-        "border_tol": ("float", 0.25, 1e-9, 10.0),
-        "area_range": ("pair", [0.2, 1.5], 0.0, 100.0),
+        "dt": ("float", _NUMERICS.dt, None, None),
+        "precision": ("choice", _NUMERICS.precision, PRECISIONS, None),
+        "laplacian": ("choice", _NUMERICS.laplacian, tuple(LAPLACIANS), None),
+        "advection": ("choice", _NUMERICS.advection, tuple(ADVECTIONS), None),
+        "L": ("L", "auto", *L_RANGE),  # the sweep's default picks L per point (subdomain_for)
+        "recentre": ("float", _NUMERICS.recentre, None, None),
+        "border_tol": ("float", _NUMERICS.border_tol, None, None),
+        "area_range": ("pair", list(_NUMERICS.area_range), None, None),
         "force_unstable": ("bool", False, None, None),
-        "integrator": ("choice", "euler", INTEGRATORS, None),
-        "h_sum": ("choice", "float", H_SUMS, None),
+        "integrator": ("choice", _NUMERICS.integrator, INTEGRATORS, None),
+        "h_sum": ("choice", _NUMERICS.h_sum, H_SUMS, None),
     },
     "run": {
         "device": ("device", "auto", None, None),
@@ -389,6 +391,8 @@ def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
         for key, spec in keys.items():
             name = f"{sec}.{key}"
             cfg[sec][key] = _check_value(name, spec, given[key]) if key in given else copy.deepcopy(spec[1])
+    model_of(cfg)  # the model's own rules (ModelParams)
+    numerics_of(cfg, L_RANGE[1] if cfg["numerics"]["L"] == "auto" else None)  # and the numerics' (per L below)
     _check_grid(cfg)
     _cross_checks(cfg)
     return cfg
@@ -438,45 +442,15 @@ def _check_grid(cfg: dict) -> None:
         )
 
 
-def min_subdomain(model: ModelParams, recentre: float) -> int:
-    """Smallest L whose last evolving ring lies at least R + ξ + recentre from the centre.
-
-    A cell of radius R has its tanh interface ~ξ wide; its centre may drift ``recentre``
-    before the subdomain follows it; the two outer rings are held at 0.  (At the defaults
-    this is 37: an isolated cell stays healthy at L = 35 with |φ| = 0.22 on the ring,
-    fails at L = 33.)
-    """
-    return 2 * math.ceil(model.R + model.xi + recentre) + 5
-
-
 def _check_model(cfg: dict) -> None:
-    m = cfg["model"]
-    if m["eps"] == 0:
-        raise ConfigError("model.eps = 0 makes α = ε/d zero: no repulsion and no bulk stiffness; allowed > 0")
-    if m["lam"] == 0:
-        raise ConfigError(
-            "model.lam = 0 removes the area constraint: cells shrink and every replica fails; "
-            "allowed > 0 (the paper uses λ = 6000 ≥ 3000 K)"
-        )
-    if m["Dr"] == 0:
+    """Every point's (d, Pe) under this model.  A sweep needs D_r > 0 even at Pe = 0: its analysis
+    counts time in units of 1/D_r (the D_eff window, method B's smoothing)."""
+    model = model_of(cfg)
+    if model.Dr == 0:
         raise ConfigError("model.Dr = 0 leaves Pe = v0/(D_r R) undefined (every v0 would be 0); allowed > 0")
-    if m["xi"] < 1.0:
-        raise ConfigError(
-            f"model.xi = {m['xi']:g}: an interface narrower than one lattice site is not resolved; allowed ≥ 1"
-        )
-    nm = cfg["numerics"]
-    if nm["border_tol"] >= m["phi0"]:
-        raise ConfigError(
-            f"numerics.border_tol = {nm['border_tol']:g} is not below model.phi0 = {m['phi0']:g}: "
-            "the subdomain-edge check could never fire"
-        )
-    start = (cfg["system"]["init_radius"] / m["R"]) ** 2
-    lo, hi = nm["area_range"]
-    if not lo < start < hi:
-        raise ConfigError(
-            f"system.init_radius = {cfg['system']['init_radius']:g}: the initial area ratio (r/R)² = {start:.3g} "
-            f"is outside numerics.area_range = [{lo:g}, {hi:g}], so every cell would be flagged at once"
-        )
+    for n in sizes_of(cfg):
+        for d, pe in points_of(cfg, n):
+            check_point(d, pe, model)
 
 
 def _cross_checks(cfg: dict) -> None:
@@ -538,7 +512,6 @@ def _cross_checks(cfg: dict) -> None:
     _check_model(cfg)
     model = model_of(cfg)
     sy = cfg["system"]
-    need = min_subdomain(model, cfg["numerics"]["recentre"])
     auto = cfg["numerics"]["L"] == "auto"
     for n in sizes_of(cfg):
         Lx, Ly = box_of(cfg, n)
@@ -550,18 +523,10 @@ def _cross_checks(cfg: dict) -> None:
                     f"{where}the box {Lx}×{Ly} for n = {n} is smaller than {name} = {L}: a cell would overlap "
                     f"itself; use a larger n{' or set numerics.L' if auto else ' or a smaller subdomain'}"
                 )
-            if L < need:
-                raise ConfigError(
-                    f"{where}{name} = {L} cannot hold a cell of radius model.R = {model.R:g}: its last evolving ring "
-                    f"is {(L - 1) / 2 - 2:g} sites from the centre, a cell needs R + ξ + numerics.recentre = "
-                    f"{model.R + model.xi + cfg['numerics']['recentre']:g}; use L ≥ {need}"
-                )
-            if sy["init_radius"] + 2 >= L / 2 - 2:
-                raise ConfigError(
-                    f"{where}system.init_radius = {sy['init_radius']:g} does not fit {name} = {L} "
-                    f"(needs init_radius < L/2 − 4 = {L / 2 - 4:g})"
-                )
-            numerics_of(cfg, L)  # recentre ≤ L/4 and the rest of Numerics' own checks
+            nm = numerics_of(cfg, L)  # recentre ≤ L/4 and the rest of Numerics' own checks
+            check_cells(model, nm)
+            check_subdomain(model, nm, name=name, where=where)
+            check_initial_radius(model, nm, sy["init_radius"], name=name, where=where)
     checked: set[float] = set()
     for n in sizes_of(cfg):
         for d, pe in points_of(cfg, n):

@@ -9,6 +9,8 @@ import numpy as np
 
 from .params import ConfigError, check_range
 
+BOX_SIDE = (8, 1 << 14)  # [sites]; a subdomain must fit too, which the simulator and the sweep check
+
 
 @dataclass(frozen=True)
 class Box:
@@ -21,7 +23,7 @@ class Box:
         for name, v in (("system.Lx", self.Lx), ("system.Ly", self.Ly)):
             if int(v) != v:
                 raise ConfigError(f"{name} = {v!r}: must be an integer")
-            check_range(name, v, 8, 1 << 14)
+            check_range(name, v, *BOX_SIDE)
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -9,6 +9,7 @@ per-cell arrays.  No warp import here: the planner runs on machines without a GP
 
 from __future__ import annotations
 
+HELD_RINGS = 2  # the outermost rings of each subdomain are never written: φ = 0 there, the fixed boundary
 PAD = 4  # zero margin around each stored subdomain: the largest re-centring shift applied in one step
 H_BUFFERS = 3  # h rotates through three buffers (a step reads one, scatters into the next, clears the third)
 PHI_BUFFERS = 2

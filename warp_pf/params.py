@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from .layout import HELD_RINGS
+
 # Column layout of the per-replica parameter table that the kernels read.
 ALPHA, KAPPA, EPS, PHI0, LAMBDA, AREA0, INV_GAMMA, V0, DR, DT = range(10)
 N_PARAMS = 10
@@ -22,6 +24,8 @@ ADVECTIONS = {"upwind3": 3, "central": 2}
 PRECISIONS = ("float32", "float64")
 INTEGRATORS = ("euler", "area_implicit")
 H_SUMS = ("float", "fixed")
+L_RANGE = (9, 255)  # subdomain side [sites]
+DT_MAX = 100.0  # [δt]; far past every stability bound, a typo guard
 
 
 class ConfigError(ValueError):
@@ -75,13 +79,25 @@ class ModelParams:
     xi: float = 2.0
 
     def __post_init__(self):
+        # the model's rules, for the API and grid.toml alike (the sweep's schema reads its defaults here)
         check_range("model.eps", self.eps, 0.0, None)
+        if self.eps == 0:
+            raise ConfigError("model.eps = 0 makes α = ε/d zero: no repulsion and no bulk stiffness; allowed > 0")
         check_range("model.phi0", self.phi0, 0.0, None, lo_open=True)
         check_range("model.R", self.R, 1.0, None)
         check_range("model.lam", self.lam, 0.0, None)
+        if self.lam == 0:
+            raise ConfigError(
+                "model.lam = 0 removes the area constraint: cells shrink and every replica fails; "
+                "allowed > 0 (the paper uses λ = 6000 ≥ 3000 K)"
+            )
         check_range("model.gamma", self.gamma, 0.0, None, lo_open=True)
-        check_range("model.Dr", self.Dr, 0.0, None)
+        check_range("model.Dr", self.Dr, 0.0, None)  # 0 freezes the angles: only at Pe = 0 (check_point)
         check_range("model.xi", self.xi, 0.0, None, lo_open=True)
+        if self.xi < 1.0:
+            raise ConfigError(
+                f"model.xi = {self.xi:g}: an interface narrower than one lattice site is not resolved; allowed ≥ 1"
+            )
 
     @property
     def area0(self) -> float:
@@ -142,7 +158,7 @@ class Numerics:
     h_sum: str = "float"
 
     def __post_init__(self):
-        check_range("numerics.dt", self.dt, 0.0, None, lo_open=True)
+        check_range("numerics.dt", self.dt, 0.0, DT_MAX, lo_open=True)
         check_choice("numerics.precision", self.precision, PRECISIONS)
         check_choice("numerics.laplacian", self.laplacian, LAPLACIANS)
         check_choice("numerics.advection", self.advection, ADVECTIONS)
@@ -150,7 +166,7 @@ class Numerics:
         check_choice("numerics.h_sum", self.h_sum, H_SUMS)
         if int(self.L) != self.L:
             raise ConfigError(f"numerics.L = {self.L!r}: must be an integer")
-        check_range("numerics.L", self.L, 9, 255)
+        check_range("numerics.L", self.L, *L_RANGE)
         check_range("numerics.recentre", self.recentre, 0.5, self.L / 4)
         check_range("numerics.border_tol", self.border_tol, 0.0, None, lo_open=True)
         lo, hi = self.area_range
@@ -247,9 +263,69 @@ def check_stability(model: ModelParams, numerics: Numerics, d: float, *, force: 
     )
 
 
-def check_point(d: float, Pe: float) -> None:
+def check_point(d: float, Pe: float, model: ModelParams | None = None) -> None:
+    """A replica's (d, Pe): d > 0, Pe ≥ 0, and with ``model`` a defined speed v0 = Pe·D_r·R."""
     check_range("d", d, 0.0, None, lo_open=True)
     check_range("Pe", Pe, 0.0, None)
+    if model is not None and model.Dr == 0 and Pe != 0:
+        raise ConfigError(
+            "model.Dr = 0 leaves Pe = v0/(D_r R) undefined (every v0 would be 0); allowed > 0 "
+            "(D_r = 0, frozen angles, only at Pe = 0, with Simulator.set_speeds for the speeds)"
+        )
+
+
+def check_cells(model: ModelParams, numerics: Numerics) -> None:
+    """The health checks must be able to fire: the border tolerance below the bulk φ0."""
+    if numerics.border_tol >= model.phi0:
+        raise ConfigError(
+            f"numerics.border_tol = {numerics.border_tol:g} is not below model.phi0 = {model.phi0:g}: "
+            "the subdomain-edge check could never fire"
+        )
+
+
+def min_subdomain(model: ModelParams, recentre: float) -> int:
+    """Smallest L whose last evolving ring lies at least R + ξ + recentre from the centre.
+
+    A cell of radius R has its tanh interface ~ξ wide; its centre may drift ``recentre``
+    before the subdomain follows it; the outer ``HELD_RINGS`` rings are held at 0, so the last
+    evolving ring is at (L − 1)/2 − HELD_RINGS.  (At the defaults this is 37: an isolated cell
+    stays healthy at L = 35 with |φ| = 0.22 on the ring, fails at L = 33.)
+    """
+    return 2 * math.ceil(model.R + model.xi + recentre + HELD_RINGS) + 1
+
+
+def check_subdomain(
+    model: ModelParams, numerics: Numerics, *, force: bool = False, name: str = "numerics.L", where: str = ""
+) -> None:
+    """Refuse a subdomain side that cannot hold a cell (see :func:`min_subdomain`) unless ``force``
+    (studies of where a too small subdomain fails); ``name``/``where`` word the message for a sweep."""
+    L, need = numerics.L, min_subdomain(model, numerics.recentre)
+    if L < need and not force:
+        raise ConfigError(
+            f"{where}{name} = {L} cannot hold a cell of radius model.R = {model.R:g}: its last evolving ring "
+            f"is {(L - 1) / 2 - HELD_RINGS:g} sites from the centre, a cell needs R + ξ + numerics.recentre = "
+            f"{model.R + model.xi + numerics.recentre:g}; use L ≥ {need}"
+        )
+
+
+def check_initial_radius(
+    model: ModelParams, numerics: Numerics, init_radius: float, *, name: str = "numerics.L", where: str = ""
+) -> None:
+    """The initial disks (radius ``init_radius`` [δx]) must fit their subdomain and start inside
+    ``numerics.area_range``, or every cell would be flagged at once."""
+    start = (init_radius / model.R) ** 2
+    lo, hi = numerics.area_range
+    if not lo < start < hi:
+        raise ConfigError(
+            f"system.init_radius = {init_radius:g}: the initial area ratio (r/R)² = {start:.3g} "
+            f"is outside numerics.area_range = [{lo:g}, {hi:g}], so every cell would be flagged at once"
+        )
+    L = numerics.L
+    if init_radius + 2 >= L / 2 - HELD_RINGS:
+        raise ConfigError(
+            f"{where}system.init_radius = {init_radius:g} does not fit {name} = {L} "
+            f"(needs init_radius < L/2 − 4 = {L / 2 - 4:g})"
+        )
 
 
 def param_table(model: ModelParams, numerics: Numerics, d: np.ndarray, Pe: np.ndarray) -> np.ndarray:

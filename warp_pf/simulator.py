@@ -36,9 +36,12 @@ from .params import (
     ConfigError,
     ModelParams,
     Numerics,
+    check_cells,
+    check_initial_radius,
     check_point,
     check_range,
     check_stability,
+    check_subdomain,
     param_table,
 )
 from .turns import drain
@@ -167,8 +170,10 @@ class Simulator:
         self.Pe = np.broadcast_to(np.asarray(Pe, dtype=np.float64), (B,)).copy()
         self.seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (B,)).copy()
         dts = np.full(B, nm.dt) if dt is None else np.broadcast_to(np.asarray(dt, np.float64), (B,)).copy()
+        check_cells(self.model, nm)
+        check_subdomain(self.model, nm, force=force)
         for b in range(B):
-            check_point(self.d[b], self.Pe[b])
+            check_point(self.d[b], self.Pe[b], self.model)
             check_range("dt", dts[b], 0.0, None, lo_open=True)
             check_stability(self.model, replace(nm, dt=float(dts[b])), self.d[b], force=force)
         offsets = np.asarray(offsets)
@@ -300,15 +305,13 @@ class Simulator:
         seeds = np.arange(B) if seeds is None else np.asarray(seeds, dtype=np.int64)
         if seeds.shape != (B,):
             raise ConfigError(f"seeds: need one seed per point ({B}), got {seeds.shape}")
+        # the rules Simulator() applies, checked before any disk is drawn
+        check_cells(model, numerics)
+        check_subdomain(model, numerics, force=kw.get("force", False))
+        check_initial_radius(model, numerics, init_radius)
         for b in range(B):
-            check_point(*pts[b])
+            check_point(*pts[b], model)
             check_stability(model, numerics, pts[b, 0], force=kw.get("force", False))
-        start = (init_radius / model.R) ** 2
-        if not numerics.area_range[0] < start:
-            raise ConfigError(
-                f"init_radius = {init_radius}: initial area ratio (r/R)² = {start:.3g} is below "
-                f"numerics.area_range[0] = {numerics.area_range[0]}, so the cells would be flagged at once"
-            )
         phis, offs, ths = [], [], []
         for s in seeds:
             rng = replica_rng(s)
