@@ -42,9 +42,9 @@ def main(argv=None) -> int:
     remote = [("run.device", "cuda:0"), ("run.executor", "dask"), ("run.scheduler", "slurm"), ("run.workers", 0)]
     try:
         cfg = C.resolve(C.load_toml(a.config), [C.parse_override(s) for s in a.set] + remote)
-        check_output_path(Path(cfg["run"]["output"]))
+        check_output_path(Path(cfg.run.output))
         batches = plan(cfg, "cuda:0")
-        check_resources(cfg, batches, "cuda:0", Path(cfg["run"]["output"]))
+        check_resources(cfg, batches, "cuda:0", Path(cfg.run.output))
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -158,9 +158,9 @@ def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_whic
     3 runs × 2e4 samples, the default standard-error threshold tells an intermittent point (|Ψ6|
     jumping by 0.4) from a fluctuating liquid; at the demo's 2 × 120 samples it cannot, and the
     demo's scaled threshold (ensembles/demo.toml, ×√250 rounded up to 1e-2) restores the split."""
-    from warp_pf.config import resolve, thresholds_of
+    from warp_pf.config import resolve
 
-    default = thresholds_of(resolve({"grid": {"d": [0.1], "Pe": [1.0]}}))
+    default = resolve({"grid": {"d": [0.1], "Pe": [1.0]}}).thresholds
     assert default == Thresholds()
     rng = np.random.default_rng(11)
 

@@ -103,9 +103,9 @@ def partial_run(cfg_path: Path, stop_step: int, action=None) -> dict:
 
     if action is None:
         with pytest.raises(Stop):
-            BATCH.run_batch(cfg, spec, cfg["run"]["output"], "cpu", progress=progress)
+            BATCH.run_batch(cfg, spec, cfg.run.output, "cpu", progress=progress)
     else:
-        BATCH.run_batch(cfg, spec, cfg["run"]["output"], "cpu", progress=progress)
+        BATCH.run_batch(cfg, spec, cfg.run.output, "cpu", progress=progress)
     return cfg
 
 

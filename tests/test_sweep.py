@@ -391,22 +391,22 @@ def test_dry_run_prints_plan_limits_and_writes_nothing(tmp_path, capsys, monkeyp
 def test_overrides_and_ranges():
     raw = {"grid": {"d": {"start": 0.1, "stop": 0.5, "step": 0.2}, "Pe": [1.0]}}
     cfg = C.resolve(raw, [C.parse_override("protocol.production_steps=1e5"), C.parse_override("run.device=cpu")])
-    assert cfg["grid"]["d"] == [0.1, 0.3, 0.5]
-    assert cfg["protocol"]["production_steps"] == 100000 and isinstance(cfg["protocol"]["production_steps"], int)
-    assert cfg["run"]["device"] == "cpu"
+    assert cfg.grid.d == (0.1, 0.3, 0.5)
+    assert cfg.protocol.production_steps == 100000 and isinstance(cfg.protocol.production_steps, int)
+    assert cfg.run.device == "cpu"
     with pytest.raises(C.ConfigError, match=r"protocol\.production_steps = 100000\.5: expected an integer"):
         C.resolve(raw, [("protocol.production_steps", 100000.5)])
     # Δt = 1.2 passes the stability check only with the area-implicit integrator
     with pytest.raises(C.ConfigError, match=r"numerics\.dt = 1\.2 is past the forward-Euler"):
         C.resolve(raw, [("numerics.dt", 1.2)])
     cfg = C.resolve(raw, [("numerics.dt", 1.2), ("numerics.integrator", "area_implicit")])
-    assert C.numerics_of(cfg, 41).integrator == "area_implicit"
+    assert cfg.numerics_at(41).integrator == "area_implicit"
 
 
 def test_explicit_points_and_per_n_pe_grid():
     cfg = C.resolve({"grid": {"points": [[0.1, 1.6], [0.1, 2.4], [2.0, 0.6]]}, "system": {"n": [6, 8]}})
-    assert C.points_of(cfg, 6) == [(0.1, 1.6), (0.1, 2.4), (2.0, 0.6)] == C.points_of(cfg, 8)
-    assert cfg["grid"]["d"] is None and cfg["grid"]["Pe"] is None
+    assert cfg.points(6) == [(0.1, 1.6), (0.1, 2.4), (2.0, 0.6)] == cfg.points(8)
+    assert cfg.grid.d is None and cfg.grid.Pe is None
     with pytest.raises(C.ConfigError, match=r"grid\.points\[1\] d = 0\.0 is out of range"):
         C.resolve({"grid": {"points": [[0.1, 1.0], [0.0, 1.0]]}})
     with pytest.raises(C.ConfigError, match=r"grid\.d is required .*or give grid\.points"):
@@ -416,10 +416,10 @@ def test_explicit_points_and_per_n_pe_grid():
         "grid": {"d": [0.1], "Pe": [1.0, 2.0], "Pe_for_n": {"6": {"start": 1.8, "stop": 2.2, "step": 0.05}}},
     }
     cfg = C.resolve(raw)
-    assert [pe for _, pe in C.points_of(cfg, 6)] == [1.8, 1.85, 1.9, 1.95, 2.0, 2.05, 2.1, 2.15, 2.2]
-    assert C.points_of(cfg, 10) == [(0.1, 1.0), (0.1, 2.0)]
+    assert [pe for _, pe in cfg.points(6)] == [1.8, 1.85, 1.9, 1.95, 2.0, 2.05, 2.1, 2.15, 2.2]
+    assert cfg.points(10) == [(0.1, 1.0), (0.1, 2.0)]
     cfg = C.resolve(raw, [C.parse_override("grid.Pe_for_n.10=[3.0]")])
-    assert C.points_of(cfg, 10) == [(0.1, 3.0)]
+    assert cfg.points(10) == [(0.1, 3.0)]
     with pytest.raises(C.ConfigError, match=r"grid\.Pe_for_n\.6: repeated values \[1\.0\]"):
         C.resolve(raw, [("grid.Pe_for_n.6", [1.0, 1.0])])
     with pytest.raises(C.ConfigError, match=r"grid\.Pe_for_n\.06: keys must be"):
@@ -429,7 +429,7 @@ def test_explicit_points_and_per_n_pe_grid():
     # every N's batches and seeds follow the per-N grid
     cfg = C.resolve(raw)
     batches = P.plan(cfg, "cpu")
-    want = {(6, pe) for _, pe in C.points_of(cfg, 6)} | {(10, 1.0), (10, 2.0)}
+    want = {(6, pe) for _, pe in cfg.points(6)} | {(10, 1.0), (10, 2.0)}
     assert {(b.n, pe) for b in batches for pe in b.Pe} == want
     assert all(len(set(b.seed)) == b.B for b in batches)
 

@@ -32,11 +32,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import config as C
 from .analysis.msd import d_eff, msd_fft
 from .analysis.neighbors import BondOrder
 from .analysis.phases import dynamical_label, intermittency, is_intermittent, label_method_a, label_method_b, pool_psi6
 from .analysis.structure import eccentricity, local_overlap, shape_index
+from .config import Sweep
 from .files import atomic_save_npz, atomic_write_json, load_verified_npz, sha256_file
 from .geometry import Box, triangular_lattice
 from .h5md import h5md_manifest, write_h5md
@@ -236,20 +236,20 @@ class Checkpoints:
 
 
 # ---------------------------------------------------------------------- one batch
-def build(cfg: dict, spec: BatchSpec, device: str, stream: bool = False):
+def build(cfg: Sweep, spec: BatchSpec, device: str, stream: bool = False):
     box = Box(*spec.box)
-    sy = cfg["system"]
+    sy = cfg.system
     return Simulator.from_centres(
         triangular_lattice(spec.n, box),
         box,
         list(zip(spec.d, spec.Pe, strict=True)),
         seeds=spec.seed,
-        model=C.model_of(cfg),
-        numerics=C.numerics_of(cfg, spec.L),
-        init_radius=sy["init_radius"],
-        jitter=sy["jitter"],
+        model=cfg.model,
+        numerics=cfg.numerics_at(spec.L),
+        init_radius=sy.init_radius,
+        jitter=sy.jitter,
         device=device,
-        force=cfg["numerics"]["force_unstable"],
+        force=cfg.force_unstable,
         stream=stream,
     )
 
@@ -291,7 +291,7 @@ class Deadline:
 
 
 def run_batch(
-    cfg: dict, spec: BatchSpec, out, device: str = "auto", progress=None, log=_stderr, deadline: float | None = None
+    cfg: Sweep, spec: BatchSpec, out, device: str = "auto", progress=None, log=_stderr, deadline: float | None = None
 ) -> BatchResult:
     """Run (or resume, or just check) one batch; idempotent, safe to call again after any interruption.
 
@@ -304,7 +304,7 @@ def run_batch(
 
 
 def batch_turns(
-    cfg: dict,
+    cfg: Sweep,
     spec: BatchSpec,
     out,
     device: str = "auto",
@@ -324,7 +324,7 @@ def batch_turns(
         result.messages.append(msg)
         log(f"batch {spec.id}: {msg}")
 
-    S = cfg["protocol"]["production_steps"] // cfg["protocol"]["sample_every"]
+    S = cfg.protocol.production_steps // cfg.protocol.sample_every
     rebuilding = False
     if p.table.exists():
         try:
@@ -368,18 +368,18 @@ def batch_turns(
     return result
 
 
-def _complete(p: BatchPaths, man: dict, cfg: dict) -> bool:
+def _complete(p: BatchPaths, man: dict, cfg: Sweep) -> bool:
     """Whether the batch directory holds the record of a final checkpoint (so its outputs can be rebuilt;
     the checkpoint and segments are verified when the batch resumes from it)."""
-    pr = cfg["protocol"]
-    total = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
+    pr = cfg.protocol
+    total = pr.total_steps
     ck = Checkpoints(p.bdir, manifest_id(man))
     cands = ck.candidates(lambda m: None) if p.bdir.exists() else []
     return bool(cands) and int(cands[0][1]["step"]) == total
 
 
 def _run(
-    cfg: dict, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say, clock: Deadline, stream: bool
+    cfg: Sweep, spec: BatchSpec, p: BatchPaths, man: dict, device: str, progress, say, clock: Deadline, stream: bool
 ) -> Generator[None, None, bool]:
     """Run the batch to its end (True), or until ``clock`` is due (False: checkpointed, resumable);
     yields after queuing each chunk of steps."""
@@ -388,10 +388,10 @@ def _run(
     _prepare_dir(p, man, say)
     mid = manifest_id(man)
     ckpts = Checkpoints(p.bdir, mid)
-    pr = cfg["protocol"]
-    R, E, P = pr["relax_steps"], pr["equilibrate_steps"], pr["production_steps"]
-    every, ck, chunk = pr["sample_every"], pr["checkpoint_every"], cfg["run"]["chunk"]
-    fe = pr["fields_every"] or None
+    pr = cfg.protocol
+    R, E, P = pr.relax_steps, pr.equilibrate_steps, pr.production_steps
+    every, ck, chunk = pr.sample_every, pr.checkpoint_every, cfg.run.chunk
+    fe = pr.fields_every or None
     total = R + E + P
     sim, segments = ckpts.resume(device, say, stream)
     if sim is None:
@@ -461,7 +461,7 @@ def _run(
     params = {k: np.array([r[k] for r in rows]) for k in ("d", "Pe", "alpha", "K", "v0", "seed", "replica", "L")}
     params["status"] = np.array([r["status"] for r in rows]).astype(str)
     structure = None
-    if cfg["run"]["keep"] == "series":  # what the tables, labels and figures are computed from, no more
+    if cfg.run.keep == "series":  # what the tables, labels and figures are computed from, no more
         if fe:  # the snapshots' per-cell structure rows (made segment by segment) instead of the fields
             structure = samples["structure"]
         fields = None
@@ -473,7 +473,7 @@ def _run(
         samples,
         params,
         obs,
-        cfg,
+        cfg.raw,
         fields,
         manifest=man,
         msd=(lag_times(cfg), msd),
@@ -481,7 +481,7 @@ def _run(
     )
     atomic_write_json(
         p.table,
-        {"manifest": man, "provenance": provenance(), "analysis": analysis_key(cfg), "rows": rows},
+        {"manifest": man, "provenance": provenance(), "analysis": cfg.analysis_key, "rows": rows},
         indent=None,
     )
     _remove_batch_dir(p)
@@ -496,13 +496,7 @@ def _remove_batch_dir(p: BatchPaths) -> None:
         pass
 
 
-def msd_every(cfg: dict) -> int:
-    """Steps between the positions the MSD is computed from (``protocol.msd_every``, 0: every sample)."""
-    pr = cfg["protocol"]
-    return pr["msd_every"] or pr["sample_every"]
-
-
-def _merge(parts: list[dict], fe, box: tuple[int, int], cfg: dict) -> dict:
+def _merge(parts: list[dict], fe, box: tuple[int, int], cfg: Sweep) -> dict:
     """One production segment from the sub-runs that reported progress.
 
     |Ψ6|(t) and ⟨|ΔN_nn|⟩(t) are computed here, frame by frame (the same numbers as from the whole
@@ -520,11 +514,11 @@ def _merge(parts: list[dict], fe, box: tuple[int, int], cfg: dict) -> dict:
     bo = BondOrder(box).compute(pos.transpose(1, 0, 2, 3).reshape(B * S, N, 2))
     out["psi6"] = bo.psi6.reshape(B, S).T.copy()
     out["defects"] = bo.defects.reshape(B, S).T.copy()
-    pr = cfg["protocol"]
-    keep = (out["step"] - (pr["relax_steps"] + pr["equilibrate_steps"])) % msd_every(cfg) == 0
+    pr = cfg.protocol
+    keep = (out["step"] - pr.production_start) % pr.msd_stride == 0
     out["msd_step"] = out["step"][keep].astype(np.int64)
     out["msd_position"] = pos[keep]
-    series = cfg["run"]["keep"] == "series"
+    series = cfg.run.keep == "series"
     if not series:
         out["position"] = pos
         for k in ("theta", "area"):
@@ -555,13 +549,13 @@ def _load_segment(bdir: Path, k: int, digest: str) -> dict:
         raise BatchDamaged(f"production segment {e}") from None
 
 
-def _gather(bdir: Path, segments: list[str], cfg: dict) -> dict:
+def _gather(bdir: Path, segments: list[str], cfg: Sweep) -> dict:
     """The production series of all segments (verified), without the field snapshots: every sample's
     step, time, |Ψ6|, ⟨|ΔN_nn|⟩ (and positions, angles, areas when kept), the MSD's positions, and
     (series mode) the snapshots' structure rows under ``structure``, all read in one pass."""
-    pr = cfg["protocol"]
-    want = {"step": pr["production_steps"] // pr["sample_every"], "msd_step": pr["production_steps"] // msd_every(cfg)}
-    keys = [*SAMPLE_SERIES, *MSD_SERIES] + (list(FULL_SERIES) if cfg["run"]["keep"] == "full" else [])
+    pr = cfg.protocol
+    want = {"step": pr.production_steps // pr.sample_every, "msd_step": pr.production_steps // cfg.protocol.msd_stride}
+    keys = [*SAMPLE_SERIES, *MSD_SERIES] + (list(FULL_SERIES) if cfg.run.keep == "full" else [])
     parts: dict[str, list] = {k: [] for k in keys}
     rows: dict[str, list] = {k: [] for k in ("step", *STRUCTURE_COLUMNS)}
     for k, digest in enumerate(segments):
@@ -593,20 +587,15 @@ def _field_blocks(bdir: Path, segments: list[str]):
             yield z["field_step"], z["fields"], z["field_offsets"]
 
 
-def analysis_key(cfg: dict) -> dict:
-    """The [analysis] settings the analysis columns depend on (not the figure switch)."""
-    return {k: v for k, v in cfg["analysis"].items() if k != "figure"}
-
-
-def replica_analysis(cfg: dict, status: str, v0: float, psi6, defects, msd, lags) -> dict:
+def replica_analysis(cfg: Sweep, status: str, v0: float, psi6, defects, msd, lags) -> dict:
     """The analysis columns of one replica from its |Ψ6|(t), ⟨|ΔN_nn|⟩(t) and MSD curve (SPEC §5).
 
     A replica that is not healthy (``status`` ≠ 'ok') gets NaN numbers and its status as labels.
     """
 
-    an, th = cfg["analysis"], C.thresholds_of(cfg)
-    Dr, dt = cfg["model"]["Dr"], cfg["numerics"]["dt"]
-    sample_dt = cfg["protocol"]["sample_every"] * dt
+    an, th = cfg.analysis, cfg.thresholds
+    Dr, dt = cfg.model.Dr, cfg.numerics.dt
+    sample_dt = cfg.protocol.sample_every * dt
     psi6, defects = np.asarray(psi6, np.float64), np.asarray(defects, np.float64)
     nan = float("nan")
     if status != "ok":
@@ -615,7 +604,7 @@ def replica_analysis(cfg: dict, status: str, v0: float, psi6, defects, msd, lags
         out["label_dynamical"] = out["label_A"] = out["label_B"] = status
         return out
     S = psi6.size
-    de = d_eff(np.asarray(msd, np.float64), np.asarray(lags, np.float64), float(v0), Dr, tuple(an["deff_window"]))
+    de = d_eff(np.asarray(msd, np.float64), np.asarray(lags, np.float64), float(v0), Dr, an.deff_window)
     inter = intermittency(defects, sample_dt, Dr, th.defects, th.min_duration)
     st = pool_psi6([S], [float(psi6.mean())], [float(psi6.var())])
     out = {
@@ -635,13 +624,13 @@ def replica_analysis(cfg: dict, status: str, v0: float, psi6, defects, msd, lags
     return out
 
 
-def lag_times(cfg: dict) -> np.ndarray:
+def lag_times(cfg: Sweep) -> np.ndarray:
     """The MSD's lag times [δt]: one per ``msd_every`` steps of production."""
-    every = msd_every(cfg)
-    return np.arange(cfg["protocol"]["production_steps"] // every) * every * cfg["numerics"]["dt"]
+    every = cfg.protocol.msd_stride
+    return np.arange(cfg.protocol.production_steps // every) * every * cfg.numerics.dt
 
 
-def analyse_batch(cfg: dict, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, np.ndarray]:
+def analyse_batch(cfg: Sweep, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, np.ndarray]:
     """Per-replica rows (plain dicts), the observables series and the MSD curves (S, B) from the production
     samples."""
 
@@ -725,7 +714,7 @@ def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.
     return psi6, defects, msd
 
 
-def relabel_rows(cfg: dict, rows: pd.DataFrame, psi6, defects, msd) -> pd.DataFrame:
+def relabel_rows(cfg: Sweep, rows: pd.DataFrame, psi6, defects, msd) -> pd.DataFrame:
     """The replica rows of one batch with their analysis columns recomputed from the kept series under
     this config's [analysis] settings (the simulation columns unchanged)."""
     lags = lag_times(cfg)

@@ -18,6 +18,7 @@ import math
 import os
 import re
 import tomllib
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -301,15 +302,6 @@ def parse_shard(key: str, v: Any) -> str:
     return f"{i}/{k}"
 
 
-def shard_of(cfg: dict) -> tuple[int, int] | None:
-    """(i, k) of ``run.shard``, or None for the whole sweep."""
-    s = cfg["run"]["shard"]
-    if not s:
-        return None
-    i, k = s.split("/")
-    return int(i), int(k)
-
-
 def parse_override(s: str) -> tuple[str, Any]:
     """``section.key=value`` with a TOML value (bare words are taken as strings)."""
     if "=" not in s:
@@ -371,7 +363,7 @@ def _apply_override(raw: dict, k: str, v: Any) -> None:
     node[parts[-1]] = v
 
 
-def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
+def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> Sweep:
     """Validate ``raw`` (+ overrides) against the schema and fill in defaults."""
     raw = copy.deepcopy(raw)
     for k, v in overrides:
@@ -391,14 +383,14 @@ def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
         for key, spec in keys.items():
             name = f"{sec}.{key}"
             cfg[sec][key] = _check_value(name, spec, given[key]) if key in given else copy.deepcopy(spec[1])
-    model_of(cfg)  # the model's own rules (ModelParams)
-    numerics_of(cfg, L_RANGE[1] if cfg["numerics"]["L"] == "auto" else None)  # and the numerics' (per L below)
+    _model(cfg)  # the model's own rules (ModelParams)
+    _numerics(cfg, L_RANGE[1] if cfg["numerics"]["L"] == "auto" else None)  # and the numerics' (per L below)
     _check_grid(cfg)
     _cross_checks(cfg)
-    return cfg
+    return Sweep.from_resolved(cfg)
 
 
-def reload(stored: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
+def reload(stored: dict, overrides: list[tuple[str, Any]] = ()) -> Sweep:
     """Validate a resolved config again (a RESULTS_DIR's ``config.json``), with overrides."""
     if not isinstance(stored, dict):
         raise ConfigError("config.json: expected a table of sections")
@@ -410,7 +402,7 @@ def reload(stored: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
 
 def _check_grid(cfg: dict) -> None:
     g = cfg["grid"]
-    sizes = sizes_of(cfg)
+    sizes = _sizes(cfg)
     if g["points"] is not None:
         given = [k for k in ("d", "Pe") if g[k] is not None]
         if given:
@@ -434,7 +426,7 @@ def _check_grid(cfg: dict) -> None:
                 "grid.Pe is required (a list, or a table with start, stop, step)"
                 + (f" for n = {uncovered} (not in grid.Pe_for_n)" if g["Pe_for_n"] else "")
             )
-    tasks = sum(len(points_of(cfg, n)) for n in sizes) * g["replicas"]
+    tasks = sum(len(_points(cfg, n)) for n in sizes) * g["replicas"]
     if tasks > MAX_TASKS:
         raise ConfigError(
             f"grid: {tasks} tasks (points × replicas × N) is more than one sweep can plan (at most {MAX_TASKS}); "
@@ -445,11 +437,11 @@ def _check_grid(cfg: dict) -> None:
 def _check_model(cfg: dict) -> None:
     """Every point's (d, Pe) under this model.  A sweep needs D_r > 0 even at Pe = 0: its analysis
     counts time in units of 1/D_r (the D_eff window, method B's smoothing)."""
-    model = model_of(cfg)
+    model = _model(cfg)
     if model.Dr == 0:
         raise ConfigError("model.Dr = 0 leaves Pe = v0/(D_r R) undefined (every v0 would be 0); allowed > 0")
-    for n in sizes_of(cfg):
-        for d, pe in points_of(cfg, n):
+    for n in _sizes(cfg):
+        for d, pe in _points(cfg, n):
             check_point(d, pe, model)
 
 
@@ -479,7 +471,7 @@ def _cross_checks(cfg: dict) -> None:
                 "protocol.fields_every > 0 needs relax_steps + equilibrate_steps to be a multiple of sample_every "
                 "(snapshots are taken at sample steps that are multiples of fields_every)"
             )
-        if field_count(cfg) == 0:
+        if Protocol(**cfg["protocol"]).field_count == 0:
             raise ConfigError(
                 f"protocol.fields_every = {pr['fields_every']} gives no snapshot during production "
                 f"(steps {start} to {total}); use a smaller value or 0"
@@ -510,11 +502,11 @@ def _cross_checks(cfg: dict) -> None:
     if run["scheduler"] and run["workers"]:
         raise ConfigError("run.scheduler (an existing cluster) and run.workers (a LocalCluster) are exclusive")
     _check_model(cfg)
-    model = model_of(cfg)
+    model = _model(cfg)
     sy = cfg["system"]
     auto = cfg["numerics"]["L"] == "auto"
-    for n in sizes_of(cfg):
-        Lx, Ly = box_of(cfg, n)
+    for n in _sizes(cfg):
+        Lx, Ly = _box(cfg, n)
         for L, (d, pe) in _subdomains(cfg, n).items():
             where = f"numerics.L = 'auto' gives L = {L} at (d, Pe) = ({d:g}, {pe:g}); " if auto else ""
             name = "L" if auto else "numerics.L"
@@ -523,44 +515,32 @@ def _cross_checks(cfg: dict) -> None:
                     f"{where}the box {Lx}×{Ly} for n = {n} is smaller than {name} = {L}: a cell would overlap "
                     f"itself; use a larger n{' or set numerics.L' if auto else ' or a smaller subdomain'}"
                 )
-            nm = numerics_of(cfg, L)  # recentre ≤ L/4 and the rest of Numerics' own checks
+            nm = _numerics(cfg, L)  # recentre ≤ L/4 and the rest of Numerics' own checks
             check_cells(model, nm)
             check_subdomain(model, nm, name=name, where=where)
             check_initial_radius(model, nm, sy["init_radius"], name=name, where=where)
     checked: set[float] = set()
-    for n in sizes_of(cfg):
-        for d, pe in points_of(cfg, n):
+    for n in _sizes(cfg):
+        for d, pe in _points(cfg, n):
             if d not in checked:
                 checked.add(d)
-                check_stability(model, numerics_of(cfg, L_of(cfg, d, pe)), d, force=cfg["numerics"]["force_unstable"])
+                check_stability(model, _numerics(cfg, _L(cfg, d, pe)), d, force=cfg["numerics"]["force_unstable"])
 
 
 def _subdomains(cfg: dict, n: int) -> dict[int, tuple[float, float]]:
     """The distinct subdomain sides of N = n², each with the first point that uses it."""
     out: dict[int, tuple[float, float]] = {}
-    for d, pe in points_of(cfg, n):
-        out.setdefault(L_of(cfg, d, pe), (d, pe))
+    for d, pe in _points(cfg, n):
+        out.setdefault(_L(cfg, d, pe), (d, pe))
     return out
 
 
-def field_count(cfg: dict) -> int:
-    """Field snapshots per replica: sample steps of production that are multiples of fields_every."""
-    pr = cfg["protocol"]
-    fe = pr["fields_every"]
-    if not fe:
-        return 0
-    start = pr["relax_steps"] + pr["equilibrate_steps"]
-    if start % pr["sample_every"]:
-        return 0
-    return (start + pr["production_steps"]) // fe - start // fe
-
-
-def sizes_of(cfg: dict) -> list[int]:
+def _sizes(cfg: dict) -> list[int]:
     n = cfg["system"]["n"]
     return list(n) if isinstance(n, list) else [n]
 
 
-def points_of(cfg: dict, n: int) -> list[tuple[float, float]]:
+def _points(cfg: dict, n: int) -> list[tuple[float, float]]:
     """The (d, Pe) points of N = n², in grid order (d outer, Pe inner; or as listed in grid.points)."""
     g = cfg["grid"]
     if g["points"] is not None:
@@ -569,24 +549,24 @@ def points_of(cfg: dict, n: int) -> list[tuple[float, float]]:
     return [(d, pe) for d in g["d"] for pe in pes]
 
 
-def L_of(cfg: dict, d: float, Pe: float) -> int:
+def _L(cfg: dict, d: float, Pe: float) -> int:
     """Subdomain side of the point (d, Pe): numerics.L, or ``subdomain_for`` when it is 'auto'."""
     L = cfg["numerics"]["L"]
-    return subdomain_for(model_of(cfg), d, Pe) if L == "auto" else int(L)
+    return subdomain_for(_model(cfg), d, Pe) if L == "auto" else int(L)
 
 
-def box_of(cfg: dict, n: int) -> tuple[int, int]:
+def _box(cfg: dict, n: int) -> tuple[int, int]:
     sy = cfg["system"]
     Lx = sy["Lx"] if sy["Lx"] is not None else int(round(sy["spacing"] * n))
     Ly = sy["Ly"] if sy["Ly"] is not None else int(math.floor(sy["spacing"] * n * math.sqrt(3.0) / 2.0))
     return Lx, Ly
 
 
-def model_of(cfg: dict) -> ModelParams:
+def _model(cfg: dict) -> ModelParams:
     return ModelParams(**cfg["model"])
 
 
-def numerics_of(cfg: dict, L: int | None = None) -> Numerics:
+def _numerics(cfg: dict, L: int | None = None) -> Numerics:
     """The Numerics of a batch with subdomain side ``L`` (required when numerics.L is 'auto')."""
     nm = {k: v for k, v in cfg["numerics"].items() if k != "force_unstable"}
     if L is not None:
@@ -595,18 +575,6 @@ def numerics_of(cfg: dict, L: int | None = None) -> Numerics:
         raise ValueError("numerics.L = 'auto': pass the batch's L")
     nm["area_range"] = tuple(nm["area_range"])
     return Numerics(**nm)
-
-
-def thresholds_of(cfg: dict):
-    an = cfg["analysis"]
-    return Thresholds(
-        d_eff=an["d_eff_threshold"],
-        psi6_sem=an["psi6_sem_threshold"],
-        defects=an["defect_threshold"],
-        min_duration=an["min_duration"],
-        min_jumps=an["min_jumps"],
-        min_state_fraction=an["min_state_fraction"],
-    )
 
 
 # sections whose values determine what is simulated; [analysis] only labels what was simulated, and a
@@ -653,3 +621,218 @@ def task_seed(base: int, n: int, d: float, Pe: float, replica: int) -> int:
     """A task's seed depends on its own coordinates only, never on batch packing."""
     ss = np.random.SeedSequence([base, n, int(round(d * 1e6)), int(round(Pe * 1e6)), replica])
     return int(ss.generate_state(1, dtype=np.uint32)[0] & 0x7FFFFFFF)
+
+
+# ---------------------------------------------------------------------- the typed sweep
+@dataclass(frozen=True)
+class System:
+    """[system]: N = n² cells per replica for each n, in the paper's box (or Lx × Ly) [δx]."""
+
+    n: tuple[int, ...]
+    spacing: float
+    Lx: int | None
+    Ly: int | None
+    init_radius: float
+    jitter: float
+
+
+@dataclass(frozen=True)
+class Grid:
+    """[grid]: the (d, Pe) axes (or explicit points), replicas per point, base seed."""
+
+    d: tuple[float, ...] | None
+    Pe: tuple[float, ...] | None
+    points: tuple[tuple[float, float], ...] | None
+    Pe_for_n: dict[str, tuple[float, ...]]
+    replicas: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """[protocol] [steps]: relaxation at Pe = 0, motile equilibration, sampled production."""
+
+    relax_steps: int
+    equilibrate_steps: int
+    production_steps: int
+    sample_every: int
+    fields_every: int
+    checkpoint_every: int
+    msd_every: int
+
+    @property
+    def total_steps(self) -> int:
+        return self.relax_steps + self.equilibrate_steps + self.production_steps
+
+    @property
+    def production_start(self) -> int:
+        return self.relax_steps + self.equilibrate_steps
+
+    @property
+    def samples(self) -> int:
+        """Samples of production per replica (|Ψ6|, defects)."""
+        return self.production_steps // self.sample_every
+
+    @property
+    def msd_stride(self) -> int:
+        """Steps between the positions the MSD uses (``msd_every``, or every sample)."""
+        return self.msd_every or self.sample_every
+
+    @property
+    def field_count(self) -> int:
+        """Field snapshots per replica: sample steps of production that are multiples of fields_every."""
+        fe, start = self.fields_every, self.production_start
+        if not fe or start % self.sample_every:
+            return 0
+        return (start + self.production_steps) // fe - start // fe
+
+
+@dataclass(frozen=True)
+class Run:
+    """[run]: where and how a sweep runs; none of it changes a result (``run.shard``/``keep`` say which
+    part of the sweep a RESULTS_DIR holds and how much of it is kept)."""
+
+    device: str
+    max_batch: int
+    output: str
+    executor: str
+    scheduler: str
+    workers: int
+    chunk: int
+    shard: str
+    keep: str
+    concurrent: int
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """[analysis]: thresholds and settings of the labels (a change relabels from the kept series)."""
+
+    deff_window: tuple[float, float]
+    d_eff_threshold: float
+    psi6_sem_threshold: float
+    defect_threshold: float
+    min_duration: float
+    min_jumps: int
+    min_state_fraction: float
+    figure: bool
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated grid.toml (:func:`resolve`): typed sections and the values derived from them.
+
+    ``model`` is the :class:`ModelParams` of every batch; ``numerics`` the :class:`Numerics` with the
+    fixed subdomain side, or with ``numerics.L = "auto"`` the smallest side the rule picks (a batch's
+    own is :meth:`numerics_at`); ``L`` is the setting as given, ``force_unstable`` the escape past the
+    stability bound.  ``raw`` is the resolved table of sections (what config.json stores, and what the
+    config hash is taken of).
+    """
+
+    system: System
+    model: ModelParams
+    grid: Grid
+    protocol: Protocol
+    numerics: Numerics
+    L: int | str
+    force_unstable: bool
+    run: Run
+    analysis: Analysis
+    raw: dict = field(repr=False, compare=False)
+
+    @classmethod
+    def from_resolved(cls, cfg: dict) -> Sweep:
+        sy, g, an = cfg["system"], cfg["grid"], cfg["analysis"]
+        pts = None if g["points"] is None else tuple((float(d), float(pe)) for d, pe in g["points"])
+        sizes = _sizes(cfg)
+        auto = cfg["numerics"]["L"] == "auto"
+        L0 = min(_L(cfg, d, pe) for n in sizes for d, pe in _points(cfg, n)) if auto else None
+        return cls(
+            system=System(tuple(sizes), sy["spacing"], sy["Lx"], sy["Ly"], sy["init_radius"], sy["jitter"]),
+            model=_model(cfg),
+            grid=Grid(
+                None if g["d"] is None else tuple(g["d"]),
+                None if g["Pe"] is None else tuple(g["Pe"]),
+                pts,
+                {k: tuple(v) for k, v in g["Pe_for_n"].items()},
+                g["replicas"],
+                g["seed"],
+            ),
+            protocol=Protocol(**cfg["protocol"]),
+            numerics=_numerics(cfg, L0),
+            L=cfg["numerics"]["L"],
+            force_unstable=cfg["numerics"]["force_unstable"],
+            run=Run(**cfg["run"]),
+            analysis=Analysis(**{**an, "deff_window": tuple(an["deff_window"])}),
+            raw=copy.deepcopy(cfg),
+        )
+
+    # -------------------------------------------------------------- derived
+    @property
+    def sizes(self) -> list[int]:
+        """The n of N = n², in the order given."""
+        return list(self.system.n)
+
+    def points(self, n: int) -> list[tuple[float, float]]:
+        """The (d, Pe) points of N = n², in grid order (d outer, Pe inner; or as listed in grid.points)."""
+        return _points(self.raw, n)
+
+    def box(self, n: int) -> tuple[int, int]:
+        """(Lx, Ly) of the box of N = n² cells [δx]."""
+        return _box(self.raw, n)
+
+    def L_at(self, d: float, Pe: float) -> int:
+        """Subdomain side of the point (d, Pe): numerics.L, or ``subdomain_for`` when it is 'auto'."""
+        return subdomain_for(self.model, d, Pe) if self.L == "auto" else int(self.L)
+
+    def numerics_at(self, L: int) -> Numerics:
+        """The Numerics of a batch with subdomain side L."""
+        return replace(self.numerics, L=int(L))
+
+    @property
+    def shard(self) -> tuple[int, int] | None:
+        """(i, k) of ``run.shard``, or None for the whole sweep."""
+        if not self.run.shard:
+            return None
+        i, k = self.run.shard.split("/")
+        return int(i), int(k)
+
+    @property
+    def thresholds(self) -> Thresholds:
+        an = self.analysis
+        return Thresholds(
+            d_eff=an.d_eff_threshold,
+            psi6_sem=an.psi6_sem_threshold,
+            defects=an.defect_threshold,
+            min_duration=an.min_duration,
+            min_jumps=an.min_jumps,
+            min_state_fraction=an.min_state_fraction,
+        )
+
+    @property
+    def analysis_key(self) -> dict:
+        """The [analysis] settings the labels depend on (the figure switch aside)."""
+        return {k: v for k, v in self.raw["analysis"].items() if k != "figure"}
+
+    @property
+    def simulation_key(self) -> dict:
+        return simulation_key(self.raw)
+
+    @property
+    def physics_key(self) -> dict:
+        return physics_key(self.raw)
+
+    @property
+    def config_hash(self) -> str:
+        return config_hash(self.raw)
+
+    def with_shard(self, shard: str) -> Sweep:
+        """This sweep as shard ``"i/k"`` of itself (``""``: the whole sweep); nothing else changes, so
+        nothing else is validated again (the planner asks for every shard of every count it tries)."""
+        raw = copy.deepcopy(self.raw)
+        raw["run"]["shard"] = parse_shard("run.shard", shard)
+        return replace(self, run=replace(self.run, shard=raw["run"]["shard"]), raw=raw)
+
+    def with_overrides(self, overrides: list[tuple[str, Any]]) -> Sweep:
+        """This sweep with ``section.key = value`` overrides, validated again."""
+        return reload(self.raw, overrides)

@@ -16,6 +16,7 @@ import hashlib
 from pathlib import Path
 
 from .batch import BatchResult, run_batch
+from .config import Sweep
 from .params import ConfigError
 from .plan import manifest, manifest_id
 from .simulator import init_warp
@@ -45,7 +46,7 @@ def _device_for_worker(device: str) -> str:
     return f"cuda:{k % n}"
 
 
-def _task(cfg: dict, spec, out: str, device: str, deadline: float | None = None) -> BatchResult:
+def _task(cfg: Sweep, spec, out: str, device: str, deadline: float | None = None) -> BatchResult:
     return run_batch(cfg, spec, out, _device_for_worker(device), deadline=deadline)
 
 
@@ -87,7 +88,9 @@ class DaskExecutor:
                 self._cluster.close()
             self.client, self._cluster, self._own = None, None, False
 
-    def run(self, cfg: dict, batches: list, out: Path, device: str, deadline: float | None = None) -> list[BatchResult]:
+    def run(
+        self, cfg: Sweep, batches: list, out: Path, device: str, deadline: float | None = None
+    ) -> list[BatchResult]:
         from distributed import as_completed
 
         opened_here = self.client is None

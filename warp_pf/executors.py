@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Protocol
 
 from .batch import BatchResult, batch_turns
+from .config import Sweep
 from .progress import Progress
 from .turns import interleave
 
@@ -24,7 +25,7 @@ class Executor(Protocol):
     def open(self) -> None: ...
 
     def run(
-        self, cfg: dict, batches: list, out: Path, device: str, deadline: float | None = None
+        self, cfg: Sweep, batches: list, out: Path, device: str, deadline: float | None = None
     ) -> list[BatchResult]: ...
 
     def close(self) -> None: ...
@@ -44,9 +45,11 @@ class LocalExecutor:
     def close(self) -> None:
         pass
 
-    def run(self, cfg: dict, batches: list, out: Path, device: str, deadline: float | None = None) -> list[BatchResult]:
-        pr = cfg["protocol"]
-        steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
+    def run(
+        self, cfg: Sweep, batches: list, out: Path, device: str, deadline: float | None = None
+    ) -> list[BatchResult]:
+        pr = cfg.protocol
+        steps = pr.total_steps
         k = min(self.concurrent, max(len(batches), 1))
 
         def task(b):
@@ -63,12 +66,12 @@ class LocalExecutor:
         return interleave([task(b) for b in batches], k)
 
 
-def make_executor(cfg: dict) -> Executor:
-    kind = cfg["run"]["executor"]
+def make_executor(cfg: Sweep) -> Executor:
+    kind = cfg.run.executor
     if kind == "local":
-        return LocalExecutor(cfg["run"]["concurrent"])
+        return LocalExecutor(cfg.run.concurrent)
     if kind == "dask":
         from .dask_executor import DaskExecutor
 
-        return DaskExecutor(cfg["run"]["scheduler"], cfg["run"]["workers"])
+        return DaskExecutor(cfg.run.scheduler, cfg.run.workers)
     raise ValueError(kind)

@@ -30,6 +30,7 @@ import pandas as pd
 
 from . import config as C
 from .analysis.phase_diagram import draw_phase_diagram
+from .config import Sweep
 from .files import atomic_write_csv, atomic_write_json
 from .params import ConfigError
 from .plan import BatchSpec, code_version, point_order, shard_assignment, stored_plan
@@ -44,13 +45,13 @@ class Shard:
     """One RESULTS_DIR to merge: its config, its plan and what its batches say about it."""
 
     path: Path
-    cfg: dict
+    cfg: Sweep
     batches: list[BatchSpec]
     versions: dict = field(default_factory=dict)
 
     @property
     def name(self) -> str:
-        return self.cfg["run"]["shard"] or "whole sweep"
+        return self.cfg.run.shard or "whole sweep"
 
     def points(self) -> set[tuple[int, float, float]]:
         return {(b.n, d, pe) for b in self.batches for d, pe in zip(b.d, b.Pe, strict=True)}
@@ -98,13 +99,14 @@ def unfinished(s: Shard) -> list[int]:
 def check_shards(shards: list[Shard]) -> None:
     """Refuse shards that cannot form one result (see the module doc)."""
     first = shards[0]
-    h, v = C.config_hash(first.cfg), None
+    h, v = first.cfg.config_hash, None
     seen: dict[str, Path] = {}
     owner: dict[tuple, Path] = {}
     for s in shards:
-        if C.config_hash(s.cfg) != h:
+        if s.cfg.config_hash != h:
             raise _refuse(
-                s.path, f"config differs from {first.path}'s ({_first_difference(s.cfg, first.cfg)}): another sweep"
+                s.path,
+                f"config differs from {first.path}'s ({_first_difference(s.cfg.raw, first.cfg.raw)}): another sweep",
             )
         for b in s.batches:
             try:
@@ -119,7 +121,7 @@ def check_shards(shards: list[Shard]) -> None:
                 v, v_from = ver, s.path
             elif ver != v:
                 raise _refuse(s.path, f"code_version {ver!r} differs from {v_from}'s {v!r}")
-            if man.get("config_hash") != h or man.get("shard", "") != s.cfg["run"]["shard"]:
+            if man.get("config_hash") != h or man.get("shard", "") != s.cfg.run.shard:
                 raise _refuse(s.path, f"tables/batch_{b.id:03d}.json belongs to another run (its manifest differs)")
         if s.name in seen:
             raise _refuse(s.path, f"shard {s.name} is given twice (also {seen[s.name]})")
@@ -155,7 +157,7 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
     check_shards(shards)
     given = {k for k, _ in overrides}
     for s in shards[1:]:  # the analysis the merge relabels with must not depend on the order of the shards
-        a, b = shards[0].cfg["analysis"], s.cfg["analysis"]
+        a, b = shards[0].cfg.raw["analysis"], s.cfg.raw["analysis"]
         diff = [k for k in sorted(a) if k != "figure" and a[k] != b[k] and f"analysis.{k}" not in given]
         if diff:
             k = diff[0]
@@ -164,10 +166,7 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
                 f"analysis.{k} = {b[k]!r} here, {a[k]!r} in {shards[0].path}: say which to use "
                 f"(--set analysis.{k}=VALUE); the merge relabels every shard with it",
             )
-    whole = json.loads(json.dumps(shards[0].cfg))
-    whole["run"]["shard"] = ""
-    whole["run"]["output"] = str(out)
-    cfg = C.reload(whole, list(overrides))
+    cfg = shards[0].cfg.with_overrides([("run.shard", ""), ("run.output", str(out)), *overrides])
     have = set().union(*(s.points() for s in shards))
     ks = sorted({int(s.name.split("/")[1]) for s in shards if "/" in s.name})
     miss = [(n, d, pe) for n, _, d, pe in point_order(cfg) if (n, d, pe) not in have]
@@ -184,40 +183,42 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
             f"N = {miss[0][0] ** 2}, d = {miss[0][1]:g}, Pe = {miss[0][2]:g}); merge them too, or --partial"
         )
     frames: list[pd.DataFrame] = []
+    analysis = [(f"analysis.{k}", v) for k, v in cfg.raw["analysis"].items()]
     for s in shards:
+        own = s.cfg.with_overrides(analysis)  # the shard's run (its manifests), the merge's labels
         for b in s.batches:
             try:
-                rows = batch_rows(cfg | {"run": s.cfg["run"]}, s.path, b)
+                rows = batch_rows(own, s.path, b)
             except RelabelError as e:
                 raise _refuse(s.path, str(e)) from None
-            frames.append(rows.assign(shard=s.cfg["run"]["shard"]))  # where it ran, beside its batch
+            frames.append(rows.assign(shard=s.cfg.run.shard))  # where it ran, beside its batch
     rows = sort_rows(frames)
     points = aggregate(rows, cfg)
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", cfg)
+    atomic_write_json(out / "config.json", cfg.raw)
     atomic_write_csv(out / "replicas.csv", rows)
     atomic_write_csv(out / "points.csv", points)
     atomic_write_json(
         out / "merge.json",
         {
-            "config_hash": C.config_hash(cfg),
+            "config_hash": cfg.config_hash,
             "code_version": code_version(),
             "sources": [
                 {
                     "path": str(s.path),
-                    "shard": s.cfg["run"]["shard"],
+                    "shard": s.cfg.run.shard,
                     "points": len(s.points()),
                     "versions": s.versions,
                 }
                 for s in shards
             ],
-            "analysis": {k: v for k, v in cfg["analysis"].items() if k != "figure"},
+            "analysis": cfg.analysis_key,
             "unfinished": [str(s.path) for s, _ in waiting],
             "missing_points": [[n * n, d, pe] for n, d, pe in miss],
             "missing_shards": missing_shards,
         },
     )
-    if cfg["analysis"]["figure"] and len(points):
+    if cfg.analysis.figure and len(points):
         draw_phase_diagram(points, out / "figures")
     log(f"merged {len(shards)} shard(s), {len(have)} points, {len(rows)} replicas into {out}/")
     if miss:

@@ -27,6 +27,7 @@ import numpy as np
 from . import config as C
 from . import layout
 from ._version import __version__
+from .config import Sweep
 from .geometry import Box, triangular_lattice
 from .params import ConfigError
 from .simulator import Simulator, init_warp
@@ -114,13 +115,13 @@ def provenance() -> dict:
     return out
 
 
-def manifest(cfg: dict, spec: BatchSpec) -> dict:
+def manifest(cfg: Sweep, spec: BatchSpec) -> dict:
     """What a batch is: every file of the batch carries this, and a rerun reuses a file only if it matches."""
     return {
         "format": PLAN_FORMAT,
-        "config_hash": C.config_hash(cfg),
+        "config_hash": cfg.config_hash,
         "code_version": code_version(),
-        "shard": cfg["run"]["shard"],
+        "shard": cfg.run.shard,
         "batch": spec.id,
         "n": spec.n,
         "box": list(spec.box),
@@ -157,14 +158,14 @@ def manifest_difference(found: dict, expected: dict) -> str:
 
 
 # ---------------------------------------------------------------------- sizes
-def itemsize(cfg: dict) -> int:
-    return layout.itemsize(cfg["numerics"]["precision"])
+def itemsize(cfg: Sweep) -> int:
+    return layout.itemsize(cfg.numerics.precision)
 
 
-def bytes_per_replica(cfg: dict, n: int, box: tuple[int, int], L: int) -> int:
+def bytes_per_replica(cfg: Sweep, n: int, box: tuple[int, int], L: int) -> int:
     """Device memory of one replica, as the simulator allocates it (:mod:`warp_pf.layout`)."""
-    nm = cfg["numerics"]
-    return layout.replica_device_bytes(n * n, L, box, nm["precision"], nm["h_sum"])
+    nm = cfg.numerics
+    return layout.replica_device_bytes(n * n, L, box, nm.precision, nm.h_sum)
 
 
 def state_bytes(n: int, box: tuple[int, int], L: int, itemsize: int) -> int:
@@ -185,28 +186,28 @@ class Cost:
     site_updates: int  # cell-site updates, B·N·L²·steps
 
 
-def batch_cost(cfg: dict, n: int, box: tuple[int, int], L: int, B: int, device: str) -> Cost:
-    pr = cfg["protocol"]
+def batch_cost(cfg: Sweep, n: int, box: tuple[int, int], L: int, B: int, device: str) -> Cost:
+    pr = cfg.protocol
     isz = itemsize(cfg)
     N = n * n
-    S = pr["production_steps"] // pr["sample_every"]
-    F = C.field_count(cfg)
-    F_seg = min(F, pr["checkpoint_every"] // pr["fields_every"] + 1) if F else 0
+    S = pr.production_steps // pr.sample_every
+    F = cfg.protocol.field_count
+    F_seg = min(F, pr.checkpoint_every // pr.fields_every + 1) if F else 0
     snap = N * (L * L * isz + 2 * 4)  # one replica's snapshot: fields + offsets
-    steps = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
+    steps = pr.total_steps
     dev = B * bytes_per_replica(cfg, n, box, L)
     observables = 3 * S * B * 8 + 3 * S * 8  # |Ψ6|, ⟨|ΔN_nn|⟩, MSD (S, B) float64; steps, times, lags
     series_h5 = S * B * N * (16 + 4 + 4) + observables
     series_host = S * B * N * (16 + 8 + 8) + observables
     fields = F * B * snap
-    if cfg["run"]["keep"] == "series":  # observables, and per-cell structure rows instead of the fields
+    if cfg.run.keep == "series":  # observables, and per-cell structure rows instead of the fields
         series_h5 = observables
         fields = F * B * N * 6 * 4
     ckpt = 2 * B * state_bytes(n, box, L, isz)
     host = BASELINE_HOST_BYTES + series_host + 3 * F_seg * B * snap + B * state_bytes(n, box, L, isz)
     if not device.startswith("cuda"):
         # the simulator's arrays live in host memory, and its build holds the initial and padded fields
-        host += dev + B * layout.replica_build_bytes(n * n, L, cfg["numerics"]["precision"])
+        host += dev + B * layout.replica_build_bytes(n * n, L, cfg.numerics.precision)
     return Cost(
         device=dev,
         host=host,
@@ -310,24 +311,24 @@ def device_free(device: str) -> tuple[int, str] | None:
     return int(d.free_memory), d.name
 
 
-def concurrency(cfg: dict) -> int | None:
+def concurrency(cfg: Sweep) -> int | None:
     """Batches that run at once on this host (None: on other hosts, a Dask scheduler's workers)."""
-    run = cfg["run"]
-    if run["executor"] == "dask":
-        return None if run["scheduler"] else run["workers"]
-    return run["concurrent"]
+    run = cfg.run
+    if run.executor == "dask":
+        return None if run.scheduler else run.workers
+    return run.concurrent
 
 
-def device_share(cfg: dict) -> int:
+def device_share(cfg: Sweep) -> int:
     """Batches that share one device at a time (``run.concurrent`` locally; a Dask worker has its own)."""
-    return cfg["run"]["concurrent"] if cfg["run"]["executor"] == "local" else 1
+    return cfg.run.concurrent if cfg.run.executor == "local" else 1
 
 
 # ---------------------------------------------------------------------- packing
-def batch_capacity(cfg: dict, n: int, L: int, device: str) -> int:
+def batch_capacity(cfg: Sweep, n: int, L: int, device: str) -> int:
     """Most replicas of (n, L) in one batch: run.max_batch, half the free device memory, the host's share."""
-    box = C.box_of(cfg, n)
-    cap = cfg["run"]["max_batch"]
+    box = cfg.box(n)
+    cap = cfg.run.max_batch
     per = bytes_per_replica(cfg, n, box, L)
     free = device_free(device)
     if free is not None:
@@ -340,23 +341,18 @@ def batch_capacity(cfg: dict, n: int, L: int, device: str) -> int:
     return cap
 
 
-def total_steps(cfg: dict) -> int:
-    pr = cfg["protocol"]
-    return pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
-
-
-def point_order(cfg: dict) -> list[tuple[int, int, float, float]]:
+def point_order(cfg: Sweep) -> list[tuple[int, int, float, float]]:
     """Every (n, L, d, Pe) point of the whole sweep, in the order batches are packed: by n, then L, then grid order."""
     out = []
-    for n in C.sizes_of(cfg):
+    for n in cfg.sizes:
         by_L: dict[int, list] = {}
-        for d, pe in C.points_of(cfg, n):
-            by_L.setdefault(C.L_of(cfg, d, pe), []).append((d, pe))
+        for d, pe in cfg.points(n):
+            by_L.setdefault(cfg.L_at(d, pe), []).append((d, pe))
         out += [(n, L, d, pe) for L in sorted(by_L) for d, pe in by_L[L]]
     return out
 
 
-def shard_assignment(cfg: dict, k: int) -> list[int]:
+def shard_assignment(cfg: Sweep, k: int) -> list[int]:
     """The shard (0 … k-1) of each point of :func:`point_order`, balanced by cost.
 
     The points are cut, in packing order, into k contiguous runs of nearly equal cost
@@ -371,9 +367,9 @@ def shard_assignment(cfg: dict, k: int) -> list[int]:
     return [min(k - 1, int(k * m / cost.sum())) for m in mid]
 
 
-def check_shard(cfg: dict) -> None:
+def check_shard(cfg: Sweep) -> None:
     """Refuse a shard count that leaves a shard without points (before anything is planned)."""
-    sh = C.shard_of(cfg)
+    sh = cfg.shard
     if sh is None:
         return
     i, k = sh
@@ -390,19 +386,19 @@ def check_shard(cfg: dict) -> None:
         )
 
 
-def shard_tasks(cfg: dict) -> list[tuple[int, int, float, float, int]]:
+def shard_tasks(cfg: Sweep) -> list[tuple[int, int, float, float, int]]:
     """The (n, L, d, Pe, replica) tasks this RESULTS_DIR runs: all of them, or those of ``run.shard``."""
     pts = point_order(cfg)
-    sh = C.shard_of(cfg)
+    sh = cfg.shard
     if sh is not None:
         owner = shard_assignment(cfg, sh[1])
         pts = [p for p, o in zip(pts, owner, strict=True) if o == sh[0]]
-    return [(n, L, d, pe, r) for n, L, d, pe in pts for r in range(cfg["grid"]["replicas"])]
+    return [(n, L, d, pe, r) for n, L, d, pe in pts for r in range(cfg.grid.replicas)]
 
 
-def plan(cfg: dict, device: str) -> list[BatchSpec]:
+def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
     """Deterministic packing of every (n, d, Pe, replica) task (of the shard) into batches of one (n, L)."""
-    g = cfg["grid"]
+    g = cfg.grid
     groups: dict[tuple[int, int], list] = {}
     for n, L, d, pe, r in shard_tasks(cfg):
         groups.setdefault((n, L), []).append((d, pe, r))
@@ -412,27 +408,27 @@ def plan(cfg: dict, device: str) -> list[BatchSpec]:
         nb = math.ceil(len(tasks) / cap)
         size = math.ceil(len(tasks) / nb)
         for k in range(nb):
-            spec = BatchSpec(len(batches), n, C.box_of(cfg, n), L)
+            spec = BatchSpec(len(batches), n, cfg.box(n), L)
             for d, pe, r in tasks[k * size : (k + 1) * size]:
                 spec.d.append(d)
                 spec.Pe.append(pe)
                 spec.replica.append(r)
-                spec.seed.append(C.task_seed(g["seed"], n, d, pe, r))
+                spec.seed.append(C.task_seed(g.seed, n, d, pe, r))
             batches.append(spec)
     return batches
 
 
-def plan_document(cfg: dict, batches: list[BatchSpec]) -> dict:
-    return {"format": PLAN_FORMAT, "config_hash": C.config_hash(cfg), "batches": [b.to_dict() for b in batches]}
+def plan_document(cfg: Sweep, batches: list[BatchSpec]) -> dict:
+    return {"format": PLAN_FORMAT, "config_hash": cfg.config_hash, "batches": [b.to_dict() for b in batches]}
 
 
-def stored_plan(path: Path, cfg: dict) -> list[BatchSpec] | None:
+def stored_plan(path: Path, cfg: Sweep) -> list[BatchSpec] | None:
     """The plan a previous run of this config stored (so a resume packs exactly as it did), else None."""
     try:
         doc = json.loads(path.read_text())
         if not (isinstance(doc, dict) and doc.get("format") == PLAN_FORMAT):
             return None
-        if doc.get("config_hash") != C.config_hash(cfg):
+        if doc.get("config_hash") != cfg.config_hash:
             return None
         batches = [BatchSpec.from_dict(b) for b in doc["batches"]]
     except (OSError, ValueError, KeyError, TypeError, IndexError):
@@ -465,7 +461,7 @@ def _existing_ancestor(p: Path) -> Path:
 
 
 def check_resources(
-    cfg: dict, batches: list[BatchSpec], device: str, out: Path, finished=frozenset(), stored: bool = False
+    cfg: Sweep, batches: list[BatchSpec], device: str, out: Path, finished=frozenset(), stored: bool = False
 ) -> Resources:
     """Refuse a plan that cannot run here: device memory, host memory, disk, Dask workers.
 
@@ -499,18 +495,18 @@ def check_resources(
                 f"run.concurrent = {share}: the largest batches at once need {fmt_bytes(together)} of device "
                 f"memory; {free[1]} has {fmt_bytes(free[0])} free (lower run.concurrent or run.max_batch)"
             )
-    run = cfg["run"]
-    if run["executor"] == "dask" and run["workers"]:
+    run = cfg.run
+    if run.executor == "dask" and run.workers:
         cores = os.cpu_count() or 1
-        if run["workers"] > cores:
+        if run.workers > cores:
             raise ConfigError(
-                f"run.workers = {run['workers']}: a LocalCluster of single-threaded workers on this host can use "
+                f"run.workers = {run.workers}: a LocalCluster of single-threaded workers on this host can use "
                 f"at most its {cores} cores; allowed [1, {cores}] (or run.scheduler for a real cluster)"
             )
     avail, k = host_available(), concurrency(cfg)
     if avail is not None and k:
         worst = max(costs, key=lambda c: c.host)
-        times = f" × {k} {'workers' if run['executor'] == 'dask' else 'batches at once'}" if k > 1 else ""
+        times = f" × {k} {'workers' if run.executor == 'dask' else 'batches at once'}" if k > 1 else ""
         if k * worst.host > avail:
             b = batches[costs.index(worst)]
             raise ConfigError(
@@ -555,7 +551,7 @@ def measured_rate(device_name: str, B: float | None = None) -> float | None:
     return None
 
 
-def calibrate_cpu(cfg: dict, spec: BatchSpec, seconds: float = 0.3) -> float:
+def calibrate_cpu(cfg: Sweep, spec: BatchSpec, seconds: float = 0.3) -> float:
     """Cell-site updates per second of this CPU, measured now on a small stand-in for ``spec``.
 
     Two replicas of the batch's first points, L and numerics, but only as many cells as a box that
@@ -563,17 +559,17 @@ def calibrate_cpu(cfg: dict, spec: BatchSpec, seconds: float = 0.3) -> float:
     N): a fraction of a second and a few MB, whatever the sweep's size."""
 
     B = min(2, spec.B)
-    n = next((k for k in range(2, spec.n + 1) if min(C.box_of(cfg, k)) > spec.L), spec.n)
-    box = Box(*C.box_of(cfg, n))
+    n = next((k for k in range(2, spec.n + 1) if min(cfg.box(k)) > spec.L), spec.n)
+    box = Box(*cfg.box(n))
     sim = Simulator.from_centres(
         triangular_lattice(n, box),
         box,
         list(zip(spec.d[:B], spec.Pe[:B], strict=True)),
         seeds=spec.seed[:B],
-        model=C.model_of(cfg),
-        numerics=C.numerics_of(cfg, spec.L),
-        init_radius=cfg["system"]["init_radius"],
-        jitter=cfg["system"]["jitter"],
+        model=cfg.model,
+        numerics=cfg.numerics_at(spec.L),
+        init_radius=cfg.system.init_radius,
+        jitter=cfg.system.jitter,
         device="cpu",
         force=True,
     )
@@ -605,37 +601,37 @@ def fmt_duration(seconds: float) -> str:
     return f"{seconds / 86400:.1f} days"
 
 
-def describe_plan(cfg: dict, batches: list[BatchSpec], res: Resources | None = None, rate_line: str = "") -> str:
-    g, pr = cfg["grid"], cfg["protocol"]
-    sizes = C.sizes_of(cfg)
-    if g["points"] is not None:
-        lines = [f"grid: points (d, Pe) = {[tuple(p) for p in g['points']]}"]
+def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = None, rate_line: str = "") -> str:
+    g, pr = cfg.grid, cfg.protocol
+    sizes = cfg.sizes
+    if g.points is not None:
+        lines = [f"grid: points (d, Pe) = {[tuple(p) for p in g.points]}"]
     else:
-        lines = [f"grid: d = {g['d']}"]
-        if g["Pe"] is not None:
-            lines.append(f"      Pe = {g['Pe']}")
-        for k, v in g["Pe_for_n"].items():
-            lines.append(f"      Pe for n = {k}: {v}")
-    npts = sum(len(C.points_of(cfg, n)) for n in sizes)
-    sh = C.shard_of(cfg)
+        lines = [f"grid: d = {list(g.d)}"]
+        if g.Pe is not None:
+            lines.append(f"      Pe = {list(g.Pe)}")
+        for k, v in g.Pe_for_n.items():
+            lines.append(f"      Pe for n = {k}: {list(v)}")
+    npts = sum(len(cfg.points(n)) for n in sizes)
+    sh = cfg.shard
     mine = len({(b.n, d, pe) for b in batches for d, pe in zip(b.d, b.Pe, strict=True)})
     lines += [
-        f"      {npts} (N, d, Pe) point{'s' if npts != 1 else ''} × {g['replicas']} replicas, N in "
+        f"      {npts} (N, d, Pe) point{'s' if npts != 1 else ''} × {g.replicas} replicas, N in "
         f"{[n * n for n in sizes]}" + (f"; this is shard {sh[0]}/{sh[1]}: {mine} of the points" if sh else ""),
-        f"protocol: relax {pr['relax_steps']}, equilibrate {pr['equilibrate_steps']}, produce "
-        f"{pr['production_steps']} steps, sample every {pr['sample_every']} "
-        f"({pr['production_steps'] // pr['sample_every']} samples), checkpoint every {pr['checkpoint_every']}"
-        + (f", {C.field_count(cfg)} field snapshots" if pr["fields_every"] else ""),
+        f"protocol: relax {pr.relax_steps}, equilibrate {pr.equilibrate_steps}, produce "
+        f"{pr.production_steps} steps, sample every {pr.sample_every} "
+        f"({pr.production_steps // pr.sample_every} samples), checkpoint every {pr.checkpoint_every}"
+        + (f", {cfg.protocol.field_count} field snapshots" if pr.fields_every else ""),
         f"{len(batches)} batch(es):",
     ]
-    device = cfg["run"]["device"]
+    device = cfg.run.device
     costs = res.costs if res else [batch_cost(cfg, b.n, b.box, b.L, b.B, device) for b in batches]
     for b, c in zip(batches, costs, strict=True):
         lines.append(
             f"  batch {b.id:3d}: N = {b.N:4d}, L = {b.L}, box {b.box[0]}×{b.box[1]}, {b.B} replicas; "
             f"{fmt_bytes(c.device)} on the device, host ≤ {fmt_bytes(c.host)}, trajectory ≤ {fmt_bytes(c.trajectory)}"
             + (
-                f" ({'structure rows' if cfg['run']['keep'] == 'series' else 'fields'} {fmt_bytes(c.fields)})"
+                f" ({'structure rows' if cfg.run.keep == 'series' else 'fields'} {fmt_bytes(c.fields)})"
                 if c.fields
                 else ""
             )
@@ -695,11 +691,11 @@ class RateModel:
     def rate(self, b: BatchSpec) -> float:
         return measured_rate(self.name, b.B * b.N / 100) if self.gpu else float(self.cpu_rate)
 
-    def seconds(self, cfg: dict, batches: list[BatchSpec]) -> float:
+    def seconds(self, cfg: Sweep, batches: list[BatchSpec]) -> float:
         """Compute and start-up time of the batches; with ``run.concurrent = k`` on a GPU, k batches
         at a time share the card at the rate of their cells together (a model: the card's rate at
         that many cells, never measured for concurrent batches), the start-ups one after another."""
-        steps = total_steps(cfg)
+        steps = cfg.protocol.total_steps
         start = STARTUP_SECONDS["cuda" if self.gpu else "cpu"]
         k = device_share(cfg) if self.gpu else 1
         total = 0.0
@@ -723,7 +719,7 @@ class RateModel:
         return "this CPU, measured just now on a small stand-in of the largest batch"
 
 
-def rate_model(cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None):
+def rate_model(cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None):
     """The :class:`RateModel` of this sweep's device (or of ``for_device``, a GPU name such as 'H100',
     for planning from a machine without it); None where the CPU is not to be timed."""
     if for_device:
@@ -737,7 +733,7 @@ def rate_model(cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool
 
 
 def time_estimate(
-    cfg: dict, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None
+    cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None
 ) -> str:
     """The estimated time from a measured rate, or why there is none (one line; two when a CPU would
     take more than a day)."""
@@ -746,7 +742,7 @@ def time_estimate(
         return ""
     if not model.known:
         return f"time: no measured GPU rate for {model.name}, so no estimate (warp_pf.plan.MEASURED_RATES)"
-    total = sum(b.B * b.N * b.L**2 for b in batches) * total_steps(cfg)
+    total = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
     seconds = model.seconds(cfg, batches)
     compute = seconds - len(batches) * STARTUP_SECONDS["cuda" if model.gpu else "cpu"]
     line = f"time: ≈ {fmt_duration(seconds)} at {total / compute:.2e} cell-site updates/s ({model.source()})"
@@ -759,17 +755,16 @@ def time_estimate(
     return line
 
 
-def shard_table(cfg: dict, device: str, k: int, model) -> tuple[list[str], float]:
+def shard_table(cfg: Sweep, device: str, k: int, model) -> tuple[list[str], float]:
     """Lines describing the k shards of the sweep (points, batches, updates, time), and the longest time."""
     lines, worst = [], 0.0
     for i in range(k):
-        ci = json.loads(json.dumps(cfg))
-        ci["run"]["shard"] = f"{i}/{k}"
+        ci = cfg.with_shard(f"{i}/{k}")
         bs = plan(ci, device)
-        upd = sum(b.B * b.N * b.L**2 for b in bs) * total_steps(cfg)
+        upd = sum(b.B * b.N * b.L**2 for b in bs) * cfg.protocol.total_steps
         secs = model.seconds(cfg, bs) if model is not None and model.known else float("nan")
         worst = max(worst, secs) if secs == secs else worst
-        pts = sum(b.B for b in bs) // cfg["grid"]["replicas"]
+        pts = sum(b.B for b in bs) // cfg.grid.replicas
         lines.append(
             f"  shard {i}/{k}: {pts} points, {len(bs)} batch(es) (L = {sorted({b.L for b in bs})}), "
             f"{upd:.3e} cell-site updates" + (f", ≈ {fmt_duration(secs)}" if secs == secs else "")
@@ -777,7 +772,7 @@ def shard_table(cfg: dict, device: str, k: int, model) -> tuple[list[str], float
     return lines, worst
 
 
-def shards_for(cfg: dict, device: str, seconds: float, model) -> int | None:
+def shards_for(cfg: Sweep, device: str, seconds: float, model) -> int | None:
     """The smallest shard count whose every shard fits ``seconds`` at the model's rate (None: none does)."""
     for k in range(1, len(point_order(cfg)) + 1):
         if (np.bincount(shard_assignment(cfg, k), minlength=k) == 0).any():

@@ -33,6 +33,7 @@ import pandas as pd
 
 from . import config as C
 from .batch import TIMING_COLUMNS, BatchPaths, BatchResult, read_table  # noqa: F401  (TIMING_COLUMNS: public)
+from .config import Sweep
 from .executors import make_executor
 from .files import atomic_write_json
 from .h5md import h5md_manifest
@@ -163,12 +164,12 @@ def check_output_path(out: Path) -> None:
             )
 
 
-def scan_results(out: Path, cfg: dict) -> tuple[list[str], set[int]]:
+def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
     """(what in ``out`` belongs to another config or code version, ids of batches whose table is this config's).
 
     Reads only; unreadable files are left to the batches, which recompute them.
     """
-    h, v = C.config_hash(cfg), code_version()
+    h, v = cfg.config_hash, code_version()
     foreign: list[str] = []
     mine: set[int] = set()
 
@@ -177,10 +178,10 @@ def scan_results(out: Path, cfg: dict) -> tuple[list[str], set[int]]:
             return False
         if man.get("config_hash") != h:
             foreign.append(f"{where} (config {man.get('config_hash')}, this one is {h})")
-        elif man.get("shard", "") != cfg["run"]["shard"]:
+        elif man.get("shard", "") != cfg.run.shard:
             foreign.append(
                 f"{where} (shard {man.get('shard') or 'none: the whole sweep'}, this one is "
-                f"{cfg['run']['shard'] or 'none: the whole sweep'})"
+                f"{cfg.run.shard or 'none: the whole sweep'})"
             )
         elif man.get("code_version") != v:
             foreign.append(f"{where} (computed by warp_pf {man.get('code_version')}, this is {v})")
@@ -220,14 +221,14 @@ def _aside(out: Path) -> Path:
     return aside
 
 
-def results_dir_problems(out: Path, cfg: dict) -> list[str]:
+def results_dir_problems(out: Path, cfg: Sweep) -> list[str]:
     """Why ``out`` holds results this config must not resume (another config, shard or code version)."""
     problems = []
     stored = out / "config.json"
     if stored.exists():
         try:
             old = json.loads(stored.read_text())
-            a, b = C.physics_key(old), C.physics_key(cfg)
+            a, b = C.physics_key(old), cfg.physics_key
         except (OSError, ValueError, TypeError, AttributeError, KeyError) as e:
             problems.append(
                 f"an unreadable config.json ({type(e).__name__}); delete it to have the batches' manifests "
@@ -265,7 +266,7 @@ def lock_holder(out: Path) -> str | None:
     return None
 
 
-def check_results_dir(out: Path, cfg: dict, new_run: bool = False) -> None:
+def check_results_dir(out: Path, cfg: Sweep, new_run: bool = False) -> None:
     """What the run would refuse about ``out``, checked without writing (the dry run's check)."""
     holder = lock_holder(out) if out.is_dir() else None
     if holder:
@@ -279,7 +280,7 @@ def check_results_dir(out: Path, cfg: dict, new_run: bool = False) -> None:
         )
 
 
-def prepare_results_dir(out: Path, cfg: dict, new_run: bool, lock: ResultsLock, argv=None) -> ResultsLock:
+def prepare_results_dir(out: Path, cfg: Sweep, new_run: bool, lock: ResultsLock, argv=None) -> ResultsLock:
     """Under the lock: refuse (or with ``new_run`` move aside) a RESULTS_DIR holding other results."""
     problems = results_dir_problems(out, cfg)
     if problems:
@@ -300,10 +301,10 @@ def prepare_results_dir(out: Path, cfg: dict, new_run: bool, lock: ResultsLock, 
 
 
 # ---------------------------------------------------------------------- driver
-def run_device(cfg: dict) -> str:
+def run_device(cfg: Sweep) -> str:
     """The device the sweep runs on, checked to exist here."""
 
-    want = cfg["run"]["device"]
+    want = cfg.run.device
     try:
         device = resolve_device("cuda:0" if want == "cuda" else want)
     except ConfigError as e:
@@ -338,7 +339,7 @@ def versions(device: str) -> dict:
 
 
 def run_sweep(
-    cfg: dict,
+    cfg: Sweep,
     device: str,
     batches: list[BatchSpec],
     new_run: bool = False,
@@ -351,7 +352,7 @@ def run_sweep(
     The executor connects (or starts its cluster) before the lock is taken, so an unreachable
     scheduler is refused without anything written.
     """
-    out = Path(cfg["run"]["output"])
+    out = Path(cfg.run.output)
     if executor is None:
         executor = make_executor(cfg)
     try:
@@ -374,7 +375,7 @@ def run_sweep(
 
 
 def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=None) -> int:
-    out = Path(cfg["run"]["output"])
+    out = Path(cfg.run.output)
     try:
         lock = prepare_results_dir(out, cfg, new_run, lock, argv)
     except ConfigError as e:
@@ -392,7 +393,7 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     try:
-        atomic_write_json(out / "config.json", cfg)
+        atomic_write_json(out / "config.json", cfg.raw)
         atomic_write_json(out / "versions.json", versions(device))
         atomic_write_json(out / "plan.json", plan_document(cfg, batches))
         print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)
@@ -429,7 +430,7 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
     return report(cfg, out, batches, results, points)
 
 
-def report(cfg: dict, out: Path, batches: list[BatchSpec], results: list[BatchResult], points: pd.DataFrame) -> int:
+def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchResult], points: pd.DataFrame) -> int:
     """Print the summary; the exit code says whether everything asked for was computed."""
     rows = pd.read_csv(out / "replicas.csv")
     for _, r in rows[rows["status"] != "ok"].iterrows():
@@ -441,8 +442,7 @@ def report(cfg: dict, out: Path, batches: list[BatchSpec], results: list[BatchRe
     if len(points):
         print(points[cols].to_string(index=False))
     print(
-        f"results in {out}/ (points.csv, replicas.csv, trajectories/"
-        + (", figures/)" if cfg["analysis"]["figure"] else ")")
+        f"results in {out}/ (points.csv, replicas.csv, trajectories/" + (", figures/)" if cfg.analysis.figure else ")")
     )
     missing = []
     for b in batches:
@@ -574,7 +574,7 @@ def _main(a, argv, deadline) -> int:
         cfg = C.resolve(C.load_toml(a.config), overrides)
         check_shard(cfg)
         device = run_device(cfg)
-        out = Path(cfg["run"]["output"])
+        out = Path(cfg.run.output)
         check_output_path(out)
         if a.dry_run:
             check_results_dir(out, cfg, a.new_run)
@@ -591,13 +591,12 @@ def _main(a, argv, deadline) -> int:
     )
 
 
-def dry_run(cfg: dict, device: str, out: Path, batches: list[BatchSpec], finished: set[int], a) -> int:
+def dry_run(cfg: Sweep, device: str, out: Path, batches: list[BatchSpec], finished: set[int], a) -> int:
     """Print the plan (and the shards' sizes when asked); nothing is written."""
-    whole = json.loads(json.dumps(cfg))
-    whole["run"]["shard"] = ""
+    whole = cfg.with_shard("")
     if a.shards:  # refuse an impossible shard count before printing anything
         try:
-            check_shard(whole | {"run": {**whole["run"], "shard": f"0/{a.shards}"}})
+            check_shard(cfg.with_shard(f"0/{a.shards}"))
         except ConfigError as e:
             raise ConfigError(f"--shards {a.shards}: {str(e).split(': ', 1)[1]}") from None
     stored = stored_plan(out / "plan.json", cfg) if out.is_dir() else None
@@ -611,8 +610,8 @@ def dry_run(cfg: dict, device: str, out: Path, batches: list[BatchSpec], finishe
         model = rate_model(whole, plan(whole, device), device, True, a.for_device)
         known = model is not None and model.known
         k = a.shards
-        if cfg["run"]["shard"]:
-            print(f"(the shards below cut the whole sweep, not shard {cfg['run']['shard']})")
+        if cfg.run.shard:
+            print(f"(the shards below cut the whole sweep, not shard {cfg.run.shard})")
         if a.shard_seconds:
             if not known:
                 print(f"no measured rate for {model.name if model else device}: cannot size shards by time")

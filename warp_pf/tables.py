@@ -28,7 +28,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import config as C
 from .analysis.phase_diagram import draw_phase_diagram
 from .analysis.phases import (
     dynamical_label,
@@ -38,7 +37,8 @@ from .analysis.phases import (
     pool_psi6,
     structural_label,
 )
-from .batch import REPLICA_COLUMNS, BatchPaths, analysis_key, read_series, read_table, relabel_rows
+from .batch import REPLICA_COLUMNS, BatchPaths, read_series, read_table, relabel_rows
+from .config import Sweep
 from .files import atomic_write_csv
 from .plan import BatchSpec, manifest
 
@@ -73,14 +73,14 @@ class RelabelError(ValueError):
     """A finished batch's analysis columns are stale and its series cannot be read to recompute them."""
 
 
-def batch_rows(cfg: dict, out: Path, b: BatchSpec, man: dict | None = None) -> pd.DataFrame:
+def batch_rows(cfg: Sweep, out: Path, b: BatchSpec, man: dict | None = None) -> pd.DataFrame:
     """The replica rows of a finished batch under this config's [analysis] settings (relabelled from the
     kept series when the batch was analysed with others).  ``ValueError`` / ``FileNotFoundError`` if the
     batch has no valid table; :class:`RelabelError` if it must be relabelled and cannot be."""
     p = BatchPaths(Path(out), b.id)
     man = man if man is not None else manifest(cfg, b)
     rows = read_table(p.table, man)
-    if rows.attrs.get("analysis") != analysis_key(cfg):
+    if rows.attrs.get("analysis") != cfg.analysis_key:
         try:
             psi6, defects, msd = read_series(p, man)
         except ValueError as e:
@@ -89,7 +89,7 @@ def batch_rows(cfg: dict, out: Path, b: BatchSpec, man: dict | None = None) -> p
     return rows
 
 
-def collect(cfg: dict, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
+def collect(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
     """All replica rows of the finished batches, in a fixed order (N, d, Pe, replica).
 
     A batch without a valid table is left out (the sweep reports it); one that cannot be relabelled
@@ -114,10 +114,10 @@ def sort_rows(frames: list[pd.DataFrame]) -> pd.DataFrame:
     return rows.sort_values(["N", "d", "Pe", "replica"], kind="mergesort").reset_index(drop=True)
 
 
-def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
+def aggregate(rows: pd.DataFrame, cfg: Sweep) -> pd.DataFrame:
     """One row per (N, d, Pe) from the replica rows (healthy replicas only; see the module doc)."""
 
-    th = C.thresholds_of(cfg)
+    th = cfg.thresholds
     out = []
     for (N, d, Pe), g in rows.groupby(["N", "d", "Pe"], sort=True):
         ok = g[g["status"] == "ok"]
@@ -171,7 +171,7 @@ def aggregate(rows: pd.DataFrame, cfg: dict) -> pd.DataFrame:
     return pd.DataFrame(out, columns=POINT_COLUMNS)
 
 
-def finish(cfg: dict, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
+def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
     """Write ``replicas.csv``, ``points.csv`` and the phase-diagram figure; returns the points.
 
     Batches that could not be relabelled are reported in ``problems``."""
@@ -180,6 +180,6 @@ def finish(cfg: dict, out: Path, batches: list[BatchSpec], problems: list[str] |
     atomic_write_csv(out / "replicas.csv", rows)
     points = aggregate(rows, cfg)
     atomic_write_csv(out / "points.csv", points)
-    if cfg["analysis"]["figure"] and len(points):
+    if cfg.analysis.figure and len(points):
         draw_phase_diagram(points, out / "figures")
     return points
