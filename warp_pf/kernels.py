@@ -15,9 +15,10 @@ Layout (B replicas, N cells, subdomains of L × L sites, box Ly × Lx):
   rotation: a step reads one, scatters φ² into the next and clears the third
   (read by the step before, scattered into by the step after).  With
   ``h_sum = "fixed"`` the buffers are int64 counts of ``H_QUANTUM`` (see below).
-* ``sums[b, n, :]``: per-cell reductions of the latest fields, made by one
-  thread block per cell (no per-site atomics on a per-cell address); the first
-  moments are taken about the subdomain centre.
+* ``sums[b, n, S_AREA]``: Σφ² of each cell's latest fields, reduced by one thread
+  block per cell (no per-site atomics on a per-cell address).  The same reduction
+  gives Σφ and the first moments (about the subdomain centre), which the block
+  turns into the centre of mass at once and does not store.
 * ``clock``: two one-element buffers in rotation with φ: a step reads the step
   count from one and writes it + 1 into the other.
 
@@ -58,9 +59,11 @@ import warp as wp
 from . import layout
 from .params import ALPHA, AREA0, DR, DT, EPS, INV_GAMMA, KAPPA, LAMBDA, PHI0, V0
 
-# per-cell reductions (non-finite values show up in the area sum Σφ²)
-S_AREA, S_MASS, S_MX, S_MY, S_BORDER = 0, 1, 2, 3, 4
-N_SUMS = 5
+# Per-cell reductions kept between steps: only the area Σφ² (the next Euler step's area term, the
+# host's samples).  Checkpoints written before issue 20 hold four more columns after it, which a
+# resumed run drops; non-finite values show up in the area sum.
+S_AREA = 0
+N_SUMS = 1
 
 # replica status codes (the highest code wins when several cells fail at once)
 OK, AREA_RUNAWAY, LEFT_SUBDOMAIN, NON_FINITE = 0, 1, 2, 3
@@ -162,7 +165,7 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         shift: i3  # pending re-centring shift (x, y)
         com: a3  # centre of mass in the subdomain [sites]
         theta: a2  # propulsion angle [rad]
-        sums: a3  # S_AREA … S_BORDER of the latest fields
+        sums: a3  # N_SUMS per-cell reductions of the latest fields (S_AREA)
         status: i1  # per replica: OK or the failure code
         fail_step: i1  # per replica: the step it failed at (NO_FAIL)
         border_max: a1  # per replica: largest |φ| seen on a last evolving ring
@@ -358,7 +361,7 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         cell_seed: wp.array2d(dtype=wp.int32),
         cells: Cells,
     ):
-        """On the cell's new fields: sums, health check, centre of mass, re-centring, angle noise.
+        """On the cell's new fields: area, health check, centre of mass, re-centring, angle noise.
 
         ``step`` is the step just completed (the noise key and the failure step).
         """
@@ -374,10 +377,6 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         area = acc[0]
         mass = acc[1]
         sums[b, n, S_AREA] = area
-        sums[b, n, S_MASS] = mass
-        sums[b, n, S_MX] = acc[2]
-        sums[b, n, S_MY] = acc[3]
-        sums[b, n, S_BORDER] = border
         wp.atomic_max(border_max, b, border)
         ratio = area / prm[b, AREA0]
         code = OK

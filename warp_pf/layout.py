@@ -12,7 +12,9 @@ from __future__ import annotations
 PAD = 4  # zero margin around each stored subdomain: the largest re-centring shift applied in one step
 H_BUFFERS = 3  # h rotates through three buffers (a step reads one, scatters into the next, clears the third)
 PHI_BUFFERS = 2
-# per cell: offset, shift (2 int32 each), seed; com (2), sums (5), theta, prm share, area-implicit quad (3)
+# per cell: offset, shift (2 int32 each), seed; com (2), sums (5), theta, prm share, area-implicit quad (3).
+# The simulator keeps 1 sum since issue 20; still counted as 5 (32 B a cell too many) so that plans and
+# their batch sizes stay what they were
 CELL_BYTES = 4 * 5 + 8 * 12
 
 
