@@ -4,8 +4,8 @@ Layout (B replicas, N cells, subdomains of L × L sites, box Ly × Lx):
 
 * ``phi[b, n, PAD + i, PAD + j]``: cell n of replica b at subdomain row i (y),
   column j (x), stored flat.  Each buffer is the L × L subdomain inside a margin
-  of ``PAD`` sites that is never written and so stays 0; the two outermost rings
-  of the subdomain are never written either (φ = 0 held there).  The buffer is in
+  of ``PAD`` sites that is never written and so stays 0; the ``HELD`` = 2 outermost
+  rings of the subdomain are never written either (φ = 0 held there).  The buffer is in
   the frame ``offset - shift``: a pending integer ``shift`` (re-centring, |shift|
   ≤ PAD) is applied by the next update, which stages rows ``PAD + shift_y …`` of
   the buffer and reads them from column ``PAD + shift_x`` — always inside the
@@ -64,6 +64,10 @@ from .params import ALPHA, AREA0, DR, DT, EPS, INV_GAMMA, KAPPA, LAMBDA, PHI0, V
 # resumed run drops; non-finite values show up in the area sum.
 S_AREA = 0
 N_SUMS = 1
+
+# The HELD outermost rings of each subdomain are never written (φ = 0 there, the fixed boundary):
+# the stencils reach two sites, so an evolving site reads held zeros, never past its subdomain.
+HELD = 2
 
 # replica status codes (the highest code wins when several cells fail at once)
 OK, AREA_RUNAWAY, LEFT_SUBDOMAIN, NON_FINITE = 0, 1, 2, 3
@@ -137,12 +141,12 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
     if h_sum not in ("float", "fixed"):
         raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
     T = wp.float32 if precision == "float32" else wp.float64
-    M = L - 4  # evolving sites per row: the two outer rings are held at 0
+    M = L - 2 * HELD  # evolving sites per row
     LP = layout.padded_side(L)  # stored row length: a multiple of 4 keeps rows 16-byte aligned
     MAXREG = 64 if precision == "float32" else 96  # 4 (float32) or 2 (float64) blocks of 256 threads per SM
     NI = M * M
     C = 0.5 * (L - 1)  # subdomain centre, moments are taken about it
-    LAST = L - 3
+    LAST = L - 1 - HELD  # the last evolving row and column
     NINE = laplacian == 9
     UPWIND = advection == 3
     FIXED = h_sum == "fixed"
@@ -255,9 +259,9 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
 
     @wp.func
     def site(k: int):
-        """Interior site (i, j) of the k-th evolving site (row-major)."""
+        """Subdomain site (i, j) of the k-th evolving site (row-major)."""
         r = k / M
-        return 2 + r, 2 + k - r * M
+        return HELD + r, HELD + k - r * M
 
     @wp.func
     def wrapped(x: int, n: int):
@@ -345,7 +349,7 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         else:
             wp.atomic_add(h_out, hk, v2)
         border_out = border
-        if i == 2 or j == 2 or i == LAST or j == LAST:
+        if i == HELD or j == HELD or i == LAST or j == LAST:
             border_out = wp.max(border, wp.abs(v))
         return acc + vec4(v2, v, T(float(j) - C) * v, T(float(i) - C) * v), border_out
 

@@ -185,11 +185,11 @@ class Simulator:
         wdt = wp.float32 if dtype == np.float32 else wp.float64
         self.wdtype = wdt
 
-        # stored with a zero margin of K.PAD sites; the two outer rings are held at 0
+        # stored with a zero margin of K.PAD sites; the K.HELD outer rings are held at 0
         self._kern = K.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision, nm.h_sum)
-        P, LP = K.PAD, self._kern["LP"]
+        P, LP, R = K.PAD, self._kern["LP"], K.HELD
         padded = np.zeros((B, N, LP, LP), dtype)
-        padded[:, :, P + 2 : P + L - 2, P + 2 : P + L - 2] = phi[:, :, 2 : L - 2, 2 : L - 2]
+        padded[:, :, P + R : P + L - R, P + R : P + L - R] = phi[:, :, R : L - R, R : L - R]
         self.phi = [wp.array(padded, dtype=wdt, device=dev), wp.zeros(padded.shape, dtype=wdt, device=dev)]
         # three h buffers in rotation (read, scatter into, clear for the next step); int64 counts
         # of K.H_QUANTUM with h_sum = "fixed"
