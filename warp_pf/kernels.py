@@ -28,6 +28,9 @@ linear part of the update (Laplacian and advection) as one 13-point stencil whos
 weights are computed once per cell, and finish the cell in the same block: health
 check, centre of mass, re-centring and the angle noise.  A forward-Euler step is
 one launch (``update``); the area-implicit step is two (``predict``, ``correct``).
+The helpers all schemes share (a cell's frame and sites, staging, the rate, the h
+scatter, the finish) are built once by ``_shared``; each scheme by a builder of its
+own (``_euler``, ``_area_implicit``, ``_measure``).
 
 Fixed-point h (``h_sum = "fixed"``, for bitwise reproducible GPU runs).  Float atomics
 on CUDA add in whatever order the blocks arrive, so h — and through it every field —
@@ -52,6 +55,7 @@ and the whole run, no longer depend on the order in which cells add.
 """
 
 import functools
+from types import SimpleNamespace
 from typing import Any
 
 import warp as wp
@@ -140,27 +144,53 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: 
 def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str) -> dict:
     if h_sum not in ("float", "fixed"):
         raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
+    s = _shared(L, laplacian, advection, precision, h_sum == "fixed")
+    predict, correct = _area_implicit(s)
+    return {
+        "update": _euler(s),
+        "predict": predict,
+        "correct": correct,
+        "measure": _measure(s),
+        "Cells": s.Cells,
+        "module": s.module,
+        "LP": s.LP,
+        "h_dtype": s.h_dtype,
+    }
+
+
+def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool) -> SimpleNamespace:
+    """Compile-time constants, array types, the ``Cells`` struct and the helpers every scheme uses.
+
+    The scheme builders unpack what they use into local names: Warp hashes a kernel by the
+    functions and constants its closure holds, not by attributes of a Python object.
+    """
     T = wp.float32 if precision == "float32" else wp.float64
-    M = L - 2 * HELD  # evolving sites per row
-    LP = layout.padded_side(L)  # stored row length: a multiple of 4 keeps rows 16-byte aligned
-    MAXREG = 64 if precision == "float32" else 96  # 4 (float32) or 2 (float64) blocks of 256 threads per SM
-    NI = M * M
-    C = 0.5 * (L - 1)  # subdomain centre, moments are taken about it
-    LAST = L - 1 - HELD  # the last evolving row and column
-    NINE = laplacian == 9
-    UPWIND = advection == 3
-    FIXED = h_sum == "fixed"
-    module = f"warp_pf_step_L{L}_{laplacian}{advection}_{precision}" + ("_hfixed" if FIXED else "")
-    a3 = wp.array3d(dtype=T)
-    a2 = wp.array2d(dtype=T)
-    a1 = wp.array(dtype=T)
-    ha = wp.array(dtype=wp.int64) if FIXED else a1  # flat h buffers
-    i3 = wp.array3d(dtype=wp.int32)
-    i1 = wp.array(dtype=wp.int32)
-    vec3 = wp.types.vector(3, T)
-    vec4 = wp.types.vector(4, T)
-    vec5 = wp.types.vector(5, T)
-    vec10 = wp.types.vector(10, T)
+    module = f"warp_pf_step_L{L}_{laplacian}{advection}_{precision}" + ("_hfixed" if fixed else "")
+    s = SimpleNamespace(
+        T=T,
+        module=module,
+        LP=layout.padded_side(L),  # stored row length: a multiple of 4 keeps rows 16-byte aligned
+        NI=(L - 2 * HELD) ** 2,  # evolving sites
+        MAXREG=64 if precision == "float32" else 96,  # 4 (float32) or 2 (float64) blocks of 256 threads per SM
+        a1=wp.array(dtype=T),
+        a2=wp.array2d(dtype=T),
+        a3=wp.array3d(dtype=T),
+        ha=wp.array(dtype=wp.int64) if fixed else wp.array(dtype=T),  # flat h buffers
+        i1=wp.array(dtype=wp.int32),
+        i2=wp.array2d(dtype=wp.int32),
+        i3=wp.array3d(dtype=wp.int32),
+        vec3=wp.types.vector(3, T),
+        vec4=wp.types.vector(4, T),
+        h_dtype=wp.int64 if fixed else T,
+    )
+    s.Cells = _cells_struct(s)
+    vars(s).update(_rate_funcs(s, laplacian == 9, advection == 3))
+    vars(s).update(_cell_funcs(s, L, fixed))
+    return s
+
+
+def _cells_struct(s: SimpleNamespace):
+    a1, a2, a3, i1, i3 = s.a1, s.a2, s.a3, s.i1, s.i3
 
     class Cells:
         """Per-cell state (B, N, …) that a step reads and a cell's finish writes, and the health limits."""
@@ -178,13 +208,20 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         area_lo: float  # stop when ∫φ²/A0 leaves [area_lo, area_hi]
         area_hi: float
 
-    Cells = wp.struct(Cells, module=module)
+    return wp.struct(Cells, module=s.module)
+
+
+def _rate_funcs(s: SimpleNamespace, nine: bool, upwind: bool) -> dict:
+    """The right-hand side of the update: stencil weights, local rate, the area coefficient."""
+    T, a2, vec4 = s.T, s.a2, s.vec4
+    vec5 = wp.types.vector(5, T)
+    vec10 = wp.types.vector(10, T)
 
     @wp.func
     def weights(v: T, dt: T):
         """Advection weights (offsets −2..+2 along one axis) of −Δt v ∂φ, for velocity v."""
         zero = T(0.0)
-        if wp.static(UPWIND):
+        if wp.static(upwind):
             # third-order upwind-biased: (2φ₊₁ + 3φ − 6φ₋₁ + φ₋₂)/6 for v ≥ 0, mirrored for v < 0
             a = -dt * v / T(6.0)
             if v >= zero:
@@ -198,37 +235,38 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         """Linear part Σ W φ of the update at staged row i, column c = j + PAD + shift_x."""
         # w: centre, x−1, x+1, y−1, y+1, x−2, x+2, y−2, y+2, diagonal.  wp.tile_extract, not t[i]:
         # subscripts wrap negative runtime indices, instructions per read that cannot matter here
-        s = (
+        total = (
             w[0] * wp.tile_extract(t, i, c)
             + w[1] * wp.tile_extract(t, i, c - 1)
             + w[2] * wp.tile_extract(t, i, c + 1)
             + w[3] * wp.tile_extract(t, i - 1, c)
             + w[4] * wp.tile_extract(t, i + 1, c)
         )
-        if wp.static(UPWIND):
-            s += (
+        if wp.static(upwind):
+            total += (
                 w[5] * wp.tile_extract(t, i, c - 2)
                 + w[6] * wp.tile_extract(t, i, c + 2)
                 + w[7] * wp.tile_extract(t, i - 2, c)
                 + w[8] * wp.tile_extract(t, i + 2, c)
             )
-        if wp.static(NINE):
-            s += w[9] * (
+        if wp.static(nine):
+            total += w[9] * (
                 wp.tile_extract(t, i - 1, c - 1)
                 + wp.tile_extract(t, i - 1, c + 1)
                 + wp.tile_extract(t, i + 1, c - 1)
                 + wp.tile_extract(t, i + 1, c + 1)
             )
-        return s
+        return total
 
     @wp.func
-    def cell_weights(prm: a2, theta: a2, b: int, n: int, dt: T):
+    def cell_weights(prm: a2, theta: a2, b: int, n: int):
         """The 13-point weights of Δt(−v·∇ + (K/γ)∇²) for cell n (uniform over its block)."""
+        dt = prm[b, DT]
         v0 = prm[b, V0]
         vx = v0 * wp.cos(theta[b, n])
         vy = v0 * wp.sin(theta[b, n])
         k = dt * prm[b, INV_GAMMA] * prm[b, KAPPA]
-        if wp.static(NINE):
+        if wp.static(nine):
             # literals are float32 in Warp: divide by 6 rather than multiply by a rounded 1/6
             w_nn = T(4.0) * k / T(6.0)
             w_dg = k / T(6.0)
@@ -253,15 +291,49 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         )
 
     @wp.func
-    def local_rate(p: T, hh: T, ga: T, c1: T, c2: T, ge: T):
-        """Δt/γ times the local part of μ without the area term: α φ(φ² − 3/2 φ0 φ + φ0²/2) + 2ε φ (h − φ²)."""
-        return p * (ga * (p * (p - c1) + c2) + ge * (hh - p * p))
+    def local_coefficients(prm: a2, b: int):
+        """The per-site coefficients of :func:`explicit`'s local rate (uniform over a replica)."""
+        g = prm[b, DT] * prm[b, INV_GAMMA]
+        phi0 = prm[b, PHI0]
+        return vec4(g * prm[b, ALPHA], T(1.5) * phi0, T(0.5) * phi0 * phi0, T(2.0) * g * prm[b, EPS])
 
     @wp.func
-    def site(k: int):
-        """Subdomain site (i, j) of the k-th evolving site (row-major)."""
-        r = k / M
-        return HELD + r, HELD + k - r * M
+    def explicit(t: Any, i: int, c: int, w: vec10, hh: T, lc: vec4):
+        """φ at staged row i, column c, and φ − Δt(v·∇φ + μ/γ) without the area term.
+
+        The local part of Δt μ/γ is α φ(φ² − 3/2 φ0 φ + φ0²/2) + 2ε φ (h − φ²), with
+        ``lc`` = (Δt α/γ, 3/2 φ0, φ0²/2, 2 Δt ε/γ).
+        """
+        p = wp.tile_extract(t, i, c)
+        return p, p + stencil(t, i, c, w) - p * (lc[0] * (p * (p - lc[1]) + lc[2]) + lc[3] * (hh - p * p))
+
+    @wp.func
+    def area_coefficient(prm: a2, b: int):
+        """Δt 4λ/(γ A0): the area term of Δt μ/γ is this times −φ (1 − ∫φ²/A0)."""
+        return prm[b, DT] * prm[b, INV_GAMMA] * T(4.0) * prm[b, LAMBDA] / prm[b, AREA0]
+
+    return {
+        "cell_weights": cell_weights,
+        "local_coefficients": local_coefficients,
+        "explicit": explicit,
+        "area_coefficient": area_coefficient,
+    }
+
+
+def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
+    """A cell's frame and sites, staging, the h scatter and clearing, and the finish of a step."""
+    T, LP, a2, ha, i1, i2, i3, vec4 = s.T, s.LP, s.a2, s.ha, s.i1, s.i2, s.i3, s.vec4
+    Cells = s.Cells
+    M = L - 2 * HELD  # evolving sites per row
+    LAST = L - 1 - HELD  # the last evolving row and column
+    C = 0.5 * (L - 1)  # subdomain centre, moments are taken about it
+
+    @wp.func
+    def unsigned(x: int):
+        # Warp wraps negative array indices NumPy-style (a compare and an add per index, then a
+        # sign-extended 64-bit multiply); clearing the sign bit of an index that is never negative
+        # lets the compiler drop both
+        return x & 0x7FFFFFFF
 
     @wp.func
     def wrapped(x: int, n: int):
@@ -271,11 +343,31 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         return x
 
     @wp.func
-    def unsigned(x: int):
-        # Warp wraps negative array indices NumPy-style (a compare and an add per index, then a
-        # sign-extended 64-bit multiply); clearing the sign bit of an index that is never negative
-        # lets the compiler drop both
-        return x & 0x7FFFFFFF
+    def site(k: int):
+        """Subdomain site (i, j) of the k-th evolving site (row-major)."""
+        r = k / M
+        return HELD + r, HELD + k - r * M
+
+    @wp.func
+    def phi_origin(b: int, n: int, N: int):
+        """Flat index, in the φ buffers, of subdomain site (0, 0) of cell n of replica b."""
+        return (b * N + n) * LP * LP + PAD * LP + PAD
+
+    @wp.func
+    def h_base(box: wp.vec2i, b: int):
+        """Flat index, in the h buffers, of site (0, 0) of replica b."""
+        return b * box[1] * box[0]
+
+    @wp.func
+    def h_origin(offset: i3, box: wp.vec2i, b: int, n: int):
+        """Where cell n of replica b lies in h: :func:`h_base` and the cell's offset (x, y)
+        wrapped into the box."""
+        return h_base(box, b), wrap(offset[b, n, 0], box[0]), wrap(offset[b, n, 1], box[1])
+
+    @wp.func
+    def h_index(box: wp.vec2i, hb: int, ox: int, oy: int, i: int, j: int):
+        """Flat h index of subdomain site (i, j) of a cell at :func:`h_origin` (hb, ox, oy)."""
+        return unsigned(hb + wrapped(oy + i, box[1]) * box[0] + wrapped(ox + j, box[0]))
 
     @wp.func
     def stage(rows: a2, b: int, n: int, N: int, si: int):
@@ -294,6 +386,14 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         )
 
     @wp.func
+    def h_at(h: ha, hk: int):
+        """h at flat index ``hk``, in the working precision."""
+        if wp.static(fixed):
+            return T(h[hk]) * T(H_QUANTUM)
+        else:
+            return h[hk]
+
+    @wp.func
     def clear(h_zero: ha, hb: int, hn: int, n: int, N: int, lane: int, nb: int):
         """Block n's share of zeroing the replica's h buffer that the next step scatters into."""
         chunk = (hn + N - 1) / N
@@ -301,19 +401,11 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         while k < chunk:
             q = n * chunk + k
             if q < hn:
-                if wp.static(FIXED):
+                if wp.static(fixed):
                     h_zero[unsigned(hb + q)] = wp.int64(0)
                 else:
                     h_zero[unsigned(hb + q)] = T(0.0)
             k += nb
-
-    @wp.func
-    def h_at(h: ha, hk: int):
-        """h at flat index ``hk``, in the working precision."""
-        if wp.static(FIXED):
-            return T(h[hk]) * T(H_QUANTUM)
-        else:
-            return h[hk]
 
     @wp.func
     def begin(clock: i1, clock_out: i1, h_zero: ha, box: wp.vec2i, b: int, n: int, N: int, lane: int, nb: int):
@@ -321,29 +413,31 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         step = clock[0]
         if b == 0 and n == 0 and lane == 0:
             clock_out[0] = step + 1
-        clear(h_zero, b * box[1] * box[0], box[1] * box[0], n, N, lane, nb)
+        clear(h_zero, h_base(box, b), box[1] * box[0], n, N, lane, nb)
         return step
 
     @wp.func
-    def local_coefficients(prm: a2, b: int):
-        """Δt/γ and the per-site coefficients of :func:`local_rate` (uniform over a replica)."""
-        g = prm[b, DT] * prm[b, INV_GAMMA]
-        phi0 = prm[b, PHI0]
-        return g, g * prm[b, ALPHA], T(1.5) * phi0, T(0.5) * phi0 * phi0, T(2.0) * g * prm[b, EPS]
+    def frozen(status: i1, fail_step: i1, b: int, step: int):
+        # stopped in an earlier step; a failure found during this step takes effect from the next
+        return status[b] != 0 and fail_step[b] < step
 
     @wp.func
-    def tally(
-        h_out: ha,
-        hk: int,
-        i: int,
-        j: int,
-        v: T,
-        acc: vec4,
-        border: T,
-    ):
-        """Scatter φ² of one site into h (flat index ``hk``) and add it to this thread's per-cell sums."""
+    def drop_shift(shift: i3, b: int, n: int):
+        shift[b, n, 0] = 0
+        shift[b, n, 1] = 0
+
+    @wp.func
+    def flushed(v: T):
+        if wp.abs(v) < T(FLUSH):
+            return T(0.0)
+        return v
+
+    @wp.func
+    def tally(h_out: ha, hk: int, i: int, j: int, v: T, acc: vec4, border: T):
+        """Scatter φ² of site (i, j) into h (flat index ``hk``); add it to this thread's
+        (Σφ², Σφ, Σ(j − C)φ, Σ(i − C)φ) and border maximum."""
         v2 = v * v
-        if wp.static(FIXED):
+        if wp.static(fixed):
             # non-negative, and at most H_CAP / H_QUANTUM = 2⁴⁸ (a NaN becomes H_CAP: fmin)
             wp.atomic_add(h_out, hk, wp.int64(wp.round(wp.min(v2, T(H_CAP)) * T(H_SCALE))))
         else:
@@ -354,20 +448,16 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         return acc + vec4(v2, v, T(float(j) - C) * v, T(float(i) - C) * v), border_out
 
     @wp.func
-    def finish(
-        b: int,
-        n: int,
-        step: int,
-        acc: vec4,
-        border: T,
-        advance: bool,
-        prm: a2,
-        cell_seed: wp.array2d(dtype=wp.int32),
-        cells: Cells,
-    ):
+    def block_sums(acc: vec4, border: T):
+        # one reduction for the four sums, one for the border maximum
+        return wp.tile_sum(wp.tile(acc, preserve_type=True))[0], wp.tile_max(wp.tile(border))[0]
+
+    @wp.func
+    def finish(b: int, n: int, step: int, acc: vec4, border: T, advance: bool, prm: a2, cell_seed: i2, cells: Cells):
         """On the cell's new fields: area, health check, centre of mass, re-centring, angle noise.
 
-        ``step`` is the step just completed (the noise key and the failure step).
+        ``acc`` and ``border`` are the block's :func:`tally` totals; ``step`` is the step just
+        completed (the noise key and the failure step).
         """
         offset = cells.offset
         shift = cells.shift
@@ -380,6 +470,11 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         recentre, border_tol, area_lo, area_hi = cells.recentre, cells.border_tol, cells.area_lo, cells.area_hi
         area = acc[0]
         mass = acc[1]
+        # the noise is drawn before the checks (wasted on a failing cell): in this order ptxas keeps
+        # update_cells at 40 B of stack, 104–112 B in float32 otherwise (python -m warp_pf.kernel_stats)
+        noise = T(0.0)
+        if advance:
+            noise = gauss(cell_seed[b, n], step, T(0.0))
         sums[b, n, S_AREA] = area
         wp.atomic_max(border_max, b, border)
         ratio = area / prm[b, AREA0]
@@ -394,9 +489,10 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
             # fail_step first: a block that sees the status also sees a step ≤ this one
             wp.atomic_min(fail_step, b, step)
             wp.atomic_max(status, b, code)
-            shift[b, n, 0] = 0
-            shift[b, n, 1] = 0
+            drop_shift(shift, b, n)
             return
+        if advance:
+            theta[b, n] = theta[b, n] + wp.sqrt(T(2.0) * prm[b, DR] * prm[b, DT]) * noise
         # first moments are about the subdomain centre
         dx = acc[2] / mass
         dy = acc[3] / mass
@@ -412,26 +508,43 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         offset[b, n, 1] = offset[b, n, 1] + sy
         com[b, n, 0] = T(C) + dx - T(float(sx))
         com[b, n, 1] = T(C) + dy - T(float(sy))
-        if advance:
-            noise = gauss(cell_seed[b, n], step, T(0.0))
-            theta[b, n] = theta[b, n] + wp.sqrt(T(2.0) * prm[b, DR] * prm[b, DT]) * noise
 
-    @wp.func
-    def block_sums(acc: vec4, border: T):
-        # one reduction for the four sums, one for the border maximum
-        return wp.tile_sum(wp.tile(acc, preserve_type=True))[0], wp.tile_max(wp.tile(border))[0]
+    return {
+        "unsigned": unsigned,
+        "site": site,
+        "phi_origin": phi_origin,
+        "h_origin": h_origin,
+        "h_index": h_index,
+        "stage": stage,
+        "h_at": h_at,
+        "begin": begin,
+        "frozen": frozen,
+        "drop_shift": drop_shift,
+        "flushed": flushed,
+        "tally": tally,
+        "block_sums": block_sums,
+        "finish": finish,
+    }
 
-    @wp.func
-    def frozen(status: i1, fail_step: i1, b: int, step: int):
-        # stopped in an earlier step; a failure found during this step takes effect from the next
-        return status[b] != 0 and fail_step[b] < step
+
+def _euler(s: SimpleNamespace):
+    """``update``: one forward-Euler step, one launch."""
+    T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
+    a1, a2, ha, i1, i2, vec4, Cells = s.a1, s.a2, s.ha, s.i1, s.i2, s.vec4, s.Cells
+    begin, phi_origin, h_origin, stage, frozen, site, unsigned, drop_shift = (
+        s.begin, s.phi_origin, s.h_origin, s.stage, s.frozen, s.site, s.unsigned, s.drop_shift
+    )  # fmt: skip
+    local_coefficients, cell_weights, area_coefficient = s.local_coefficients, s.cell_weights, s.area_coefficient
+    h_index, h_at, explicit, flushed, tally, block_sums, finish = (
+        s.h_index, s.h_at, s.explicit, s.flushed, s.tally, s.block_sums, s.finish
+    )  # fmt: skip
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="update_cells")
     def update(
         rows: a2,
         h: ha,
         prm: a2,
-        cell_seed: wp.array2d(dtype=wp.int32),
+        cell_seed: i2,
         clock: i1,
         box: wp.vec2i,
         phi_out: a1,
@@ -449,22 +562,14 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
-        offset = cells.offset
         shift = cells.shift
-        theta = cells.theta
         sums = cells.sums
-        status = cells.status
-        fail_step = cells.fail_step
         N = sums.shape[1]
         step = begin(clock, clock_out, h_zero, box, b, n, N, lane, nb)
-        Lx = box[0]
-        Ly = box[1]
-        hb = b * Ly * Lx
-        cell = (b * N + n) * LP * LP
+        out0 = phi_origin(b, n, N)
         t = stage(rows, b, n, N, shift[b, n, 1])
         cs = PAD + shift[b, n, 0]
-        out0 = cell + PAD * LP + PAD
-        if frozen(status, fail_step, b, step):
+        if frozen(cells.status, cells.fail_step, b, step):
             # keep the fields, translated by a shift set in the failing step, and drop the shift
             k = lane
             while k < NI:
@@ -472,25 +577,20 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
                 phi_out[unsigned(out0 + i * LP + j)] = wp.tile_extract(t, i, j + cs)
                 k += nb
             if lane == 0:
-                shift[b, n, 0] = 0
-                shift[b, n, 1] = 0
+                drop_shift(shift, b, n)
             return
-        ox = wrap(offset[b, n, 0], Lx)
-        oy = wrap(offset[b, n, 1], Ly)
-        g, ga, c1, c2, ge = local_coefficients(prm, b)
-        w = cell_weights(prm, theta, b, n, prm[b, DT])
-        a0 = prm[b, AREA0]
-        garea = g * T(4.0) * prm[b, LAMBDA] / a0 * (T(1.0) - sums[b, n, S_AREA] / a0)
+        hb, ox, oy = h_origin(cells.offset, box, b, n)
+        lc = local_coefficients(prm, b)
+        w = cell_weights(prm, cells.theta, b, n)
+        garea = area_coefficient(prm, b) * (T(1.0) - sums[b, n, S_AREA] / prm[b, AREA0])
         acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
         border = T(0.0)
         k = lane
         while k < NI:
             i, j = site(k)
-            hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            p = wp.tile_extract(t, i, j + cs)
-            v = p + stencil(t, i, j + cs, w) - local_rate(p, h_at(h, hk), ga, c1, c2, ge) + garea * p
-            if wp.abs(v) < T(FLUSH):
-                v = T(0.0)
+            hk = h_index(box, hb, ox, oy, i, j)
+            p, a = explicit(t, i, j + cs, w, h_at(h, hk), lc)
+            v = flushed(a + garea * p)
             phi_out[unsigned(out0 + i * LP + j)] = v
             acc, border = tally(h_out, hk, i, j, v, acc, border)
             k += nb
@@ -498,18 +598,24 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         if lane == 0:
             finish(b, n, step, tot, bmax, True, prm, cell_seed, cells)
 
+    return update
+
+
+def _area_implicit(s: SimpleNamespace):
+    """``predict`` and ``correct``: the area-implicit step, two launches."""
+    T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
+    a1, a2, a3, ha, i1, i2, vec3, vec4, Cells = s.a1, s.a2, s.a3, s.ha, s.i1, s.i2, s.vec3, s.vec4, s.Cells
+    begin, phi_origin, h_origin, stage, frozen, site, unsigned, drop_shift = (
+        s.begin, s.phi_origin, s.h_origin, s.stage, s.frozen, s.site, s.unsigned, s.drop_shift
+    )  # fmt: skip
+    local_coefficients, cell_weights, area_coefficient = s.local_coefficients, s.cell_weights, s.area_coefficient
+    h_index, h_at, explicit, flushed, tally, block_sums, finish = (
+        s.h_index, s.h_at, s.explicit, s.flushed, s.tally, s.block_sums, s.finish
+    )  # fmt: skip
+
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="predict_cells")
-    def predict(
-        rows: a2,
-        h: ha,
-        prm: a2,
-        clock: i1,
-        box: wp.vec2i,
-        cells: Cells,
-        phi_out: a1,
-        quad: a3,
-    ):
-        """Area-implicit scheme, pass 1: every term but the area term, explicitly.
+    def predict(rows: a2, h: ha, prm: a2, clock: i1, box: wp.vec2i, cells: Cells, phi_out: a1, quad: a3):
+        """Pass 1: every term but the area term, explicitly.
 
         Writes the predictor a = φ − Δt(v·∇φ + μ_rest/γ) and the per-cell sums
         Σa², Σab, Σb² with b = Δt (4λ/(γ A0)) φ, from which :func:`correct`
@@ -517,33 +623,22 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         """
         b, n, lane = wp.tid()
         nb = wp.block_dim()
-        offset = cells.offset
         shift = cells.shift
-        theta = cells.theta
-        status = cells.status
-        fail_step = cells.fail_step
         N = quad.shape[1]
-        cell = (b * N + n) * LP * LP
         t = stage(rows, b, n, N, shift[b, n, 1])
-        if frozen(status, fail_step, b, clock[0]):
+        if frozen(cells.status, cells.fail_step, b, clock[0]):
             return
+        out0 = phi_origin(b, n, N)
+        hb, ox, oy = h_origin(cells.offset, box, b, n)
         cs = PAD + shift[b, n, 0]
-        out0 = cell + PAD * LP + PAD
-        Lx = box[0]
-        Ly = box[1]
-        ox = wrap(offset[b, n, 0], Lx)
-        oy = wrap(offset[b, n, 1], Ly)
-        hb = b * Ly * Lx
-        g, ga, c1, c2, ge = local_coefficients(prm, b)
-        w = cell_weights(prm, theta, b, n, prm[b, DT])
-        coef = g * T(4.0) * prm[b, LAMBDA] / prm[b, AREA0]
+        lc = local_coefficients(prm, b)
+        w = cell_weights(prm, cells.theta, b, n)
+        coef = area_coefficient(prm, b)
         sq = vec3(T(0.0), T(0.0), T(0.0))
         k = lane
         while k < NI:
             i, j = site(k)
-            hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            p = wp.tile_extract(t, i, j + cs)
-            a = p + stencil(t, i, j + cs, w) - local_rate(p, h_at(h, hk), ga, c1, c2, ge)
+            p, a = explicit(t, i, j + cs, w, h_at(h, h_index(box, hb, ox, oy, i, j)), lc)
             phi_out[unsigned(out0 + i * LP + j)] = a
             bb = coef * p
             sq = sq + vec3(a * a, a * bb, bb * bb)
@@ -554,11 +649,21 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
             quad[b, n, 1] = tq[1]
             quad[b, n, 2] = tq[2]
 
+    @wp.func
+    def deficit(quad: a3, b: int, n: int, A0: T):
+        """The new area deficit x = 1 − Σφ_new²/A0 with φ_new = a + b x: the root of
+        Σ(a + b x)² = A0 (1 − x) near the old deficit, in the cancellation-free form."""
+        qa = quad[b, n, 2] / A0
+        qb = T(1.0) + T(2.0) * quad[b, n, 1] / A0
+        qc = quad[b, n, 0] / A0 - T(1.0)
+        disc = wp.max(qb * qb - T(4.0) * qa * qc, T(0.0))
+        return -T(2.0) * qc / (qb + wp.sqrt(disc))
+
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="correct_cells")
     def correct(
         phi: a1,
         prm: a2,
-        cell_seed: wp.array2d(dtype=wp.int32),
+        cell_seed: i2,
         quad: a3,
         clock: i1,
         box: wp.vec2i,
@@ -568,107 +673,71 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         clock_out: i1,
         cells: Cells,
     ):
-        """Area-implicit scheme, pass 2: φ_new = a + b δV_new, δV_new = 1 − Σφ_new²/A0 solved exactly.
-
-        Σ(a + b x)² = A0 (1 − x) is a quadratic in x per cell; its root near the old
-        deficit is taken in the cancellation-free form.  Then scatter, reductions and
-        the cell's finish as in :func:`update`.
-        """
+        """Pass 2: φ_new = a + b x with the new deficit x, then scatter, reductions and the
+        cell's finish as in ``update``."""
         b, n, lane = wp.tid()
         nb = wp.block_dim()
-        offset = cells.offset
         shift = cells.shift
-        sums = cells.sums
-        status = cells.status
-        fail_step = cells.fail_step
-        N = sums.shape[1]
+        N = quad.shape[1]
         step = begin(clock, clock_out, h_zero, box, b, n, N, lane, nb)
-        Lx = box[0]
-        Ly = box[1]
-        hb = b * Ly * Lx
-        cell = (b * N + n) * LP * LP
-        out0 = cell + PAD * LP + PAD
+        out0 = phi_origin(b, n, N)
         src0 = out0 + shift[b, n, 1] * LP + shift[b, n, 0]  # the old field, translated by the pending shift
-        if frozen(status, fail_step, b, step):
+        if frozen(cells.status, cells.fail_step, b, step):
             k = lane
             while k < NI:
                 i, j = site(k)
                 phi_out[unsigned(out0 + i * LP + j)] = phi[unsigned(src0 + i * LP + j)]
                 k += nb
             if lane == 0:
-                shift[b, n, 0] = 0
-                shift[b, n, 1] = 0
+                drop_shift(shift, b, n)
             return
-        ox = wrap(offset[b, n, 0], Lx)
-        oy = wrap(offset[b, n, 1], Ly)
-        A0 = prm[b, AREA0]
-        coef = prm[b, DT] * prm[b, INV_GAMMA] * T(4.0) * prm[b, LAMBDA] / A0
-        qa = quad[b, n, 2] / A0
-        qb = T(1.0) + T(2.0) * quad[b, n, 1] / A0
-        qc = quad[b, n, 0] / A0 - T(1.0)
-        disc = wp.max(qb * qb - T(4.0) * qa * qc, T(0.0))
-        x = coef * (-T(2.0) * qc / (qb + wp.sqrt(disc)))
+        hb, ox, oy = h_origin(cells.offset, box, b, n)
         acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
         border = T(0.0)
+        x = area_coefficient(prm, b) * deficit(quad, b, n, prm[b, AREA0])
         k = lane
         while k < NI:
             i, j = site(k)
-            o = unsigned(out0 + i * LP + j)
-            v = phi_out[o] + x * phi[unsigned(src0 + i * LP + j)]
-            if wp.abs(v) < T(FLUSH):
-                v = T(0.0)
+            q = i * LP + j
+            o = unsigned(out0 + q)
+            old = phi[unsigned(src0 + q)]  # loaded first: a shorter site loop (kernel_stats)
+            v = flushed(phi_out[o] + x * old)
             phi_out[o] = v
-            hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            acc, border = tally(h_out, hk, i, j, v, acc, border)
+            acc, border = tally(h_out, h_index(box, hb, ox, oy, i, j), i, j, v, acc, border)
             k += nb
         tot, bmax = block_sums(acc, border)
         if lane == 0:
             finish(b, n, step, tot, bmax, True, prm, cell_seed, cells)
 
+    return predict, correct
+
+
+def _measure(s: SimpleNamespace):
+    """``measure``: reductions, h and the finish of a given state, no step."""
+    T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
+    a1, a2, ha, i1, i2, vec4, Cells = s.a1, s.a2, s.ha, s.i1, s.i2, s.vec4, s.Cells
+    phi_origin, h_origin, site, unsigned, h_index, tally, block_sums, finish = (
+        s.phi_origin, s.h_origin, s.site, s.unsigned, s.h_index, s.tally, s.block_sums, s.finish
+    )  # fmt: skip
+
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="measure_cells")
-    def measure(
-        phi: a1,
-        prm: a2,
-        cell_seed: wp.array2d(dtype=wp.int32),
-        clock: i1,
-        box: wp.vec2i,
-        h_out: ha,
-        cells: Cells,
-    ):
+    def measure(phi: a1, prm: a2, cell_seed: i2, clock: i1, box: wp.vec2i, h_out: ha, cells: Cells):
         """Reductions, ``h`` and the cells' finish (no noise) of a given state (initialisation)."""
         b, n, lane = wp.tid()
         nb = wp.block_dim()
-        offset = cells.offset
-        sums = cells.sums
-        status = cells.status
-        N = sums.shape[1]
-        Lx = box[0]
-        Ly = box[1]
-        hb = b * Ly * Lx
-        cell = (b * N + n) * LP * LP
-        out0 = cell + PAD * LP + PAD
-        ox = wrap(offset[b, n, 0], Lx)
-        oy = wrap(offset[b, n, 1], Ly)
+        N = cells.sums.shape[1]
+        out0 = phi_origin(b, n, N)
+        hb, ox, oy = h_origin(cells.offset, box, b, n)
         acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
         border = T(0.0)
         k = lane
         while k < NI:
             i, j = site(k)
             v = phi[unsigned(out0 + i * LP + j)]
-            hk = unsigned(hb + wrapped(oy + i, Ly) * Lx + wrapped(ox + j, Lx))
-            acc, border = tally(h_out, hk, i, j, v, acc, border)
+            acc, border = tally(h_out, h_index(box, hb, ox, oy, i, j), i, j, v, acc, border)
             k += nb
         tot, bmax = block_sums(acc, border)
-        if lane == 0 and status[b] == 0:
+        if lane == 0 and cells.status[b] == 0:
             finish(b, n, clock[0], tot, bmax, False, prm, cell_seed, cells)
 
-    return {
-        "update": update,
-        "predict": predict,
-        "correct": correct,
-        "measure": measure,
-        "Cells": Cells,
-        "module": module,
-        "LP": LP,
-        "h_dtype": wp.int64 if FIXED else T,
-    }
+    return measure
