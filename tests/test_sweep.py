@@ -561,7 +561,7 @@ def test_device_memory_is_checked_before_anything_runs(tmp_path, monkeypatch):
     """One replica of N = 9, L = 41 takes 214 KiB of device memory: two φ buffers of padded 52 × 52
     subdomains, three h buffers of the 48 × 41 box, the per-cell arrays (warp_pf.layout)."""
     cfg = C.resolve(C.load_toml(write(tmp_path, replicas=2)[0]))
-    assert P.bytes_per_replica(cfg, 3, (48, 41), 41) == 2 * 9 * 52 * 52 * 4 + 3 * 48 * 41 * 4 + 9 * 116
+    assert P.bytes_per_replica(cfg, 3, (48, 41), 41) == 2 * 9 * 52 * 52 * 4 + 3 * 48 * 41 * 4 + 9 * 84
     stored = P.plan(cfg, "cpu")  # planned elsewhere: one batch of 8
     monkeypatch.setattr(P, "device_free", lambda device: (1 << 20, "Tiny GPU"))
     assert [b.B for b in P.plan(cfg, "cuda:0")] == [2, 2, 2, 2]  # half of 1 MiB holds 2

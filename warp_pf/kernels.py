@@ -69,9 +69,7 @@ from .params import ALPHA, AREA0, DR, DT, EPS, INV_GAMMA, KAPPA, LAMBDA, PHI0, V
 S_AREA = 0
 N_SUMS = 1
 
-# The HELD outermost rings of each subdomain are never written (φ = 0 there, the fixed boundary):
-# the stencils reach two sites, so an evolving site reads held zeros, never past its subdomain.
-HELD = 2
+HELD = layout.HELD_RINGS  # the outermost rings of each subdomain, never written (φ = 0, the fixed boundary)
 
 # replica status codes (the highest code wins when several cells fail at once)
 OK, AREA_RUNAWAY, LEFT_SUBDOMAIN, NON_FINITE = 0, 1, 2, 3

@@ -9,14 +9,15 @@ per-cell arrays.  No warp import here: the planner runs on machines without a GP
 
 from __future__ import annotations
 
-HELD_RINGS = 2  # the outermost rings of each subdomain are never written: φ = 0 there, the fixed boundary
+# the outermost rings of each subdomain are never written: φ = 0 there, the fixed boundary; the stencils
+# reach two sites, so an evolving site reads held zeros, never past its subdomain
+HELD_RINGS = 2
 PAD = 4  # zero margin around each stored subdomain: the largest re-centring shift applied in one step
 H_BUFFERS = 3  # h rotates through three buffers (a step reads one, scatters into the next, clears the third)
 PHI_BUFFERS = 2
-# per cell: offset, shift (2 int32 each), seed; com (2), sums (5), theta, prm share, area-implicit quad (3).
-# The simulator keeps 1 sum since issue 20; still counted as 5 (32 B a cell too many) so that plans and
-# their batch sizes stay what they were
-CELL_BYTES = 4 * 5 + 8 * 12
+# per cell: offset, shift (2 int32 each), seed; com (2), the area sum, theta, area-implicit quad (3), and a
+# share of the per-replica parameters, counted at 8 B each (float64 at most)
+CELL_BYTES = 4 * 5 + 8 * 8
 
 
 def padded_side(L: int) -> int:
