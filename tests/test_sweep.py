@@ -558,7 +558,7 @@ def test_results_of_another_code_version_are_refused(tmp_path, capsys):
 
 
 def test_device_memory_is_checked_before_anything_runs(tmp_path, monkeypatch):
-    """One replica of N = 9, L = 41 takes 214 KiB of device memory: two φ buffers of padded 52 × 52
+    """One replica of N = 9, L = 41 takes 213.9 KiB of device memory: two φ buffers of padded 52 × 52
     subdomains, three h buffers of the 48 × 41 box, the per-cell arrays (warp_pf.layout)."""
     cfg = C.resolve(C.load_toml(write(tmp_path, replicas=2)[0]))
     assert P.bytes_per_replica(cfg, 3, (48, 41), 41) == 2 * 9 * 52 * 52 * 4 + 3 * 48 * 41 * 4 + 9 * 84
@@ -568,7 +568,7 @@ def test_device_memory_is_checked_before_anything_runs(tmp_path, monkeypatch):
     with pytest.raises(C.ConfigError, match=r"batch 0 \(8 replicas of N = 9\) needs 1\.7 MiB .*resume there"):
         P.check_resources(cfg, stored, "cuda:0", tmp_path / "res", stored=True)
     monkeypatch.setattr(P, "device_free", lambda device: (100 << 10, "Tiny GPU"))
-    with pytest.raises(C.ConfigError, match=r"one replica of N = 9 with L = 41 needs 214\.2 KiB of device memory; "):
+    with pytest.raises(C.ConfigError, match=r"one replica of N = 9 with L = 41 needs 213\.9 KiB of device memory; "):
         P.check_resources(cfg, P.plan(cfg, "cuda:0"), "cuda:0", tmp_path / "res")
 
 
