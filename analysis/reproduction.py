@@ -135,7 +135,9 @@ def _psi6_series(piece: Piece, d: float, pe: float) -> list[np.ndarray]:
     return out
 
 
-def named_table(piece: Piece, sample_dt: float) -> list[str]:
+def named_table(piece: Piece, sample_dt: float, only_run: bool = False) -> list[str]:
+    """The paper's named points beside ours; ``only_run``: leave out those the piece does not run (a run of
+    chosen points, not of the paper's list)."""
     rows = [
         "| (d, Pe) | paper | ours: dynamical / A / B | D̄_eff (± spread) | ⟨\\|Ψ6\\|⟩ | SE(\\|Ψ6\\|) | intermittent "
         "replicas | replicas × samples | agree |",
@@ -145,7 +147,8 @@ def named_table(piece: Piece, sample_dt: float) -> list[str]:
     for d, pe, want, where in NAMED:
         p = _point(piece.points, d, pe)
         if p is None:
-            rows.append(f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | not run yet | | | | | | — |")
+            if not only_run:
+                rows.append(f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | not run yet | | | | | | — |")
             continue
         r = reps[np.isclose(reps["d"], d) & np.isclose(reps["Pe"], pe) & (reps["status"] == "ok")]
         spread = float(r["D_eff"].std(ddof=1) / np.sqrt(len(r))) if len(r) > 1 else np.nan
@@ -309,6 +312,7 @@ def report(data: Path, figdir: Path) -> str:
     n36 = load_piece("n36", sorted((data / "repro_n36").glob("shard_*")))
     n100 = load_piece("n100", [data / "repro_n100_points"])
     cpu = load_piece("cpu_short_n36", sorted((data / "cpu_short_n36").glob("shard_*")))
+    cpu_sl = load_piece("cpu_long_n36_sl", [data / "cpu_long_n36_sl"])
     L = [
         "# Reproduction: the paper side by side with our runs",
         "",
@@ -322,6 +326,7 @@ def report(data: Path, figdir: Path) -> str:
         status_line(n36, "N = 36 phase diagram (GPU; paper grid, 3 replicas, D_r t = 100)"),
         status_line(n100, "N = 100 named points (GPU; full protocol, D_r t = 1000)"),
         status_line(cpu, "CPU short-run table (N = 36, D_r t = 20; a first look, replaced by the GPU runs)"),
+        status_line(cpu_sl, "CPU run of (0.1, 2.4) (N = 36, D_r t = 50; the point the short run could not decide)"),
         "",
     ]
     notes = {
@@ -331,12 +336,18 @@ def report(data: Path, figdir: Path) -> str:
         "switching, not that there is none. The GPU runs "
         "(D_r t = 100 at N = 36, 1000 at N = 100) replace this table.",
     }
-    for piece, title in ((n100, "N = 100"), (n36, "N = 36"), (cpu, "N = 36, CPU short run (D_r t = 20)")):
+    pieces = (
+        (n100, "N = 100"),
+        (n36, "N = 36"),
+        (cpu, "N = 36, CPU short run (D_r t = 20)"),
+        (cpu_sl, "N = 36, CPU run of (0.1, 2.4) (D_r t = 50)"),
+    )
+    for piece, title in pieces:
         if piece is None:
             continue
         sample_dt = piece.cfg["protocol"]["sample_every"] * piece.cfg["numerics"]["dt"]
         L += [f"## Named points, {title}", ""]
-        L += named_table(piece, sample_dt)
+        L += named_table(piece, sample_dt, only_run=piece is cpu_sl)
         th = piece.cfg["analysis"]
         L += [
             "",
