@@ -58,7 +58,7 @@ for step in "$@"; do
     ncu)
       secs="--section SpeedOfLight --section Occupancy --section LaunchStats --section InstructionStats --section ComputeWorkloadAnalysis --section MemoryWorkloadAnalysis"
       bench="python3 -m warp_pf.bench --B 64 --n 10 --steps 4 --relax 0"
-      { ncu --clock-control none -k regex:'update_cells|post_cells' -c 2 $secs $bench --integrator euler
+      { ncu --clock-control none -k regex:'update_cells' -c 2 $secs $bench --integrator euler
         ncu --clock-control none -k regex:'predict_cells|correct_cells' -c 2 $secs $bench --integrator area_implicit
       } > "$OUT/ncu.txt" 2>&1
       grep -E "^  [a-z_0-9]+.*\(|Registers Per|Achieved Occ|Theoretical Occ|Executed Ipc A|Issue Slots Busy|DRAM Through|Duration|Executed Instructions  |Block Limit Reg" "$OUT/ncu.txt" | head -80 ;;

@@ -376,6 +376,15 @@ def test_series_mode_keeps_the_structure_rows_a_full_run_gives_from_its_fields(t
         assert np.array_equal(got[k], want[k], equal_nan=True), k
     q = got["q"][np.isfinite(got["q"])]
     assert q.size and (q > 3.5).all() and (q < 4.2).all()  # between a circle's 3.545 and a strongly bent cell
+    # the structure table (SM Table S2's KS tests, shape, χ) reads the rows where there are no fields;
+    # the rows are stored in float32, so the two tables agree to its rounding
+    import pandas as pd
+
+    from warp_pf.analysis.structure import structure_table
+
+    from_rows = structure_table(tmp_path / "series")
+    assert len(from_rows) == 2 and np.isfinite(from_rows["shape_index"]).all()  # both points of the grid
+    pd.testing.assert_frame_equal(from_rows, structure_table(tmp_path / "full"), check_exact=False, rtol=1e-5)
 
 
 def test_msd_every_thins_only_the_msd_and_series_segments_hold_no_full_trajectory(tmp_path, monkeypatch):
@@ -519,7 +528,11 @@ def test_the_time_estimate_of_concurrent_batches_uses_the_rate_of_their_cells_to
     [
         (["run.concurrent=0"], "run.concurrent"),
         (["run.concurrent=17"], "run.concurrent"),
-        (["run.executor='dask'", "run.workers=1", "run.concurrent=2"], "run.concurrent is for run.executor = 'local'"),
+        (["run.concurrent='two'"], r"run.concurrent = 'two': expected an integer in [1, 16]"),
+        (
+            ["run.executor='dask'", "run.workers=1", "run.concurrent=2"],
+            "run.concurrent = 2: allowed 1 with run.executor = 'dask'",
+        ),
     ],
 )
 def test_bad_concurrency_is_refused_before_anything_runs(tmp_path, capsys, extra, message):
@@ -529,3 +542,16 @@ def test_bad_concurrency_is_refused_before_anything_runs(tmp_path, capsys, extra
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_concurrent_batches_share_one_process_baseline_of_host_memory(tmp_path, capsys, monkeypatch):
+    """k batches in turns run in one process: the planner counts its baseline once, and never more batches
+    at once than there are (a one-batch sweep with run.concurrent = 8 needs what it needs with 1)."""
+    cfg, _ = write(tmp_path, "host")
+    sw = C.resolve(C.load_toml(cfg))
+    (b,) = P.plan(sw, "cpu")
+    one = P.batch_cost(sw, b.n, b.box, b.L, b.B, "cpu").host
+    monkeypatch.setattr(P, "host_available", lambda: int(1.5 * one))
+    for k in (1, 8):
+        assert main([str(cfg), "--dry-run", "--set", f"run.concurrent={k}"]) == 0, capsys.readouterr().err
+        assert "1 batch(es)" in capsys.readouterr().out

@@ -89,3 +89,28 @@ def test_the_step_counter_mirrors_the_device_clock_through_relax_run_and_checkpo
     sim.save_checkpoint(tmp_path / "c.npz")
     back = Simulator.load_checkpoint(tmp_path / "c.npz", device="cpu")
     assert back.step == 57 == int(back._clock[back._cur].numpy()[0])
+
+
+def test_once_a_batch_stops_on_time_no_other_batch_starts(monkeypatch):
+    """--stop-after: a batch that has not started when another one stopped on time is left for the resume
+    (a fresh batch knows nothing of how long its first chunk takes, which on a GPU includes compiling)."""
+    from types import SimpleNamespace
+
+    from warp_pf import executors as EX
+    from warp_pf.batch import BatchResult
+
+    started = []
+
+    def fake_turns(cfg, b, out, device, progress=None, deadline=None, stream=False):
+        started.append(b.id)
+        yield
+        return BatchResult(b.id, "stopped" if b.id == 0 else "computed")
+
+    monkeypatch.setattr(EX, "batch_turns", fake_turns)
+    cfg = SimpleNamespace(protocol=SimpleNamespace(total_steps=10))
+    batches = [SimpleNamespace(id=i, n=3, L=41, B=1) for i in range(4)]
+    for k in (1, 2):
+        started.clear()
+        got = EX.LocalExecutor(k).run(cfg, batches, None, "cpu", deadline=1.0)
+        assert [r.action for r in got][:k] == ["stopped", "computed"][:k]
+        assert started == list(range(k)) and all(r.action == "not started" for r in got[k:])

@@ -38,6 +38,10 @@ def test_model_and_point_validation():
 @pytest.mark.parametrize(
     "make,match",
     [
+        (lambda: ModelParams(R="12"), r"model\.R = '12': expected a number"),
+        (lambda: ModelParams(lam=True), r"model\.lam = True: expected a number"),
+        (lambda: Numerics(L="auto"), r"numerics\.L = 'auto': expected a number"),
+        (lambda: Numerics(area_range=(0.2,)), r"numerics\.area_range = \(0\.2,\): expected \(low, high\)"),
         (lambda: ModelParams(lam=0.0), r"model\.lam = 0 removes the area constraint"),
         (lambda: ModelParams(eps=0.0), r"model\.eps = 0 makes α = ε/d zero"),
         (lambda: ModelParams(xi=0.5), r"model\.xi = 0\.5: an interface narrower than one lattice site"),

@@ -38,6 +38,10 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'warp_pf' has no attribute {name!r}")
 
 
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))
+
+
 __all__ = [
     "Box",
     "ConfigError",

@@ -35,7 +35,7 @@ import pandas as pd
 from .analysis.msd import d_eff, msd_fft
 from .analysis.neighbors import BondOrder
 from .analysis.phases import dynamical_label, intermittency, is_intermittent, label_method_a, label_method_b, pool_psi6
-from .analysis.structure import eccentricity, local_overlap, shape_index
+from .analysis.structure import STRUCTURE_COLUMNS, eccentricity, local_overlap, shape_index
 from .config import Sweep
 from .files import atomic_save_npz, atomic_write_json, load_verified_npz, sha256_file
 from .geometry import Box, triangular_lattice
@@ -663,9 +663,6 @@ def analyse_batch(cfg: Sweep, spec: BatchSpec, sim, samples: dict) -> tuple[list
         row.update(replica_analysis(cfg, row["status"], row["v0"], psi6[:, b], defects[:, b], m, lags))
         rows.append(row)
     return rows, {"psi6": psi6, "defects": defects}, msd_out
-
-
-STRUCTURE_COLUMNS = ("n_nn", "d_nn", "chi", "area", "q", "ecc")
 
 
 def structure_rows(box: tuple[int, int], samples: dict, blocks) -> dict:

@@ -122,7 +122,9 @@ def bench_one(
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m warp_pf.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--B", type=int, nargs="+", default=[1, 8, 64, 256], help="replicas per batch")
     p.add_argument("--n", type=int, default=10, help="cells per row (N = n²)")
     p.add_argument("--device", default="auto")

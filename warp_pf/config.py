@@ -18,8 +18,10 @@ import math
 import os
 import re
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -147,11 +149,14 @@ def _range_msg(key, v, lo, hi):
 
 
 def _num(key, v, kind, lo, hi):
+    what = "an integer" if kind == "int" else "a number"
+    if lo is not None or hi is not None:
+        what += f" in [{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(f"{key} = {v!r}: expected {'an integer' if kind == 'int' else 'a number'}")
+        raise ConfigError(f"{key} = {v!r}: expected {what}")
     if kind == "int":
         if isinstance(v, float) and (not math.isfinite(v) or v != int(v)):
-            raise ConfigError(f"{key} = {v!r}: expected an integer")
+            raise ConfigError(f"{key} = {v!r}: expected {what}")
         v = int(v)
     else:
         v = float(v)
@@ -498,7 +503,10 @@ def _cross_checks(cfg: dict) -> None:
     if run["executor"] == "local" and (run["scheduler"] or run["workers"]):
         raise ConfigError("run.scheduler and run.workers are for run.executor = 'dask'; set it or remove them")
     if run["executor"] == "dask" and run["concurrent"] > 1:
-        raise ConfigError("run.concurrent is for run.executor = 'local' (a Dask worker runs one batch at a time)")
+        raise ConfigError(
+            f"run.concurrent = {run['concurrent']}: allowed 1 with run.executor = 'dask' (a Dask worker runs one "
+            "batch at a time; batches at once are run.workers there)"
+        )
     if run["scheduler"] and run["workers"]:
         raise ConfigError("run.scheduler (an existing cluster) and run.workers (a LocalCluster) are exclusive")
     _check_model(cfg)
@@ -643,7 +651,7 @@ class Grid:
     d: tuple[float, ...] | None
     Pe: tuple[float, ...] | None
     points: tuple[tuple[float, float], ...] | None
-    Pe_for_n: dict[str, tuple[float, ...]]
+    Pe_for_n: Mapping[str, tuple[float, ...]]  # read-only
     replicas: int
     seed: int
 
@@ -726,7 +734,7 @@ class Sweep:
     fixed subdomain side, or with ``numerics.L = "auto"`` the smallest side the rule picks (a batch's
     own is :meth:`numerics_at`); ``L`` is the setting as given, ``force_unstable`` the escape past the
     stability bound.  ``raw`` is the resolved table of sections (what config.json stores, and what the
-    config hash is taken of).
+    config hash is taken of): read it, never change it (a changed sweep is :meth:`with_overrides`).
     """
 
     system: System
@@ -754,7 +762,7 @@ class Sweep:
                 None if g["d"] is None else tuple(g["d"]),
                 None if g["Pe"] is None else tuple(g["Pe"]),
                 pts,
-                {k: tuple(v) for k, v in g["Pe_for_n"].items()},
+                MappingProxyType({k: tuple(v) for k, v in g["Pe_for_n"].items()}),
                 g["replicas"],
                 g["seed"],
             ),
@@ -775,11 +783,17 @@ class Sweep:
 
     def points(self, n: int) -> list[tuple[float, float]]:
         """The (d, Pe) points of N = n², in grid order (d outer, Pe inner; or as listed in grid.points)."""
-        return _points(self.raw, n)
+        g = self.grid
+        if g.points is not None:
+            return list(g.points)
+        return [(d, pe) for d in g.d for pe in g.Pe_for_n.get(str(n), g.Pe)]
 
     def box(self, n: int) -> tuple[int, int]:
-        """(Lx, Ly) of the box of N = n² cells [δx]."""
-        return _box(self.raw, n)
+        """(Lx, Ly) of the box of N = n² cells [δx]: system.Lx/Ly, or the paper's box of n rows of n cells."""
+        sy = self.system
+        Lx = sy.Lx if sy.Lx is not None else int(round(sy.spacing * n))
+        Ly = sy.Ly if sy.Ly is not None else int(math.floor(sy.spacing * n * math.sqrt(3.0) / 2.0))
+        return Lx, Ly
 
     def L_at(self, d: float, Pe: float) -> int:
         """Subdomain side of the point (d, Pe): numerics.L, or ``subdomain_for`` when it is 'auto'."""

@@ -51,15 +51,21 @@ class LocalExecutor:
         pr = cfg.protocol
         steps = pr.total_steps
         k = min(self.concurrent, max(len(batches), 1))
+        stopped = False  # a batch stopped on time (--stop-after): the ones not started wait for the resume
 
         def task(b):
             def turns():
+                nonlocal stopped
+                if stopped:
+                    return BatchResult(b.id, "not started")
                 label = f"batch {b.id + 1}/{len(batches)} (N={b.n**2}, L={b.L}, B={b.B})"
                 bar = Progress(steps, b.B * b.n**2 * b.L**2, label, position=b.id % k if k > 1 else None)
                 try:
-                    return (yield from batch_turns(cfg, b, out, device, progress=bar, deadline=deadline, stream=k > 1))
+                    res = yield from batch_turns(cfg, b, out, device, progress=bar, deadline=deadline, stream=k > 1)
                 finally:
                     bar.close()
+                stopped = stopped or res.action == "stopped"
+                return res
 
             return turns
 

@@ -156,7 +156,9 @@ def kernel_stats(
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m warp_pf.kernel_stats", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--L", type=int, default=41)
     p.add_argument("--laplacian", default="9pt", choices=list(LAPLACIANS))
     p.add_argument("--advection", default="upwind3", choices=list(ADVECTIONS))

@@ -9,6 +9,7 @@ All quantities are in simulation units: lattice spacing δx = 1, time unit δt =
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -33,11 +34,10 @@ class ConfigError(ValueError):
 
 
 def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> None:
-    """Raise :class:`ConfigError` unless ``lo <= value <= hi`` (bounds optional)."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{name} = {value!r}: expected a number") from None
+    """Raise :class:`ConfigError` unless ``value`` is a real number with ``lo <= value <= hi`` (bounds optional)."""
+    if isinstance(value, (str, bytes, bool)) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{name} = {value!r}: expected a number")
+    v = float(value)
     if not math.isfinite(v):
         raise ConfigError(f"{name} = {value!r}: must be finite")
     bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
@@ -164,11 +164,13 @@ class Numerics:
         check_choice("numerics.advection", self.advection, ADVECTIONS)
         check_choice("numerics.integrator", self.integrator, INTEGRATORS)
         check_choice("numerics.h_sum", self.h_sum, H_SUMS)
+        check_range("numerics.L", self.L, *L_RANGE)
         if int(self.L) != self.L:
             raise ConfigError(f"numerics.L = {self.L!r}: must be an integer")
-        check_range("numerics.L", self.L, *L_RANGE)
         check_range("numerics.recentre", self.recentre, 0.5, self.L / 4)
         check_range("numerics.border_tol", self.border_tol, 0.0, None, lo_open=True)
+        if len(tuple(self.area_range)) != 2:
+            raise ConfigError(f"numerics.area_range = {self.area_range!r}: expected (low, high)")
         lo, hi = self.area_range
         check_range("numerics.area_range[0]", lo, 0.0, 1.0)
         check_range("numerics.area_range[1]", hi, 1.0, None)

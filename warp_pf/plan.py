@@ -336,7 +336,10 @@ def batch_capacity(cfg: Sweep, n: int, L: int, device: str) -> int:
     avail, k = host_available(), concurrency(cfg)
     if avail is not None and k:
         one = batch_cost(cfg, n, box, L, 1, device).host - BASELINE_HOST_BYTES
-        budget = 0.8 * avail / k - BASELINE_HOST_BYTES
+        if cfg.run.executor == "local":  # k batches in turns share one process (one baseline)
+            budget = (0.8 * avail - BASELINE_HOST_BYTES) / k
+        else:  # k worker processes, each with its own
+            budget = 0.8 * avail / k - BASELINE_HOST_BYTES
         cap = min(cap, max(1, int(budget // max(one, 1))))
     return cap
 
@@ -504,10 +507,19 @@ def check_resources(
                 f"at most its {cores} cores; allowed [1, {cores}] (or run.scheduler for a real cluster)"
             )
     avail, k = host_available(), concurrency(cfg)
+    if k and run.executor == "local":
+        k = min(k, max(len(batches), 1))  # never more at once than there are batches
     if avail is not None and k:
         worst = max(costs, key=lambda c: c.host)
         times = f" × {k} {'workers' if run.executor == 'dask' else 'batches at once'}" if k > 1 else ""
-        if k * worst.host > avail:
+        if run.executor == "local":  # the k largest in one process: one baseline
+            extra = sorted((c.host - BASELINE_HOST_BYTES for c in costs), reverse=True)[:k]
+            need_host = BASELINE_HOST_BYTES + sum(extra)
+        else:
+            need_host = k * worst.host
+        if k > 1:
+            times += f" ({fmt_bytes(need_host)} in all)"
+        if need_host > avail:
             b = batches[costs.index(worst)]
             raise ConfigError(
                 f"batch {b.id} ({b.B} replicas of N = {b.N}, L = {b.L}) needs about {fmt_bytes(worst.host)} of host "

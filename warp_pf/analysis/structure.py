@@ -335,6 +335,10 @@ def snapshot_centres(t: dict, b: int) -> np.ndarray:
     return field_centres(fs["value"][:, b], fs["offsets"][:, b], tuple(t["box"]))
 
 
+#: the per-cell quantities of a snapshot (F, N) that the table uses; run.keep = "series" keeps exactly these
+STRUCTURE_COLUMNS = ("n_nn", "d_nn", "chi", "area", "q", "ecc")
+
+
 def _replica_structure(t: dict, b: int) -> dict:
     """Per-frame, per-cell observables of replica ``b`` of one H5MD batch at its field snapshots."""
 
@@ -359,6 +363,11 @@ NO_FIELDS = (
     "no field snapshots in {results}/trajectories: the sweep ran with protocol.fields_every = 0, "
     "or with run.keep = 'series', which keeps the observables only; rerun with fields_every > 0 "
     "and run.keep = 'full'"
+)
+#: what a RESULTS_DIR without snapshots of either kind lacks, for the structure table
+NO_SNAPSHOTS = (
+    "no field snapshots and no structure rows in {results}/trajectories: the sweep ran with "
+    "protocol.fields_every = 0; rerun with fields_every > 0 (run.keep = 'series' keeps the structure rows)"
 )
 
 
@@ -391,10 +400,12 @@ def structure_table(results, runs: int | None = None):
     groups: dict = {}
     for f in sorted((results / "trajectories").glob("batch_*.h5")):
         with h5py.File(f, "r") as h:
-            if "fields" not in h:
+            # the fields (run.keep = "full"), or the per-cell rows made from them as the run went ("series")
+            src = "fields/value" if "fields" in h else "structure/n_nn" if "structure" in h else None
+            if src is None:
                 continue
             par = {k: h["parameters"][k][()] for k in ("d", "Pe", "replica", "status")}
-            N = int(h["fields/value"].shape[2])
+            N = int(h[src].shape[2])
         for b, st in enumerate(par["status"]):
             if (st.decode() if isinstance(st, bytes) else str(st)) != "ok":
                 continue
@@ -410,7 +421,10 @@ def structure_table(results, runs: int | None = None):
     for f, todo in sorted(per_file.items()):
         t = read_h5md(f)
         for key, rep, b in todo:
-            measured[(key, rep)] = _replica_structure(t, b)
+            if "fields" in t:
+                measured[(key, rep)] = _replica_structure(t, b)
+            else:
+                measured[(key, rep)] = {k: np.asarray(t["structure"][k][:, b]) for k in STRUCTURE_COLUMNS}
         del t
     rows = []
     for key in sorted(chosen):
@@ -467,7 +481,7 @@ def main(argv=None) -> int:
         return 2
     df = structure_table(a.results, a.runs)
     if df.empty:
-        print("error: " + NO_FIELDS.format(results=a.results), file=sys.stderr)
+        print("error: " + NO_SNAPSHOTS.format(results=a.results), file=sys.stderr)
         return 2
     out = Path(a.results) / "structure.csv"
     df.to_csv(out, index=False)
