@@ -119,5 +119,6 @@ def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, ca
     for _, d, pe, _replica, de in lines:
         want = reps[np.isclose(reps["d"], float(d)) & np.isclose(reps["Pe"], float(pe))]["D_eff"].iloc[0]
         assert float(de) == pytest.approx(want, rel=1e-4)
-    assert structure_main([str(res)]) == 2
-    assert "run.keep = 'series'" in capsys.readouterr().err
+    # the structure table from the per-cell rows the series run kept at its snapshots (no fields needed)
+    assert structure_main([str(res)]) == 0
+    assert "shape_index" in capsys.readouterr().out

@@ -399,8 +399,9 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
     )
     for k, (d, pe) in enumerate(chosen):
         ax, axp = axes[k]
-        found = False
+        found, seen = False, False
         for par, t, psi6, defects, cfg, _ in data:
+            seen = seen or bool(np.any(np.isclose(par["d"], d) & np.isclose(par["Pe"], pe)))
             ok = np.array([s in (b"ok", "ok") for s in par["status"]])
             hit = np.flatnonzero(np.isclose(par["d"], d) & np.isclose(par["Pe"], pe) & ok)
             if hit.size:
@@ -413,7 +414,14 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
                 found = True
                 break
         if not found:
-            ax.text(0.5, 0.5, "no healthy replica at this point", ha="center", va="center", transform=ax.transAxes)
+            why = (
+                "no trajectories here (a merged directory: draw from its shards)"
+                if not data
+                else "no healthy replica at this point"
+                if seen
+                else "not a point of this sweep"
+            )
+            ax.text(0.5, 0.5, why, ha="center", va="center", transform=ax.transAxes)
         ax.set_ylim(0, 1)
         ax.set_ylabel(f"d={d:g}, Pe={pe:g}")
         axp.set_xlabel(r"PDF of $|\Psi_6|$")
