@@ -20,6 +20,7 @@ import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -836,8 +837,9 @@ class Sweep:
     def physics_key(self) -> dict:
         return physics_key(self.raw)
 
-    @property
+    @cached_property
     def config_hash(self) -> str:
+        """SHA-256 (16 hex digits) of what is simulated (:func:`config_hash`), computed once."""
         return config_hash(self.raw)
 
     def with_shard(self, shard: str) -> Sweep:
