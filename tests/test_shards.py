@@ -555,3 +555,35 @@ def test_concurrent_batches_share_one_process_baseline_of_host_memory(tmp_path, 
     for k in (1, 8):
         assert main([str(cfg), "--dry-run", "--set", f"run.concurrent={k}"]) == 0, capsys.readouterr().err
         assert "1 batch(es)" in capsys.readouterr().out
+
+
+def test_a_long_run_read_as_a_short_one_labels_as_the_short_run(tmp_path):
+    """protocol.msd_prefix keeps the MSD of the production's first steps, so a long run can be read as a
+    short one (the reproduction's short-run check): cut there, its analysis columns are those of a run
+    of that length with the same seeds, under the scaled |Ψ6| threshold (CPU: bitwise)."""
+    import pandas as pd
+
+    from warp_pf.batch import ANALYSIS_COLUMNS
+    from warp_pf.tables import short_run
+
+    long_cfg, long_out = write(tmp_path, "long")
+    extra = ["--set", "protocol.production_steps=800", "--set", "protocol.msd_prefix=400"]
+    assert main([str(long_cfg), *extra]) == 0
+    sw = C.resolve(C.load_toml(long_cfg), [("protocol.production_steps", 800), ("protocol.msd_prefix", 400)])
+    reps, points, short = short_run(sw, long_out, P.stored_plan(long_out / "plan.json", sw))
+    assert short.protocol.production_steps == 400 and short.analysis.psi6_sem_threshold == pytest.approx(5e-4 * 2**0.5)
+
+    short_cfg, short_out = write(tmp_path, "short")
+    assert main([str(short_cfg), "--set", f"analysis.psi6_sem_threshold={5e-4 * 2**0.5!r}"]) == 0
+    fresh = pd.read_csv(short_out / "replicas.csv")
+    assert len(reps) == len(fresh) == 12
+    for col in ANALYSIS_COLUMNS:
+        a, b = reps[col].to_numpy(), fresh[col].to_numpy()
+        same = (a == b).all() if a.dtype == object else np.array_equal(a.astype(float), b.astype(float), equal_nan=True)
+        assert same, col
+    fresh_pts = pd.read_csv(short_out / "points.csv")
+    for col in ("label_dynamical", "label_A", "label_B", "D_eff", "psi6_sem"):
+        assert list(points[col]) == list(fresh_pts[col]), col
+    # the long run's own labels come from all 800 steps: the prefix MSD is a different curve
+    long_reps = pd.read_csv(long_out / "replicas.csv")
+    assert not np.array_equal(long_reps["D_eff"].to_numpy(float), reps["D_eff"].to_numpy(float))

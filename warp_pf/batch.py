@@ -454,7 +454,7 @@ def _run(
     rate = spec.B * sim.N * sim.L**2 * (sim.step - step0) / wall if sim.step > step0 and wall > 0 else float("nan")
 
     samples = _gather(p.bdir, segments, cfg)
-    rows, obs, msd = analyse_batch(cfg, spec, sim, samples)
+    rows, obs, msd, msd_prefix = analyse_batch(cfg, spec, sim, samples)
     for r in rows:
         r["wall_time"] = wall
         r["site_updates_per_s"] = rate
@@ -477,6 +477,7 @@ def _run(
         fields,
         manifest=man,
         msd=(lag_times(cfg), msd),
+        msd_prefix=None if msd_prefix is None else (lag_times(cfg)[: len(msd_prefix)], msd_prefix),
         structure=structure,
     )
     atomic_write_json(
@@ -630,9 +631,11 @@ def lag_times(cfg: Sweep) -> np.ndarray:
     return np.arange(cfg.protocol.production_steps // every) * every * cfg.numerics.dt
 
 
-def analyse_batch(cfg: Sweep, spec: BatchSpec, sim, samples: dict) -> tuple[list[dict], dict, np.ndarray]:
-    """Per-replica rows (plain dicts), the observables series and the MSD curves (S, B) from the production
-    samples."""
+def analyse_batch(
+    cfg: Sweep, spec: BatchSpec, sim, samples: dict
+) -> tuple[list[dict], dict, np.ndarray, np.ndarray | None]:
+    """Per-replica rows (plain dicts), the observables series, the MSD curves (S, B) from the production
+    samples, and with ``protocol.msd_prefix`` the MSD curves of the production's first msd_prefix steps."""
 
     model, nm = sim.model, sim.numerics
     table = param_table(model, nm, np.asarray(spec.d), np.asarray(spec.Pe))
@@ -641,9 +644,13 @@ def analyse_batch(cfg: Sweep, spec: BatchSpec, sim, samples: dict) -> tuple[list
     lags = lag_times(cfg)
     psi6, defects = samples["psi6"], samples["defects"]
     rows, msd_out = [], np.full((len(lags), spec.B), np.nan)
+    n_prefix = cfg.protocol.msd_prefix // cfg.protocol.msd_stride
+    prefix = np.full((n_prefix, spec.B), np.nan) if n_prefix else None
     for b in range(spec.B):
         m = msd_fft(samples["msd_position"][:, b])
         msd_out[:, b] = m
+        if prefix is not None:
+            prefix[:, b] = msd_fft(samples["msd_position"][:n_prefix, b])
         row = {
             "N": spec.N,
             "n": spec.n,
@@ -662,7 +669,7 @@ def analyse_batch(cfg: Sweep, spec: BatchSpec, sim, samples: dict) -> tuple[list
         }
         row.update(replica_analysis(cfg, row["status"], row["v0"], psi6[:, b], defects[:, b], m, lags))
         rows.append(row)
-    return rows, {"psi6": psi6, "defects": defects}, msd_out
+    return rows, {"psi6": psi6, "defects": defects}, msd_out, prefix
 
 
 def structure_rows(box: tuple[int, int], samples: dict, blocks) -> dict:
@@ -709,6 +716,22 @@ def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.
     except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
         raise ValueError(f"the series of batch {p.id} are unreadable ({type(e).__name__}: {e})") from None
     return psi6, defects, msd
+
+
+def read_msd_prefix(p: BatchPaths) -> np.ndarray:
+    """The MSD curves (S', B) of the first ``protocol.msd_prefix`` production steps a finished batch kept;
+    ``ValueError`` if it has none or they are unreadable."""
+    import h5py
+
+    try:
+        with h5py.File(p.trajectory, "r") as f:
+            if "observables/msd_prefix" not in f:
+                raise ValueError(f"batch {p.id} kept no MSD of a production prefix (protocol.msd_prefix = 0)")
+            return f["observables/msd_prefix/value"][()]
+    except ValueError:
+        raise
+    except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
+        raise ValueError(f"the prefix MSD of batch {p.id} is unreadable ({type(e).__name__}: {e})") from None
 
 
 def relabel_rows(cfg: Sweep, rows: pd.DataFrame, psi6, defects, msd) -> pd.DataFrame:

@@ -83,6 +83,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "fields_every": ("int", 0, 0, 2**31 - 2),
         "checkpoint_every": ("int", 100_000, 1, 2**31 - 2),
         "msd_every": ("int", 0, 0, 2**31 - 2),
+        "msd_prefix": ("int", 0, 0, 2**31 - 2),
     },
     "numerics": {
         "dt": ("float", _NUMERICS.dt, None, None),
@@ -490,6 +491,19 @@ def _cross_checks(cfg: dict) -> None:
             )
         if pr["production_steps"] // pr["msd_every"] < 8:
             raise ConfigError("protocol: production_steps / msd_every must give at least 8 MSD samples for the fit")
+    if pr["msd_prefix"]:
+        stride = pr["msd_every"] or pr["sample_every"]
+        mp = pr["msd_prefix"]
+        if mp > pr["production_steps"] or mp % stride or mp % pr["sample_every"]:
+            raise ConfigError(
+                f"protocol.msd_prefix = {pr['msd_prefix']}: allowed a multiple of the MSD's stride ({stride}) and of "
+                f"sample_every, at most production_steps = {pr['production_steps']} (0: none)"
+            )
+        if pr["msd_prefix"] // stride < 8:
+            raise ConfigError(
+                f"protocol.msd_prefix = {pr['msd_prefix']}: its MSD needs at least 8 samples "
+                f"(≥ {8 * stride} steps at a stride of {stride})"
+            )
     S = pr["production_steps"] // (pr["msd_every"] or pr["sample_every"])
     a, b = cfg["analysis"]["deff_window"]
     in_window = math.floor(b * (S - 1) + 1e-9) - math.ceil(a * (S - 1) - 1e-9) + 1
@@ -668,6 +682,7 @@ class Protocol:
     fields_every: int
     checkpoint_every: int
     msd_every: int
+    msd_prefix: int = 0  # also the MSD of the first msd_prefix production steps (a long run read as a short one)
 
     @property
     def total_steps(self) -> int:

@@ -56,12 +56,14 @@ def write_h5md(
     manifest: dict | None = None,
     msd: tuple[np.ndarray, np.ndarray] | None = None,
     structure: dict | None = None,
+    msd_prefix: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Write one batch's trajectory atomically (temporary file, then rename).
 
     ``fields`` is an iterable of ``(step (f,), value (f, B, N, L, L), offsets (f, B, N, 2))``
     blocks, appended in order, so a long run's snapshots never have to be in memory at once;
-    ``msd`` is ``(lag_time (S,), value (S, B))``; ``structure`` the per-snapshot, per-cell rows
+    ``msd`` is ``(lag_time (S,), value (S, B))``, ``msd_prefix`` the same for the production's first
+    ``protocol.msd_prefix`` steps (``observables/msd_prefix``); ``structure`` the per-snapshot, per-cell rows
     ``{step: (F,), name: (F, B, N)}`` kept instead of the fields (``run.keep = "series"``).
     """
     path = Path(path)
@@ -87,11 +89,13 @@ def write_h5md(
             obs = f.create_group("observables")
             for name, val in observables.items():
                 _series(obs, name, st, t, np.asarray(val))
-            if msd is not None:
-                m = obs.create_group("msd")
-                m.create_dataset("lag_time", data=np.asarray(msd[0], dtype=np.float64), fletcher32=True)
+            for name, curves in (("msd", msd), ("msd_prefix", msd_prefix)):
+                if curves is None:
+                    continue
+                m = obs.create_group(name)
+                m.create_dataset("lag_time", data=np.asarray(curves[0], dtype=np.float64), fletcher32=True)
                 m.create_dataset(
-                    "value", data=np.asarray(msd[1], np.float64), compression="gzip", shuffle=True, fletcher32=True
+                    "value", data=np.asarray(curves[1], np.float64), compression="gzip", shuffle=True, fletcher32=True
                 )
             par = f.create_group("parameters")
             for k, v in parameters.items():

@@ -37,7 +37,7 @@ from .analysis.phases import (
     pool_psi6,
     structural_label,
 )
-from .batch import REPLICA_COLUMNS, BatchPaths, read_series, read_table, relabel_rows
+from .batch import REPLICA_COLUMNS, BatchPaths, read_msd_prefix, read_series, read_table, relabel_rows
 from .config import Sweep
 from .files import atomic_write_csv
 from .plan import BatchSpec, manifest
@@ -183,3 +183,39 @@ def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] 
     if cfg.analysis.figure and len(points):
         draw_phase_diagram(points, out / "figures")
     return points
+
+
+def short_run(cfg: Sweep, out: Path, batches: list[BatchSpec]) -> tuple[pd.DataFrame, pd.DataFrame, Sweep]:
+    """The sweep read as a short run: (replicas, points, the short sweep).
+
+    Every finished batch's replicas are relabelled from the first ``protocol.msd_prefix`` production
+    steps alone — |Ψ6|(t) and ⟨|ΔN_nn|⟩(t) cut there, D̄_eff from the MSD of those steps, which the batch
+    kept — under this sweep's [analysis] settings with the |Ψ6| standard-error threshold scaled by
+    √(production / prefix) for the fewer samples (the rule of the short ensembles).  The simulated
+    columns stay the long run's (status, fail_step and border_max are over its whole length).  A run of
+    the prefix's length with the same seeds gives the same analysis columns (tested on the CPU).
+    """
+    pr = cfg.protocol
+    if not pr.msd_prefix:
+        raise ValueError("protocol.msd_prefix = 0: this sweep kept no production prefix to read as a short run")
+    scale = float(np.sqrt(pr.production_steps / pr.msd_prefix))
+    short = cfg.with_overrides(
+        [
+            ("protocol.production_steps", pr.msd_prefix),
+            ("protocol.msd_prefix", 0),
+            ("analysis.psi6_sem_threshold", cfg.analysis.psi6_sem_threshold * scale),
+        ]
+    )
+    S = pr.msd_prefix // pr.sample_every
+    frames = []
+    for b in batches:
+        p = BatchPaths(Path(out), b.id)
+        man = manifest(cfg, b)  # the long run's files
+        try:
+            rows = read_table(p.table, man)
+            psi6, defects, _ = read_series(p, man)
+        except (ValueError, FileNotFoundError):
+            continue  # not finished
+        frames.append(relabel_rows(short, rows, psi6[:S], defects[:S], read_msd_prefix(p)))
+    replicas = sort_rows(frames)
+    return replicas, aggregate(replicas, short), short
