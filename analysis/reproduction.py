@@ -23,8 +23,11 @@ import pandas as pd
 
 from warp_pf.analysis.phase_diagram import draw_phase_diagram
 from warp_pf.analysis.phases import bimodality_coefficient
+from warp_pf.config import reload
 from warp_pf.merge import merge
 from warp_pf.params import ConfigError
+from warp_pf.plan import stored_plan
+from warp_pf.tables import short_run
 
 N36_SHARDS = 6  # the N = 36 diagram runs as 6 shards of ≤ 6 GPU-minutes each at the H100's measured rates
 
@@ -169,6 +172,39 @@ def named_table(piece: Piece, sample_dt: float, only_run: bool = False) -> list[
             f"{int(r['psi6_n'].iloc[0]) if len(r) else 0} | {ok} |"
         )
     return rows
+
+
+def short_run_lines(piece: Piece) -> tuple[list[str], bool]:
+    """The short-run check: the full-length N = 100 runs read as if they had stopped at
+    ``protocol.msd_prefix`` (:func:`warp_pf.tables.short_run`), labels side by side; and whether it ran."""
+    lines = []
+    for d in piece.dirs:
+        sw = reload(json.loads((d / "config.json").read_text()))
+        if not sw.protocol.msd_prefix:
+            return ["This run kept no production prefix (protocol.msd_prefix = 0): it cannot be read short."], False
+        batches = stored_plan(d / "plan.json", sw) or []
+        _, short_pts, short = short_run(sw, d, batches)
+        T = short.protocol.production_steps * sw.numerics.dt * sw.model.Dr
+        lines += [
+            f"The N = 100 runs cut at D_r t = {T:g} ({short.protocol.production_steps} production steps), "
+            f"relabelled with SE(|Ψ6|) > {short.analysis.psi6_sem_threshold:.2g} (the full run's threshold "
+            "× √(full/short samples)); the same replicas, the same seeds.",
+            "",
+            "| (d, Pe) | full length: dynamical / A / B | short: dynamical / A / B | D̄_eff full → short | agree |",
+            "|---|---|---|---|---|",
+        ]
+        for _, r in short_pts.iterrows():
+            full = _point(piece.points, r["d"], r["Pe"])
+            if full is None:
+                continue
+            cols = ("label_dynamical", "label_A", "label_B")
+            same = all(full[c] == r[c] for c in cols)
+            lines.append(
+                f"| ({_v(r['d'])}, {_v(r['Pe'])}) | {' / '.join(str(full[c]) for c in cols)} | "
+                f"{' / '.join(str(r[c]) for c in cols)} | {full['D_eff']:.2e} → {r['D_eff']:.2e} | "
+                f"{'yes' if same else 'no'} |"
+            )
+    return lines, True
 
 
 def boundary_lines(piece: Piece) -> list[str]:
@@ -383,6 +419,11 @@ def report(data: Path, figdir: Path) -> str:
             )
             + ".",
         ]
+    checked = False
+    if n100 is not None:
+        L += ["", "## The short-run check (is D_r t = 100 long enough for the N = 36 diagram?)", ""]
+        lines, checked = short_run_lines(n100)
+        L += lines
     L += ["", "## Still missing", ""]
     missing = []
     if n36 is None or n36.merge.get("missing_points"):
@@ -396,7 +437,8 @@ def report(data: Path, figdir: Path) -> str:
         )
     if n100 is None:
         missing.append("- N = 100 named points: the whole run (ensembles/repro_n100_points.toml, call to call)")
-    missing.append("- The short-run check (N = 100 truncated to D_r t = 100 and relabelled): needs the N = 100 run")
+    if not checked:
+        missing.append("- The short-run check (N = 100 truncated to D_r t = 100 and relabelled): needs the N = 100 run")
     L += missing
     return "\n".join(L) + "\n"
 

@@ -59,3 +59,29 @@ def test_report_lists_each_named_point_with_its_labels_and_what_is_missing(tmp_p
             assert f"dyn. {'yes' if p['label_dynamical'] == want else 'no'}" in line
     assert "(scaled for the short run: 1/√samples)" in text
     assert "- N = 36 diagram: all 6 shards" in text
+
+
+def test_the_short_run_check_sets_the_cut_runs_labels_beside_the_full_ones(tmp_path):
+    """With the N = 100 piece landed (here a tiny stand-in that kept a production prefix), the report reads
+    it as a short run and compares the labels point by point; the check leaves the missing list."""
+    from warp_pf import config as C
+    from warp_pf.plan import stored_plan
+    from warp_pf.tables import short_run
+
+    cfg = tmp_path / "long.toml"
+    cfg.write_text(BODY.replace("production_steps = 400", "production_steps = 800\nmsd_prefix = 400"))
+    data = tmp_path / "data"
+    out = data / "repro_n100_points"
+    assert main([str(cfg), "--out", str(out)]) == 0
+    text = report(data, tmp_path / "figures")
+    assert "## The short-run check" in text and "The short-run check (N = 100 truncated" not in text
+    sw = C.resolve(C.load_toml(cfg), [("run.output", str(out))])
+    _, short_pts, _ = short_run(sw, out, stored_plan(out / "plan.json", sw))
+    full = pd.read_csv(out / "points.csv")
+    section = text.split("## The short-run check")[1].split("## Still missing")[0]
+    rows = [ln for ln in section.splitlines() if ln.startswith("| (") and not ln.startswith("| (d, Pe)")]
+    assert len(rows) == len(short_pts) == 4
+    for (_, s), (_, f), ln in zip(short_pts.iterrows(), full.iterrows(), rows, strict=True):
+        cols = ("label_dynamical", "label_A", "label_B")
+        assert " / ".join(str(s[c]) for c in cols) in ln and " / ".join(str(f[c]) for c in cols) in ln
+        assert ln.endswith("| yes |" if all(s[c] == f[c] for c in cols) else "| no |")
