@@ -125,6 +125,11 @@ def _bimodality(piece: Piece, d: float, pe: float) -> float:
 
 
 def _psi6_series(piece: Piece, d: float, pe: float) -> list[np.ndarray]:
+    return _series(piece, d, pe, "psi6")
+
+
+def _series(piece: Piece, d: float, pe: float, name: str) -> list[np.ndarray]:
+    """The healthy replicas' ``observables/<name>`` series of a point, in replica order of the files."""
     import h5py
 
     out = []
@@ -134,8 +139,38 @@ def _psi6_series(piece: Piece, d: float, pe: float) -> list[np.ndarray]:
                 dd, pp, st = h["parameters/d"][()], h["parameters/Pe"][()], h["parameters/status"][()]
                 for b in np.flatnonzero(np.isclose(dd, d) & np.isclose(pp, pe)):
                     if st[b] in (b"ok", "ok"):
-                        out.append(h["observables/psi6/value"][:, b])
+                        out.append(h[f"observables/{name}/value"][:, b])
     return out
+
+
+def replica_lines(piece: Piece, d: float, pe: float) -> list[str]:
+    """Per replica of a point: D_eff, |Ψ6| over the run and its lowest 1/D_r-window mean, and the longest
+    liquid excursion of the binarised defect signal (before method B's cleaning) against the cleaning's
+    minimum — what a label at a transition hides."""
+    cfg = piece.cfg
+    an, every = cfg["analysis"], cfg["protocol"]["sample_every"]
+    per_unit = 1.0 / (cfg["model"]["Dr"] * cfg["numerics"]["dt"] * every)  # samples per 1/D_r
+    reps = piece.replicas[np.isclose(piece.replicas["d"], d) & np.isclose(piece.replicas["Pe"], pe)]
+    reps = reps[reps["status"] == "ok"].sort_values("replica")
+    rows = [
+        "| replica | D_eff | ⟨\\|Ψ6\\|⟩ | lowest 1/D_r mean of \\|Ψ6\\| | longest liquid excursion | jumps kept "
+        "| labels |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    w = max(int(round(per_unit)), 1)
+    for (_, r), psi6, defects in zip(
+        reps.iterrows(), _series(piece, d, pe, "psi6"), _series(piece, d, pe, "defects"), strict=True
+    ):
+        low = np.convolve(psi6, np.ones(w) / w, mode="valid").min() if psi6.size >= w else np.nan
+        liquid = np.concatenate([[0], (defects > an["defect_threshold"]).astype(int), [0]])
+        edges = np.flatnonzero(np.diff(liquid))
+        longest = int((edges[1::2] - edges[::2]).max()) if edges.size else 0
+        rows.append(
+            f"| {int(r['replica'])} | {r['D_eff']:.1e} | {r['psi6_mean']:.3f} | {low:.3f} | "
+            f"{longest / per_unit:.1f}/D_r (kept from {an['min_duration']:g}/D_r) | {int(r['n_jumps'])} | "
+            f"{r['label_dynamical']} / {r['label_A']} / {r['label_B']} |"
+        )
+    return rows
 
 
 def named_table(piece: Piece, sample_dt: float, only_run: bool = False) -> list[str]:
@@ -371,6 +406,11 @@ def report(data: Path, figdir: Path) -> str:
         "length series (Fig. 3a): a solid label there in so short a run says it cannot see the "
         "switching, not that there is none. The GPU runs "
         "(D_r t = 100 at N = 36, 1000 at N = 100) replace this table.",
+        "cpu_long_n36_sl": "A replica that melts and recrystallises within the run shows a liquid excursion of its "
+        "defect signal and a dip of |Ψ6|; method B counts it as two jumps only if it lasts at least "
+        "min_duration/D_r, and otherwise the pooled D̄_eff decides the label. The paper's SL at this point "
+        "rests on such switching in full-length runs (D_r t = 1000, N = 100); three replicas of D_r t = 50 "
+        "can show whether it happens, not how often.",
     }
     pieces = (
         (n100, "N = 100"),
@@ -396,6 +436,17 @@ def report(data: Path, figdir: Path) -> str:
         ]
         if piece.name in notes:
             L += [notes[piece.name], ""]
+        if piece is cpu_sl:
+            L += ["Its replicas one by one:", "", *replica_lines(piece, 0.1, 2.4), ""]
+            if cpu is not None:  # the same seeds: the short run is this run's beginning
+                a, b = _series(cpu, 0.1, 2.4, "psi6"), _series(piece, 0.1, 2.4, "psi6")
+                same = len(a) == len(b) and all(np.array_equal(x, y[: len(x)]) for x, y in zip(a, b, strict=True))
+                L += [
+                    f"The first {len(a[0]) if a else 0} samples of each replica's |Ψ6|(t) "
+                    f"{'equal' if same else 'DIFFER from'} the CPU short run's bit for bit (the same seeds and "
+                    "protocol up to there: the short run is this run's beginning).",
+                    "",
+                ]
         L += ["Sources:", *provenance_lines(piece), ""]
     if n36 is not None:
         L += ["## The N = 36 boundary (Figs. 2, S7a, S8a,c)", ""]
