@@ -58,7 +58,7 @@ class LocalExecutor:
                 nonlocal stopped
                 if stopped:
                     return BatchResult(b.id, "not started")
-                label = f"batch {b.id + 1}/{len(batches)} (N={b.n**2}, L={b.L}, B={b.B})"
+                label = f"batch {b.id} ({b.id + 1} of {len(batches)}; N={b.n**2}, L={b.L}, B={b.B})"
                 bar = Progress(steps, b.B * b.n**2 * b.L**2, label, position=b.id % k if k > 1 else None)
                 try:
                     res = yield from batch_turns(cfg, b, out, device, progress=bar, deadline=deadline, stream=k > 1)
