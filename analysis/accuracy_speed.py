@@ -20,7 +20,7 @@ L = 51) is kept as a variant row, so the chart also shows how far it was from co
 
 Same noise: the propulsion angles are frozen (D_r = 0) inside the window, so every
 variant sees the same, deterministic forcing; over T = 960 δt the paper's D_r
-would turn them by 0.01 rad only.  The high-d scene is chaotic (SPEC §4), so T is
+would turn them by 0.01 rad only.  The high-d scene is chaotic (docs/model.md §4), so T is
 kept short and the statistical observables are read over the same window.
 
 Errors against the reference: centre-of-mass trajectories (max over cells and
@@ -32,7 +32,7 @@ the device used (the scene is replicated ``--copies`` times so a GPU is filled).
 Stability map.  A batch of N = 36 replicas, one per (d, Δt), each with its own Δt,
 run forced for a fixed number of steps from the disks; the status of each replica
 (ok / non_finite / left_subdomain / area_runaway) is drawn against the analytic
-bounds of SPEC §4 (local number = 2 and area number = 2).
+bounds of docs/model.md §4 (local number = 2 and area number = 2).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """A NumPy reference of one full time step, written for the tests only.
 
-It follows SPEC §1 and §4 directly (float64, whole arrays, no fusion) so that the
+It follows docs/model.md §1 and §4 directly (float64, whole arrays, no fusion) so that the
 fused Warp kernels can be checked against an independent reading of the model.
 """
 

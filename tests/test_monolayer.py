@@ -120,7 +120,7 @@ def test_uncaptured_steps_equal_graph_replays(device):
 
 
 def test_relaxation_reaches_confluence(device):
-    # SPEC §3: target area πR² ≈ 452 is twice the area per cell, so after relaxation the
+    # docs/model.md §3: target area πR² ≈ 452 is twice the area per cell, so after relaxation the
     # cells cover the box with overlap; areas near target, h > 0 almost everywhere.
     sim = _lattice(device, [(1.0, 0.0)], n=4)
     sim.relax(3000)

@@ -589,7 +589,7 @@ def _field_blocks(bdir: Path, segments: list[str]):
 
 
 def replica_analysis(cfg: Sweep, status: str, v0: float, psi6, defects, msd, lags) -> dict:
-    """The analysis columns of one replica from its |Ψ6|(t), ⟨|ΔN_nn|⟩(t) and MSD curve (SPEC §5).
+    """The analysis columns of one replica from its |Ψ6|(t), ⟨|ΔN_nn|⟩(t) and MSD curve (docs/model.md §5).
 
     A replica that is not healthy (``status`` ≠ 'ok') gets NaN numbers and its status as labels.
     """

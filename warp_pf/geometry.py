@@ -1,4 +1,4 @@
-"""Periodic box, triangular lattice and the initial disks (SPEC §3)."""
+"""Periodic box, triangular lattice and the initial disks (docs/model.md §3)."""
 
 from __future__ import annotations
 

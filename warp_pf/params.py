@@ -1,7 +1,7 @@
 """Model constants, numerical settings and their validation.
 
 All quantities are in simulation units: lattice spacing δx = 1, time unit δt = 1
-(SPEC §2).  The two control parameters of the phase diagram are the deformability
+(docs/model.md §2).  The two control parameters of the phase diagram are the deformability
 ``d = ε/α`` and the Péclet number ``Pe = v0/(D_r R)``; the interface width
 ``ξ = sqrt(2K/α)`` is held fixed, so ``α = ε/d`` and ``K = α ξ²/2``.
 """
@@ -39,7 +39,7 @@ def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=Fa
         raise ConfigError(f"{name} = {value!r}: expected a number")
     v = float(value)
     if not math.isfinite(v):
-        raise ConfigError(f"{name} = {value!r}: must be finite")
+        raise ConfigError(f"{name} = {v!r}: must be finite")
     bad_lo = lo is not None and (v <= lo if lo_open else v < lo)
     bad_hi = hi is not None and (v >= hi if hi_open else v > hi)
     if bad_lo or bad_hi:
@@ -57,7 +57,7 @@ def check_choice(name: str, value, choices) -> None:
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Physical constants shared by all cells (SPEC §2).
+    """Physical constants shared by all cells (docs/model.md §2).
 
     Parameters
     ----------
@@ -124,7 +124,7 @@ class ModelParams:
 
 @dataclass(frozen=True)
 class Numerics:
-    """Discretisation choices (SPEC §4 defaults).
+    """Discretisation choices (docs/model.md §4 defaults).
 
     Parameters
     ----------
@@ -198,7 +198,7 @@ class Numerics:
 
 @dataclass(frozen=True)
 class StabilityReport:
-    """Forward-Euler stability numbers of SPEC §4 for one (d, Δt).
+    """Forward-Euler stability numbers of docs/model.md §4 for one (d, Δt).
 
     The local (site-wise) modes add: Δt/γ·(K λ_max + f''_max + 2ε h_max) must stay
     below 2; the per-cell area mode is a separate, rank-one mode that must too.

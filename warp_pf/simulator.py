@@ -271,7 +271,7 @@ class Simulator:
         jitter: float = 0.5,
         **kw,
     ) -> Simulator:
-        """Replicas of ``n × n`` cells on the paper's triangular lattice (SPEC §3).
+        """Replicas of ``n × n`` cells on the paper's triangular lattice (docs/model.md §3).
 
         Parameters
         ----------
@@ -485,7 +485,7 @@ class Simulator:
         self.set_motility(self._motile)
 
     def relax(self, steps: int) -> None:
-        """Passive relaxation at Pe = 0 (SPEC §3: cells grow to confluence)."""
+        """Passive relaxation at Pe = 0 (docs/model.md §3: cells grow to confluence)."""
         self.set_motility(False)
         try:
             self.advance(steps)

@@ -9,7 +9,7 @@ A point (N, d, Pe) pools its healthy replicas:
 
 * ``D_eff``: mean of the replicas' D̄_eff (the least-squares slope is linear in the MSD,
   so this equals the fit of the replica-averaged MSD);
-* ``psi6_mean``, ``psi6_sem``: mean and SPEC §5 standard error of the pooled |Ψ6| series
+* ``psi6_mean``, ``psi6_sem``: mean and docs/model.md §5 standard error of the pooled |Ψ6| series
   (:func:`warp_pf.analysis.phases.pool_psi6`); ``psi6_replica_spread``: std of the replica means / √replicas;
 * method B per replica: ``n_intermittent`` counts the healthy replicas whose own defect signal is
   intermittent (:func:`warp_pf.analysis.phases.is_intermittent`); the point is SL when most of them are and

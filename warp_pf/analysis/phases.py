@@ -1,4 +1,4 @@
-"""Standard errors of |Ψ6|, intermittency (method B) and the phase labels of SPEC §5."""
+"""Standard errors of |Ψ6|, intermittency (method B) and the phase labels of docs/model.md §5."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ class Psi6Stats:
     """|Ψ6| statistics of one grid point (all replicas pooled).
 
     mean : mean of the pooled |Ψ6| time series
-    sem : SPEC §5 estimator: std of the pooled series / √(number of samples)
+    sem : docs/model.md §5 estimator: std of the pooled series / √(number of samples)
     replica_spread : std of the replica means / √(number of replicas) (ddof=1; NaN for one)
     """
 
@@ -25,7 +25,7 @@ class Psi6Stats:
 def pool_psi6(n, mean, var) -> Psi6Stats:
     """Pool replicas given by their sample counts, means and (population) variances of |Ψ6|.
 
-    The one implementation of the SPEC §5 standard error: the pooled series' variance is
+    The one implementation of the docs/model.md §5 standard error: the pooled series' variance is
     Σ n_r (v_r + (m_r − m)²) / Σ n_r, its standard error that over √(Σ n_r).  Replicas with
     n_r = 0 (failed ones) are left out; ``replica_spread`` is the std (ddof=1) of the replica
     means over √(replicas), NaN for fewer than two.
@@ -124,7 +124,7 @@ def intermittency(
 
 @dataclass(frozen=True)
 class Thresholds:
-    """Thresholds of the phase labels (SPEC §5 and SM defaults).
+    """Thresholds of the phase labels (docs/model.md §5 and SM defaults).
 
     min_jumps : method B: a replica's cleaned defect signal is intermittent with at least this many
         jumps (2: the paper's main text, "a minimum of two jumps between the states", and SM, "at
