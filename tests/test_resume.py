@@ -285,9 +285,9 @@ def test_sigkill_at_several_points_then_resume_gives_identical_tables(tmp_path, 
     assert main([str(cfg)]) == 0  # resume to the end
     err = capsys.readouterr().err
     # the resumed batch's rate counts only the steps done after the resume
-    m = re.search(r"\[batch 2/2 [^\]]*\] resuming at step (\d+)/2300", err)
+    m = re.search(r"\[batch 1 \(2 of 2[^\]]*\] resuming at step (\d+)/2300", err)
     assert m and int(m.group(1)) >= 300, err
-    rate = re.search(r"\[batch 2/2 [^\]]*\] step 2300/2300 \S+ steps/s (\S+) site-upd/s", err)
+    rate = re.search(r"\[batch 1 \(2 of 2[^\]]*\] step 2300/2300 \S+ steps/s (\S+) site-upd/s", err)
     assert rate and float(rate.group(1)) < 1e9, err
     assert main([str(ref_cfg)]) == 0  # uninterrupted
     assert_same_results(out, ref)
