@@ -541,38 +541,42 @@ class Simulator:
         return self._steps
 
     def _host(self, a) -> np.ndarray:
-        """A device array as a NumPy array, once the work queued before this read is done.
+        """A device array as a NumPy array, once the work queued before this read is done."""
+        return self._hosts(a)[0]
+
+    def _hosts(self, *arrays) -> list[np.ndarray]:
+        """Device arrays as NumPy arrays, once the work queued before this read is done.
 
         ``wp.array.numpy()`` copies on the legacy default stream, which waits for every blocking
-        stream of the device; on a private stream the copy goes through a pinned buffer on that
-        stream, so a read waits for this simulator only.
+        stream of the device; on a private stream the copies go through pinned buffers on that
+        stream (all queued, then one wait), so a read waits for this simulator only.
         """
         if self.stream is None:
-            return a.numpy()
-        key = (a.shape, a.dtype)
-        if key not in self._pinned:
-            self._pinned[key] = wp.empty(a.shape, dtype=a.dtype, device="cpu", pinned=True)
-        buf = self._pinned[key]
-        wp.copy(buf, a, stream=self.stream)
+            return [a.numpy() for a in arrays]
+        bufs = []
+        for a in arrays:
+            key = (a.shape, a.dtype, len(bufs))  # one buffer per slot: two reads of one shape in one call
+            if key not in self._pinned:
+                self._pinned[key] = wp.empty(a.shape, dtype=a.dtype, device="cpu", pinned=True)
+            wp.copy(self._pinned[key], a, stream=self.stream)
+            bufs.append(self._pinned[key])
         wp.synchronize_stream(self.stream)
-        return self._host(buf).copy()
+        return [b.numpy().copy() for b in bufs]
 
     def sample(self) -> dict:
         """The recorded quantities now (one small device-to-host copy)."""
-        off = self._host(self.offset).astype(np.float64)
-        pos = off + self._host(self.com).astype(np.float64)
-        sums = self._host(self.sums)
+        off, com, sums, theta = self._hosts(self.offset, self.com, self.sums, self.theta)
         return {
             "step": self.step,
-            "position": pos,
-            "theta": self._host(self.theta).astype(np.float64),
+            "position": off.astype(np.float64) + com.astype(np.float64),
+            "theta": theta.astype(np.float64),
             "area": sums[:, :, K.S_AREA].astype(np.float64) / self.model.area0,
         }
 
     def fields(self) -> tuple[np.ndarray, np.ndarray]:
         """Current fields (B, N, L, L) and the (x, y) offsets of the frame they are in."""
-        off = self._host(self.offset) - self._host(self.shift)
-        return self._window(self.phi[self._cur]), off
+        off, shift = self._hosts(self.offset, self.shift)
+        return self._window(self.phi[self._cur]), off - shift
 
     def _window(self, buf) -> np.ndarray:
         """The L × L subdomains of a padded field buffer, as a NumPy copy."""
@@ -628,17 +632,12 @@ class Simulator:
             "box": [self.box.Lx, self.box.Ly],
             "motile": self._motile,
         }
+        names = ("h", "sums", "com", "offsets", "shift", "theta", "status", "fail_step", "border_max")
+        arrays = (self.h[self._hq], self.sums, self.com, self.offset, self.shift, self.theta)
+        arrays += (self.status_arr, self.fail_step_arr, self.border_max_arr)
         return {
             "phi": self._window(self.phi[self._cur]),
-            "h": self._host(self.h[self._hq]),
-            "sums": self._host(self.sums),
-            "com": self._host(self.com),
-            "offsets": self._host(self.offset),
-            "shift": self._host(self.shift),
-            "theta": self._host(self.theta),
-            "status": self._host(self.status_arr),
-            "fail_step": self._host(self.fail_step_arr),
-            "border_max": self._host(self.border_max_arr),
+            **dict(zip(names, self._hosts(*arrays), strict=True)),
             "step": np.array(self.step),
             "d": self.d,
             "Pe": self.Pe,
