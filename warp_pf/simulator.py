@@ -57,6 +57,18 @@ MAX_STEPS = np.iinfo(np.int32).max - 1
 _initialised = False
 
 
+def check_rules(model: ModelParams, nm: Numerics, d, Pe, dt, force: bool = False) -> None:
+    """The model's rules for replicas at (d, Pe) with time steps dt (all (B,)): cells the health checks
+    can flag, a subdomain that holds a cell and the forward-Euler bound (both unless ``force``), each
+    replica's point and step."""
+    check_cells(model, nm)
+    check_subdomain(model, nm, force=force)
+    for b in range(len(d)):
+        check_point(d[b], Pe[b], model)
+        check_range("dt", dt[b], 0.0, None, lo_open=True)
+        check_stability(model, replace(nm, dt=float(dt[b])), d[b], force=force)
+
+
 def init_warp() -> None:
     """Initialise Warp once, quietly."""
     global _initialised
@@ -170,12 +182,7 @@ class Simulator:
         self.Pe = np.broadcast_to(np.asarray(Pe, dtype=np.float64), (B,)).copy()
         self.seeds = np.broadcast_to(np.asarray(seeds, dtype=np.int64), (B,)).copy()
         dts = np.full(B, nm.dt) if dt is None else np.broadcast_to(np.asarray(dt, np.float64), (B,)).copy()
-        check_cells(self.model, nm)
-        check_subdomain(self.model, nm, force=force)
-        for b in range(B):
-            check_point(self.d[b], self.Pe[b], self.model)
-            check_range("dt", dts[b], 0.0, None, lo_open=True)
-            check_stability(self.model, replace(nm, dt=float(dts[b])), self.d[b], force=force)
+        check_rules(self.model, nm, self.d, self.Pe, dts, force=force)
         offsets = np.asarray(offsets)
         theta = np.asarray(theta)
         if offsets.shape != (B, N, 2) or theta.shape != (B, N):
@@ -306,12 +313,8 @@ class Simulator:
         if seeds.shape != (B,):
             raise ConfigError(f"seeds: need one seed per point ({B}), got {seeds.shape}")
         # the rules Simulator() applies, checked before any disk is drawn
-        check_cells(model, numerics)
-        check_subdomain(model, numerics, force=kw.get("force", False))
+        check_rules(model, numerics, pts[:, 0], pts[:, 1], np.full(B, numerics.dt), force=kw.get("force", False))
         check_initial_radius(model, numerics, init_radius)
-        for b in range(B):
-            check_point(*pts[b], model)
-            check_stability(model, numerics, pts[b, 0], force=kw.get("force", False))
         phis, offs, ths = [], [], []
         for s in seeds:
             rng = replica_rng(s)
