@@ -29,6 +29,7 @@ from collections.abc import Generator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pandas as pd
 
@@ -324,7 +325,7 @@ def batch_turns(
         result.messages.append(msg)
         log(f"batch {spec.id}: {msg}")
 
-    S = cfg.protocol.production_steps // cfg.protocol.sample_every
+    S = cfg.protocol.samples
     rebuilding = False
     if p.table.exists():
         try:
@@ -371,8 +372,7 @@ def batch_turns(
 def _complete(p: BatchPaths, man: dict, cfg: Sweep) -> bool:
     """Whether the batch directory holds the record of a final checkpoint (so its outputs can be rebuilt;
     the checkpoint and segments are verified when the batch resumes from it)."""
-    pr = cfg.protocol
-    total = pr.total_steps
+    total = cfg.protocol.total_steps
     ck = Checkpoints(p.bdir, manifest_id(man))
     cands = ck.candidates(lambda m: None) if p.bdir.exists() else []
     return bool(cands) and int(cands[0][1]["step"]) == total
@@ -389,10 +389,10 @@ def _run(
     mid = manifest_id(man)
     ckpts = Checkpoints(p.bdir, mid)
     pr = cfg.protocol
-    R, E, P = pr.relax_steps, pr.equilibrate_steps, pr.production_steps
+    R, E = pr.relax_steps, pr.equilibrate_steps
     every, ck, chunk = pr.sample_every, pr.checkpoint_every, cfg.run.chunk
     fe = pr.fields_every or None
-    total = R + E + P
+    total = pr.total_steps
     sim, segments = ckpts.resume(device, say, stream)
     if sim is None:
         sim, segments = build(cfg, spec, device, stream), []
@@ -476,8 +476,8 @@ def _run(
         cfg.raw,
         fields,
         manifest=man,
-        msd=(lag_times(cfg), msd),
-        msd_prefix=None if msd_prefix is None else (lag_times(cfg)[: len(msd_prefix)], msd_prefix),
+        msd=(lags := lag_times(cfg), msd),
+        msd_prefix=None if msd_prefix is None else (lags[: len(msd_prefix)], msd_prefix),
         structure=structure,
     )
     atomic_write_json(
@@ -555,7 +555,7 @@ def _gather(bdir: Path, segments: list[str], cfg: Sweep) -> dict:
     step, time, |Ψ6|, ⟨|ΔN_nn|⟩ (and positions, angles, areas when kept), the MSD's positions, and
     (series mode) the snapshots' structure rows under ``structure``, all read in one pass."""
     pr = cfg.protocol
-    want = {"step": pr.production_steps // pr.sample_every, "msd_step": pr.production_steps // cfg.protocol.msd_stride}
+    want = {"step": pr.samples, "msd_step": pr.production_steps // pr.msd_stride}
     keys = [*SAMPLE_SERIES, *MSD_SERIES] + (list(FULL_SERIES) if cfg.run.keep == "full" else [])
     parts: dict[str, list] = {k: [] for k in keys}
     rows: dict[str, list] = {k: [] for k in ("step", *STRUCTURE_COLUMNS)}
@@ -702,36 +702,27 @@ def structure_rows(box: tuple[int, int], samples: dict, blocks) -> dict:
 def read_series(p: BatchPaths, man: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(psi6 (S, B), defects (S, B), msd (S, B)) a finished batch kept; ``ValueError`` if they are missing,
     damaged or (given ``man``) another batch's."""
-    import h5py
-
     if man is not None:
         problem = trajectory_problem(p, man, None)
         if problem:
             raise ValueError(problem)
-    try:
-        with h5py.File(p.trajectory, "r") as f:
-            psi6 = f["observables/psi6/value"][()]
-            defects = f["observables/defects/value"][()]
-            msd = f["observables/msd/value"][()]
-    except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
-        raise ValueError(f"the series of batch {p.id} are unreadable ({type(e).__name__}: {e})") from None
+    names = ("observables/psi6/value", "observables/defects/value", "observables/msd/value")
+    psi6, defects, msd = _read_kept(p, names, "series")
     return psi6, defects, msd
 
 
 def read_msd_prefix(p: BatchPaths) -> np.ndarray:
     """The MSD curves (S', B) of the first ``protocol.msd_prefix`` production steps a finished batch kept;
-    ``ValueError`` if it has none or they are unreadable."""
-    import h5py
+    ``ValueError`` if they are missing (a run with msd_prefix = 0) or unreadable."""
+    return _read_kept(p, ("observables/msd_prefix/value",), "prefix MSD curves")[0]
 
+
+def _read_kept(p: BatchPaths, names, what: str) -> list[np.ndarray]:
     try:
         with h5py.File(p.trajectory, "r") as f:
-            if "observables/msd_prefix" not in f:
-                raise ValueError(f"batch {p.id} kept no MSD of a production prefix (protocol.msd_prefix = 0)")
-            return f["observables/msd_prefix/value"][()]
-    except ValueError:
-        raise
+            return [f[n][()] for n in names]
     except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
-        raise ValueError(f"the prefix MSD of batch {p.id} is unreadable ({type(e).__name__}: {e})") from None
+        raise ValueError(f"the {what} of batch {p.id} are unreadable ({type(e).__name__}: {e})") from None
 
 
 def relabel_rows(cfg: Sweep, rows: pd.DataFrame, psi6, defects, msd) -> pd.DataFrame:
