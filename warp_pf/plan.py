@@ -190,8 +190,8 @@ def batch_cost(cfg: Sweep, n: int, box: tuple[int, int], L: int, B: int, device:
     pr = cfg.protocol
     isz = itemsize(cfg)
     N = n * n
-    S = pr.production_steps // pr.sample_every
-    F = cfg.protocol.field_count
+    S = pr.samples
+    F = pr.field_count
     F_seg = min(F, pr.checkpoint_every // pr.fields_every + 1) if F else 0
     snap = N * (L * L * isz + 2 * 4)  # one replica's snapshot: fields + offsets
     steps = pr.total_steps
@@ -700,8 +700,9 @@ class RateModel:
     def known(self) -> bool:
         return self.cpu_rate is not None if not self.gpu else measured_rate(self.name) is not None
 
-    def rate(self, b: BatchSpec) -> float:
-        return measured_rate(self.name, b.B * b.N / 100) if self.gpu else float(self.cpu_rate)
+    def rate(self, cells: int) -> float:
+        """Cell-site updates/s with ``cells`` cells on the device at once (all replicas of the batches)."""
+        return measured_rate(self.name, cells / 100) if self.gpu else float(self.cpu_rate)
 
     def seconds(self, cfg: Sweep, batches: list[BatchSpec]) -> float:
         """Compute and start-up time of the batches; with ``run.concurrent = k`` on a GPU, k batches
@@ -710,16 +711,9 @@ class RateModel:
         steps = cfg.protocol.total_steps
         start = STARTUP_SECONDS["cuda" if self.gpu else "cpu"]
         k = device_share(cfg) if self.gpu else 1
-        total = 0.0
-        for i in range(0, len(batches), k):
-            wave = batches[i : i + k]
-            if len(wave) == 1:
-                total += wave[0].B * wave[0].N * wave[0].L ** 2 * steps / self.rate(wave[0])
-            else:
-                cells = sum(b.B * b.N for b in wave)
-                rate = measured_rate(self.name, cells / 100)
-                total += sum(b.B * b.N * b.L**2 for b in wave) * steps / rate
-        return total + start * len(batches)
+        waves = [batches[i : i + k] for i in range(0, len(batches), k)]
+        compute = sum(sum(b.B * b.N * b.L**2 for b in w) * steps / self.rate(sum(b.B * b.N for b in w)) for w in waves)
+        return compute + start * len(batches)
 
     def source(self) -> str:
         if self.gpu:
