@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from .analysis.phases import Thresholds
-from .geometry import BOX_SIDE
+from .geometry import BOX_SIDE, paper_sides
 from .params import (
     ADVECTIONS,
     H_SUMS,
@@ -564,12 +564,15 @@ def _sizes(cfg: dict) -> list[int]:
 
 
 def _points(cfg: dict, n: int) -> list[tuple[float, float]]:
-    """The (d, Pe) points of N = n², in grid order (d outer, Pe inner; or as listed in grid.points)."""
     g = cfg["grid"]
-    if g["points"] is not None:
-        return [(float(d), float(pe)) for d, pe in g["points"]]
-    pes = g["Pe_for_n"].get(str(n), g["Pe"])
-    return [(d, pe) for d in g["d"] for pe in pes]
+    return grid_points(g["points"], g["d"], g["Pe"], g["Pe_for_n"], n)
+
+
+def grid_points(points, d, Pe, Pe_for_n: Mapping, n: int) -> list[tuple[float, float]]:
+    """The (d, Pe) points of N = n², in grid order (d outer, Pe inner; or as listed in grid.points)."""
+    if points is not None:
+        return [(float(dd), float(pe)) for dd, pe in points]
+    return [(dd, pe) for dd in d for pe in Pe_for_n.get(str(n), Pe)]
 
 
 def _L(cfg: dict, d: float, Pe: float) -> int:
@@ -580,9 +583,13 @@ def _L(cfg: dict, d: float, Pe: float) -> int:
 
 def _box(cfg: dict, n: int) -> tuple[int, int]:
     sy = cfg["system"]
-    Lx = sy["Lx"] if sy["Lx"] is not None else int(round(sy["spacing"] * n))
-    Ly = sy["Ly"] if sy["Ly"] is not None else int(math.floor(sy["spacing"] * n * math.sqrt(3.0) / 2.0))
-    return Lx, Ly
+    return box_sides(sy["Lx"], sy["Ly"], sy["spacing"], n)
+
+
+def box_sides(Lx: int | None, Ly: int | None, spacing: float, n: int) -> tuple[int, int]:
+    """(Lx, Ly) of the box of N = n² cells [δx]: those given, else the paper's box of n rows of n cells."""
+    px, py = paper_sides(n, spacing)
+    return (px if Lx is None else Lx, py if Ly is None else Ly)
 
 
 def _model(cfg: dict) -> ModelParams:
@@ -800,16 +807,12 @@ class Sweep:
     def points(self, n: int) -> list[tuple[float, float]]:
         """The (d, Pe) points of N = n², in grid order (d outer, Pe inner; or as listed in grid.points)."""
         g = self.grid
-        if g.points is not None:
-            return list(g.points)
-        return [(d, pe) for d in g.d for pe in g.Pe_for_n.get(str(n), g.Pe)]
+        return grid_points(g.points, g.d, g.Pe, g.Pe_for_n, n)
 
     def box(self, n: int) -> tuple[int, int]:
         """(Lx, Ly) of the box of N = n² cells [δx]: system.Lx/Ly, or the paper's box of n rows of n cells."""
         sy = self.system
-        Lx = sy.Lx if sy.Lx is not None else int(round(sy.spacing * n))
-        Ly = sy.Ly if sy.Ly is not None else int(math.floor(sy.spacing * n * math.sqrt(3.0) / 2.0))
-        return Lx, Ly
+        return box_sides(sy.Lx, sy.Ly, sy.spacing, n)
 
     def L_at(self, d: float, Pe: float) -> int:
         """Subdomain side of the point (d, Pe): numerics.L, or ``subdomain_for`` when it is 'auto'."""

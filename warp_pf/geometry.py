@@ -38,7 +38,12 @@ class Box:
 def paper_box(n: int, spacing: float = 16.0) -> Box:
     """Box holding ``n × n`` cells on a triangular lattice: Lx = ℓ n, Ly = floor(ℓ n √3/2)."""
     check_range("system.n", n, 1, 1000)
-    return Box(int(round(spacing * n)), int(math.floor(spacing * n * math.sqrt(3.0) / 2.0)))
+    return Box(*paper_sides(n, spacing))
+
+
+def paper_sides(n: int, spacing: float = 16.0) -> tuple[int, int]:
+    """(Lx, Ly) of :func:`paper_box`, unchecked (a sweep words its own refusals)."""
+    return int(round(spacing * n)), int(math.floor(spacing * n * math.sqrt(3.0) / 2.0))
 
 
 def triangular_lattice(n: int, box: Box, rows: int | None = None) -> np.ndarray:
