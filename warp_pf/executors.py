@@ -48,8 +48,7 @@ class LocalExecutor:
     def run(
         self, cfg: Sweep, batches: list, out: Path, device: str, deadline: float | None = None
     ) -> list[BatchResult]:
-        pr = cfg.protocol
-        steps = pr.total_steps
+        steps = cfg.protocol.total_steps
         k = min(self.concurrent, max(len(batches), 1))
         stopped = False  # a batch stopped on time (--stop-after): the ones not started wait for the resume
 

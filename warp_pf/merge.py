@@ -143,15 +143,15 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
     bad = [k for k, _ in overrides if not k.startswith("analysis.")]
     if bad:
         raise ConfigError(f"--set {bad[0]}: the merge can only change [analysis] keys (the rest was simulated)")
-    waiting = [(s, unfinished(s)) for s in shards]
-    waiting = [(s, ids) for s, ids in waiting if ids]
+    state = [(s, unfinished(s)) for s in shards]
+    waiting = [(s, ids) for s, ids in state if ids]
     for s, ids in waiting:
         if not partial:
             raise _refuse(s.path, f"unfinished: batch {ids[0]} has no results (resume it: rerun its sweep command)")
         print(
             f"partial: {s.path} (shard {s.name}) is unfinished (batches {ids}): its points are missing", file=sys.stderr
         )
-    shards = [s for s in shards if not unfinished(s)]
+    shards = [s for s, ids in state if not ids]
     if not shards:
         raise ConfigError("no finished shard to merge")
     check_shards(shards)
