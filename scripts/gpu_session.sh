@@ -30,7 +30,7 @@ if [ ! -d "$HOME/site/warp" ]; then
     && xz -dc .devwarp/b/clang.xz > "$HOME/site/warp/bin/warp-clang.so" || { echo "warp unpack failed"; exit 3; }
 fi
 export PYTHONPATH=$HOME/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=/tmp/warpcache
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 for step in "$@"; do
   echo "== $step ($(date +%T))"
   case $step in
@@ -63,7 +63,7 @@ for step in "$@"; do
       } > "$OUT/ncu.txt" 2>&1
       grep -E "^  [a-z_0-9]+.*\(|Registers Per|Achieved Occ|Theoretical Occ|Executed Ipc A|Issue Slots Busy|DRAM Through|Duration|Executed Instructions  |Block Limit Reg" "$OUT/ncu.txt" | head -80 ;;
     tests)
-      python3 -m pytest -q tests -p no:cacheprovider -k cuda 2>&1 | tee "$OUT/pytest_cuda.log" | tail -15 ;;
+      python3 -m pytest -q tests -p no:cacheprovider -k "cuda or planned_device_memory" 2>&1 | tee "$OUT/pytest_cuda.log" | tail -15 ;;
     accuracy)
       python3 -m analysis.accuracy_speed --device cuda:0 --out /tmp/accuracy 2>&1 | tee "$OUT/accuracy.log" | tail -62
       cp -r /tmp/accuracy "$OUT/" ;;
@@ -89,6 +89,26 @@ for step in "$@"; do
       # whole, in parts of 15 MB (a file comes back if ≤ 16 MiB; 8 files a call), checkpoints included
       tar czf - -C /tmp/shards "$name" | split -b 15000000 -d - "$FINAL_OUT/$name.tgz.part"
       ls -la "$FINAL_OUT/$name".tgz.part* ;;
+    daemon:*)
+      # daemon:ENSEMBLE:K:FIRST:BUDGET — shards FIRST…K−1 one after another in the background, for at most
+      # BUDGET seconds from now (scripts/gpu_daemon.sh); the call returns at once, `collect:` brings them back
+      IFS=: read -r _ ens K first budget <<< "$step"
+      rm -f "$HOME/daemon/finished"; mkdir -p "$HOME/daemon"
+      setsid nohup bash scripts/gpu_daemon.sh "$ens" "$K" "$first" "$budget" > "$HOME/daemon/daemon.log" 2>&1 < /dev/null &
+      sleep 2; cat "$HOME/daemon/daemon.log" ;;
+    collect:*)
+      # collect:WAIT — wait up to WAIT seconds for the daemon's next finished shard (or its end), then bring back
+      # every shard packed and not yet brought (7 files a call at most: results.tgz is the 8th)
+      wait_s=${step#collect:}; t_end=$(( $(date +%s) + wait_s )); D=$HOME/daemon
+      while [ "$(date +%s)" -lt "$t_end" ] && [ ! -e "$D/finished" ] && ! ls "$D"/done/*.ready >/dev/null 2>&1; do sleep 5; done
+      cp "$D/daemon.log" "$OUT/daemon.log" 2>/dev/null; n=0
+      for r in "$D"/done/*.ready; do
+        [ -e "$r" ] || continue; name=$(basename "$r" .ready)
+        parts=("$D/done/$name".tgz.part*); [ $(( n + ${#parts[@]} )) -le 7 ] || break
+        mv "${parts[@]}" "$FINAL_OUT/"; cp "$D/done/$name.log" "$OUT/"; rm "$r"; n=$(( n + ${#parts[@]} ))
+        echo "collected $name (${#parts[@]} part(s))"
+      done
+      cat "$D/daemon.log"; [ -e "$D/finished" ] && echo "daemon finished" ;;
     *) echo "unknown step $step" ;;
   esac
   tar czf "$FINAL_OUT/results.tgz" -C "$RES" .
