@@ -115,7 +115,16 @@ def gauss(seed: wp.int32, step: wp.int32, like: Any):
     return r * wp.cos(two_pi * type(like)(u2))
 
 
-def step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float") -> dict:
+#: planted lane bugs of :func:`step_kernels`' test-only ``lane_fault`` (each a no-op at one lane per
+#: block, so only a launch with several lanes, CUDA or cooperative CPU blocks, can see it)
+LANE_FAULTS = ("stride", "reduction", "barrier")
+#: per-cell scratch columns the "barrier" fault accumulates into (after S_AREA; its tests allocate them)
+FAULT_SUMS = 6
+
+
+def step_kernels(
+    L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float", lane_fault: str | None = None
+) -> dict:
     """The per-cell kernels for one subdomain side, stencil pair, precision and h accumulation.
 
     Parameters
@@ -126,6 +135,13 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: 
     precision : "float32" or "float64"
     h_sum : "float" (h in the working precision, float atomics) or "fixed" (int64 counts of
         ``H_QUANTUM``, integer atomics: order-independent)
+    lane_fault : test-only (tests/test_lanes.py), never set by the simulator: one planted lane bug of
+        :data:`LANE_FAULTS`, in a module of its own, to prove that the cooperative-block tests fail
+        when the kernels' lanes are wrong: ``"stride"`` — ``update``'s site loop stops ``nb − 1``
+        sites early (the lanes' partition off by one); ``"reduction"`` — the block sums keep each
+        lane's own value; ``"barrier"`` — the block sums go through per-cell global atomics (columns
+        1…5 of a ``sums`` of :data:`FAULT_SUMS` columns) that lane 0 reads, and the cell's new state
+        it writes, with no barrier after the other lanes' contributions and reads
 
     Returns
     -------
@@ -135,14 +151,16 @@ def step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: 
     of their own (``warp_pf_step_L{L}_{laplacian}{advection}_{precision}``, ``…_hfixed``
     for fixed-point h), compiled on first use.
     """
-    return _step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum))
+    return _step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum), lane_fault)
 
 
 @functools.cache
-def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str) -> dict:
+def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str, lane_fault) -> dict:
     if h_sum not in ("float", "fixed"):
         raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
-    s = _shared(L, laplacian, advection, precision, h_sum == "fixed")
+    if lane_fault is not None and lane_fault not in LANE_FAULTS:
+        raise ValueError(f"lane_fault = {lane_fault!r}: allowed None or one of {LANE_FAULTS}")
+    s = _shared(L, laplacian, advection, precision, h_sum == "fixed", lane_fault)
     predict, correct = _area_implicit(s)
     return {
         "update": _euler(s),
@@ -156,7 +174,7 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
     }
 
 
-def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool) -> SimpleNamespace:
+def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool, fault=None) -> SimpleNamespace:
     """Compile-time constants, array types, the ``Cells`` struct and the helpers every scheme uses.
 
     The scheme builders unpack what they use into local names: Warp hashes a kernel by the
@@ -164,7 +182,9 @@ def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool)
     """
     T = wp.float32 if precision == "float32" else wp.float64
     module = f"warp_pf_step_L{L}_{laplacian}{advection}_{precision}" + ("_hfixed" if fixed else "")
+    module += f"_fault_{fault}" if fault else ""
     s = SimpleNamespace(
+        fault=fault,
         T=T,
         module=module,
         LP=layout.padded_side(L),  # stored row length: a multiple of 4 keeps rows 16-byte aligned
@@ -184,6 +204,16 @@ def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool)
     s.Cells = _cells_struct(s)
     vars(s).update(_rate_funcs(s, laplacian == 9, advection == 3))
     vars(s).update(_cell_funcs(s, L, fixed))
+    NI, stride_fault = s.NI, fault == "stride"
+
+    @wp.func
+    def sites_end(nb: int):
+        """Where a lane's walk over the evolving sites ends (NI; a planted fault ends it early)."""
+        if wp.static(stride_fault):
+            return NI - nb + 1
+        return NI
+
+    s.sites_end = sites_end
     return s
 
 
@@ -320,7 +350,7 @@ def _rate_funcs(s: SimpleNamespace, nine: bool, upwind: bool) -> dict:
 
 def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
     """A cell's frame and sites, staging, the h scatter and clearing, and the finish of a step."""
-    T, LP, a2, ha, i1, i2, i3, vec4 = s.T, s.LP, s.a2, s.ha, s.i1, s.i2, s.i3, s.vec4
+    T, LP, a2, a3, ha, i1, i2, i3, vec4 = s.T, s.LP, s.a2, s.a3, s.ha, s.i1, s.i2, s.i3, s.vec4
     Cells = s.Cells
     M = L - 2 * HELD  # evolving sites per row
     LAST = L - 1 - HELD  # the last evolving row and column
@@ -445,8 +475,23 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
             border_out = wp.max(border, wp.abs(v))
         return acc + vec4(v2, v, T(float(j) - C) * v, T(float(i) - C) * v), border_out
 
+    fault = s.fault
+
     @wp.func
-    def block_sums(acc: vec4, border: T):
+    def block_sums(acc: vec4, border: T, sums: a3, b: int, n: int, lane: int):
+        """The block's totals of the lanes' :func:`tally` values (what ``finish`` reads on lane 0)."""
+        if wp.static(fault == "reduction"):
+            return acc, border
+        if wp.static(fault == "barrier"):
+            for c in range(4):
+                wp.atomic_add(sums, b, n, 1 + c, acc[c])
+            wp.atomic_max(sums, b, n, 5, border)
+            tot = vec4(sums[b, n, 1], sums[b, n, 2], sums[b, n, 3], sums[b, n, 4])
+            bmax = sums[b, n, 5]
+            if lane == 0:
+                for c in range(5):
+                    sums[b, n, 1 + c] = T(0.0)
+            return tot, bmax
         # one reduction for the four sums, one for the border maximum
         return wp.tile_sum(wp.tile(acc, preserve_type=True))[0], wp.tile_max(wp.tile(border))[0]
 
@@ -536,6 +581,7 @@ def _euler(s: SimpleNamespace):
     h_index, h_at, explicit, flushed, tally, block_sums, finish = (
         s.h_index, s.h_at, s.explicit, s.flushed, s.tally, s.block_sums, s.finish
     )  # fmt: skip
+    sites_end = s.sites_end
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="update_cells")
     def update(
@@ -584,7 +630,8 @@ def _euler(s: SimpleNamespace):
         acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
         border = T(0.0)
         k = lane
-        while k < NI:
+        end = sites_end(nb)
+        while k < end:
             i, j = site(k)
             hk = h_index(box, hb, ox, oy, i, j)
             p, a = explicit(t, i, j + cs, w, h_at(h, hk), lc)
@@ -592,7 +639,7 @@ def _euler(s: SimpleNamespace):
             phi_out[unsigned(out0 + i * LP + j)] = v
             acc, border = tally(h_out, hk, i, j, v, acc, border)
             k += nb
-        tot, bmax = block_sums(acc, border)
+        tot, bmax = block_sums(acc, border, cells.sums, b, n, lane)
         if lane == 0:
             finish(b, n, step, tot, bmax, True, prm, cell_seed, cells)
 
@@ -703,7 +750,7 @@ def _area_implicit(s: SimpleNamespace):
             phi_out[o] = v
             acc, border = tally(h_out, h_index(box, hb, ox, oy, i, j), i, j, v, acc, border)
             k += nb
-        tot, bmax = block_sums(acc, border)
+        tot, bmax = block_sums(acc, border, cells.sums, b, n, lane)
         if lane == 0:
             finish(b, n, step, tot, bmax, True, prm, cell_seed, cells)
 
@@ -734,7 +781,7 @@ def _measure(s: SimpleNamespace):
             v = phi[unsigned(out0 + i * LP + j)]
             acc, border = tally(h_out, h_index(box, hb, ox, oy, i, j), i, j, v, acc, border)
             k += nb
-        tot, bmax = block_sums(acc, border)
+        tot, bmax = block_sums(acc, border, cells.sums, b, n, lane)
         if lane == 0 and cells.status[b] == 0:
             finish(b, n, clock[0], tot, bmax, False, prm, cell_seed, cells)
 

@@ -69,13 +69,46 @@ def check_rules(model: ModelParams, nm: Numerics, d, Pe, dt, force: bool = False
         check_stability(model, replace(nm, dt=float(dt[b])), d[b], force=force)
 
 
+#: CUDA's threads per cell block (the kernels' lanes); also the CPU's with cooperative blocks on
+CUDA_BLOCK_DIM = 128
+#: environment switch: ``WARP_PF_CPU_BLOCKS=1`` runs CPU launches with CUDA's block size as cooperative
+#: fibers (``wp.config.enable_cpu_blocks``), so the lane split, barriers and block reductions of the
+#: CUDA path run on the CPU too (about 4× slower than one lane per block; docs/performance.md)
+CPU_BLOCKS_ENV = "WARP_PF_CPU_BLOCKS"
+
+
 def init_warp() -> None:
-    """Initialise Warp once, quietly."""
+    """Initialise Warp once, quietly; with ``WARP_PF_CPU_BLOCKS=1`` CPU blocks become cooperative."""
     global _initialised
     if not _initialised:
         wp.config.log_level = wp.LOG_WARNING
+        flag = os.environ.get(CPU_BLOCKS_ENV, "0").strip()
+        if flag not in ("", "0", "1"):
+            raise ConfigError(f"{CPU_BLOCKS_ENV} = {flag!r}: allowed 0 or 1")
+        if flag == "1":
+            wp.config.enable_cpu_blocks = True
         wp.init()
         _initialised = True
+
+
+def cpu_blocks() -> bool:
+    """Whether CPU launches run CUDA's block semantics (cooperative fibers, Warp ≥ 1.18)."""
+    return bool(wp.config.enable_cpu_blocks)
+
+
+def resolve_block_dim(device: str, block_dim: int | None = None) -> int:
+    """Threads per cell block a launch on ``device`` uses.
+
+    CUDA: ``block_dim`` (default :data:`CUDA_BLOCK_DIM`).  CPU: one lane per block (Warp's
+    historical CPU model, the fastest there) unless cooperative blocks are on
+    (:func:`cpu_blocks`), when the CPU runs the same block size as CUDA would.
+    """
+    bd = CUDA_BLOCK_DIM if block_dim is None else int(block_dim)
+    if not 1 <= bd <= 1024:
+        raise ConfigError(f"block_dim = {bd}: allowed 1 … 1024")
+    if device == "cpu" and not cpu_blocks():
+        return 1
+    return bd
 
 
 def resolve_device(device: str = "auto") -> str:
@@ -121,7 +154,8 @@ class Simulator:
         with ``numerics.h_sum = "fixed"`` the int64 counts of ``kernels.H_QUANTUM`` that
         :meth:`state_dict` saves (a float h is converted either way; one step rebuilds h from φ)
     dt : (B,) per-replica time steps (default ``numerics.dt`` for all); for stability studies
-    block_dim : threads per cell block on CUDA
+    block_dim : threads per cell block (default 128); on the CPU only with cooperative blocks on
+        (``WARP_PF_CPU_BLOCKS=1``), else 1 there (see :func:`resolve_block_dim`)
     stream : on CUDA, run on a stream of its own (so that several simulators advancing in turn
         overlap on the card, see :meth:`advancing`); every launch, graph and copy of this
         simulator then goes to that stream and host reads wait for it alone.  No effect on CPU.
@@ -149,7 +183,7 @@ class Simulator:
         fail_step: np.ndarray | None = None,
         border_max: np.ndarray | None = None,
         dt=None,
-        block_dim: int = 128,
+        block_dim: int | None = None,
         stream: bool = False,
     ):
         self.model = model or ModelParams()
@@ -194,7 +228,7 @@ class Simulator:
 
         self.B, self.N, self.L = B, N, L
         self.device = resolve_device(device)
-        self.block_dim = int(block_dim) if self.device != "cpu" else 1
+        self.block_dim = resolve_block_dim(self.device, block_dim)
         self.stream = wp.Stream(self.device) if stream and self.device != "cpu" else None
         self._pinned: dict[tuple, object] = {}  # host buffers of the reads on a private stream
         self._steps = int(step)  # the device clock's value, mirrored so reading it needs no sync
