@@ -21,13 +21,15 @@ from warp_pf.kernel_stats import kernel_stats, tool
 # (precision, h_sum) → kernel: (registers, site-loop instructions), 9-point Laplacian + upwind.
 # Measured (site loop, update / predict / correct): float32 97 / 75 / 62, float64 138 / 75 / 106
 # (its generic-address float atomic brings a shared-memory spin path); fixed h: float32
-# 106 / 77 / 69, float64 128 / 77 / 87.  correct was 65 / 108 / 71 / 90 before issue 20 (its
-# old φ is now loaded first); its budgets moved down with it, the margins kept.
+# 116 / 99 / 74, float64 149 / 123 / 99.  correct was 65 / 108 / 71 / 90 before issue 20 (its
+# old φ is now loaded first); its budgets moved down with it, the margins kept.  Fixed h grew in
+# issue 25 (float32 106 / 77 / 69, float64 128 / 77 / 87 before): its per-cell block sums are int64
+# counts too, so a run's bits no longer depend on the block size (tests/test_lanes.py).
 BUDGET = {
     ("float32", "float"): {"update_cells": (64, 104), "predict_cells": (64, 80), "correct_cells": (64, 67)},
     ("float64", "float"): {"update_cells": (96, 146), "predict_cells": (96, 80), "correct_cells": (96, 114)},
-    ("float32", "fixed"): {"update_cells": (64, 112), "predict_cells": (64, 82), "correct_cells": (64, 74)},
-    ("float64", "fixed"): {"update_cells": (96, 136), "predict_cells": (96, 82), "correct_cells": (96, 93)},
+    ("float32", "fixed"): {"update_cells": (64, 122), "predict_cells": (64, 104), "correct_cells": (64, 79)},
+    ("float64", "fixed"): {"update_cells": (96, 156), "predict_cells": (96, 129), "correct_cells": (96, 105)},
 }
 
 

@@ -90,6 +90,15 @@ H_CAP_BITS = 8
 H_CAP = 2.0**H_CAP_BITS
 H_MAX_CELLS = 2 ** (63 - H_FRAC_BITS - H_CAP_BITS) - 1  # N · H_CAP · H_SCALE < 2⁶³
 H_PHI0_MAX = 4.0  # largest φ0 the cap is checked for (transient 1.8 φ0 stays 2× below √H_CAP)
+PHI_CAP = 2.0 ** (H_CAP_BITS // 2)  # |φ| cap of the fixed-point block sums: √H_CAP = 16
+# The per-cell block sums of fixed-point h: Σφ² in counts of H_QUANTUM (the same counts h holds), Σφ and
+# the first moments in counts of M_QUANTUM = 2⁻²⁴ (≈ 6e-8, a float32 ulp at φ ≈ 1; a site's moment weight 2(j − C) ≤ L),
+# exact int64 sums at most H_MAX_SITES evolving sites a cell (the int64 bound N · 2⁴⁸ < 2⁶³ of h again)
+M_FRAC_BITS = 24
+M_QUANTUM = 2.0**-M_FRAC_BITS
+M_SCALE = 2.0**M_FRAC_BITS
+M_HALF = 0.5 * M_QUANTUM  # the moments' unit (their weights are 2(j − C))
+H_MAX_SITES = H_MAX_CELLS
 
 
 @wp.func
@@ -160,6 +169,8 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
     if lane_fault is not None and lane_fault not in LANE_FAULTS:
         raise ValueError(f"lane_fault = {lane_fault!r}: allowed None or one of {LANE_FAULTS}")
+    if lane_fault == "barrier" and h_sum == "fixed":
+        raise ValueError("lane_fault = 'barrier' is planted in the float block sums: use h_sum = 'float'")
     s = _shared(L, laplacian, advection, precision, h_sum == "fixed", lane_fault)
     predict, correct = _area_implicit(s)
     return {
@@ -185,6 +196,7 @@ def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool,
     module += f"_fault_{fault}" if fault else ""
     s = SimpleNamespace(
         fault=fault,
+        fixed=fixed,
         T=T,
         module=module,
         LP=layout.padded_side(L),  # stored row length: a multiple of 4 keeps rows 16-byte aligned
@@ -460,28 +472,60 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
             return T(0.0)
         return v
 
+    ivec4 = wp.types.vector(4, wp.int64)
+    Acc = ivec4 if fixed else vec4  # a lane's running (Σφ², Σφ, Σ(j − C)φ, Σ(i − C)φ)
+
     @wp.func
-    def tally(h_out: ha, hk: int, i: int, j: int, v: T, acc: vec4, border: T):
+    def acc_zero():
+        if wp.static(fixed):
+            return ivec4(wp.int64(0), wp.int64(0), wp.int64(0), wp.int64(0))
+        else:
+            return vec4(T(0.0), T(0.0), T(0.0), T(0.0))
+
+    @wp.func
+    def tally(h_out: ha, hk: int, i: int, j: int, v: T, acc: Acc, border: T):
         """Scatter φ² of site (i, j) into h (flat index ``hk``); add it to this thread's
-        (Σφ², Σφ, Σ(j − C)φ, Σ(i − C)φ) and border maximum."""
+        (Σφ², Σφ, Σ(j − C)φ, Σ(i − C)φ) and border maximum.
+
+        With fixed-point h the four sums are int64 counts too (φ² of H_QUANTUM, φ of
+        M_QUANTUM, the moments of M_QUANTUM / 2), so a block's totals do not depend on how
+        its sites are split over lanes: the same bits at every block size."""
         v2 = v * v
         if wp.static(fixed):
             # non-negative, and at most H_CAP / H_QUANTUM = 2⁴⁸ (a NaN becomes H_CAP: fmin)
-            wp.atomic_add(h_out, hk, wp.int64(wp.round(wp.min(v2, T(H_CAP)) * T(H_SCALE))))
+            c2 = wp.int64(wp.round(wp.min(v2, T(H_CAP)) * T(H_SCALE)))
+            wp.atomic_add(h_out, hk, c2)
         else:
             wp.atomic_add(h_out, hk, v2)
         border_out = border
         if i == HELD or j == HELD or i == LAST or j == LAST:
             border_out = wp.max(border, wp.abs(v))
-        return acc + vec4(v2, v, T(float(j) - C) * v, T(float(i) - C) * v), border_out
+        if wp.static(fixed):
+            # |φ| capped at √H_CAP = 16: at most 2²⁸ counts, an int32; times the integer weights 2(j − C)
+            # as one widening 32 × 32 → 64-bit multiply each
+            cv = int(wp.round(wp.clamp(v, T(-PHI_CAP), T(PHI_CAP)) * T(M_SCALE)))
+            wv = wp.int64(cv)
+            return acc + ivec4(c2, wv, wv * wp.int64(2 * j - (L - 1)), wv * wp.int64(2 * i - (L - 1))), border_out
+        else:
+            return acc + vec4(v2, v, T(float(j) - C) * v, T(float(i) - C) * v), border_out
+
+    @wp.func
+    def totals(acc: Acc):
+        """A block's sums in the working precision (fixed point: converted once, after the exact sum)."""
+        if wp.static(fixed):
+            return vec4(
+                T(acc[0]) * T(H_QUANTUM), T(acc[1]) * T(M_QUANTUM), T(acc[2]) * T(M_HALF), T(acc[3]) * T(M_HALF)
+            )
+        else:
+            return acc
 
     fault = s.fault
 
     @wp.func
-    def block_sums(acc: vec4, border: T, sums: a3, b: int, n: int, lane: int):
+    def block_sums(acc: Acc, border: T, sums: a3, b: int, n: int, lane: int):
         """The block's totals of the lanes' :func:`tally` values (what ``finish`` reads on lane 0)."""
         if wp.static(fault == "reduction"):
-            return acc, border
+            return totals(acc), border
         if wp.static(fault == "barrier"):
             for c in range(4):
                 wp.atomic_add(sums, b, n, 1 + c, acc[c])
@@ -493,7 +537,7 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
                     sums[b, n, 1 + c] = T(0.0)
             return tot, bmax
         # one reduction for the four sums, one for the border maximum
-        return wp.tile_sum(wp.tile(acc, preserve_type=True))[0], wp.tile_max(wp.tile(border))[0]
+        return totals(wp.tile_sum(wp.tile(acc, preserve_type=True))[0]), wp.tile_max(wp.tile(border))[0]
 
     @wp.func
     def finish(b: int, n: int, step: int, acc: vec4, border: T, advance: bool, prm: a2, cell_seed: i2, cells: Cells):
@@ -564,6 +608,7 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
         "frozen": frozen,
         "drop_shift": drop_shift,
         "flushed": flushed,
+        "acc_zero": acc_zero,
         "tally": tally,
         "block_sums": block_sums,
         "finish": finish,
@@ -573,7 +618,7 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
 def _euler(s: SimpleNamespace):
     """``update``: one forward-Euler step, one launch."""
     T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
-    a1, a2, ha, i1, i2, vec4, Cells = s.a1, s.a2, s.ha, s.i1, s.i2, s.vec4, s.Cells
+    a1, a2, ha, i1, i2, Cells = s.a1, s.a2, s.ha, s.i1, s.i2, s.Cells
     begin, phi_origin, h_origin, stage, frozen, site, unsigned, drop_shift = (
         s.begin, s.phi_origin, s.h_origin, s.stage, s.frozen, s.site, s.unsigned, s.drop_shift
     )  # fmt: skip
@@ -581,7 +626,7 @@ def _euler(s: SimpleNamespace):
     h_index, h_at, explicit, flushed, tally, block_sums, finish = (
         s.h_index, s.h_at, s.explicit, s.flushed, s.tally, s.block_sums, s.finish
     )  # fmt: skip
-    sites_end = s.sites_end
+    sites_end, acc_zero = s.sites_end, s.acc_zero
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="update_cells")
     def update(
@@ -627,7 +672,7 @@ def _euler(s: SimpleNamespace):
         lc = local_coefficients(prm, b)
         w = cell_weights(prm, cells.theta, b, n)
         garea = area_coefficient(prm, b) * (T(1.0) - sums[b, n, S_AREA] / prm[b, AREA0])
-        acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
+        acc = acc_zero()
         border = T(0.0)
         k = lane
         end = sites_end(nb)
@@ -649,7 +694,7 @@ def _euler(s: SimpleNamespace):
 def _area_implicit(s: SimpleNamespace):
     """``predict`` and ``correct``: the area-implicit step, two launches."""
     T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
-    a1, a2, a3, ha, i1, i2, vec3, vec4, Cells = s.a1, s.a2, s.a3, s.ha, s.i1, s.i2, s.vec3, s.vec4, s.Cells
+    a1, a2, a3, ha, i1, i2, vec3, Cells = s.a1, s.a2, s.a3, s.ha, s.i1, s.i2, s.vec3, s.Cells
     begin, phi_origin, h_origin, stage, frozen, site, unsigned, drop_shift = (
         s.begin, s.phi_origin, s.h_origin, s.stage, s.frozen, s.site, s.unsigned, s.drop_shift
     )  # fmt: skip
@@ -657,6 +702,40 @@ def _area_implicit(s: SimpleNamespace):
     h_index, h_at, explicit, flushed, tally, block_sums, finish = (
         s.h_index, s.h_at, s.explicit, s.flushed, s.tally, s.block_sums, s.finish
     )  # fmt: skip
+    acc_zero, fixed = s.acc_zero, s.fixed
+    ivec3 = wp.types.vector(3, wp.int64)
+    Sq = ivec3 if fixed else vec3
+
+    @wp.func
+    def quad_zero():
+        if wp.static(fixed):
+            return ivec3(wp.int64(0), wp.int64(0), wp.int64(0))
+        else:
+            return vec3(T(0.0), T(0.0), T(0.0))
+
+    @wp.func
+    def quad_terms(a: T, p: T, coef: T):
+        """A site's (a², ab, b²) with b = coef φ; with fixed-point h the int64 counts of H_QUANTUM
+        of (a², aφ, φ²) (a and φ capped at ±16), which :func:`quad_totals` scales by coef."""
+        if wp.static(fixed):
+            qa = wp.clamp(a, T(-PHI_CAP), T(PHI_CAP))
+            qp = wp.clamp(p, T(-PHI_CAP), T(PHI_CAP))
+            return ivec3(
+                wp.int64(wp.round(qa * qa * T(H_SCALE))),
+                wp.int64(wp.round(qa * qp * T(H_SCALE))),
+                wp.int64(wp.round(qp * qp * T(H_SCALE))),
+            )
+        else:
+            bb = coef * p
+            return vec3(a * a, a * bb, bb * bb)
+
+    @wp.func
+    def quad_totals(sq: Sq, coef: T):
+        if wp.static(fixed):
+            q = T(H_QUANTUM)
+            return vec3(T(sq[0]) * q, coef * (T(sq[1]) * q), coef * coef * (T(sq[2]) * q))
+        else:
+            return sq
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="predict_cells")
     def predict(rows: a2, h: ha, prm: a2, clock: i1, box: wp.vec2i, cells: Cells, phi_out: a1, quad: a3):
@@ -679,16 +758,15 @@ def _area_implicit(s: SimpleNamespace):
         lc = local_coefficients(prm, b)
         w = cell_weights(prm, cells.theta, b, n)
         coef = area_coefficient(prm, b)
-        sq = vec3(T(0.0), T(0.0), T(0.0))
+        sq = quad_zero()
         k = lane
         while k < NI:
             i, j = site(k)
             p, a = explicit(t, i, j + cs, w, h_at(h, h_index(box, hb, ox, oy, i, j)), lc)
             phi_out[unsigned(out0 + i * LP + j)] = a
-            bb = coef * p
-            sq = sq + vec3(a * a, a * bb, bb * bb)
+            sq = sq + quad_terms(a, p, coef)
             k += nb
-        tq = wp.tile_sum(wp.tile(sq, preserve_type=True))[0]
+        tq = quad_totals(wp.tile_sum(wp.tile(sq, preserve_type=True))[0], coef)
         if lane == 0:
             quad[b, n, 0] = tq[0]
             quad[b, n, 1] = tq[1]
@@ -737,7 +815,7 @@ def _area_implicit(s: SimpleNamespace):
                 drop_shift(shift, b, n)
             return
         hb, ox, oy = h_origin(cells.offset, box, b, n)
-        acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
+        acc = acc_zero()
         border = T(0.0)
         x = area_coefficient(prm, b) * deficit(quad, b, n, prm[b, AREA0])
         k = lane
@@ -760,10 +838,11 @@ def _area_implicit(s: SimpleNamespace):
 def _measure(s: SimpleNamespace):
     """``measure``: reductions, h and the finish of a given state, no step."""
     T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
-    a1, a2, ha, i1, i2, vec4, Cells = s.a1, s.a2, s.ha, s.i1, s.i2, s.vec4, s.Cells
+    a1, a2, ha, i1, i2, Cells = s.a1, s.a2, s.ha, s.i1, s.i2, s.Cells
     phi_origin, h_origin, site, unsigned, h_index, tally, block_sums, finish = (
         s.phi_origin, s.h_origin, s.site, s.unsigned, s.h_index, s.tally, s.block_sums, s.finish
     )  # fmt: skip
+    acc_zero = s.acc_zero
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="measure_cells")
     def measure(phi: a1, prm: a2, cell_seed: i2, clock: i1, box: wp.vec2i, h_out: ha, cells: Cells):
@@ -773,7 +852,7 @@ def _measure(s: SimpleNamespace):
         N = cells.sums.shape[1]
         out0 = phi_origin(b, n, N)
         hb, ox, oy = h_origin(cells.offset, box, b, n)
-        acc = vec4(T(0.0), T(0.0), T(0.0), T(0.0))
+        acc = acc_zero()
         border = T(0.0)
         k = lane
         while k < NI:
