@@ -141,7 +141,11 @@ def test_a_float_h_is_converted_for_the_fixed_path(device):
 
 
 def test_cuda_fixed_runs_are_bitwise_equal(cuda_device):
-    """Two CUDA runs of a confluent batch with h_sum = "fixed": every array the same, bit for bit."""
+    """Two CUDA runs of a confluent batch with h_sum = "fixed": every array the same, bit for bit.
+
+    GPU only: what it tests is the order in which CUDA's float atomics from different blocks land,
+    which varies from run to run there and never on the CPU (blocks run in order there, even as
+    cooperative fibers).  Independence from the block size is tested on the CPU (test_lanes)."""
     states = []
     for _ in range(2):
         nm = Numerics(h_sum="fixed")

@@ -133,6 +133,8 @@ def test_relaxation_reaches_confluence(device):
 
 @pytest.mark.parametrize("precision,tol", [("float64", 1e-8), ("float32", 1e-3)])
 def test_cpu_and_cuda_agree(cuda_device, precision, tol):
+    """GPU only: CUDA's own compiler, FMA contraction, transcendentals and unordered atomics against
+    the CPU's; the CUDA lane split itself is checked on the CPU (tests/test_lanes.py)."""
     # CUDA fuses multiply-adds and sums h with unordered atomics: agreement to round-off
     # growth over a short, non-chaotic horizon (d = 0.1 and 0.5, 600 steps)
     runs = {}
