@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from warp_pf.analysis.movie import Replica, cell_polygons, draw_frame, find_replica, h_field, main, nn_colour
+from warp_pf.analysis.movie import (
+    Replica,
+    cell_polygons,
+    draw_frame,
+    find_replica,
+    h_colour_bar,
+    h_field,
+    main,
+    nn_colour,
+)
 
 
 def test_movie_of_a_tiny_sweep_as_gif_and_mp4(tiny_results, tmp_path, capsys):
@@ -100,4 +109,43 @@ def test_a_frame_marks_every_defect_and_colours_cells_by_neighbours():
     assert np.allclose(polys[0].get_facecolors()[:, :3], [mc.to_rgb(c) for c in want])
     marks = [c for c in ax.collections if type(c).__name__ == "PathCollection"]
     assert [len(m.get_offsets()) for m in marks] == [int((n_nn < 6).sum()), int((n_nn > 6).sum())]
+    # the scale bar: one horizontal line one cell radius long (R = 12 δx without a model section)
+    bars = [ln for ln in ax.get_lines() if np.ptp(ln.get_xdata()) == pytest.approx(12.0)]
+    assert len(bars) == 1 and np.ptp(bars[0].get_ydata()) == 0
+    assert any(t.get_text() == "R = 12 δx" for t in ax.texts)
     plt.close(fig)
+
+
+def test_the_field_colour_bar_spans_h_from_0_to_two_overlapping_bulks():
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure()
+    cax = fig.add_axes((0.9, 0.1, 0.03, 0.8))
+    h_colour_bar(fig, cax, phi0=2.0)
+    assert cax.get_ylim() == pytest.approx((0.0, 8.0))  # 0 … 2 φ0²: the imshow's vmin, vmax
+    assert [t.get_text() for t in cax.get_yticklabels()] == ["0", "φ0² = 4", "8"]
+    plt.close(fig)
+
+
+def test_the_readme_demo_keeps_the_snapshots_its_movie_command_renders(tmp_path, capsys):
+    """ensembles/demo.toml as the README runs it, cut to the movie's point and 25× shorter in time
+    (every protocol length scaled alike): the README's movie command renders one frame per snapshot."""
+    import tomllib
+    from pathlib import Path
+
+    from PIL import Image
+
+    from warp_pf.sweep import main as sweep
+
+    demo = Path(__file__).parents[1] / "ensembles" / "demo.toml"
+    pr = tomllib.loads(demo.read_text())["protocol"]
+    assert pr["fields_every"] > 0 and pr["production_steps"] // pr["fields_every"] >= 10
+    short = {k: v // 25 for k, v in pr.items() if k.endswith(("_steps", "_every"))}
+    sets = [f"protocol.{k}={v}" for k, v in short.items()]
+    sets += ["grid.d=[2.0]", "grid.Pe=[3.0]", "grid.replicas=1", "run.device='cpu'"]
+    out = tmp_path / "demo"
+    assert sweep([str(demo), "--out", str(out), *sum((["--set", x] for x in sets), [])]) == 0
+    gif = tmp_path / "demo.gif"
+    assert main([str(out), "--point", "2.0,3.0", "--out", str(gif)]) == 0  # the README's command, as a GIF
+    with Image.open(gif) as im:
+        assert im.n_frames == pr["production_steps"] // pr["fields_every"]

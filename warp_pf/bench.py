@@ -129,8 +129,10 @@ def main(argv=None) -> int:
     p.add_argument("--n", type=int, default=10, help="cells per row (N = n²)")
     p.add_argument("--device", default="auto")
     p.add_argument("--precision", nargs="+", default=["float32"], choices=["float32", "float64"])
-    p.add_argument("--steps", type=int, default=None, help="timed steps (default: 2000 on CUDA, 50 on CPU)")
-    p.add_argument("--relax", type=int, default=200, help="untimed relaxation steps first")
+    p.add_argument("--steps", type=int, default=None, help="timed steps (default: 2000 on CUDA, 10 on CPU)")
+    p.add_argument(
+        "--relax", type=int, default=None, help="untimed relaxation steps first (default: 200 on CUDA, 10 on CPU)"
+    )
     p.add_argument("--block-dim", type=int, nargs="+", default=[128])
     p.add_argument("--integrator", nargs="+", default=["euler"], choices=["euler", "area_implicit"])
     p.add_argument(
@@ -143,7 +145,11 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
     device = resolve_device(a.device)
-    steps = a.steps or (2000 if device.startswith("cuda") else 50)
+    cuda = device.startswith("cuda")
+    # on the CPU a step of B = 256, N = 100 takes about a second: short defaults keep the README's command to
+    # minutes (the rate of a step does not depend on how relaxed the monolayer is; subnormals are flushed)
+    steps = a.steps or (2000 if cuda else 10)
+    relax = a.relax if a.relax is not None else (200 if cuda else 10)
     bw = copy_bandwidth(device, 1 << 30 if device.startswith("cuda") else 1 << 26, 10 if device != "cpu" else 3)
     print(f"device {device} ({wp.get_device(device).name}); copy bandwidth {bw / 1e9:.0f} GB/s (read + write)")
     rows = []
@@ -152,20 +158,28 @@ def main(argv=None) -> int:
     hdr += f" {'GB/s':>7} {'%copy':>6}"
     print(hdr)
     configs = [(i, p, h, bd) for i in a.integrator for p in a.precision for h in a.h_sum for bd in a.block_dim]
-    for integ, prec, hs, bd in configs:
-        for B, k in [(B, k) for B in a.B for k in a.concurrent]:
-            r = bench_one(B, a.n, device, prec, steps, bd, a.relax, integ, a.profile, hs, k)
-            r["copy_bytes_per_s"] = bw
-            r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
-            rows.append(r)
-            print(
-                f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
-                f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
-                f"{100 * r['bandwidth_fraction']:>5.1f}%",
-                flush=True,
-            )
-            for name, ms in r["kernel_ms_per_step"].items():
-                print(f"      {name:<40} {ms:9.4f} ms/step")
+    runs = [(c, B, k) for c in configs for B in a.B for k in a.concurrent]
+    L = Numerics().L
+    rate = None  # site updates per second of the last row: the next row's estimate
+    for i, ((integ, prec, hs, bd), B, k) in enumerate(runs):
+        # every step the row runs: relaxation, capture and warm-up chunk, timed steps
+        work = k * B * a.n**2 * L**2 * (relax + min(steps, 100) + steps)
+        eta = f"≈ {work / rate:.0f} s at the last row's rate" if rate else "the first row (with compilation)"
+        print(f"[row {i + 1}/{len(runs)}] B = {B}, k = {k}, {prec}, {integ}, h {hs}, block {bd}: {eta}",
+              file=sys.stderr, flush=True)  # fmt: skip
+        r = bench_one(B, a.n, device, prec, steps, bd, relax, integ, a.profile, hs, k)
+        rate = r["site_updates_per_s"]
+        r["copy_bytes_per_s"] = bw
+        r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
+        rows.append(r)
+        print(
+            f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
+            f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
+            f"{100 * r['bandwidth_fraction']:>5.1f}%",
+            flush=True,
+        )
+        for name, ms in r["kernel_ms_per_step"].items():
+            print(f"      {name:<40} {ms:9.4f} ms/step")
     if a.json:
         atomic_write_json(a.json, rows)
     return 0

@@ -370,6 +370,15 @@ def _apply_override(raw: dict, k: str, v: Any) -> None:
     node[parts[-1]] = v
 
 
+def _did_you_mean(name: str, allowed, fmt: str) -> str:
+    """``" (did you mean X?)"`` for the closest allowed name, if one is close (a typo, another case)."""
+    import difflib
+
+    by_lower = {a.lower(): a for a in allowed}
+    close = difflib.get_close_matches(name.lower(), list(by_lower), n=1, cutoff=0.6)
+    return f" (did you mean {fmt.format(by_lower[close[0]])} for {fmt.format(name)}?)" if close else ""
+
+
 def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> Sweep:
     """Validate ``raw`` (+ overrides) against the schema and fill in defaults."""
     raw = copy.deepcopy(raw)
@@ -377,7 +386,8 @@ def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> Sweep:
         _apply_override(raw, k, v)
     unknown = set(raw) - set(SCHEMA)
     if unknown:
-        raise ConfigError(f"unknown section(s) {sorted(unknown)}; allowed {list(SCHEMA)}")
+        hint = "".join(_did_you_mean(u, SCHEMA, "[{}]") for u in sorted(unknown))
+        raise ConfigError(f"unknown section(s) {sorted(unknown)}; allowed {list(SCHEMA)}{hint}")
     cfg: dict[str, dict] = {}
     for sec, keys in SCHEMA.items():
         given = raw.get(sec, {})
@@ -385,7 +395,9 @@ def resolve(raw: dict, overrides: list[tuple[str, Any]] = ()) -> Sweep:
             raise ConfigError(f"[{sec}] must be a table")
         bad = set(given) - set(keys)
         if bad:
-            raise ConfigError(f"unknown key(s) {', '.join(f'{sec}.{b}' for b in sorted(bad))}; allowed: {sorted(keys)}")
+            hint = "".join(_did_you_mean(b, keys, f"{sec}.{{}}") for b in sorted(bad))
+            names = ", ".join(f"{sec}.{b}" for b in sorted(bad))
+            raise ConfigError(f"unknown key(s) {names}; allowed: {sorted(keys)}{hint}")
         cfg[sec] = {}
         for key, spec in keys.items():
             name = f"{sec}.{key}"

@@ -247,8 +247,13 @@ def results_dir_problems(out: Path, cfg: Sweep) -> list[str]:
 
 
 def _shown(key: dict, k: str) -> str:
-    """A config value as a diff shows it (keys at their default are left out of the physics key)."""
-    return repr(key[k]) if k in key else "default"
+    """A config value as a diff shows it: keys at their default are left out of the physics key, so
+    those are shown at the schema's default value."""
+    if k in key:
+        return repr(key[k])
+    sec, _, name = k.partition(".")
+    spec = C.SCHEMA.get(sec, {}).get(name)
+    return f"{spec[1]!r} (default)" if spec is not None else "not set"
 
 
 def lock_holder(out: Path) -> str | None:

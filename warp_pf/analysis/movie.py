@@ -214,6 +214,7 @@ def draw_frame(ax, rep: Replica, k: int, n_nn: np.ndarray, style: str = "contour
     ax.set_xticks([])
     ax.set_yticks([])
     m, nm, pr = (rep.config.get(k, {}) for k in ("model", "numerics", "protocol"))
+    scale_bar(ax, float(m.get("R", 12.0)), rep.box)
     # time since motility was switched on (the end of the Pe = 0 relaxation), as the SM's movies count
     drt = m.get("Dr", 1e-4) * nm.get("dt", 0.5) * (int(rep.step[k]) - pr.get("relax_steps", 0))
     defects = float(np.abs(n_nn[k] - 6).mean())
@@ -222,6 +223,31 @@ def draw_frame(ax, rep: Replica, k: int, n_nn: np.ndarray, style: str = "contour
         f"$D_r t$ = {drt:.3g} after motility on,  ⟨|ΔN_nn|⟩ = {defects:.2f}",
         fontsize=9,
     )
+
+
+def scale_bar(ax, R: float, box: tuple[int, int]) -> None:
+    """A bar one cell radius R long (lattice units δx) in the lower left corner, outlined so it
+    reads on the pale fills and on the dark field alike."""
+    import matplotlib.patheffects as pe
+
+    Lx, Ly = box
+    x0, y0 = 0.03 * Lx, 0.05 * Ly
+    halo = [pe.withStroke(linewidth=4.5, foreground="white")]
+    ax.plot([x0, x0 + R], [y0, y0], color="black", lw=2.5, solid_capstyle="butt", zorder=5, path_effects=halo)
+    ax.text(x0 + R / 2, y0 + 0.015 * Ly, f"R = {R:g} δx", ha="center", va="bottom", fontsize=8, zorder=5,
+            path_effects=[pe.withStroke(linewidth=2.5, foreground="white")])  # fmt: skip
+
+
+def h_colour_bar(fig, cax, phi0: float) -> None:
+    """The colour bar of the ``field`` style's h(r), ticked at 0, φ0² (one cell's bulk) and 2φ0²."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    sm = ScalarMappable(norm=Normalize(0.0, 2.0 * phi0**2), cmap="cividis")
+    cb = fig.colorbar(sm, cax=cax)
+    cb.set_ticks([0.0, phi0**2, 2.0 * phi0**2], labels=["0", f"φ0² = {phi0**2:g}", f"{2 * phi0**2:g}"])
+    cb.set_label("h(r) = Σᵢ φᵢ²(r)", fontsize=8)
+    cb.ax.tick_params(labelsize=7)
 
 
 def _legend(fig) -> None:
@@ -287,7 +313,11 @@ def render(
     fig = plt.figure(figsize=(width, width * Ly / Lx * 0.96 / 0.82 + 0.2), dpi=dpi)
     w, h = fig.get_size_inches() * dpi
     fig.set_size_inches(2 * round(w / 2) / dpi, 2 * round(h / 2) / dpi)
-    ax = fig.add_axes((0.02, 0.1, 0.96, 0.82))
+    if style == "field":  # room on the right for h's colour bar
+        ax = fig.add_axes((0.02, 0.1, 0.84, 0.82))
+        h_colour_bar(fig, fig.add_axes((0.88, 0.14, 0.025, 0.74)), float(rep.config.get("model", {}).get("phi0", 2.0)))
+    else:
+        ax = fig.add_axes((0.02, 0.1, 0.96, 0.82))
     _legend(fig)
     out.parent.mkdir(parents=True, exist_ok=True)
     with writer.saving(fig, str(out), dpi):
@@ -310,9 +340,15 @@ def main(argv=None) -> int:
     p.add_argument("--replica", type=int, default=0, help="replica index (default 0)")
     p.add_argument("--N", type=int, default=None, help="number of cells, when the sweep has several")
     p.add_argument("--out", default=None, help="output .mp4 or .gif (default RESULTS_DIR/movies/movie_d…_Pe…_r….mp4)")
-    p.add_argument("--style", choices=["contour", "field"], default="contour")
-    p.add_argument("--fps", type=int, default=10)
-    p.add_argument("--dpi", type=int, default=100)
+    p.add_argument(
+        "--style",
+        choices=["contour", "field"],
+        default="contour",
+        help="contour: each cell's φ = 1 outline filled by its neighbour count (default); field: h(r) = Σφ² "
+        "with a colour bar, cell centres dotted",
+    )
+    p.add_argument("--fps", type=int, default=10, help="frames (field snapshots) per second of movie (default 10)")
+    p.add_argument("--dpi", type=int, default=100, help="pixels per inch of the 7-inch-wide frame (default 100)")
     a = p.parse_args(argv)
     try:
         d, pe = (float(v) for v in a.point.split(","))
