@@ -355,12 +355,23 @@ def main(argv=None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--device", default="auto")
-    p.add_argument("--out", default="results/accuracy")
-    p.add_argument("--quick", action="store_true", help="short scene and fewer Δt (CPU smoke run)")
+    p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu, cuda or cuda:N (default auto)")
+    p.add_argument(
+        "--out",
+        default="results/accuracy",
+        help="directory for accuracy_speed.csv, stability_map.csv and their figures (default results/accuracy)",
+    )
+    p.add_argument(
+        "--quick", action="store_true", help="short scene and fewer Δt: a CPU smoke run (≈ 8 min on 2 cores)"
+    )
     p.add_argument("--copies", type=int, default=None, help="scene copies per batch (default 32 on CUDA, 1 on CPU)")
-    p.add_argument("--stability-steps", type=int, default=2000)
-    p.add_argument("--skip-chart", action="store_true")
+    p.add_argument(
+        "--stability-steps",
+        type=int,
+        default=2000,
+        help="forced steps of each (d, Δt) replica of the stability map (default 2000)",
+    )
+    p.add_argument("--skip-chart", action="store_true", help="only the stability map (minutes), not the chart")
     a = p.parse_args(argv)
 
     device = resolve_device(a.device)
