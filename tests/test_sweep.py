@@ -589,3 +589,21 @@ def test_the_analysis_and_the_config_import_without_warp():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("keep", ["full", "series"])
+def test_every_float_dataset_of_a_trajectory_carries_its_unit(tiny_results, keep):
+    import h5py
+
+    from warp_pf.h5md import UNITS
+
+    with h5py.File(tiny_results(keep) / "trajectories" / "batch_000.h5") as f:
+        floats = []
+        f.visititems(
+            lambda name, o: floats.append(name) if isinstance(o, h5py.Dataset) and o.dtype.kind == "f" else None
+        )
+        missing = [n for n in floats if "unit" not in f[n].attrs]
+        assert not missing, missing
+        assert f["observables/msd/value"].attrs["unit"] == "δx^2" and f["parameters/v0"].attrs["unit"] == "δx/δt"
+        assert f["observables/psi6/time"].attrs["unit"] == "δt"
+        assert all(f[p].attrs["unit"] == u for p, u in UNITS.items() if p in f)

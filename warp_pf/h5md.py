@@ -19,7 +19,8 @@ Trajectory layout (H5MD 1.1 conventions, one file per batch of replicas)::
 The replica axis is the second axis of every time series; ``parameters`` gives
 what each replica index means.  The root attribute ``warp_pf_manifest`` (JSON) says
 which batch of which sweep the file belongs to; every dataset carries a Fletcher-32
-checksum, so damaged data raises on reading instead of returning wrong numbers.
+checksum, so damaged data raises on reading instead of returning wrong numbers, and its H5MD
+``unit`` attribute (:data:`UNITS`: δx, δt, rad, "1" for dimensionless).
 
 Written like every result file (:mod:`warp_pf.files`): under a temporary name, synced, renamed.
 """
@@ -37,12 +38,51 @@ import numpy as np
 from ._version import __version__
 from .files import jsonable, temporary
 
+#: the H5MD ``unit`` attribute of each dataset (lattice units: δx the grid spacing, δt the time unit of
+#: Δt = 0.5 δt; "1" dimensionless); readers get it as ``f[path].attrs["unit"]``
+UNITS = {
+    "particles/cells/box/edges": "δx",
+    "particles/cells/position/value": "δx",
+    "particles/cells/theta/value": "rad",
+    "particles/cells/area/value": "1",  # ∫φ²/(πR²φ0²)
+    "observables/psi6/value": "1",
+    "observables/defects/value": "1",
+    "observables/msd/lag_time": "δt",
+    "observables/msd/value": "δx^2",
+    "observables/msd_prefix/lag_time": "δt",
+    "observables/msd_prefix/value": "δx^2",
+    "fields/value": "1",  # φ (φ0 = 2 in a cell's bulk)
+    "fields/offsets": "δx",
+    "parameters/d": "1",
+    "parameters/Pe": "1",
+    "parameters/alpha": "1",
+    "parameters/K": "δx^2",
+    "parameters/v0": "δx/δt",
+    "parameters/L": "δx",
+    "structure/d_nn": "δx",
+    "structure/area": "1",
+    "structure/q": "1",
+    "structure/ecc": "1",
+    "structure/chi": "1",
+    "structure/n_nn": "1",
+}
+SERIES_UNITS = {"step": "1", "time": "δt"}  # every series' step (count) and time axes
+
 
 def _series(g: h5py.Group, name: str, step, time, value) -> None:
     s = g.create_group(name)
     s.create_dataset("step", data=np.asarray(step, dtype=np.int64), fletcher32=True)
     s.create_dataset("time", data=np.asarray(time, dtype=np.float64), fletcher32=True)
     s.create_dataset("value", data=value, compression="gzip", compression_opts=4, shuffle=True, fletcher32=True)
+    for k, u in SERIES_UNITS.items():
+        s[k].attrs["unit"] = u
+
+
+def _label_units(f: h5py.File) -> None:
+    """Every dataset :data:`UNITS` names that the file holds gets its ``unit`` attribute."""
+    for path, unit in UNITS.items():
+        if path in f:
+            f[path].attrs["unit"] = unit
 
 
 def write_h5md(
@@ -110,6 +150,7 @@ def write_h5md(
                     v = np.asarray(v)
                     opts = {"compression": "gzip", "shuffle": True} if v.ndim > 1 else {}
                     sg.create_dataset(k, data=v, fletcher32=True, **opts)
+            _label_units(f)
             f.flush()
         fd2 = os.open(tmp, os.O_RDONLY)
         try:
