@@ -607,3 +607,17 @@ def test_every_float_dataset_of_a_trajectory_carries_its_unit(tiny_results, keep
         assert f["observables/msd/value"].attrs["unit"] == "δx^2" and f["parameters/v0"].attrs["unit"] == "δx/δt"
         assert f["observables/psi6/time"].attrs["unit"] == "δt"
         assert all(f[p].attrs["unit"] == u for p, u in UNITS.items() if p in f)
+
+
+def test_parameters_are_written_at_the_precision_of_their_inputs(tiny_results):
+    import csv
+
+    from warp_pf.files import PARAMETER_COLUMNS
+
+    for name in ("points.csv", "replicas.csv"):
+        with open(tiny_results("full") / name) as f:
+            for row in csv.DictReader(f):
+                for c in PARAMETER_COLUMNS:
+                    assert len(row[c].lstrip("-").replace(".", "").lstrip("0").split("e")[0]) <= 15, (name, c, row[c])
+                # v0 = Pe · D_r · R with the defaults D_r = 1e-4, R = 12: 3.0 → 0.0036 exactly as written
+                assert row["v0"] == f"{float(row['Pe']) * 1e-4 * 12:.15g}"

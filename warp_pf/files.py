@@ -77,8 +77,18 @@ def atomic_write_json(path: str | os.PathLike, obj, indent: int | None = 1) -> N
     atomic_write_bytes(path, (json.dumps(obj, indent=indent, sort_keys=True, default=jsonable) + "\n").encode())
 
 
+#: columns computed from the config's decimal inputs (d, Pe and the model's constants): known to 15
+#: significant digits, so a CSV writes them there (v0 = Pe·D_r·R = 0.0012, not 0.0012000000000000001)
+PARAMETER_COLUMNS = ("d", "Pe", "alpha", "K", "v0")
+
+
 def atomic_write_csv(path: str | os.PathLike, df: pd.DataFrame) -> None:
-    """A table with every float at full precision (shortest repr that reads back to the same bits)."""
+    """A table with every measured float at full precision (shortest repr that reads back to the same
+    bits) and the :data:`PARAMETER_COLUMNS` at the 15 digits of the inputs they come from."""
+    df = df.copy()
+    for c in PARAMETER_COLUMNS:
+        if c in df and pd.api.types.is_float_dtype(df[c]):
+            df[c] = [float(f"{x:.15g}") for x in df[c]]
     atomic_write_bytes(path, df.to_csv(index=False).encode())
 
 
