@@ -9,13 +9,18 @@
 # fast corner at N = 100 with L = 41 and with numerics.L = auto); `ncu` (Nsight Compute on one launch
 # of each step kernel, B = 64); `accuracy` (the accuracy chart on CUDA); `bench_extra` (block sizes,
 # B = 432); `baseline` (the bench of an older warp_pf carried in .baseline/, e.g. `git archive REV
-# warp_pf analysis | tar x -C .baseline`, on the same card); `sweep` (the demo on CUDA).
+# warp_pf analysis | tar x -C .baseline`, on the same card); `sweep` (the demo on CUDA); `margin` (the
+# subdomain rule's room at 1e6 steps, scripts/subdomain_margin.py); `daemon:ENS:K:FIRST:BUDGET` and
+# `collect:WAIT` (shards in the background across calls, scripts/gpu_daemon.sh).
 #
 # A lease, call by call (the machine waits only ~30 s between calls; write nothing new in between):
 #   1. carry [".devwarp/a"]:  mkdir -p $HOME/wstage && cp .devwarp/a/* $HOME/wstage/
-#   2. carry [".devwarp/b"]:  bash scripts/gpu_session.sh shard:repro_n36:0/6:420      (unpacks Warp first)
-#   3. bash scripts/gpu_session.sh bench_min tests       only while the step kernels are unmeasured
-#   4. bash scripts/gpu_session.sh shard:repro_n36:1/6:420 … one shard a call, in order, until 5/6
+#   2. carry [".devwarp/b"]:  D=$(( $(date +%s) + LEFT )); timeout 480 bash scripts/gpu_session.sh tests bench_min;
+#      bash scripts/gpu_session.sh daemon:repro_n36:6:FIRST:$(( D - $(date +%s) ))
+#      (unpacks Warp first; LEFT = the lease's seconds left less ~150 for the last collect; FIRST = the
+#      first shard not yet in docs/data/repro_n36/)
+#   3. bash scripts/gpu_session.sh collect:540   … again until "daemon finished"; land each call's files
+#   Without the daemon: bash scripts/gpu_session.sh shard:repro_n36:1/6:420 … one shard a call
 #   N = 100 named points: shard:repro_n100_points:0/1:480; an unfinished run comes back in parts, lands
 #   in .travel/ (scripts/land_results.sh) and resumes in a later call on a machine that already has Warp,
 #   carry [".travel/repro_n100_points_shard0of1"] (chunk b and a travelling dir do not fit one call).
@@ -76,6 +81,10 @@ for step in "$@"; do
       done ;;
     sweep)
       python3 -m warp_pf.sweep ensembles/demo.toml --device cuda --out /tmp/demo 2>&1 | tee "$OUT/sweep.log" | tail -8 ;;
+    margin)
+      # issue 30 item 4: the subdomain rule's room at 1e6 motile steps near both d·Pe thresholds (≈ 2 min)
+      python3 scripts/subdomain_margin.py --steps 1000000 --device cuda:0 --json "$OUT/subdomain_margin.json" 2>&1 \
+        | tee "$OUT/subdomain_margin.log" | tail -20 ;;
     shard:*)
       # shard:ENSEMBLE:I/K[:SECONDS] — one shard of ensembles/ENSEMBLE.toml, checkpointed and stopped by
       # --stop-after SECONDS (default 470) if unfinished; it resumes from .travel/NAME when that was carried.
