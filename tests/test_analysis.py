@@ -19,7 +19,6 @@ from warp_pf.analysis.phases import (
 from warp_pf.analysis.structure import (
     allowed_wavevectors,
     eccentricity,
-    ks_thinned,
     local_overlap,
     reciprocal_vectors,
     shape_index,
@@ -289,23 +288,6 @@ def test_local_overlap_of_two_digital_disks_matches_a_direct_count():
     assert chi[0] == pytest.approx(lens / (np.pi * r**2), rel=0.03)
 
 
-def test_ks_thinning_makes_p_values_honest():
-    rng = np.random.default_rng(6)
-
-    # two independent AR(1) series of the same law, strongly correlated in time
-    def ar1(T, N):
-        x = np.zeros((T, N))
-        for t in range(1, T):
-            x[t] = 0.98 * x[t - 1] + rng.normal(size=N)
-        return x
-
-    ps = [ks_thinned(ar1(2000, 5), ar1(2000, 5)).pvalue for _ in range(20)]
-    # without thinning, such tests reject far too often; thinned, p-values look uniform-ish
-    assert np.mean(np.array(ps) < 0.05) < 0.25
-    shifted = ks_thinned(ar1(2000, 5), ar1(2000, 5) + 15.0)
-    assert shifted.pvalue < 1e-3
-
-
 # ------------------------------------------------------------------ finite-size scaling
 def test_fss_fit_recovers_synthetic_exponents():
     pe_star, nu, zeta = 1.967, 0.75, -0.044
@@ -337,38 +319,26 @@ def test_defect_ks_uses_frames_with_defects_and_signed_classes():
     g = by_defect(chi, n_nn)
     assert np.array_equal(np.isfinite(g["negative"]), n_nn < 6)  # 4-fold counts as negative
     assert np.array_equal(np.isfinite(g["positive"]), n_nn > 6)  # 8-fold counts as positive
-    same = defect_ks(chi, n_nn)
-    assert same["frames"] == F // 2 and same["stride"] == 1
+    same = defect_ks(chi, n_nn, permutations=99, boot=50)
+    assert same["frames"] == F // 2
     # only the defect frames' cells enter "all": 200 frames × 100 cells
     assert same["all_vs_negative"].n1 == (F // 2) * N
     assert same["all_vs_negative"].n2 == int((n_nn < 6).sum())
-    for k in ("all_vs_positive", "all_vs_negative", "positive_vs_negative"):
+    assert same["six_vs_negative"].n1 == int((n_nn[1::2] == 6).sum())
+    for k in ("all_vs_positive", "all_vs_negative", "positive_vs_negative", "six_vs_positive", "six_vs_negative"):
+        # ≈ 2e4 samples a class: a null distance is ≈ 1/√(n_eff) ≈ 0.01, far below 0.05
         assert same[k].pvalue > 1e-2 and same[k].statistic < 0.05
     # the sign of the SM's KS table (S2): negative defects overlap more, positive ones less
     shifted = chi + np.where(n_nn < 6, 0.05, 0.0) - np.where(n_nn > 6, 0.05, 0.0)
-    diff = defect_ks(shifted, n_nn)
-    assert diff["all_vs_negative"].pvalue < 1e-10 and diff["all_vs_positive"].pvalue < 1e-10
-    assert diff["positive_vs_negative"].statistic > diff["all_vs_negative"].statistic > 0.2
+    diff = defect_ks(shifted, n_nn, permutations=99, boot=50)
+    for k in ("all_vs_negative", "all_vs_positive", "six_vs_negative", "positive_vs_negative"):
+        assert diff[k].pvalue == pytest.approx(1 / 100)  # none of the 99 permutations comes near
+    D = {k: r.statistic for k, r in diff.items() if k != "frames"}
+    assert D["positive_vs_negative"] > D["six_vs_negative"] > D["all_vs_negative"]
+    assert diff["all_vs_negative"].statistic > 0.2
     # no defect anywhere: nothing to test
-    none = defect_ks(chi[::2], n_nn[::2])
+    none = defect_ks(chi[::2], n_nn[::2], permutations=9, boot=9)
     assert none["frames"] == 0 and np.isnan(none["all_vs_negative"].pvalue)
-
-
-def test_defect_ks_thins_correlated_frames_by_one_stride():
-    from warp_pf.analysis.structure import correlation_time, defect_frames, defect_ks
-
-    rng = np.random.default_rng(9)
-    F, N, a = 3000, 20, 0.9  # AR(1): τ_int = (1 + a)/(1 − a) = 19 frames
-    x = np.zeros((F, N))
-    for t in range(1, F):
-        x[t] = a * x[t - 1] + rng.normal(size=N)
-    assert correlation_time(x) == pytest.approx(19.0, rel=0.2)
-    n_nn = np.where(rng.random((F, N)) < 0.2, 5, 6)
-    r = defect_ks(x, n_nn)
-    assert 15 <= r["stride"] <= 23
-    kept = int(defect_frames(n_nn).sum())  # a few frames happen to hold no 5-fold cell
-    assert kept < F and r["frames"] == kept
-    assert r["all_vs_negative"].n1 == len(range(0, kept, r["stride"])) * N
 
 
 def test_fss_collapse_figure_from_a_points_table(tmp_path):

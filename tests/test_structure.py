@@ -111,3 +111,87 @@ def test_no_field_snapshots_is_said_clearly(tmp_path, capsys):
     assert main([str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "fields_every = 0" in err and "run.keep = 'series'" in err
+
+
+# ------------------------------------------------------------------ KS p-values that hold under the null
+def overlap_tracks(rng, effect=0.0, F=30, N=25, R=2, dwell=15.0, p_defect=0.2, offset=0.05, noise=0.05):
+    """(χ, ΔN_nn class, replica) of R replicas × F frames × N cells, the correlations of a monolayer's
+    overlap made worse: every cell keeps a static χ offset (σ = ``offset``) for the whole run plus AR(1)
+    noise (τ_int = 9 frames), and its defect class (−1, 0, +1) is a telegraph process that stays a defect
+    for ``dwell`` frames on average (``p_defect`` of the time).  χ is independent of the class unless
+    ``effect`` ≠ 0: negative defects then have χ + effect, positive ones χ − effect (the SM's sign)."""
+    a = 0.8
+    vals, cls, grp = [], [], []
+    leave = 1.0 / dwell
+    enter = leave * p_defect / (1.0 - p_defect)
+    for r in range(R):
+        x = np.empty((F, N))
+        x[0] = rng.normal(size=N)
+        for t in range(1, F):
+            x[t] = a * x[t - 1] + np.sqrt(1 - a * a) * rng.normal(size=N)
+        c = np.empty((F, N), dtype=int)
+        cur = np.where(rng.random(N) < p_defect, rng.choice([-1, 1], N), 0)
+        for t in range(F):
+            if t:
+                u = rng.random(N)
+                sign = rng.choice([-1, 1], N)
+                cur = np.where((cur != 0) & (u < leave), 0, np.where((cur == 0) & (u < enter), sign, cur))
+            c[t] = cur
+        vals.append(0.3 + rng.normal(0, offset, N) + noise * x - effect * c)
+        cls.append(c)
+        grp.append(np.full(F, r))
+    return np.concatenate(vals), np.concatenate(cls), np.concatenate(grp)
+
+
+def test_ks_permutation_null_rejects_at_its_nominal_rate_where_the_iid_test_does_not():
+    """χ independent of the defect class, but with static per-cell offsets and long-lived defects: a
+    KS test that takes every (cell, frame) as independent (scipy's ks_2samp) rejects at p < 0.05 in
+    well over half the trials; permuting defect labels among the cells of each frame does no better (a
+    persistent defect's samples get spread over many cells).  Permuting whole class tracks among the
+    cells of a replica (the default) rejects at the nominal 5 %: 200 trials give 10 ± 3 rejections,
+    so 2–20 is the binomial 99.9 % range."""
+    from warp_pf.analysis.stats import class_ks
+    from warp_pf.analysis.structure import KS_PAIRS
+
+    rng = np.random.default_rng(2020)
+    trials, pair = 200, "six_vs_negative"
+    one = [q for q in KS_PAIRS if q[0] == pair]  # the other comparisons behave alike (measured)
+    p = {"tracks": [], "frames": [], "iid": []}
+    for k in range(trials):
+        v, c, g = overlap_tracks(rng)
+        r = class_ks(v, c, one, g, permutations=99, boot=0, seed=k)
+        p["tracks"].append(r[pair].pvalue)
+        p["iid"].append(r[pair].pvalue_iid)
+        if k < 40:  # a few suffice to show the per-frame permutation fails
+            p["frames"].append(class_ks(v, c, one, g, permutations=99, boot=0, seed=k, block=1)[pair].pvalue)
+    rate = {k: float(np.mean(np.array(x) < 0.05)) for k, x in p.items()}
+    print(f"\nrejection rate at p < 0.05: {rate}; iid p < 1e-4: {np.mean(np.array(p['iid']) < 1e-4):.2f}")
+    assert 2 / trials <= rate["tracks"] <= 20 / trials
+    assert rate["iid"] > 0.4 and rate["frames"] > 0.4
+    assert np.mean(np.array(p["iid"]) < 1e-4) > 0.1  # "p < 1e-4" from noise alone
+
+
+def test_ks_finds_a_planted_effect_and_its_interval_holds_the_true_distance():
+    """Negative defects overlap more and positive ones less by 0.04 (0.6 of χ's spread): the true D,
+    measured on 100 times as many cell tracks, is ≈ 0.22 for a defect class against all or the six-fold
+    cells.  At the size of the N = 100 runs' KS table (100 cells, 2 replicas; here 50 snapshots each)
+    every trial finds it (no permutation of 19 comes near: p = 0.05, the floor), and the bootstrap
+    interval over cell tracks holds its own D always and the true D in most trials (measured: 93 % of
+    150 intervals for a nominal 95 %; 75–80 % with a quarter of the cells, docs/model.md §5)."""
+    from warp_pf.analysis.stats import class_ks
+    from warp_pf.analysis.structure import KS_PAIRS
+
+    rng = np.random.default_rng(7)
+    v, c, g = overlap_tracks(rng, effect=0.04, F=100, N=5000, R=1)
+    truth = {k: r.statistic for k, r in class_ks(v, c, KS_PAIRS, g, permutations=0, boot=0).items()}
+    assert 0.18 < truth["six_vs_negative"] < 0.27 and truth["positive_vs_negative"] > 0.35
+    covered = []
+    for k in range(8):
+        v, c, g = overlap_tracks(rng, effect=0.04, F=50, N=100)
+        res = class_ks(v, c, KS_PAIRS, g, permutations=19, boot=200, seed=k)
+        for name, r in res.items():
+            assert r.pvalue == pytest.approx(1 / 20), name
+            assert r.ci[0] <= r.statistic <= r.ci[1] and r.null_median < r.ci[0]
+            covered.append(r.ci[0] <= truth[name] <= r.ci[1])
+    print(f"\ntrue D {truth}; intervals holding it: {np.mean(covered):.2f}")
+    assert np.mean(covered) >= 0.8

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import contourpy
 import numpy as np
-from scipy import stats
 
 from ..h5md import read_h5md
 from .neighbors import BondOrder, minimum_image
+from .stats import class_ks
 
 
 def allowed_wavevectors(box: tuple[float, float], qmax: float) -> np.ndarray:
@@ -161,80 +161,6 @@ def neighbour_distance(points: np.ndarray, pairs: np.ndarray, box: tuple[float, 
         return s / c
 
 
-def correlation_time(x: np.ndarray) -> float:
-    """Integrated autocorrelation time τ_int = 1 + 2 Σ_t ρ(t) [samples] of a (T,) or (T, N) series.
-
-    The autocorrelation ρ is summed over the N columns (cells) before normalising,
-    and the sum over lags stops at Sokal's self-consistent window (first m ≥ 5 τ).
-    Returns at least 1 (uncorrelated samples).
-    """
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim == 1:
-        x = x[:, None]
-    x = x - x.mean(axis=0)
-    T = x.shape[0]
-    if T < 4 or np.all(x == 0):
-        return 1.0
-    nfft = 1 << int(np.ceil(np.log2(2 * T)))
-    f = np.fft.rfft(x, n=nfft, axis=0)
-    ac = np.fft.irfft(f * np.conj(f), n=nfft, axis=0)[:T].sum(axis=1)
-    ac = ac / ac[0]
-    tau = 1.0
-    for m in range(1, T):
-        tau = 1.0 + 2.0 * ac[1 : m + 1].sum()
-        if m >= 5 * tau:
-            break
-    return max(float(tau), 1.0)
-
-
-def thinning_stride(x: np.ndarray) -> int:
-    """Frames between kept samples: τ_int rounded to the nearest integer (≥ 1).
-
-    τ_int is the spacing of effectively independent samples (effective sample size
-    T/τ_int).  Rounding, not the ceiling, keeps an uncorrelated series (τ_int = 1 up to
-    its statistical error) at stride 1 instead of halving it.
-    """
-    return max(1, int(np.rint(correlation_time(x))))
-
-
-@dataclass
-class KSResult:
-    """Two-sample Kolmogorov–Smirnov test: statistic D, p-value, the two sample sizes."""
-
-    statistic: float
-    pvalue: float
-    n1: int
-    n2: int
-
-
-def ks_2samp(a: np.ndarray, b: np.ndarray) -> KSResult:
-    """KS test of the finite values of two samples (any shapes); NaN if either has < 2."""
-    ta = np.asarray(a, dtype=np.float64).ravel()
-    tb = np.asarray(b, dtype=np.float64).ravel()
-    ta, tb = ta[np.isfinite(ta)], tb[np.isfinite(tb)]
-    if ta.size < 2 or tb.size < 2:
-        return KSResult(np.nan, np.nan, ta.size, tb.size)
-    r = stats.ks_2samp(ta, tb)
-    return KSResult(float(r.statistic), float(r.pvalue), ta.size, tb.size)
-
-
-def ks_thinned(a: np.ndarray, b: np.ndarray) -> KSResult:
-    """Two-sample KS test of per-cell samples (T, N), each thinned by its own correlation time.
-
-    Consecutive frames of one cell are correlated; a KS p-value assumes independent
-    draws, so each sample is thinned to one frame per integrated correlation time
-    before pooling the cells.  ``a`` and ``b`` may be (T, N) arrays with NaN where a
-    cell is not in the class.  (:func:`defect_ks` thins all classes with one stride.)
-    """
-
-    def thin(x):
-        x = np.asarray(x, dtype=np.float64)
-        filled = np.where(np.isfinite(x), x, np.nanmean(x) if np.isfinite(x).any() else 0.0)
-        return x[:: thinning_stride(filled)]
-
-    return ks_2samp(thin(a), thin(b))
-
-
 def defect_frames(n_nn: np.ndarray) -> np.ndarray:
     """(F,) True for frames in which at least one cell is a defect (N_nn ≠ 6)."""
     return np.any(np.asarray(n_nn) != 6, axis=1)
@@ -251,55 +177,60 @@ def by_defect(values: np.ndarray, n_nn: np.ndarray) -> dict:
     return {"negative": np.where(n < 6, v, np.nan), "positive": np.where(n > 6, v, np.nan), "all": v}
 
 
-#: the three comparisons of the SM's KS table (Table S2; Table S1 is the parameter list), as (name, first, second class)
+#: the comparisons of the KS table: the SM's three (its Table S2; Table S1 is the parameter list) and each
+#: defect class against the six-fold cells, which do not contain it as "all cells" does; as (name, first,
+#: second class), a class being the sign of ΔN_nn (−1 negative, 0 six-fold, +1 positive; None every cell)
 KS_PAIRS = (
-    ("all_vs_positive", "all", "positive"),
-    ("all_vs_negative", "all", "negative"),
-    ("positive_vs_negative", "positive", "negative"),
+    ("all_vs_positive", None, 1),
+    ("all_vs_negative", None, -1),
+    ("positive_vs_negative", 1, -1),
+    ("six_vs_positive", 0, 1),
+    ("six_vs_negative", 0, -1),
 )
 
 
-def defect_ks(values: np.ndarray, n_nn: np.ndarray) -> dict:
+def defect_ks(
+    values: np.ndarray,
+    n_nn: np.ndarray,
+    groups: np.ndarray | None = None,
+    permutations: int = 999,
+    boot: int = 500,
+    seed: int = 0,
+) -> dict:
     """KS tests of a per-cell observable (the overlap χ) between defect classes, as SM Table S2.
 
-    The SM "looks at time frames in which defects exist" and compares the distribution
-    of χ for negative defects (ΔN_nn < 0), positive defects (ΔN_nn > 0) and all cells.
-    So: (1) keep only frames with at least one defect (:func:`defect_frames`), all
-    classes, "all cells" included; (2) thin those frames with one stride, the integrated
-    correlation time of the all-cell series (a cell's χ decorrelates on the same time
-    whatever class it is in at the moment, and one stride keeps the classes comparable);
-    (3) pool cells and run the three two-sample tests.
+    The SM "looks at time frames in which defects exist" and compares the distribution of χ of
+    negative defects (ΔN_nn < 0), positive defects (ΔN_nn > 0) and all cells; this also compares
+    each defect class with the six-fold cells (:data:`KS_PAIRS`).  So: (1) keep only frames with at
+    least one defect (:func:`defect_frames`), all classes, "all cells" included; (2) run the
+    comparisons of :func:`warp_pf.analysis.stats.class_ks` on every sample of those frames.  Its
+    p-values come from permutations of whole neighbour-number tracks among the cells of each
+    replica, so they hold although a cell's χ is correlated in time, carries a static offset, and a
+    defect lives for many frames; D has a bootstrap interval over resampled cell tracks.  No
+    frames are thinned: the null distribution accounts for the correlations instead.
 
-    Which regime the frames come from (intermittent or liquid, as in the SM) is the
-    caller's choice.  Cells in one frame are not independent either (an overlap is
-    shared by two neighbours), so p-values are optimistic; D is the robust number.
+    Which regime the frames come from (intermittent or liquid, as in the SM) is the caller's choice.
 
     Parameters
     ----------
-    values : (F, N) per-cell observable, one row per frame (replicas may be stacked
-        along the cell axis, with NaN for padding)
+    values : (F, N) per-cell observable, one row per frame
     n_nn : (F, N) coordination numbers (Delaunay) of the same cells
+    groups : (F,) replica of each frame (replicas stacked along the frames); default one replica
+    permutations, boot, seed : as :func:`warp_pf.analysis.stats.class_ks`
 
     Returns
     -------
-    dict of :class:`KSResult` keyed 'all_vs_positive', 'all_vs_negative',
-    'positive_vs_negative', plus 'frames' (frames with defects) and 'stride'.
+    dict of :class:`warp_pf.analysis.stats.ClassKS` keyed by the names of :data:`KS_PAIRS`, plus
+    'frames' (frames with defects).
     """
     v = np.asarray(values, dtype=np.float64)
     n = np.asarray(n_nn)
     keep = defect_frames(n)
-    v, n = v[keep], n[keep]
-    out: dict = {"frames": int(keep.sum()), "stride": 1}
-    if v.shape[0] == 0:
-        for name, _, _ in KS_PAIRS:
-            out[name] = KSResult(np.nan, np.nan, 0, 0)
-        return out
-    filled = np.where(np.isfinite(v), v, np.nanmean(v) if np.isfinite(v).any() else 0.0)
-    stride = thinning_stride(filled)
-    g = by_defect(v[::stride], n[::stride])
-    out["stride"] = stride
-    for name, c1, c2 in KS_PAIRS:
-        out[name] = ks_2samp(g[c1], g[c2])
+    g = np.zeros(len(v), dtype=np.int64) if groups is None else np.asarray(groups)
+    out: dict = {"frames": int(keep.sum())}
+    out.update(
+        class_ks(v[keep], np.sign(n[keep] - 6), KS_PAIRS, g[keep], permutations=permutations, boot=boot, seed=seed)
+    )
     return out
 
 
@@ -371,7 +302,7 @@ NO_SNAPSHOTS = (
 )
 
 
-def structure_table(results, runs: int | None = None):
+def structure_table(results, runs: int | None = None, permutations: int = 999, boot: int = 500, seed: int = 0):
     """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of SM Table S2.
 
     Replicas with status 'ok' are pooled by stacking their frames (frames are selected
@@ -381,7 +312,11 @@ def structure_table(results, runs: int | None = None):
     exist; shape index and eccentricity average all frames.  The KS tests are run at every
     point, whatever its label; the labels (method A and, if present, B, from points.csv) stand
     beside them ('unknown' without points.csv), so a point the paper calls liquid but we label
-    solid still gets its D and p.
+    solid still gets its D and p.  Per comparison of :data:`KS_PAIRS`: ``ks_chi_<pair>_D``, its
+    bootstrap interval ``_D_lo`` … ``_D_hi``, the permutation p-value ``_p`` (resolution
+    1/(permutations + 1)), the null's median D ``_D_null``, the sample sizes ``_n`` and, for
+    comparison only, the p-value of a test that takes every sample as independent ``_p_iid``
+    (:func:`defect_ks`).
     """
     from pathlib import Path
 
@@ -430,6 +365,7 @@ def structure_table(results, runs: int | None = None):
     for key in sorted(chosen):
         reps = [measured[(key, rep)] for rep, _, _ in chosen[key]]
         cat = {k: np.concatenate([r[k] for r in reps]) for k in reps[0]}
+        group = np.concatenate([np.full(len(r["n_nn"]), k) for k, r in enumerate(reps)])
         lab = labels.get(key, {})
         keep = defect_frames(cat["n_nn"])
         row = {
@@ -451,12 +387,15 @@ def structure_table(results, runs: int | None = None):
                 row[f"{name}_{c}"] = m[c]
             # the SM's relative differences between defect types (≈ 1 % for A, ≈ 12 % for d_nn)
             row[f"{name}_neg_pos_rel"] = (m["negative"] - m["positive"]) / m["all"] if m["all"] else np.nan
-        ks = defect_ks(cat["chi"], cat["n_nn"])
-        row["ks_stride"] = ks["stride"]
+        ks = defect_ks(cat["chi"], cat["n_nn"], group, permutations=permutations, boot=boot, seed=seed)
+        row["ks_permutations"] = permutations
         for pair, _, _ in KS_PAIRS:
             r = ks[pair]
             row[f"ks_chi_{pair}_D"] = r.statistic
+            row[f"ks_chi_{pair}_D_lo"], row[f"ks_chi_{pair}_D_hi"] = r.ci
+            row[f"ks_chi_{pair}_D_null"] = r.null_median
             row[f"ks_chi_{pair}_p"] = r.pvalue
+            row[f"ks_chi_{pair}_p_iid"] = r.pvalue_iid
             row[f"ks_chi_{pair}_n"] = f"{r.n1}/{r.n2}"
         rows.append(row)
     return pd.DataFrame(rows)
@@ -475,11 +414,21 @@ def main(argv=None) -> int:
     p.add_argument(
         "--runs", type=int, default=None, help="pool only the first RUNS healthy replicas per point (the SM: 2)"
     )
+    p.add_argument(
+        "--permutations",
+        type=int,
+        default=999,
+        help="permutations of the KS tests' null (p-values down to 1/(PERMUTATIONS + 1); default 999)",
+    )
+    p.add_argument("--boot", type=int, default=500, help="bootstrap resamples of the KS distances' intervals")
     a = p.parse_args(argv)
     if a.runs is not None and a.runs < 1:
         print("error: --runs must be at least 1", file=sys.stderr)
         return 2
-    df = structure_table(a.results, a.runs)
+    if a.permutations < 0 or a.boot < 0:
+        print("error: --permutations and --boot must be at least 0", file=sys.stderr)
+        return 2
+    df = structure_table(a.results, a.runs, a.permutations, a.boot)
     if df.empty:
         print("error: " + NO_SNAPSHOTS.format(results=a.results), file=sys.stderr)
         return 2
