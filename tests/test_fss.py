@@ -25,9 +25,11 @@ from warp_pf.analysis.fss import (
     ensemble_pe_grid,
     fit_fss,
     fit_fss_replicas,
+    liquid_level,
     pilot_drop,
     pilot_grids,
     residual,
+    toy_psi6,
 )
 
 ENSEMBLE = Path(__file__).resolve().parents[1] / "ensembles" / "fss_d0.1.toml"
@@ -127,20 +129,12 @@ LIQUID = 1.5  # liquid |Ψ6| = 1.5/√N: 0.25 at N = 36, 0.15 at 100, 0.05 at 90
 def realistic(params, grid=None, liquid=LIQUID):
     """(sizes, Pe sets, |Ψ6| sets): N^ζ · 0.9 on the solid side, liquid/√N on the liquid side.
 
-    The two are mixed by the drop s(x) = 1/(1 + exp((x − 7)/1.5)) of the other tests:
-    |Ψ6| = s · 0.9 N^ζ + (1 − s) · liquid N^−1/2.  Only the solid side and the position of the
-    drop scale with (Pe*, ν, ζ); the liquid level does not, as in a real finite liquid.
+    The two are mixed by the drop s(x) = 1/(1 + exp((x − 7)/1.5)) of the other tests
+    (:func:`warp_pf.analysis.fss.toy_psi6`): |Ψ6| = s · 0.9 N^ζ + (1 − s) · liquid N^−1/2.  Only the
+    solid side and the position of the drop scale with (Pe*, ν, ζ); the liquid level does not, as in a
+    real finite liquid.
     """
-    pe_star, nu, zeta = params
-    grid = ensemble_pe_grid(ENSEMBLE) if grid is None else grid
-    sizes, pes, psi = [], [], []
-    for n, pe in sorted(grid.items()):
-        N = n * n
-        s = 1.0 / (1.0 + np.exp(((pe / pe_star - 1.0) * N**nu - 7.0) / 1.5))
-        sizes.append(N)
-        pes.append(pe)
-        psi.append(s * 0.9 * N**zeta + (1.0 - s) * liquid / np.sqrt(N))
-    return sizes, pes, psi
+    return toy_psi6(params, ensemble_pe_grid(ENSEMBLE) if grid is None else grid, liquid)
 
 
 def test_normalised_residual_ignores_a_common_scale_and_the_linear_one_is_bounded_in_zeta():
@@ -175,7 +169,8 @@ def test_estimators_on_a_liquid_that_falls_like_inverse_sqrt_n():
     to a larger ν by the liquid side, the log residual (which weights relative differences, i.e.
     the small liquid |Ψ6|) about 1.5 times as far as the linear ones.  The bias, ≈ 0.1 in ν, is
     five times the paper's quoted error (0.02) and fifty times this fit's own 1 %-rise error:
-    the SM's error bars do not cover it.
+    the SM's error bars do not cover it.  That size holds for this liquid level only
+    (test_the_bias_of_nu_grows_with_the_liquid_level).
     """
     sizes, pes, psi = realistic(PAPER)
     fits = {k: fit_fss(sizes, pes, psi, residual=k) for k in RESIDUALS}
@@ -195,6 +190,51 @@ def test_estimators_on_a_liquid_that_falls_like_inverse_sqrt_n():
     assert abs(f.pe_star - PAPER[0]) < 0.01 * PAPER[0] and abs(f.zeta - PAPER[2]) < 0.005
     assert 0.05 < f.nu - PAPER[1] < 0.15
     assert f.errors[1] < 0.2 * bias["normalised"]  # the 1 %-rise error does not cover the bias
+
+
+@pytest.mark.parametrize("liquid,lo,hi", [(0.5, 0.01, 0.04), (2.6, 0.18, 0.27)])
+def test_the_bias_of_nu_grows_with_the_liquid_level(liquid, lo, hi):
+    """The normalised residual's ν on the toy, liquid |Ψ6| = liquid/√N (measured, Pe* and ζ beside):
+
+        liquid  0.5    0.8    1.0    1.5    2.0    2.6    3.0
+        ν       0.773  0.790  0.815  0.857  0.891  0.974  1.016     (truth 0.75)
+        Pe*     1.970  1.971  1.975  1.979  1.982  1.990  1.992     (truth 1.967)
+
+    From +0.02 to +0.27 in ν, Pe* at most 1.3 % high, ζ within 0.006 (the linear residual from the
+    paper's values agrees; from the default starts it ends on the ζ bound from 1.5 to 2.6).  2.6 is the
+    level our runs show: the liquid samples of d = 0.1 at N = 36 have ⟨|Ψ6|⟩ ≈ 0.43
+    (docs/reproduction.md, python -m analysis.reproduction measures it).
+    """
+    f = fit_fss(*realistic(PAPER, liquid=liquid))
+    assert lo < f.nu - PAPER[1] < hi
+    assert 0 < f.pe_star - PAPER[0] < 0.014 * PAPER[0] and abs(f.zeta - PAPER[2]) < 0.007
+
+
+def test_liquid_level_is_the_mean_order_of_the_liquid_samples():
+    psi6 = [np.array([0.9, 0.8, 0.4, 0.3]), np.array([0.5, 0.95])]
+    defects = [np.array([0.0, 0.05, 0.2, 0.3]), np.array([0.1, 0.0])]
+    # liquid: defect fraction strictly above 0.05 (method B's binarisation), 3 samples
+    assert liquid_level(psi6, defects) == (pytest.approx(0.4), 3)
+    level, n = liquid_level(psi6[:1], [np.zeros(4)])
+    assert np.isnan(level) and n == 0
+
+
+def test_rise_errors_are_bisected_to_the_one_percent_crossing():
+    """The SM's error is where the residual has risen by 1 %.  On a residual R0 (1 + Σ ((p − p0)/σ)²)
+    with asymmetric σ that crossing is 0.1 σ on each side exactly: the half-widths must match it to the
+    bisection's 0.1 %, not stop at the end of the geometric step that passed it (up to 30 % out; on 30
+    noisy fits of the ensemble's synthetic data that made the errors 13–14 % too large on average)."""
+    from warp_pf.analysis.fss import _rise_errors
+
+    p0 = np.array([1.967, 0.75, -0.044])
+    up, down = np.array([0.01, 0.03, 0.004]), np.array([0.02, 0.05, 0.002])
+
+    def f(p):
+        d = p - p0
+        return 0.3 * (1.0 + np.sum((d / np.where(d > 0, up, down)) ** 2))
+
+    errs = _rise_errors(f, p0, 0.3, 0.01)
+    assert np.allclose(errs, 0.1 * 0.5 * (up + down), rtol=1.5e-3)
 
 
 # ------------------------------------------------------------------------- pilot → fine grid

@@ -27,9 +27,11 @@ Three residuals are offered (``residual=``):
     it biases ν more than the linear residuals do (tests/test_fss.py).
 
 Errors: the SM's 1 % rise of the minimum residual (``FSSFit.errors``) depends on R's noise
-floor, not on the data's statistical error, so :func:`fit_fss_replicas` also bootstraps over
-replicas: each (N, Pe) point's replicas are resampled with replacement, the point means
-refitted, and the spread of the refits is reported beside it (``FSSFit.errors_bootstrap``).
+floor, not on the data's statistical error (4–5 times too small on synthetic data), so the error to
+quote is :func:`fit_fss_replicas`'s bootstrap over replicas: each (N, Pe) point's replicas are
+resampled with replacement, the point means refitted, and the spread of the refits is
+``FSSFit.errors_bootstrap``; the 1 % rise is reported beside it.  Neither covers the bias a liquid
+side that breaks the ansatz gives (:func:`toy_psi6`, docs/model.md §5).
 """
 
 from __future__ import annotations
@@ -206,22 +208,38 @@ def _minimise(f, starts, maxiter=4000):
     return best
 
 
-def _rise_errors(f, p0, R0, rise):
+def _rise_errors(f, p0, R0, rise, rtol: float = 1e-3):
+    """Half-widths of the ``rise`` (1 %) increase of the residual along each parameter, averaged over
+    the two sides: the SM's errors.
+
+    Along each direction the offset grows geometrically (×1.3 from 1e-5 of the parameter) until the
+    residual first reaches (1 + rise) R0, then the crossing is bisected inside that last step to
+    ``rtol`` of its offset; without the bisection the answer is the end of the step, up to 30 % too
+    far out (5–18 % on the ensembles' synthetic data).
+    """
+    target = (1 + rise) * R0
     errs = []
     for k in range(3):
         half = []
         for sign in (1, -1):
-            # start far below any error of interest, so a sharp minimum is not read as ±0.1 %
-            step = max(abs(p0[k]) * 1e-5, 1e-7)
-            d = 0.0
-            for _ in range(200):
-                d += step
+
+            def g(d, k=k, sign=sign):
                 p = p0.copy()
                 p[k] += sign * d
-                if f(p) >= (1 + rise) * R0:
+                return f(p)
+
+            # start far below any error of interest, so a sharp minimum is not read as ±0.1 %
+            step = max(abs(p0[k]) * 1e-5, 1e-7)
+            lo, hi = 0.0, step
+            for _ in range(200):
+                if g(hi) >= target:
                     break
-                step *= 1.3
-            half.append(d)
+                lo, step = hi, step * 1.3
+                hi = lo + step
+            while hi - lo > rtol * hi:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if g(mid) >= target else (mid, hi)
+            half.append(hi)
         errs.append(0.5 * (half[0] + half[1]))
     return tuple(errs)
 
@@ -327,6 +345,43 @@ def fit_fss_replicas(
         boot.append(_minimise(f, [p0], maxiter=2000).x)
     fit.boot = np.array(boot)
     return fit
+
+
+def toy_psi6(
+    params, grid: dict[int, np.ndarray], liquid: float, solid: float = 0.9, drop: float = 7.0, width: float = 1.5
+):
+    """Synthetic |Ψ6| whose liquid side breaks the ansatz: (sizes, Pe sets, |Ψ6| sets) on ``grid`` ({n: Pe}).
+
+    |Ψ6| = s · solid · N^ζ + (1 − s) · liquid · N^−1/2 with s = 1/(1 + exp((p N^ν − drop)/width)), the
+    fraction of time solid.  Only the solid side and the drop's position scale with (Pe*, ν, ζ); the
+    liquid level falls like N^−1/2 (a sum of N bond-order phases that have lost their correlation),
+    as a real finite liquid's does, and no (Pe*, ν, ζ) collapses it.  ``liquid`` is the liquid state's
+    |Ψ6| times √N (:func:`liquid_level` measures it from runs); the fit's bias on such data grows with
+    it (docs/model.md §5, Finite-size scaling).
+    """
+    pe_star, nu, zeta = params
+    sizes, pes, psi = [], [], []
+    for n, pe in sorted(grid.items()):
+        N = n * n
+        pe = np.asarray(pe, dtype=np.float64)
+        s = 1.0 / (1.0 + np.exp(((pe / pe_star - 1.0) * N**nu - drop) / width))
+        sizes.append(N)
+        pes.append(pe)
+        psi.append(s * solid * N**zeta + (1.0 - s) * liquid / np.sqrt(N))
+    return sizes, pes, psi
+
+
+def liquid_level(psi6, defects, threshold: float = 0.05) -> tuple[float, int]:
+    """Mean |Ψ6| of the samples in the liquid state, and how many there are.
+
+    psi6, defects : the |Ψ6|(t) and ⟨|ΔN_nn|⟩(t) series of some replicas (lists of 1-D arrays); a sample
+    is liquid where its defect fraction is above ``threshold`` (method B's binarisation, uncleaned).
+    (NaN, 0) where no sample is liquid.
+    """
+    p = np.concatenate([np.asarray(x, dtype=np.float64).ravel() for x in psi6]) if len(psi6) else np.empty(0)
+    d = np.concatenate([np.asarray(x, dtype=np.float64).ravel() for x in defects]) if len(defects) else np.empty(0)
+    liq = d > threshold
+    return (float(p[liq].mean()) if liq.any() else float("nan")), int(liq.sum())
 
 
 def expand_range(v) -> np.ndarray:

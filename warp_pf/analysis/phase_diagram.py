@@ -13,7 +13,8 @@ Draws into RESULTS_DIR/figures (PNG and vector PDF):
 * ``psi6_series``: |Ψ6|(t) and its PDF for chosen points (main text Fig. 3);
 * ``msd``: replica-averaged MSD curves (SM Fig. S1);
 * ``fss_collapse``: the finite-size-scaling collapse when several N share a d (SM Fig. S12),
-  with the SM's 1 %-rise errors and, from replicas.csv, the bootstrap over replicas.
+  with the bootstrap over replicas (from replicas.csv) as its error and the SM's 1 %-rise errors
+  beside it.
 
 Heat-map tiles span midpoint to midpoint between grid values and stop at the first and
 last sampled value (no tile reaches outside the sampled range), ticks sit at the grid's
@@ -502,12 +503,11 @@ def draw_fss(
         else:
             fit = fit_fss(sizes, pe, psi)
         e, b = fit.errors, fit.errors_bootstrap
-        lines = [
-            f"d = {d:g}: Pe* = {fit.pe_star:.3f}, ν = {fit.nu:.2f}, ζ = {fit.zeta:.3f}  ({fit.kind} residual)",
-            f"1 % residual rise (SM): ±{e[0]:.3f}, ±{e[1]:.2f}, ±{e[2]:.3f}",
-        ]
+        lines = [f"d = {d:g}: Pe* = {fit.pe_star:.3f}, ν = {fit.nu:.2f}, ζ = {fit.zeta:.3f}  ({fit.kind} residual)"]
+        # the bootstrap is the error; the SM's 1 % rise (a few times smaller on synthetic data) beside it
         if np.all(np.isfinite(b)):
-            lines.append(f"bootstrap over replicas ({n_boot}×): ±{b[0]:.3f}, ±{b[1]:.2f}, ±{b[2]:.3f}")
+            lines.append(f"error, bootstrap over replicas ({n_boot}×): ±{b[0]:.3f}, ±{b[1]:.2f}, ±{b[2]:.3f}")
+        lines.append(f"beside it, the SM's 1 % residual rise: ±{e[0]:.3f}, ±{e[1]:.3f}, ±{e[2]:.3f}")
         if fit.at_bound:
             lines.append("ζ is on its bound: no interior minimum of the residual")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
