@@ -175,3 +175,144 @@ def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_whic
     assert labels(2, 120, default)["liquid"] == "SL"  # unscaled: every fluid point looks intermittent
     demo = Thresholds(d_eff=2e-3, psi6_sem=1e-2)
     assert labels(2, 120, demo) == {"solid": "solid", "liquid": "liquid", "intermittent": "SL"}
+
+
+# ------------------------------------------------------------------ undecided, per-replica A, stationarity
+def _point(d_effs, psi6_series=None):
+    """The points.csv row of one point from its replicas' D_eff (and |Ψ6| series), as the sweep aggregates."""
+    import pandas as pd
+
+    from warp_pf.config import resolve
+    from warp_pf.tables import aggregate
+
+    cfg = resolve({"grid": {"d": [0.1], "Pe": [2.4]}})
+    rows = []
+    for r, de in enumerate(d_effs):
+        s = np.full(200, 0.8) if psi6_series is None else psi6_series[r]
+        rows.append(
+            dict(N=36, d=0.1, Pe=2.4, L=41, alpha=1.0, K=2.0, v0=0.00288, replica=r, status="ok", D_eff=de)
+            | dict(psi6_mean=s.mean(), psi6_var=s.var(), psi6_n=s.size, defects_mean=0.0, n_jumps=0)
+            | dict(fraction_liquid=0.0, intermittent=False, stationary=True, wall_time=1.0, site_updates_per_s=1.0)
+        )
+    return aggregate(pd.DataFrame(rows), cfg).iloc[0]
+
+
+@pytest.mark.parametrize(
+    "d_effs,label,undecided",
+    [
+        ([1.0e-3, 1.1e-3, 0.9e-3], "liquid", False),  # 1.0e-3 ± 5.8e-5: 8.7 errors above 5e-4
+        ([5.5e-4, 6.5e-4, 6.0e-4], "liquid", False),  # 6.0e-4 ± 2.9e-5: 3.5 errors above
+        ([4.0e-4, 8.0e-4, 6.0e-4], "liquid", True),  # 6.0e-4 ± 1.2e-4: 0.9 errors above
+        ([3.0e-4, 6.0e-4, 4.0e-4], "solid", True),  # 4.3e-4 ± 8.8e-5: 0.8 errors below
+        ([1.0e-4, 2.0e-4, 1.5e-4], "solid", False),  # 1.5e-4 ± 2.9e-5: 12 errors below
+        # the short CPU run's (0.1, 2.4) at N = 36: −2.3e-4 ± 6.0e-4, its replicas 2e-3 apart
+        ([-2.2587e-4, 7.9280e-4, -1.27007e-3], "solid", True),
+        ([7.0e-4], "liquid", True),  # one replica: no error, nothing decided
+    ],
+)
+def test_undecided_where_d_eff_is_within_two_replica_errors_of_its_threshold(d_effs, label, undecided):
+    p = _point(d_effs)
+    assert p["label_dynamical"] == label and bool(p["undecided"]) is undecided
+    if len(d_effs) > 1:
+        assert p["D_eff_se"] == pytest.approx(np.std(d_effs, ddof=1) / math.sqrt(len(d_effs)), rel=1e-12)
+
+
+def test_psi6_sem_error_is_the_replica_jackknife_of_the_pooled_standard_error():
+    from warp_pf.analysis.phases import psi6_sem_error
+
+    rng = np.random.default_rng(4)
+    series = [rng.normal(m, s, n) for m, s, n in ((0.8, 0.05, 300), (0.5, 0.1, 200), (0.7, 0.02, 250))]
+    n_all = sum(s.size for s in series)
+    # leave each replica out, pool the rest: the pooled std at every sample of the point
+    loo = np.array([np.concatenate(series[:r] + series[r + 1 :]).std() for r in range(3)])
+    want = math.sqrt(2 / 3 * ((loo - loo.mean()) ** 2).sum()) / math.sqrt(n_all)
+    got = psi6_sem_error([s.size for s in series], [s.mean() for s in series], [s.var() for s in series])
+    assert got == pytest.approx(want, rel=1e-12)
+    assert math.isnan(psi6_sem_error([300], [0.8], [0.0025]))
+
+
+def test_undecided_where_the_psi6_standard_error_cannot_tell_sl_from_liquid():
+    """All three points are liquid by a wide margin in D_eff; method A then rests on SE(|Ψ6|) against
+    5e-4 (3 × 200 samples here).  A point whose replicas sit at different |Ψ6| (an intermittent-looking
+    spread) has a large SE with a large jackknife error; one of steady replicas is far from the threshold
+    on either side."""
+    rng = np.random.default_rng(5)
+    quiet = [0.8 + 0.003 * rng.normal(size=200) for _ in range(3)]  # SE ≈ 1.2e-4 ± 1e-5: liquid, decided
+    loud = [np.full(200, 0.3) + 0.05 * rng.normal(size=200) for _ in range(3)]  # SE ≈ 2e-3 ± 1e-4: SL
+    mixed = [0.8 + 0.003 * rng.normal(size=200), 0.8 + 0.003 * rng.normal(size=200), 0.3 + 0.003 * rng.normal(size=200)]
+    for series, label, undecided in ((quiet, "liquid", False), (loud, "SL", False), (mixed, "SL", True)):
+        p = _point([1e-2, 1.1e-2, 0.9e-2], series)
+        assert p["label_A"] == label and bool(p["undecided"]) is undecided, (label, p["psi6_sem"], p["psi6_sem_se"])
+    # the same spread of |Ψ6| at a D_eff far below its threshold: solid by every method, decided
+    p = _point([1e-5, 2e-5, 3e-5], mixed)
+    assert p["label_A"] == "solid" and not p["undecided"]
+
+
+def test_undecided_says_which_comparison_and_which_labels_rest_on_it():
+    from warp_pf.analysis.phases import undecided
+
+    u = undecided(6e-4, 1e-4, 1e-3, 1e-5)  # D_eff 1 error above: every label undecided
+    assert u.d_eff and not u.psi6_sem and all(u.method(c) for c in ("label_dynamical", "label_A", "label_B"))
+    u = undecided(1e-2, 1e-4, 6e-4, 1e-4)  # liquid for sure, SE 1 error above its threshold: A only
+    assert u.psi6_sem and not u.d_eff and u.method("label_A") and not u.method("label_B")
+    assert not undecided(np.nan, np.nan, 1e-3, np.nan).any  # Pe = 0: labelled by structure
+
+
+def test_a_replicas_own_method_a_threshold_is_scaled_for_its_share_of_the_samples():
+    """Three replicas each with SE(|Ψ6|) = 8e-4 pool to 8e-4/√3 = 4.6e-4 < 5e-4: the point is not SL by
+    method A, and neither may any replica be: one replica holds a third of the samples, so its threshold
+    is 5e-4 · √3 = 8.7e-4 (the unscaled 5e-4 would call every replica SL)."""
+    from warp_pf.analysis.phases import replica_psi6_threshold
+    from warp_pf.batch import replica_analysis
+    from warp_pf.config import resolve
+
+    cfg = resolve({"grid": {"d": [0.1], "Pe": [2.4], "replicas": 3}, "protocol": {"production_steps": 200_000}})
+    assert replica_psi6_threshold(cfg.thresholds, 3) == pytest.approx(5e-4 * math.sqrt(3))
+    t = np.arange(200)
+    psi6 = 0.8 + 8e-4 * math.sqrt(200) * np.where(t % 2, 1.0, -1.0)  # std 8e-4·√200: SE 8e-4 exactly
+    lags, v0 = cfg.lag_times, 2.4 * cfg.model.Dr * cfg.model.R
+    msd = 4 * 1e-2 * v0**2 / (2 * cfg.model.Dr) * lags  # D̄_eff = 1e-2: liquid by far
+    row = replica_analysis(cfg, "ok", v0, psi6, np.zeros(200), msd, lags)
+    assert row["psi6_sem"] == pytest.approx(8e-4) and row["D_eff"] == pytest.approx(1e-2)
+    assert row["label_dynamical"] == "liquid" and row["label_A"] == "liquid"
+    loud = 0.8 + 9e-4 * math.sqrt(200) * np.where(t % 2, 1.0, -1.0)  # SE 9e-4 > 8.7e-4: this replica is SL
+    assert replica_analysis(cfg, "ok", v0, loud, np.zeros(200), msd, lags)["label_A"] == "SL"
+
+
+def _ar1(rng, T, a):
+    x = np.empty(T)
+    x[0] = rng.normal()
+    for t in range(1, T):
+        x[t] = a * x[t - 1] + math.sqrt(1 - a * a) * rng.normal()
+    return x
+
+
+def test_a_replica_that_melts_during_production_is_not_stationary():
+    """Solid (|Ψ6| 0.82, no defects) for the first 40 % of 200 samples, then liquid (0.35, defects 0.25),
+    both with AR(1) noise: the (0.1, 3.0) replicas of the short CPU run.  Flagged; a replica that switches
+    every 20 samples (many dwells each half) and one that drifts inside its phase are not."""
+    from warp_pf.analysis.phases import stationarity
+
+    rng = np.random.default_rng(1)
+    T = 200
+    solid = np.arange(T) < 80
+    psi6 = np.where(solid, 0.82, 0.35) + 0.05 * _ar1(rng, T, 0.8)
+    defects = np.where(solid, 0.0, 0.25) + np.where(solid, 0.0, 0.05 * _ar1(rng, T, 0.8))
+    s = stationarity(psi6, defects)
+    assert not s.stationary and s.psi6.first > 0.5 > s.psi6.second and s.defects.second > 0.05 > s.defects.first
+    switching = (np.arange(T) // 20) % 2 == 0
+    s = stationarity(np.where(switching, 0.82, 0.35) + 0.05 * _ar1(rng, T, 0.8), np.where(switching, 0.0, 0.25))
+    assert s.stationary
+    drift = 0.3 + 0.2 * np.arange(T) / T + 0.02 * _ar1(rng, T, 0.8)  # liquid, |Ψ6| 0.3 → 0.5: one phase
+    assert stationarity(drift, np.full(T, 0.3)).stationary
+
+
+def test_a_stationary_replica_sitting_on_the_level_is_rarely_flagged():
+    """|Ψ6| stationary at 0.5 ± 0.1, the level itself, AR(1) with τ_int = 9 over 200 samples: the halves
+    fall on opposite sides half the time, but a change of phase also needs them 3 errors apart.  Measured
+    4 % over many such series (STATIONARY_Z); 100 give 4 ± 2, so at most 10."""
+    from warp_pf.analysis.phases import stationarity
+
+    rng = np.random.default_rng(3)
+    flagged = sum(not stationarity(0.5 + 0.1 * _ar1(rng, 200, 0.8), np.zeros(200)).stationary for _ in range(100))
+    assert flagged <= 10

@@ -26,7 +26,7 @@ import shutil
 import sys
 import time
 from collections.abc import Generator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import h5py
@@ -35,7 +35,16 @@ import pandas as pd
 
 from .analysis.msd import d_eff, msd_fft
 from .analysis.neighbors import BondOrder
-from .analysis.phases import dynamical_label, intermittency, is_intermittent, label_method_a, label_method_b, pool_psi6
+from .analysis.phases import (
+    dynamical_label,
+    intermittency,
+    is_intermittent,
+    label_method_a,
+    label_method_b,
+    pool_psi6,
+    replica_psi6_threshold,
+    stationarity,
+)
 from .analysis.structure import STRUCTURE_COLUMNS, eccentricity, local_overlap, shape_index
 from .config import Sweep
 from .files import atomic_save_npz, atomic_write_json, load_verified_npz, sha256_file
@@ -75,6 +84,11 @@ ANALYSIS_COLUMNS = (
     "n_jumps",
     "fraction_liquid",
     "intermittent",
+    "psi6_first",
+    "psi6_second",
+    "defects_first",
+    "defects_second",
+    "stationary",
     "label_dynamical",
     "label_A",
     "label_B",
@@ -591,6 +605,9 @@ def _field_blocks(bdir: Path, segments: list[str]):
 def replica_analysis(cfg: Sweep, status: str, v0: float, psi6, defects, msd, lags) -> dict:
     """The analysis columns of one replica from its |Ψ6|(t), ⟨|ΔN_nn|⟩(t) and MSD curve (docs/model.md §5).
 
+    Its own method-A label compares its SE(|Ψ6|) with the point's threshold scaled for one replica's
+    samples (:func:`warp_pf.analysis.phases.replica_psi6_threshold`); ``stationary`` and the half means
+    say whether its production changed phase between the halves (:func:`warp_pf.analysis.phases.stationarity`).
     A replica that is not healthy (``status`` ≠ 'ok') gets NaN numbers and its status as labels.
     """
 
@@ -601,13 +618,14 @@ def replica_analysis(cfg: Sweep, status: str, v0: float, psi6, defects, msd, lag
     nan = float("nan")
     if status != "ok":
         out = dict.fromkeys(ANALYSIS_COLUMNS, nan)
-        out.update(psi6_n=0, n_jumps=-1, intermittent=False)
+        out.update(psi6_n=0, n_jumps=-1, intermittent=False, stationary=False)
         out["label_dynamical"] = out["label_A"] = out["label_B"] = status
         return out
     S = psi6.size
     de = d_eff(np.asarray(msd, np.float64), np.asarray(lags, np.float64), float(v0), Dr, an.deff_window)
     inter = intermittency(defects, sample_dt, Dr, th.defects, th.min_duration)
     st = pool_psi6([S], [float(psi6.mean())], [float(psi6.var())])
+    halves = stationarity(psi6, defects, th)
     out = {
         "D_eff": float(de.value),
         "psi6_mean": float(psi6.mean()),
@@ -618,17 +636,22 @@ def replica_analysis(cfg: Sweep, status: str, v0: float, psi6, defects, msd, lag
         "n_jumps": int(inter.n_jumps),
         "fraction_liquid": float(inter.fraction_liquid),
         "intermittent": is_intermittent(inter.n_jumps, inter.fraction_liquid, th),
+        "psi6_first": halves.psi6.first,
+        "psi6_second": halves.psi6.second,
+        "defects_first": halves.defects.first,
+        "defects_second": halves.defects.second,
+        "stationary": halves.stationary,
     }
     out["label_dynamical"] = dynamical_label(out["D_eff"], th)
-    out["label_A"] = label_method_a(out["D_eff"], out["psi6_sem"], th)
+    one = replace(th, psi6_sem=replica_psi6_threshold(th, cfg.grid.replicas))
+    out["label_A"] = label_method_a(out["D_eff"], out["psi6_sem"], one)
     out["label_B"] = label_method_b(out["D_eff"], out["n_jumps"], th, out["fraction_liquid"])
     return out
 
 
 def lag_times(cfg: Sweep) -> np.ndarray:
-    """The MSD's lag times [δt]: one per ``msd_every`` steps of production."""
-    every = cfg.protocol.msd_stride
-    return np.arange(cfg.protocol.production_steps // every) * every * cfg.numerics.dt
+    """The MSD's lag times [δt]: one per ``msd_every`` steps of production (:attr:`Sweep.lag_times`)."""
+    return cfg.lag_times
 
 
 def analyse_batch(

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from .analysis.phases import Thresholds
+from .analysis.phases import Thresholds, min_run_samples
 from .geometry import BOX_SIDE, paper_sides
 from .params import (
     ADVECTIONS,
@@ -53,6 +53,11 @@ MAX_TASKS = 100_000  # (N, d, Pe, replica) tasks of one sweep
 MAX_CONFIG_BYTES = 1 << 20  # a grid.toml is a few hundred bytes
 
 _MODEL, _NUMERICS = ModelParams(), Numerics()
+
+#: version of the rules that turn kept series into the analysis columns; raised whenever a rule changes,
+#: so that tables computed under the old ones are relabelled.  2: a replica's own method-A threshold is
+#: scaled by √replicas, and replicas carry the stationarity columns (half means, ``stationary``).
+ANALYSIS_RULES = 2
 
 # (type, default, lo, hi); lo/hi None = open.  type "int" accepts integral floats (1e5).  The model's and
 # the numerics' defaults and bounds are those of ModelParams and Numerics (their rules hold for the API
@@ -842,10 +847,60 @@ class Sweep:
             min_state_fraction=an.min_state_fraction,
         )
 
+    # -------------------------------------------------------------- time in units of 1/D_r
+    def drt(self, steps: float) -> float:
+        """D_r t of ``steps`` time steps: steps · Δt · D_r (Δt = numerics.dt [δt], D_r = model.Dr [1/δt])."""
+        return float(steps) * self.numerics.dt * self.model.Dr
+
+    @property
+    def production_drt(self) -> float:
+        """D_r t of the production (the paper's 2 × 10⁷ steps of Δt = 0.5 at D_r = 10⁻⁴: 1000)."""
+        return self.drt(self.protocol.production_steps)
+
+    @property
+    def samples_per_drt(self) -> float:
+        """Samples of |Ψ6| and ⟨|ΔN_nn|⟩ per unit of D_r t (the paper's: 20)."""
+        return 1.0 / self.drt(self.protocol.sample_every)
+
+    @property
+    def lag_times(self) -> np.ndarray:
+        """The MSD's lag times [δt]: one per ``protocol.msd_stride`` steps of production."""
+        every = self.protocol.msd_stride
+        return np.arange(self.protocol.production_steps // every) * every * self.numerics.dt
+
+    @property
+    def deff_window_drt(self) -> tuple[float, float]:
+        """The D̄_eff fit window in D_r t: ``analysis.deff_window`` as fractions of the longest lag
+        (:func:`warp_pf.analysis.msd.d_eff`; the paper's D_r t ∈ [250, 750])."""
+        tmax = float(self.lag_times[-1]) * self.model.Dr
+        a, b = self.analysis.deff_window
+        return a * tmax, b * tmax
+
+    @property
+    def min_duration_samples(self) -> int:
+        """Method B's shortest kept excursion, ``analysis.min_duration``/D_r, in samples (the paper's: 100)."""
+        dt = self.protocol.sample_every * self.numerics.dt
+        return min_run_samples(self.analysis.min_duration, self.model.Dr, dt)
+
+    @property
+    def method_b_dwells(self) -> int:
+        """The most dwells of ``analysis.min_duration``/D_r that one replica's production can hold."""
+        return self.protocol.samples // max(self.min_duration_samples, 1)
+
+    @property
+    def method_b_reachable(self) -> bool:
+        """Whether a replica can be intermittent at all: ``min_jumps`` jumps need ``min_jumps + 1`` dwells
+        of at least ``min_duration``/D_r each (shorter ones are removed before the jumps are counted)."""
+        return self.method_b_dwells >= self.analysis.min_jumps + 1
+
     @property
     def analysis_key(self) -> dict:
-        """The [analysis] settings the labels depend on (the figure switch aside)."""
-        return {k: v for k, v in self.raw["analysis"].items() if k != "figure"}
+        """The [analysis] settings the labels depend on (the figure switch aside), with the version of the
+        rules that compute them (:data:`ANALYSIS_RULES`): a batch table stored under other settings or
+        older rules is relabelled from its kept series (:func:`warp_pf.tables.batch_rows`)."""
+        key = {k: v for k, v in self.raw["analysis"].items() if k != "figure"}
+        key["rules"] = ANALYSIS_RULES
+        return key
 
     @property
     def simulation_key(self) -> dict:

@@ -14,7 +14,13 @@ A point (N, d, Pe) pools its healthy replicas:
 * method B per replica: ``n_intermittent`` counts the healthy replicas whose own defect signal is
   intermittent (:func:`warp_pf.analysis.phases.is_intermittent`); the point is SL when most of them are and
   D̄_eff is above threshold (:func:`warp_pf.analysis.phases.label_point_b`); ``n_jumps`` (summed) and
-  ``fraction_liquid`` (of the pooled time) are informative.
+  ``fraction_liquid`` (of the pooled time) are informative;
+* ``D_eff_se`` (std of the replicas' D_eff / √replicas) and ``psi6_sem_se`` (the replica jackknife of
+  ``psi6_sem``, :func:`warp_pf.analysis.phases.psi6_sem_error`): the errors of the two numbers the labels
+  compare with thresholds; ``undecided`` where either lies within two of its errors of its threshold
+  (:func:`warp_pf.analysis.phases.undecided`), beside the labels, which are still given;
+* ``n_nonstationary``: healthy replicas whose production changed phase between its halves
+  (:func:`warp_pf.analysis.phases.stationarity`).
 
 A batch whose analysis columns were computed with other [analysis] settings than this config's is
 *relabelled*: its columns are recomputed from the series the batch kept (``trajectories/``), so a
@@ -35,7 +41,9 @@ from .analysis.phases import (
     label_point_b,
     pool_intermittency,
     pool_psi6,
+    psi6_sem_error,
     structural_label,
+    undecided,
 )
 from .batch import REPLICA_COLUMNS, BatchPaths, read_msd_prefix, read_series, read_table, relabel_rows
 from .config import Sweep
@@ -53,17 +61,21 @@ POINT_COLUMNS = [
     "replicas",
     "n_ok",
     "D_eff",
+    "D_eff_se",
     "psi6_mean",
     "psi6_sem",
+    "psi6_sem_se",
     "psi6_replica_spread",
     "defects_mean",
     "n_jumps",
     "fraction_liquid",
     "n_intermittent",
+    "n_nonstationary",
     "label_dynamical",
     "label_A",
     "label_B",
     "label_structural",
+    "undecided",
     "wall_time",
     "site_updates_per_s",
 ]
@@ -136,34 +148,44 @@ def aggregate(rows: pd.DataFrame, cfg: Sweep) -> pd.DataFrame:
         if n_ok:
             st = pool_psi6(ok["psi6_n"], ok["psi6_mean"], ok["psi6_var"])
             jumps, frac = pool_intermittency(ok["n_jumps"], ok["fraction_liquid"], ok["psi6_n"])
+            de = ok["D_eff"].to_numpy(float)
             r.update(
-                D_eff=float(ok["D_eff"].to_numpy(float).mean()),
+                D_eff=float(de.mean()),
+                D_eff_se=float(de.std(ddof=1) / np.sqrt(n_ok)) if n_ok > 1 else np.nan,
                 psi6_mean=st.mean,
                 psi6_sem=st.sem,
+                psi6_sem_se=psi6_sem_error(ok["psi6_n"], ok["psi6_mean"], ok["psi6_var"]),
                 psi6_replica_spread=st.replica_spread,
                 defects_mean=float(ok["defects_mean"].to_numpy(float).mean()),
                 n_jumps=jumps,
                 fraction_liquid=frac,
                 n_intermittent=int(ok["intermittent"].astype(bool).sum()),
+                # NaN (a stored table from before the column that could not be relabelled) flags nothing
+                n_nonstationary=sum(isinstance(v, bool | np.bool_) and not v for v in ok["stationary"]),
             )
             r["label_dynamical"] = dynamical_label(r["D_eff"], th)
             r["label_A"] = label_method_a(r["D_eff"], r["psi6_sem"], th)
             r["label_B"] = label_point_b(r["D_eff"], r["n_intermittent"], n_ok, th)
             r["label_structural"] = structural_label(st.mean)
+            r["undecided"] = undecided(r["D_eff"], r["D_eff_se"], r["psi6_sem"], r["psi6_sem_se"], th).any
         else:
             r.update(
                 D_eff=np.nan,
+                D_eff_se=np.nan,
                 psi6_mean=np.nan,
                 psi6_sem=np.nan,
+                psi6_sem_se=np.nan,
                 psi6_replica_spread=np.nan,
                 defects_mean=np.nan,
                 n_jumps=-1,
                 fraction_liquid=np.nan,
                 n_intermittent=0,
+                n_nonstationary=0,
                 label_dynamical="failed",
                 label_A="failed",
                 label_B="failed",
                 label_structural="failed",
+                undecided=False,
             )
         r["wall_time"] = float(g["wall_time"].to_numpy(float).mean())
         r["site_updates_per_s"] = float(g["site_updates_per_s"].to_numpy(float).mean())

@@ -1,10 +1,18 @@
-"""Standard errors of |Ψ6|, intermittency (method B) and the phase labels of docs/model.md §5."""
+"""Standard errors of |Ψ6|, intermittency (method B), the phase labels of docs/model.md §5, where the data
+cannot decide them (``undecided``) and whether a replica's production is stationary."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .stats import Halves, half_means, jackknife_se
+
+#: ⟨|Ψ6|⟩ that separates an ordered from a disordered state (the main text: "close to or below 0.5" is
+#: liquid): :func:`structural_label`'s and :func:`stationarity`'s level
+PSI6_ORDERED = 0.5
 
 
 @dataclass
@@ -42,6 +50,29 @@ def pool_psi6(n, mean, var) -> Psi6Stats:
     pooled_var = float((n * (v + (m - pooled_mean) ** 2)).sum() / total)
     spread = float(m.std(ddof=1) / np.sqrt(m.size)) if m.size > 1 else np.nan
     return Psi6Stats(pooled_mean, float(np.sqrt(pooled_var / total)), spread, int(total))
+
+
+def psi6_sem_error(n, mean, var) -> float:
+    """Standard error of the pooled SE(|Ψ6|) of :func:`pool_psi6` itself: the replica jackknife.
+
+    The replicas are the independent units (the samples of one replica are correlated, and an
+    intermittent point's variance comes mostly from where each replica happens to be), so the pooled
+    standard deviation is recomputed without each healthy replica in turn; its jackknife error,
+    divided by √(all pooled samples) as the SE itself is, is returned.  NaN for fewer than two
+    healthy replicas.
+    """
+    n = np.asarray(n, dtype=np.float64).ravel()
+    m = np.asarray(mean, dtype=np.float64).ravel()
+    v = np.asarray(var, dtype=np.float64).ravel()
+    keep = n > 0
+    n, m, v = n[keep], m[keep], v[keep]
+
+    def pooled_std(sel: np.ndarray) -> float:
+        w = n[sel]
+        mu = (w * m[sel]).sum() / w.sum()
+        return math.sqrt((w * (v[sel] + (m[sel] - mu) ** 2)).sum() / w.sum())
+
+    return jackknife_se(pooled_std, n.size) / math.sqrt(n.sum()) if n.size else float("nan")
 
 
 def psi6_stats(series: list[np.ndarray] | np.ndarray) -> Psi6Stats:
@@ -103,6 +134,14 @@ def remove_short_excursions(binary: np.ndarray, min_len: int) -> np.ndarray:
         b[starts[k] : ends[k]] = b[starts[k] - 1] if k > 0 else b[ends[k]]
 
 
+def min_run_samples(min_duration: float, Dr: float, sample_dt: float) -> int:
+    """Method B's shortest kept excursion [samples]: ⌈min_duration / (D_r · sample_dt)⌉, 1 at D_r = 0.
+
+    min_duration : [1/D_r]; Dr : [1/δt]; sample_dt : time between samples [δt]
+    """
+    return int(np.ceil(min_duration / Dr / sample_dt)) if Dr > 0 else 1
+
+
 def intermittency(
     defects: np.ndarray, sample_dt: float, Dr: float, threshold: float = 0.05, min_duration: float = 5.0
 ) -> Intermittency:
@@ -116,8 +155,7 @@ def intermittency(
     Dr : rotational diffusion [1/δt]
     """
     b = (np.asarray(defects) > threshold).astype(np.int8)
-    min_len = int(np.ceil(min_duration / Dr / sample_dt)) if Dr > 0 else 1
-    b = remove_short_excursions(b, min_len)
+    b = remove_short_excursions(b, min_run_samples(min_duration, Dr, sample_dt))
     jumps = int(np.count_nonzero(np.diff(b)))
     return Intermittency(b, jumps, float(b.mean()) if b.size else np.nan)
 
@@ -153,6 +191,16 @@ def label_method_a(d_eff: float, psi6_sem: float, t: Thresholds = Thresholds()) 
     if base == "liquid" and np.isfinite(psi6_sem) and psi6_sem > t.psi6_sem:
         return "SL"
     return base
+
+
+def replica_psi6_threshold(t: Thresholds, replicas: int) -> float:
+    """The SE(|Ψ6|) threshold of method A applied to one replica's own series: ``t.psi6_sem`` × √replicas.
+
+    The point's threshold is meant for the pooled series of its ``replicas`` replicas; one replica
+    has 1/replicas of those samples, so the same fluctuations give a √replicas larger standard
+    error (SE ∝ 1/√samples), and the unscaled threshold would call a replica SL √replicas too easily.
+    """
+    return t.psi6_sem * math.sqrt(max(int(replicas), 1))
 
 
 def pool_intermittency(n_jumps, fraction_liquid, n_samples) -> tuple[int, float]:
@@ -207,8 +255,108 @@ def label_point_b(d_eff: float, n_intermittent: int, n_replicas: int, t: Thresho
     return base
 
 
-def structural_label(psi6_mean: float, threshold: float = 0.5) -> str:
+def structural_label(psi6_mean: float, threshold: float = PSI6_ORDERED) -> str:
     """Fallback label at Pe = 0 where D̄_eff is undefined: ordered if ⟨|Ψ6|⟩ > threshold."""
     if not np.isfinite(psi6_mean):
         return "undefined"
     return "solid" if psi6_mean > threshold else "liquid"
+
+
+# ------------------------------------------------------------------ where the data cannot decide
+#: standard errors between a value and its threshold for the label to count as decided
+UNDECIDED_SE = 2.0
+
+
+@dataclass(frozen=True)
+class Undecided:
+    """Which threshold comparison of a point's labels its data cannot decide (:func:`undecided`).
+
+    d_eff : D̄_eff lies within ``k`` replica standard errors of its threshold (or has no error: one
+        replica); every label (dynamical, A, B) rests on that comparison
+    psi6_sem : SE(|Ψ6|) lies within ``k`` of its own standard errors of its threshold (or has none)
+        where D̄_eff is not clearly below its threshold; method A's SL-or-liquid rests on it
+    """
+
+    d_eff: bool
+    psi6_sem: bool
+
+    @property
+    def any(self) -> bool:
+        return self.d_eff or self.psi6_sem
+
+    def method(self, label_col: str) -> bool:
+        """Whether the label of ``label_col`` ('label_dynamical', 'label_A', 'label_B') is undecided."""
+        return self.any if label_col == "label_A" else self.d_eff
+
+
+def undecided(
+    d_eff: float,
+    d_eff_se: float,
+    psi6_sem: float,
+    psi6_sem_se: float,
+    t: Thresholds = Thresholds(),
+    k: float = UNDECIDED_SE,
+) -> Undecided:
+    """Whether a point's labels rest on a threshold comparison its data cannot decide.
+
+    D̄_eff is undecided when |D̄_eff − threshold| ≤ k · SE(D̄_eff) (the standard error of the replicas'
+    D_eff); SE(|Ψ6|) when |SE − threshold| ≤ k · SE(SE) (:func:`psi6_sem_error`), but only where
+    D̄_eff is not clearly solid (D̄_eff + k · SE > threshold): below, every label is solid whatever
+    the |Ψ6| fluctuations.  A missing error (one healthy replica) decides nothing.  At Pe = 0
+    (D̄_eff NaN) no threshold decides the label (it is structural): never undecided.
+    """
+    if not np.isfinite(d_eff):
+        return Undecided(False, False)
+
+    def close(x: float, se: float, level: float) -> bool:
+        return not (np.isfinite(se) and abs(x - level) > k * se)
+
+    d = close(d_eff, d_eff_se, t.d_eff)
+    not_solid = not (np.isfinite(d_eff_se) and d_eff + k * d_eff_se <= t.d_eff)
+    sem = bool(not_solid and np.isfinite(psi6_sem) and close(psi6_sem, psi6_sem_se, t.psi6_sem))
+    return Undecided(bool(d), sem)
+
+
+# ------------------------------------------------------------------ equilibration
+#: standard errors between the halves' means for a change of phase to count (:func:`stationarity`).  Not
+#: 2: the halves' errors come from correlation times measured on a few of them each, which underestimates
+#: them; on stationary AR(1) series whose mean sits on the level, |z| > 3 (and opposite sides) flags 4 % of
+#: 200-sample series with τ_int = 9, 11 % with τ_int = 19 and 3 % of 2000-sample ones with τ_int = 39
+#: (|z| > 2: 16 %, 27 % and 13 %)
+STATIONARY_Z = 3.0
+
+
+@dataclass(frozen=True)
+class Stationarity:
+    """First and second half of one replica's production (:func:`stationarity`)."""
+
+    psi6: Halves
+    defects: Halves
+    stationary: bool
+
+
+def stationarity(
+    psi6: np.ndarray,
+    defects: np.ndarray,
+    t: Thresholds = Thresholds(),
+    psi6_level: float = PSI6_ORDERED,
+    z: float = STATIONARY_Z,
+) -> Stationarity:
+    """Whether one replica's production is stationary, from its first and second half.
+
+    A replica is *not* stationary when |Ψ6| or ⟨|ΔN_nn|⟩ changes phase between the halves: the two
+    half means lie on opposite sides of the observable's solid–liquid level (|Ψ6| at ``psi6_level``,
+    the defect fraction at method B's ``t.defects``) and differ by more than ``z`` standard errors,
+    each half's error from its own correlation time (:func:`warp_pf.analysis.stats.half_means`).  A
+    replica that starts solid and melts for good (a transient, not intermittency) is caught; a drift
+    within one phase, or noise about a level, is not: only a change of phase changes a label.  A
+    replica switching back and forth many times has similar halves and passes; one that switches once
+    or twice in the run is flagged — over this run it cannot be told from a transient.
+    """
+    hp, hd = half_means(psi6), half_means(defects)
+
+    def changed(h: Halves, level: float) -> bool:
+        sides = (h.first > level) != (h.second > level)
+        return bool(np.isfinite(h.z) and sides and abs(h.z) > z)
+
+    return Stationarity(hp, hd, not (changed(hp, psi6_level) or changed(hd, t.defects)))
