@@ -122,3 +122,31 @@ def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, ca
     # the structure table from the per-cell rows the series run kept at its snapshots (no fields needed)
     assert structure_main([str(res)]) == 0
     assert "shape_index" in capsys.readouterr().out
+
+
+def test_undecided_points_are_ringed_per_method_and_a_too_short_run_says_method_b_cannot_give_sl(tmp_path):
+    import matplotlib.pyplot as plt
+
+    pts = _points(ds=(0.1,), pes=(1.0, 2.0, 3.0))
+    # (0.1, 3.0): liquid by 20 errors but its SE(|Ψ6|) 1e-4 is 0.8 errors from 5e-4 … → A undecided only;
+    # (0.1, 1.0): D_eff 1 error below its threshold → every method undecided; (0.1, 2.0): decided
+    pts["D_eff"] = [4e-4, 1e-2, 1e-2]
+    pts["D_eff_se"] = [1e-4, 1e-4, 5e-4]
+    pts["psi6_sem_se"] = [1e-5, 1e-5, 5e-4]
+    a, b = PD.display_labels(pts, "label_A"), PD.display_labels(pts, "label_B")
+    assert a["undecided"].tolist() == [True, False, True] and b["undecided"].tolist() == [True, False, False]
+    fig, ax = plt.subplots()
+    PD._label_markers(ax, a)
+    rings = [c for c in ax.collections if c.get_label() == PD.UNDECIDED_STYLE["label"]]
+    assert len(rings) == 1 and len(rings[0].get_offsets()) == 2
+    plt.close(fig)
+    # the CPU short run: 2e5 steps of Δt 0.5 at D_r 1e-4, sampled every 1e3 → 200 samples, 5/D_r = 100
+    short = {
+        "protocol": {"production_steps": 200_000, "sample_every": 1000},
+        "numerics": {"dt": 0.5},
+        "model": {"Dr": 1e-4},
+        "analysis": {"min_duration": 5.0, "min_jumps": 2},
+    }
+    assert PD.method_b_note(short) == "cannot return SL here: 200 samples hold 2 dwells of 5/D_r, 3 needed"
+    short["protocol"]["production_steps"] = 500_000  # the long CPU run: 5 dwells
+    assert PD.method_b_note(short) is None and PD.method_b_note(None) is None

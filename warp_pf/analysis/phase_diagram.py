@@ -41,7 +41,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
 from .fss import fit_fss, fit_fss_replicas
-from .phases import pdf, structural_label
+from .phases import Thresholds, min_run_samples, pdf, structural_label, undecided
 
 # Okabe & Ito's palette (distinguishable with every common colour-vision deficiency), one
 # marker shape per label as well, so the labels never rest on colour alone
@@ -52,6 +52,10 @@ LABEL_STYLE = {
     "undefined": dict(marker="x", color="#999999", label="Pe = 0 (D_eff undefined)"),
     "failed": dict(marker="X", color="#000000", label="failed"),
 }
+#: a ring around the marker of a point whose label its data cannot decide (phases.undecided)
+UNDECIDED_STYLE = dict(
+    s=150, facecolors="none", edgecolors="black", linewidths=1.1, linestyles="--", label="undecided (±2 s.e.)"
+)
 #: heat maps: cividis (designed for colour-vision deficiency) for ⟨|Ψ6|⟩, viridis for the standard error
 PSI_CMAP, SEM_CMAP = "cividis", "viridis"
 #: the label thresholds of the paper (warp_pf.analysis.phases.Thresholds defaults)
@@ -169,13 +173,31 @@ def _grid_axes(ax, ds: np.ndarray, pes: np.ndarray) -> None:
 STRUCTURE_EDGE = dict(edgecolor="black", linewidth=1.6)
 
 
-def display_labels(points: pd.DataFrame, label_col: str = "label_A") -> pd.DataFrame:
-    """The label each point is drawn with, and whether it comes from structure.
+def undecided_for(points: pd.DataFrame, label_col: str, config: dict | None = None) -> np.ndarray:
+    """(P,) whether each point's ``label_col`` label is undecided (:func:`warp_pf.analysis.phases.undecided`).
+
+    From the errors in points.csv (``D_eff_se``, ``psi6_sem_se``) under the thresholds of ``config``,
+    per method (method A also rests on SE(|Ψ6|)); from the ``undecided`` column where a table has only
+    that; all False for a table from before either.
+    """
+    if {"D_eff_se", "psi6_sem_se"} <= set(points.columns):
+        th = label_thresholds(config)
+        t = Thresholds(d_eff=th["d_eff_threshold"], psi6_sem=th["psi6_sem_threshold"])
+        cols = ("D_eff", "D_eff_se", "psi6_sem", "psi6_sem_se")
+        return np.array([undecided(*(float(r[c]) for c in cols), t).method(label_col) for _, r in points.iterrows()])
+    if "undecided" in points:
+        return points["undecided"].astype(bool).to_numpy()
+    return np.zeros(len(points), dtype=bool)
+
+
+def display_labels(points: pd.DataFrame, label_col: str = "label_A", config: dict | None = None) -> pd.DataFrame:
+    """The label each point is drawn with, whether it comes from structure, and whether it is undecided.
 
     Points whose ``label_col`` is 'undefined' (Pe = 0: D̄_eff is NaN, so neither the
     dynamical label nor method A/B apply) are drawn by ``label_structural``
     ('solid' if ⟨|Ψ6|⟩ > 0.5, else 'liquid'; recomputed from ``psi6_mean`` when the
-    column is missing).  Returns N, d, Pe, label, by_structure.
+    column is missing).  ``undecided``: :func:`undecided_for`.  Returns N, d, Pe, label,
+    by_structure, undecided.
     """
 
     out = points[["N", "d", "Pe"]].copy()
@@ -187,6 +209,7 @@ def display_labels(points: pd.DataFrame, label_col: str = "label_A") -> pd.DataF
     undefined = lab == "undefined"
     out["label"] = np.where(undefined, struct, lab)
     out["by_structure"] = undefined & (struct != "undefined")
+    out["undecided"] = undecided_for(points, label_col, config)
     return out
 
 
@@ -199,8 +222,31 @@ def _label_markers(ax, lab: pd.DataFrame) -> None:
             st["label"] = f"Pe = 0: by structure ({name})"
             edge = STRUCTURE_EDGE
         ax.scatter(g["d"], g["Pe"], s=40, zorder=3, **edge, **st)
+    if "undecided" in lab and lab["undecided"].any():
+        u = lab[lab["undecided"].astype(bool)]
+        ax.scatter(u["d"], u["Pe"], zorder=4, **UNDECIDED_STYLE)
     # below the panel, never over the points
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
+
+
+def method_b_note(config: dict | None) -> str | None:
+    """A line for method B's panels when the run is too short for it to return SL at all, else None.
+
+    ``min_jumps`` jumps need ``min_jumps + 1`` dwells of ``min_duration``/D_r (the config's
+    protocol, numerics, model and analysis; :attr:`warp_pf.config.Sweep.method_b_reachable`).
+    """
+    try:
+        pr, an = config["protocol"], config["analysis"]
+        dt, Dr = config["numerics"]["dt"], config["model"]["Dr"]
+        samples = pr["production_steps"] // pr["sample_every"]
+        run = min_run_samples(an["min_duration"], Dr, pr["sample_every"] * dt)
+        need = an["min_jumps"] + 1
+    except (TypeError, KeyError):
+        return None
+    dwells = samples // max(run, 1)
+    if dwells >= need:
+        return None
+    return f"cannot return SL here: {samples} samples hold {dwells} dwells of {an['min_duration']:g}/D_r, {need} needed"
 
 
 def _note(fig, config: dict | None) -> None:
@@ -274,7 +320,7 @@ def draw_phase_diagram(
     config = load_config(figdir.parent) if config is None else config
     th = label_thresholds(config)
     Ns = sorted(points["N"].unique())
-    shown = display_labels(points, label_col)
+    shown = display_labels(points, label_col, config)
     fig, axes = plt.subplots(2, len(Ns), figsize=(4.6 * len(Ns), 9.0), squeeze=False, constrained_layout=True)
     for k, N in enumerate(Ns):
         pts = points[points["N"] == N]
@@ -326,8 +372,11 @@ def draw_sl_methods(points: pd.DataFrame, figdir: str | Path, config: dict | Non
         len(methods), len(Ns), figsize=(4.6 * len(Ns), 4.6 * len(methods)), squeeze=False, constrained_layout=True
     )
     what = {"label_A": "method A: s.e. of |Ψ6| and D̄_eff", "label_B": "method B: jumps of ⟨|ΔN_nn|⟩ and D̄_eff"}
+    cannot = method_b_note(config)
+    if cannot:
+        what["label_B"] += f"\n{cannot}"
     for r, col in enumerate(methods):
-        shown = display_labels(points, col)
+        shown = display_labels(points, col, config)
         for k, N in enumerate(Ns):
             ax = axes[r, k]
             m = _heat(ax, points[points["N"] == N], "psi6_mean", PSI_CMAP, 0.0, 1.0)
