@@ -2,36 +2,48 @@
 
 Reads the finished pieces of the reproduction committed under ``docs/data`` — the shards of the
 N = 36 diagram (``repro_n36/shard_*``), the N = 100 named points (``repro_n100_points/``) and the
-CPU short-run table (``cpu_short_n36/shard_*``), each a RESULTS_DIR kept as series — merges what
-is there (``warp_pf.merge --partial``), and writes a Markdown report: for every quantitative
-statement of the paper these runs address, the paper's value, ours with its error bar and the
-replicas/samples behind it, and whether they agree.  Rerun it whenever a piece lands; it says
-how many shards of how many are done and what is still missing.
+CPU runs (``cpu_short_n36/shard_*``, ``cpu_long_n36_sl/``), each a RESULTS_DIR kept as series —
+merges what is there (``warp_pf.merge --partial``), and writes a Markdown report: for every
+quantitative statement of the paper these runs address, the paper's value, ours with its error bar
+and the replicas/samples behind it, and whether they agree.  Rerun it whenever a piece lands; it
+says how many shards of how many are done and what is still missing.
+
+Counted as the paper counts: every time in units of 1/D_r is computed from the run's config
+(steps · Δt · D_r), never typed; a run is compared only with what the paper says at its N (the
+paper's named labels are for N = 100); a label whose numbers lie within two standard errors of
+their threshold is *undecided* and counts as neither agreement nor disagreement; a run too short
+for method B to return SL says so instead of giving a method-B label.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import tempfile
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from warp_pf.analysis.fss import ensemble_pe_grid, fit_fss, liquid_level, toy_psi6
 from warp_pf.analysis.phase_diagram import draw_phase_diagram
-from warp_pf.analysis.phases import bimodality_coefficient
-from warp_pf.config import reload
+from warp_pf.analysis.phases import bimodality_coefficient, replica_psi6_threshold, undecided
+from warp_pf.analysis.structure import KS_PAIRS, structure_table
+from warp_pf.config import Sweep, load_toml, reload, resolve
 from warp_pf.merge import merge
 from warp_pf.params import ConfigError
 from warp_pf.plan import stored_plan
 from warp_pf.tables import short_run
 
+ENSEMBLES = Path(__file__).resolve().parents[1] / "ensembles"
 N36_SHARDS = 6  # the N = 36 diagram runs as 6 shards of ≤ 6 GPU-minutes each at the H100's measured rates
 
-# The paper's named points (main text, Figs. 2-3, Movies 3-4): (d, Pe) → the phase it reports.
+# The paper's named points (main text, Figs. 1-3, Movies 3-4): (d, Pe) → the phase it reports, at N = 100
+# (SM: "Unless otherwise stated, the figures shown in this document are for the system size N = 100").
 NAMED = [
     (0.1, 1.6, "solid", "Fig. 3a, solid"),
     (0.1, 2.4, "SL", "Fig. 3a,d: intermittent, bimodal \\|Ψ6\\| PDF"),
@@ -39,13 +51,46 @@ NAMED = [
     (2.0, 0.6, "solid", "Fig. 1, Movie 3: solid"),
     (2.0, 2.0, "liquid", "Fig. 1, Movie 4: liquid"),
 ]
+PAPER_N = 100
 # The SM's KS table (its Table S2; Table S1 is the parameter list): KS distance D between the χ
 # distributions (p < 1e-4 everywhere), two runs per point
 KS_TABLE = {
-    (0.1, 2.4): {"all_vs_pos": 0.31, "all_vs_neg": 0.48, "pos_vs_neg": 0.71},
-    (0.1, 3.0): {"all_vs_pos": 0.27, "all_vs_neg": 0.39, "pos_vs_neg": 0.63},
-    (0.3, 1.8): {"all_vs_pos": 0.034, "all_vs_neg": 0.20, "pos_vs_neg": 0.21},
-    (0.3, 2.6): {"all_vs_pos": 0.089, "all_vs_neg": 0.11, "pos_vs_neg": 0.19},
+    (0.1, 2.4): {"all_vs_positive": 0.31, "all_vs_negative": 0.48, "positive_vs_negative": 0.71},
+    (0.1, 3.0): {"all_vs_positive": 0.27, "all_vs_negative": 0.39, "positive_vs_negative": 0.63},
+    (0.3, 1.8): {"all_vs_positive": 0.034, "all_vs_negative": 0.20, "positive_vs_negative": 0.21},
+    (0.3, 2.6): {"all_vs_positive": 0.089, "all_vs_negative": 0.11, "positive_vs_negative": 0.19},
+}
+PAPER_FSS = (1.967, 0.75, -0.044)  # SM at d = 0.1: Pe* = 1.967(7), ν = 0.75(2), ζ = −0.044(3)
+
+
+@dataclass(frozen=True)
+class PieceSpec:
+    """Where a piece of the reproduction lands (a glob under the data directory) and the ensemble it runs."""
+
+    name: str
+    data: str
+    ensemble: str
+    title: str
+
+
+PIECES = {
+    s.name: s
+    for s in (
+        PieceSpec("n36", "repro_n36/shard_*", "repro_n36.toml", "N = 36 phase diagram (GPU; the paper's grid)"),
+        PieceSpec("n100", "repro_n100_points", "repro_n100_points.toml", "N = 100 named points (GPU; full protocol)"),
+        PieceSpec(
+            "cpu_short_n36",
+            "cpu_short_n36/shard_*",
+            "cpu_short_n36.toml",
+            "CPU short run (a first look; GPU runs replace it)",
+        ),
+        PieceSpec(
+            "cpu_long_n36_sl",
+            "cpu_long_n36_sl",
+            "cpu_long_n36_sl.toml",
+            "CPU run of (0.1, 2.4) (the point the short run could not decide)",
+        ),
+    )
 }
 
 
@@ -68,6 +113,11 @@ class Piece:
     def n_expected(self) -> int:
         return len(self.points) + len(self.merge.get("missing_points", []))
 
+    @cached_property
+    def sweep(self) -> Sweep:
+        """The merged config, typed: every time in 1/D_r comes from it."""
+        return reload(self.cfg)
+
 
 def load_piece(name: str, dirs: list[Path]) -> Piece | None:
     """Merge the finished shard directories ``dirs`` (partial); None when there are none."""
@@ -88,6 +138,14 @@ def load_piece(name: str, dirs: list[Path]) -> Piece | None:
         cfg = json.loads((out / "config.json").read_text())
         doc = json.loads((out / "merge.json").read_text())
     return Piece(name, pts, reps, cfg, doc, dirs)
+
+
+def planned(spec: PieceSpec, ensembles: Path) -> Sweep | None:
+    """The sweep a piece runs, from its ensemble file (None when the file is missing or invalid)."""
+    try:
+        return resolve(load_toml(ensembles / spec.ensemble))
+    except ConfigError:
+        return None
 
 
 def provenance_lines(piece: Piece) -> list[str]:
@@ -112,9 +170,173 @@ def _v(x: float) -> str:
     return f"{x:.1f}" if float(x).is_integer() else f"{x:g}"
 
 
+def _t(x: float) -> str:
+    """A time in 1/D_r as the report writes it: 3 significant digits below 100, whole numbers above (10, 2.49,
+    750, 1000)."""
+    return f"{x:.3g}" if abs(x) < 100 else f"{x:.0f}"
+
+
+def _steps(n: int) -> str:
+    """A step count as the ensembles write it: 2e5, 5e5, 2e7, 2.1e6."""
+    return f"{n:.3g}".replace("e+0", "e").replace("e+", "e")
+
+
 def _point(pts: pd.DataFrame, d: float, pe: float) -> pd.Series | None:
     m = pts[np.isclose(pts["d"], d) & np.isclose(pts["Pe"], pe)]
     return None if m.empty else m.iloc[0]
+
+
+# ---------------------------------------------------------------------------- time, from the config
+def run_summary(sw: Sweep) -> str:
+    """N, replicas and the production's length in D_r t, steps and samples, all from the config."""
+    pr = sw.protocol
+    Ns = ", ".join(str(n * n) for n in sw.sizes)
+    return (
+        f"N = {Ns}, {sw.grid.replicas} replicas, D_r t = {_t(sw.production_drt)} of production "
+        f"({_steps(pr.production_steps)} steps × Δt {sw.numerics.dt:g} × D_r {sw.model.Dr:g}; "
+        f"{pr.samples} samples a replica)"
+    )
+
+
+def time_lines(sw: Sweep) -> list[str]:
+    """What the run's length allows the labels: the fit window, method B's smoothing and how many dwells fit."""
+    an = sw.analysis
+    a, b = sw.deff_window_drt
+    run, dwells = sw.min_duration_samples, sw.method_b_dwells
+    need = an.min_jumps + 1
+    jumps = max(dwells - 1, 0)
+    verdict = (
+        f"method B **cannot return SL in this run** (its {an.min_jumps} jumps need {need} dwells)"
+        if not sw.method_b_reachable
+        else f"enough for method B's {an.min_jumps} jumps ({need} dwells)"
+    )
+    return [
+        f"Time, from the config (steps · Δt · D_r): production D_r t = {_t(sw.production_drt)}, "
+        f"{sw.protocol.samples} samples a replica, {_t(sw.samples_per_drt)} per 1/D_r; the D̄_eff fit "
+        f"window is D_r t ∈ [{_t(a)}, {_t(b)}] ({an.deff_window[0]:g} to {an.deff_window[1]:g} of the longest lag); "
+        f"method B removes excursions shorter than {an.min_duration:g}/D_r = {run} samples, so a replica "
+        f"holds at most {dwells} such dwells and {jumps} jump{'s' if jumps != 1 else ''}: {verdict}."
+    ]
+
+
+# ---------------------------------------------------------------------------- like with like
+def paper_at(N: int, d: float, want: str) -> tuple[str | None, str]:
+    """The paper's label of a named point for a run at N cells, and where it comes from; (None, why) when the
+    paper says nothing that can be compared at that N.
+
+    The named labels are for N = 100.  The SM's text on the N = 36 diagram (Fig. S3, with Figs. S5, S8):
+    "the transition boundary is similar in both system sizes for d > 1, but it occurs at a slightly
+    lower motility value as N increases for d < 1".  So at N = 36 the labels at d > 1 carry over, and for
+    d < 1 only a solid does (N = 36 melts at a higher Pe than N = 100); where the SL region and the
+    liquid start at N = 36 for d < 1 the text does not say (the figures' markers are not in the LaTeX
+    this project has).  Other N: not comparable.
+    """
+    if N == PAPER_N:
+        return want, f"N = {PAPER_N}"
+    if N == 36 and d > 1:
+        return want, "N = 36: the SM's boundary is 'similar in both system sizes for d > 1'"
+    if N == 36 and want == "solid":
+        return want, "N = 36: for d < 1 the SM's N = 36 melts at a higher Pe than N = 100"
+    return None, f"N = {PAPER_N} label, not comparable at N = {N}"
+
+
+LABEL_COLS = (("dyn.", "label_dynamical"), ("A", "label_A"), ("B", "label_B"))
+
+
+def _undecided(p: pd.Series, sw: Sweep):
+    return undecided(
+        float(p["D_eff"]), float(p["D_eff_se"]), float(p["psi6_sem"]), float(p["psi6_sem_se"]), sw.thresholds
+    )
+
+
+def verdicts(p: pd.Series, sw: Sweep, want: str | None) -> dict[str, str]:
+    """Per method ('dyn.', 'A', 'B'): 'yes', 'no', 'undecided', 'cannot reach SL' or 'not comparable'.
+
+    An SL the dynamical label cannot give is decided by A and B alone; method B in a run too short for
+    it to return SL (:attr:`Sweep.method_b_reachable`) compares nothing.
+    """
+    u = _undecided(p, sw)
+    out = {}
+    for m, col in LABEL_COLS:
+        if want == "SL" and m == "dyn.":
+            continue
+        if want is None:
+            out[m] = "not comparable"
+        elif m == "B" and not sw.method_b_reachable:
+            out[m] = "cannot reach SL"
+        elif u.method(col):
+            out[m] = "undecided"
+        else:
+            out[m] = "yes" if p[col] == want else "no"
+    return out
+
+
+def named_table(piece: Piece, only_run: bool = False) -> tuple[list[str], dict[str, int]]:
+    """The paper's named points beside ours, and the tally of the comparisons; ``only_run``: leave out those
+    the piece does not run (a run of chosen points, not of the paper's list)."""
+    sw = piece.sweep
+    rows = [
+        f"| (d, Pe) | paper (N = {PAPER_N}) | paper at this N | ours: dynamical / A / B | D̄_eff ± s.e. "
+        "| ⟨\\|Ψ6\\|⟩ | SE(\\|Ψ6\\|) ± s.e. | intermittent / non-stationary replicas | replicas × samples | agree |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    tally: dict[str, int] = {}
+    reps = piece.replicas
+    for d, pe, want, where in NAMED:
+        p = _point(piece.points, d, pe)
+        if p is None:
+            if not only_run:
+                rows.append(f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | | not run yet | | | | | | — |")
+            continue
+        N = int(p["N"])
+        here, why = paper_at(N, d, want)
+        r = reps[np.isclose(reps["d"], d) & np.isclose(reps["Pe"], pe) & (reps["status"] == "ok")]
+        labels = [str(p[c]) for _, c in LABEL_COLS]
+        if not sw.method_b_reachable:
+            labels[2] = "(cannot reach SL)"
+        ours = " / ".join(labels)
+        u = _undecided(p, sw)
+        if u.any:
+            which = [w for w, f in (("D̄_eff", u.d_eff), ("SE(\\|Ψ6\\|)", u.psi6_sem)) if f]
+            whose = "its threshold" if len(which) == 1 else "their thresholds"
+            ours += f" — **undecided** ({' and '.join(which)} within 2 s.e. of {whose})"
+        if want == "SL":
+            bc = _bimodality(piece, d, pe)
+            ours += f"; bimodality coeff. {bc:.2f} ({'>' if bc > 5 / 9 else '≤'} 5/9)"
+        v = verdicts(p, sw, here)
+        for x in v.values():
+            tally[x] = tally.get(x, 0) + 1
+        agree = ", ".join(f"{m} {x}" for m, x in v.items())
+        rows.append(
+            f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | {here or '—'} ({why}) | {ours} | "
+            f"{p['D_eff']:.2e} ± {p['D_eff_se']:.1e} | {p['psi6_mean']:.3f} | {p['psi6_sem']:.1e} ± "
+            f"{p['psi6_sem_se']:.1e} | {int(p['n_intermittent'])} / {int(p['n_nonstationary'])} of {int(p['n_ok'])} | "
+            f"{int(p['n_ok'])} × {int(r['psi6_n'].iloc[0]) if len(r) else 0} | {agree} |"
+        )
+    return rows, tally
+
+
+def tally_line(tally: dict[str, int]) -> str:
+    order = ("yes", "no", "undecided", "cannot reach SL", "not comparable")
+    parts = [f"{tally.get(k, 0)} {'agree' if k == 'yes' else 'disagree' if k == 'no' else k}" for k in order]
+    return (
+        f"Comparisons (point × method): {', '.join(parts)}. Only 'agree' and 'disagree' are verdicts; an "
+        "undecided label, a method that cannot reach SL in this run, and a label the paper gives at another N "
+        "count as neither."
+    )
+
+
+def thresholds_line(sw: Sweep) -> str:
+    an, th = sw.analysis, sw.thresholds
+    R = sw.grid.replicas
+    return (
+        f"Thresholds: D̄_eff > {an.d_eff_threshold:g}, SE(\\|Ψ6\\|) > {an.psi6_sem_threshold:.2g}"
+        + (" (scaled for the run's samples: 1/√samples)" if an.psi6_sem_threshold != 5e-4 else "")
+        + f", a replica's own × √{R} = {replica_psi6_threshold(th, R):.2g}; method B: ≥ {an.min_jumps} jumps, "
+        f"≥ {an.min_state_fraction:g} of the time in each state, excursions shorter than {an.min_duration:g}/D_r "
+        "removed. ± are standard errors over the replicas (SE(\\|Ψ6\\|): their jackknife); undecided: within two "
+        "of them of a threshold (docs/model.md §5)."
+    )
 
 
 def _bimodality(piece: Piece, d: float, pe: float) -> float:
@@ -143,69 +365,38 @@ def _series(piece: Piece, d: float, pe: float, name: str) -> list[np.ndarray]:
     return out
 
 
-def replica_lines(piece: Piece, d: float, pe: float) -> list[str]:
-    """Per replica of a point: D_eff, |Ψ6| over the run and its lowest 1/D_r-window mean, and the longest
-    liquid excursion of the binarised defect signal (before method B's cleaning) against the cleaning's
-    minimum — what a label at a transition hides."""
-    cfg = piece.cfg
-    an, every = cfg["analysis"], cfg["protocol"]["sample_every"]
-    per_unit = 1.0 / (cfg["model"]["Dr"] * cfg["numerics"]["dt"] * every)  # samples per 1/D_r
-    reps = piece.replicas[np.isclose(piece.replicas["d"], d) & np.isclose(piece.replicas["Pe"], pe)]
-    reps = reps[reps["status"] == "ok"].sort_values("replica")
+def replica_lines(piece: Piece, points: list[tuple[float, float]]) -> list[str]:
+    """Per replica of the given points: D_eff, |Ψ6| and the defect fraction in the first → second half of
+    production (and whether that is a change of phase: not stationary), the lowest 1/D_r-window mean of
+    |Ψ6|, the longest liquid excursion of the binarised defect signal (before method B's cleaning)
+    against the cleaning's minimum, and the labels — what a point's label hides."""
+    sw = piece.sweep
+    an = sw.analysis
+    per_unit = sw.samples_per_drt  # samples per 1/D_r
     rows = [
-        "| replica | D_eff | ⟨\\|Ψ6\\|⟩ | lowest 1/D_r mean of \\|Ψ6\\| | longest liquid excursion | jumps kept "
-        "| labels |",
-        "|---|---|---|---|---|---|---|",
+        "| (d, Pe) | replica | D_eff | \\|Ψ6\\| first → second half | ⟨\\|ΔN_nn\\|⟩ first → second half "
+        "| stationary | lowest 1/D_r mean of \\|Ψ6\\| | longest liquid excursion | jumps kept | labels |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     w = max(int(round(per_unit)), 1)
-    for (_, r), psi6, defects in zip(
-        reps.iterrows(), _series(piece, d, pe, "psi6"), _series(piece, d, pe, "defects"), strict=True
-    ):
-        low = np.convolve(psi6, np.ones(w) / w, mode="valid").min() if psi6.size >= w else np.nan
-        liquid = np.concatenate([[0], (defects > an["defect_threshold"]).astype(int), [0]])
-        edges = np.flatnonzero(np.diff(liquid))
-        longest = int((edges[1::2] - edges[::2]).max()) if edges.size else 0
-        rows.append(
-            f"| {int(r['replica'])} | {r['D_eff']:.1e} | {r['psi6_mean']:.3f} | {low:.3f} | "
-            f"{longest / per_unit:.1f}/D_r (kept from {an['min_duration']:g}/D_r) | {int(r['n_jumps'])} | "
-            f"{r['label_dynamical']} / {r['label_A']} / {r['label_B']} |"
-        )
-    return rows
-
-
-def named_table(piece: Piece, sample_dt: float, only_run: bool = False) -> list[str]:
-    """The paper's named points beside ours; ``only_run``: leave out those the piece does not run (a run of
-    chosen points, not of the paper's list)."""
-    rows = [
-        "| (d, Pe) | paper | ours: dynamical / A / B | D̄_eff (± spread) | ⟨\\|Ψ6\\|⟩ | SE(\\|Ψ6\\|) | intermittent "
-        "replicas | replicas × samples | agree |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    reps = piece.replicas
-    for d, pe, want, where in NAMED:
-        p = _point(piece.points, d, pe)
-        if p is None:
-            if not only_run:
-                rows.append(f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | not run yet | | | | | | — |")
-            continue
-        r = reps[np.isclose(reps["d"], d) & np.isclose(reps["Pe"], pe) & (reps["status"] == "ok")]
-        spread = float(r["D_eff"].std(ddof=1) / np.sqrt(len(r))) if len(r) > 1 else np.nan
-        extra = ""
-        if want == "SL":  # the dynamical label cannot say SL: A and B decide
-            ok = ", ".join(f"{m} {'yes' if p[c] == 'SL' else 'no'}" for m, c in (("A", "label_A"), ("B", "label_B")))
-            bc = _bimodality(piece, d, pe)
-            extra = f"; bimodality coeff. {bc:.2f} ({'>' if bc > 5 / 9 else '≤'} 5/9)"
-        else:
-            ok = ", ".join(
-                f"{m} {'yes' if p[c] == want else 'no'}"
-                for m, c in (("dyn.", "label_dynamical"), ("A", "label_A"), ("B", "label_B"))
+    for d, pe in points:
+        reps = piece.replicas[np.isclose(piece.replicas["d"], d) & np.isclose(piece.replicas["Pe"], pe)]
+        reps = reps[reps["status"] == "ok"].sort_values("replica")
+        for (_, r), psi6, defects in zip(
+            reps.iterrows(), _series(piece, d, pe, "psi6"), _series(piece, d, pe, "defects"), strict=True
+        ):
+            low = np.convolve(psi6, np.ones(w) / w, mode="valid").min() if psi6.size >= w else np.nan
+            liquid = np.concatenate([[0], (defects > an.defect_threshold).astype(int), [0]])
+            edges = np.flatnonzero(np.diff(liquid))
+            longest = int((edges[1::2] - edges[::2]).max()) if edges.size else 0
+            b = str(r["label_B"]) if sw.method_b_reachable else "(cannot reach SL)"
+            rows.append(
+                f"| ({_v(d)}, {_v(pe)}) | {int(r['replica'])} | {r['D_eff']:.1e} | {r['psi6_first']:.2f} → "
+                f"{r['psi6_second']:.2f} | {r['defects_first']:.3f} → {r['defects_second']:.3f} | "
+                f"{'yes' if bool(r['stationary']) else '**no**'} | {low:.3f} | {longest / per_unit:.1f}/D_r "
+                f"(kept from {an.min_duration:g}/D_r) | {int(r['n_jumps'])} | "
+                f"{r['label_dynamical']} / {r['label_A']} / {b} |"
             )
-        rows.append(
-            f"| ({_v(d)}, {_v(pe)}) | {want} ({where}) | {p['label_dynamical']} / {p['label_A']} / {p['label_B']}"
-            f"{extra} | {p['D_eff']:.2e} (± {spread:.1e}) | {p['psi6_mean']:.3f} | {p['psi6_sem']:.1e} | "
-            f"{int(p['n_intermittent'])}/{int(p['n_ok'])} | {int(p['n_ok'])} × "
-            f"{int(r['psi6_n'].iloc[0]) if len(r) else 0} | {ok} |"
-        )
     return rows
 
 
@@ -219,11 +410,12 @@ def short_run_lines(piece: Piece) -> tuple[list[str], bool]:
             return ["This run kept no production prefix (protocol.msd_prefix = 0): it cannot be read short."], False
         batches = stored_plan(d / "plan.json", sw) or []
         _, short_pts, short = short_run(sw, d, batches)
-        T = short.protocol.production_steps * sw.numerics.dt * sw.model.Dr
         lines += [
-            f"The N = 100 runs cut at D_r t = {T:g} ({short.protocol.production_steps} production steps), "
-            f"relabelled with SE(|Ψ6|) > {short.analysis.psi6_sem_threshold:.2g} (the full run's threshold "
-            "× √(full/short samples)); the same replicas, the same seeds.",
+            f"The N = 100 runs cut at D_r t = {_t(short.production_drt)} ({short.protocol.production_steps} "
+            f"production steps), relabelled with SE(|Ψ6|) > {short.analysis.psi6_sem_threshold:.2g} (the full "
+            "run's threshold × √(full/short samples)); the same replicas, the same seeds.",
+            "",
+            *time_lines(short),
             "",
             "| (d, Pe) | full length: dynamical / A / B | short: dynamical / A / B | D̄_eff full → short | agree |",
             "|---|---|---|---|---|",
@@ -243,11 +435,13 @@ def short_run_lines(piece: Piece) -> tuple[list[str], bool]:
 
 
 def boundary_lines(piece: Piece) -> list[str]:
-    """The melting Pe per d (first liquid-or-SL Pe by method A) and where SL appears."""
-    pts = piece.points
+    """The melting Pe per d (first liquid-or-SL Pe by method A) and where SL appears; undecided points marked."""
+    pts = piece.points.copy()
+    sw = piece.sweep
+    pts["_u"] = [_undecided(p, sw).method("label_A") for _, p in pts.iterrows()]
     out = [
-        "| d | Pe sampled | first Pe not solid (method A) | SL points (A) | SL points (B) |",
-        "|---|---|---|---|---|",
+        "| d | Pe sampled | first Pe not solid (method A) | SL points (A) | SL points (B) | undecided (A) |",
+        "|---|---|---|---|---|---|",
     ]
     melt = {}
     for d, g in pts.groupby("d"):
@@ -257,30 +451,33 @@ def boundary_lines(piece: Piece) -> list[str]:
         melt[d] = float(notsolid["Pe"].min()) if len(notsolid) else np.inf
         sla = ", ".join(f"{x:g}" for x in g.loc[g["label_A"] == "SL", "Pe"])
         slb = ", ".join(f"{x:g}" for x in g.loc[g["label_B"] == "SL", "Pe"])
+        und = ", ".join(f"{x:g}" for x in g.loc[g["_u"], "Pe"])
+        if not sw.method_b_reachable:
+            slb = "cannot reach SL"
         out.append(
             f"| {d:g} | {len(g)} ({g['Pe'].min():g}–{g['Pe'].max():g}) | "
             f"{'none ≤ ' + format(g['Pe'].max(), 'g') if not np.isfinite(melt[d]) else format(melt[d], 'g')} | "
-            f"{sla or '—'} | {slb or '—'} |"
+            f"{sla or '—'} | {slb or '—'} | {und or '—'} |"
         )
     ds = sorted(melt)
-    verdicts = []
+    verdicts_ = []
     if len(ds) >= 2:
         finite = [(d, melt[d]) for d in ds if np.isfinite(melt[d])]
         mono = all(b[1] <= a[1] for a, b in zip(finite, finite[1:], strict=False))
-        verdicts.append(
-            f"- **Melting at lower Pe for larger d** (Fig. 2, Fig. S7a): the first non-solid Pe "
-            f"{'does not increase' if mono else 'is not monotonic'} with d over the d sampled "
+        verdicts_.append(
+            f"- **Melting at lower Pe for larger d** (Fig. 2; at N = 36 the SM's Figs. S3a, S8a): the first non-solid "
+            f"Pe {'does not increase' if mono else 'is not monotonic'} with d over the d sampled "
             f"({', '.join(f'{d:g}: {m:g}' for d, m in finite)}) → **{'agrees' if mono else 'differs'}**."
         )
     sl = pts[pts["label_A"] == "SL"]
     if len(pts):
         big = sl[sl["d"] >= 1.0]
-        verdicts.append(
+        verdicts_.append(
             f"- **SL only for d < 1** (Fig. 2, Figs. S8a,c): method A labels {len(sl)} point(s) SL, "
             f"{len(big)} of them at d ≥ 1 → **{'agrees' if len(big) == 0 else 'differs'}** "
             "(over the d sampled so far)."
         )
-    return out + [""] + verdicts
+    return out + [""] + verdicts_
 
 
 def structure_lines(piece: Piece) -> list[str]:
@@ -322,6 +519,75 @@ def structure_lines(piece: Piece) -> list[str]:
     return lines
 
 
+def ks_lines(piece: Piece, runs: int = 2, permutations: int = 999, boot: int = 500) -> list[str]:
+    """The SM's KS table beside ours: D with its bootstrap interval, the permutation p-value and the null's
+    median D, from the first ``runs`` healthy replicas (the SM's two), and the six-fold comparisons."""
+    frames = []
+    for root in piece.dirs:
+        t = structure_table(root, runs=runs, permutations=permutations, boot=boot)
+        if len(t):
+            frames.append(t)
+    if not frames:
+        return ["No structure rows in this run (protocol.fields_every = 0): no KS table."]
+    table = pd.concat(frames, ignore_index=True)
+    lines = [
+        f"χ of each defect class against all cells, the six-fold cells and each other, over the snapshots with "
+        f"defects of the first {runs} healthy replicas; p from {permutations} permutations of whole "
+        f"neighbour-number tracks among each replica's cells (so p ≥ {1 / (permutations + 1):.0e}; the SM's "
+        f"p < 1e-4 needs 1e4), D's 95 % interval from {boot} resamples of cell tracks, and the null's median D "
+        "(what noise alone gives; docs/model.md §5, KS tests). The paper's D are for N = 100, two runs.",
+        "",
+        "| (d, Pe) | N | comparison | paper D | ours D [95 % CI] | null median D | p | samples |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for _, r in table.sort_values(["d", "Pe"]).iterrows():
+        key = (round(float(r["d"]), 6), round(float(r["Pe"]), 6))
+        paper = KS_TABLE.get(key, {}) if int(r["N"]) == PAPER_N else {}
+        for name, _, _ in KS_PAIRS:
+            pre = f"ks_chi_{name}"
+            lines.append(
+                f"| ({_v(r['d'])}, {_v(r['Pe'])}) | {int(r['N'])} | {name.replace('_', ' ')} | "
+                f"{paper.get(name, '—')} | {r[pre + '_D']:.3f} [{r[pre + '_D_lo']:.3f}, {r[pre + '_D_hi']:.3f}] | "
+                f"{r[pre + '_D_null']:.3f} | {r[pre + '_p']:.2g} | {r[pre + '_n']} |"
+            )
+    return lines
+
+
+def fss_liquid_lines(pieces: list[Piece], ensembles: Path, d: float = 0.1) -> list[str]:
+    """The liquid level the FSS toy needs, measured from the runs at deformability ``d``, and the toy's
+    bias of (Pe*, ν) at that level (docs/model.md §5, Finite-size scaling)."""
+    grid_file = ensembles / "fss_d0.1.toml"
+    lines = [
+        f"The FSS fit's bias comes from the liquid side, whose \\|Ψ6\\| falls like N^−1/2 rather than as the ansatz "
+        f"says; on the toy of `warp_pf.analysis.fss.toy_psi6` (the paper's Pe*, ν, ζ on the solid side, liquid "
+        f"\\|Ψ6\\| = c/√N) it grows with c. Measured here: the samples of d = {d:g} in the liquid state "
+        "(⟨\\|ΔN_nn\\|⟩ above method B's threshold) at the highest Pe each run reaches, and the toy fitted "
+        "(normalised residual) on the FSS ensemble's grid at that c. One N per run, and the N^−1/2 law is assumed.",
+        "",
+        "| run | N | Pe | liquid samples | ⟨\\|Ψ6\\|⟩ liquid | c = ⟨\\|Ψ6\\|⟩ √N | toy's ν (truth 0.75) "
+        "| toy's Pe* (truth 1.967) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    grid = ensemble_pe_grid(grid_file) if grid_file.exists() else None
+    found = False
+    for piece in pieces:
+        th = piece.sweep.analysis.defect_threshold
+        pts = piece.points[np.isclose(piece.points["d"], d)].sort_values("Pe", ascending=False)
+        for _, p in pts.iterrows():
+            level, n = liquid_level(_series(piece, d, p["Pe"], "psi6"), _series(piece, d, p["Pe"], "defects"), th)
+            if not n:
+                continue
+            N = int(p["N"])
+            c = level * math.sqrt(N)
+            fit = fit_fss(*toy_psi6(PAPER_FSS, grid, c)) if grid is not None else None
+            nu = f"{fit.nu:.3f} ({fit.nu - PAPER_FSS[1]:+.3f})" if fit else "—"
+            ps = f"{fit.pe_star:.3f} ({100 * (fit.pe_star / PAPER_FSS[0] - 1):+.1f} %)" if fit else "—"
+            lines.append(f"| {piece.name} | {N} | {_v(p['Pe'])} | {n} | {level:.3f} | {c:.2f} | {nu} | {ps} |")
+            found = True
+            break
+    return lines if found else [f"No liquid samples at d = {d:g} yet."]
+
+
 def psi6_pdf_figure(piece: Piece, d: float, figdir: Path) -> Path | None:
     """|Ψ6| PDFs of the points at deformability d (Fig. 3d)."""
     import matplotlib
@@ -357,7 +623,7 @@ def diagram_figure(piece: Piece, figdir: Path) -> list[Path]:
     made = []
     for col in ("label_A", "label_B"):
         with tempfile.TemporaryDirectory() as tmp:
-            for p in draw_phase_diagram(piece.points, Path(tmp), label_col=col):
+            for p in draw_phase_diagram(piece.points, Path(tmp), label_col=col, config=piece.cfg):
                 if p.suffix == ".png":
                     dest = figdir / f"repro_{piece.name}_diagram_{col}.png"
                     figdir.mkdir(parents=True, exist_ok=True)
@@ -366,7 +632,9 @@ def diagram_figure(piece: Piece, figdir: Path) -> list[Path]:
     return made
 
 
-def status_line(piece: Piece | None, title: str, k_expected: int | None = None) -> str:
+def status_line(piece: Piece | None, spec: PieceSpec, plan: Sweep | None) -> str:
+    sw = piece.sweep if piece is not None else plan
+    title = f"{spec.title}; {run_summary(sw)}" if sw is not None else spec.title
     if piece is None:
         return f"- **{title}**: nothing finished yet."
     shards = sorted(s["shard"] for s in piece.merge["sources"])
@@ -379,77 +647,66 @@ def status_line(piece: Piece | None, title: str, k_expected: int | None = None) 
     )
 
 
-def report(data: Path, figdir: Path) -> str:
-    n36 = load_piece("n36", sorted((data / "repro_n36").glob("shard_*")))
-    n100 = load_piece("n100", [data / "repro_n100_points"])
-    cpu = load_piece("cpu_short_n36", sorted((data / "cpu_short_n36").glob("shard_*")))
-    cpu_sl = load_piece("cpu_long_n36_sl", [data / "cpu_long_n36_sl"])
+NOTES = {
+    "cpu_long_n36_sl": "A replica that melts and recrystallises within the run shows a liquid excursion of its "
+    "defect signal and a dip of \\|Ψ6\\|; method B counts it as two jumps only if it lasts at least "
+    "min_duration/D_r, and otherwise the pooled D̄_eff decides the label. The paper's SL at this point "
+    "rests on such switching in full-length runs at N = 100; three short replicas at N = 36 can show whether "
+    "it happens, not how often.",
+}
+
+
+def report(data: Path, figdir: Path, ensembles: Path = ENSEMBLES) -> str:
+    pieces = {
+        name: load_piece(name, sorted(data.glob(spec.data)) if "*" in spec.data else [data / spec.data])
+        for name, spec in PIECES.items()
+    }
+    plans = {name: planned(spec, ensembles) for name, spec in PIECES.items()}
+    n36, n100, cpu, cpu_sl = (pieces[k] for k in ("n36", "n100", "cpu_short_n36", "cpu_long_n36_sl"))
     L = [
         "# Reproduction: the paper side by side with our runs",
         "",
         "Generated by `python -m analysis.reproduction` from `docs/data/` (rerun it when a piece lands). "
         "The paper: Loewe, Chiang, Marenduzzo, Marchetti, PRL 125, 038003 (2020) and its SM. "
-        "Labels: dynamical (D̄_eff > 5e-4), method A (SL where the |Ψ6| standard error is also above its "
-        "threshold), method B (SL where most replicas' defect signals are intermittent); README, Outputs.",
+        "Labels: dynamical (D̄_eff above its threshold), method A (SL where the \\|Ψ6\\| standard error is also above "
+        "its threshold), method B (SL where most replicas' defect signals are intermittent); docs/model.md §5. "
+        "Every time in units of 1/D_r below is computed from the run's config (steps · Δt · D_r). The paper's "
+        f"named labels are for N = {PAPER_N}; a run at another N is compared only with what the paper says at "
+        "that N. A label whose numbers lie within two standard errors of their threshold is undecided and "
+        "counts as neither agreement nor disagreement.",
         "",
         "## What is done",
         "",
-        status_line(n36, "N = 36 phase diagram (GPU; paper grid, 3 replicas, D_r t = 100)"),
-        status_line(n100, "N = 100 named points (GPU; full protocol, D_r t = 1000)"),
-        status_line(cpu, "CPU short-run table (N = 36, D_r t = 20; a first look, replaced by the GPU runs)"),
-        status_line(cpu_sl, "CPU run of (0.1, 2.4) (N = 36, D_r t = 50; the point the short run could not decide)"),
+        *(status_line(pieces[name], spec, plans[name]) for name, spec in PIECES.items()),
         "",
     ]
-    notes = {
-        "cpu_short_n36": "At D_r t = 20 a replica holds at most four dwells of the 5/D_r that method B keeps "
-        "(5e4 of its 2e5 production steps), and the paper shows the intermittency of (0.1, 2.4) on a full-"
-        "length series (Fig. 3a): a solid label there in so short a run says it cannot see the "
-        "switching, not that there is none. The GPU runs "
-        "(D_r t = 100 at N = 36, 1000 at N = 100) replace this table.",
-        "cpu_long_n36_sl": "A replica that melts and recrystallises within the run shows a liquid excursion of its "
-        "defect signal and a dip of |Ψ6|; method B counts it as two jumps only if it lasts at least "
-        "min_duration/D_r, and otherwise the pooled D̄_eff decides the label. The paper's SL at this point "
-        "rests on such switching in full-length runs (D_r t = 1000, N = 100); three replicas of D_r t = 50 "
-        "can show whether it happens, not how often.",
-    }
-    pieces = (
-        (n100, "N = 100"),
-        (n36, "N = 36"),
-        (cpu, "N = 36, CPU short run (D_r t = 20)"),
-        (cpu_sl, "N = 36, CPU run of (0.1, 2.4) (D_r t = 50)"),
-    )
-    for piece, title in pieces:
+    titled = ((n100, ""), (n36, ""), (cpu, ", CPU short run"), (cpu_sl, ", CPU run of (0.1, 2.4)"))
+    for piece, what in titled:
         if piece is None:
             continue
-        sample_dt = piece.cfg["protocol"]["sample_every"] * piece.cfg["numerics"]["dt"]
-        L += [f"## Named points, {title}", ""]
-        L += named_table(piece, sample_dt, only_run=piece is cpu_sl)
-        th = piece.cfg["analysis"]
-        L += [
-            "",
-            f"Thresholds: D̄_eff > {th['d_eff_threshold']:g}, SE(|Ψ6|) > {th['psi6_sem_threshold']:g}"
-            + (" (scaled for the short run: 1/√samples)" if th["psi6_sem_threshold"] != 5e-4 else "")
-            + f"; method B: ≥ {th['min_jumps']} jumps, ≥ {th['min_state_fraction']:g} of the time in each state, "
-            f"excursions shorter than {th['min_duration']:g}/D_r removed. ± is the standard error of the "
-            "replicas' D_eff.",
-            "",
-        ]
-        if piece.name in notes:
-            L += [notes[piece.name], ""]
-        if piece is cpu_sl:
-            L += ["Its replicas one by one:", "", *replica_lines(piece, 0.1, 2.4), ""]
-            if cpu is not None:  # the same seeds: the short run is this run's beginning
-                a, b = _series(cpu, 0.1, 2.4, "psi6"), _series(piece, 0.1, 2.4, "psi6")
-                same = len(a) == len(b) and all(np.array_equal(x, y[: len(x)]) for x, y in zip(a, b, strict=True))
-                L += [
-                    f"The first {len(a[0]) if a else 0} samples of each replica's |Ψ6|(t) "
-                    f"{'equal' if same else 'DIFFER from'} the CPU short run's bit for bit (the same seeds and "
-                    "protocol up to there: the short run is this run's beginning).",
-                    "",
-                ]
+        title = "N = " + ", ".join(str(int(N)) for N in sorted(piece.points["N"].unique())) + what
+        sw = piece.sweep
+        L += [f"## Named points, {title} (D_r t = {_t(sw.production_drt)})", ""]
+        L += time_lines(sw) + [""]
+        rows, tally = named_table(piece, only_run=piece is cpu_sl)
+        L += rows
+        L += ["", tally_line(tally), "", thresholds_line(sw), ""]
+        if piece.name in NOTES:
+            L += [NOTES[piece.name], ""]
+        named_here = [(d, pe) for d, pe, _, _ in NAMED if _point(piece.points, d, pe) is not None]
+        L += ["Its replicas one by one:", "", *replica_lines(piece, named_here), ""]
+        if piece is cpu_sl and cpu is not None:  # the same seeds: the short run is this run's beginning
+            a, b = _series(cpu, 0.1, 2.4, "psi6"), _series(piece, 0.1, 2.4, "psi6")
+            same = len(a) == len(b) and all(np.array_equal(x, y[: len(x)]) for x, y in zip(a, b, strict=True))
+            L += [
+                f"The first {len(a[0]) if a else 0} samples of each replica's \\|Ψ6\\|(t) "
+                f"{'equal' if same else 'DIFFER from'} the CPU short run's bit for bit (the same seeds and "
+                "protocol up to there: the short run is this run's beginning).",
+                "",
+            ]
         L += ["Sources:", *provenance_lines(piece), ""]
     if n36 is not None:
-        L += ["## The N = 36 boundary (Figs. 2, S7a, S8a,c)", ""]
+        L += ["## The N = 36 boundary (Figs. 2, S3a, S8a,c)", ""]
         L += boundary_lines(n36)
         L += [""]
         for p in diagram_figure(n36, figdir):
@@ -463,16 +720,24 @@ def report(data: Path, figdir: Path) -> str:
     L += ["## Overlap and defects (the SM's KS table, Table S2; Figs. S14–S16)", ""]
     if n100 is None:
         L += [
-            "Not run yet: the N = 100 named points (field snapshots every 1e5 steps at (0.3, 1.8) and "
-            "(0.3, 2.6)) feed `python -m warp_pf.analysis.structure`. The paper's KS distances, for comparison: "
+            "Not run yet: the N = 100 named points (structure rows at every field snapshot) feed "
+            "`python -m warp_pf.analysis.structure`. The paper's KS distances, for comparison: "
             + "; ".join(
-                f"({d:g}, {pe:g}): " + ", ".join(f"{k} {v:g}" for k, v in t.items()) for (d, pe), t in KS_TABLE.items()
+                f"({d:g}, {pe:g}): " + ", ".join(f"{k.replace('_', ' ')} {v:g}" for k, v in t.items())
+                for (d, pe), t in KS_TABLE.items()
             )
             + ".",
         ]
+    else:
+        L += ks_lines(n100)
+    L += ["", "## The liquid level of the FSS toy (docs/model.md §5, Finite-size scaling)", ""]
+    L += fss_liquid_lines([p for p in (n100, n36, cpu, cpu_sl) if p is not None], ensembles)
     checked = False
+    prefix = plans["n100"].drt(plans["n100"].protocol.msd_prefix) if plans["n100"] is not None else None
+    n36_drt = (n36.sweep if n36 is not None else plans["n36"]).production_drt if (n36 or plans["n36"]) else None
     if n100 is not None:
-        L += ["", "## The short-run check (is D_r t = 100 long enough for the N = 36 diagram?)", ""]
+        span = _t(n36_drt) if n36_drt else "?"
+        L += ["", f"## The short-run check (is D_r t = {span} long enough for the N = 36 diagram?)", ""]
         lines, checked = short_run_lines(n100)
         L += lines
     L += ["", "## Still missing", ""]
@@ -489,7 +754,10 @@ def report(data: Path, figdir: Path) -> str:
     if n100 is None:
         missing.append("- N = 100 named points: the whole run (ensembles/repro_n100_points.toml, call to call)")
     if not checked:
-        missing.append("- The short-run check (N = 100 truncated to D_r t = 100 and relabelled): needs the N = 100 run")
+        missing.append(
+            f"- The short-run check (N = 100 truncated to D_r t = {_t(prefix) if prefix else '?'} and relabelled): "
+            "needs the N = 100 run"
+        )
     L += missing
     return "\n".join(L) + "\n"
 
@@ -498,9 +766,10 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m analysis.reproduction", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", default="docs/data", help="where the runs' RESULTS_DIRs are committed")
     p.add_argument("--out", default="docs/reproduction.md", help="the report to write")
+    p.add_argument("--ensembles", default=str(ENSEMBLES), help="the ensemble files of the pieces not run yet")
     a = p.parse_args(argv)
     out = Path(a.out)
-    text = report(Path(a.data), out.parent / "figures")
+    text = report(Path(a.data), out.parent / "figures", Path(a.ensembles))
     out.write_text(text)
     print(f"wrote {out}", file=sys.stderr)
     return 0
