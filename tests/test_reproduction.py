@@ -216,3 +216,9 @@ def test_the_times_the_ensembles_comments_quote_are_their_configs():
             assert any((float(a), float(b)) == pytest.approx(w, rel=0.01) for w in windows), (name, a, b)
             checked += 1
     assert checked >= 15
+    # the two CPU runs of docs/data: 2e5 and 5e5 steps of 5e-5 each; 5/D_r = 100 samples of 1e3 steps
+    short, long = sweeps["cpu_short_n36.toml"], sweeps["cpu_long_n36_sl.toml"]
+    assert short.production_drt == pytest.approx(10) and long.production_drt == pytest.approx(25)
+    assert short.min_duration_samples == long.min_duration_samples == 100
+    assert (short.method_b_dwells, short.method_b_reachable) == (2, False)
+    assert (long.method_b_dwells, long.method_b_reachable) == (5, True)
