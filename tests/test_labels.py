@@ -287,6 +287,25 @@ def _ar1(rng, T, a):
     return x
 
 
+def test_correlation_time_of_an_ar1_series_and_the_error_of_half_means():
+    """τ_int = (1 + a)/(1 − a) = 19 samples for AR(1) with a = 0.9 (20 % is the estimator's scatter over
+    3000 × 20 samples); the halves' z is their difference over √(var τ/h) each, so a pure step of 0 noise
+    is infinitely far and equal constant halves are 0 apart."""
+    from warp_pf.analysis.stats import correlation_time, half_means
+
+    rng = np.random.default_rng(9)
+    x = np.stack([_ar1(rng, 3000, 0.9) for _ in range(20)], axis=1)
+    assert correlation_time(x) == pytest.approx(19.0, rel=0.2)
+    assert correlation_time(np.full(50, 0.3)) == 1.0
+    step = half_means(np.r_[np.zeros(100), np.ones(100)])
+    assert (step.first, step.second, step.z) == (0.0, 1.0, np.inf)
+    assert half_means(np.zeros(9)).z == 0.0 and np.isnan(half_means(np.zeros(7)).z)
+    h = half_means(x[:, 0])
+    tau = [correlation_time(x[:1500, 0]), correlation_time(x[1500:, 0])]
+    se = math.sqrt(x[:1500, 0].var() * tau[0] / 1500 + x[1500:, 0].var() * tau[1] / 1500)
+    assert h.z == pytest.approx((x[1500:, 0].mean() - x[:1500, 0].mean()) / se, rel=1e-12)
+
+
 def test_a_replica_that_melts_during_production_is_not_stationary():
     """Solid (|Ψ6| 0.82, no defects) for the first 40 % of 200 samples, then liquid (0.35, defects 0.25),
     both with AR(1) noise: the (0.1, 3.0) replicas of the short CPU run.  Flagged; a replica that switches

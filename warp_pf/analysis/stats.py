@@ -31,9 +31,11 @@ def correlation_time(x: np.ndarray) -> float:
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 1:
         x = x[:, None]
+    scale = float(np.abs(x).max()) if x.size else 0.0
     x = x - x.mean(axis=0)
     T = x.shape[0]
-    if T < 4 or np.all(x == 0):
+    # a constant column leaves only the rounding of its mean, which is perfectly "correlated"
+    if T < 4 or np.all(np.abs(x) <= 8 * np.finfo(np.float64).eps * scale):
         return 1.0
     nfft = 1 << int(np.ceil(np.log2(2 * T)))
     f = np.fft.rfft(x, n=nfft, axis=0)
