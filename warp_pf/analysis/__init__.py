@@ -2,7 +2,8 @@
 
 Modules: ``msd`` (rest-frame MSD, D̄_eff), ``neighbors`` (periodic Delaunay, Ψ6, ΔN_nn),
 ``phases`` (|Ψ6| standard errors, intermittency, labels), ``structure`` (S(q), shape
-index, eccentricity, overlap χ, KS tests), ``fss`` (finite-size scaling),
+index, eccentricity, overlap χ, KS tests), ``stats`` (correlation times, half means, the
+replica jackknife, KS tests with a permutation null), ``fss`` (finite-size scaling),
 ``phase_diagram`` (figures), ``movie`` (rendered trajectories).  They read arrays and
 result files (:mod:`warp_pf.h5md`), never the simulator; the runner imports them, not the
 other way round.  Experiments that need both (the accuracy chart, the reproduction report)
