@@ -57,7 +57,7 @@ def test_thresholds_are_drawn_on_the_standard_error_panel_and_noted_when_scaled(
     fig, ax = plt.subplots()
     drawn = PD._threshold_lines(ax, pts, th)
     # both cross the grid (SEM 1e-4 … 2e-3, D_eff 1e-5 … 1e-2 around 5e-4): two contour lines
-    assert len(drawn) == 2 and "s.e. of |Ψ6| = 0.0005" in drawn[0] and "D̄_eff = 0.0005" in drawn[1]
+    assert len(drawn) == 2 and r"s.e. of $|\Psi_6|$ = 0.0005" in drawn[0] and "D̄_eff = 0.0005" in drawn[1]
     plt.close(fig)
     scaled = {"analysis": {"d_eff_threshold": 2e-3, "psi6_sem_threshold": 1e-2}}
     note = PD.threshold_note(scaled)
@@ -91,14 +91,37 @@ def test_both_sl_methods_side_by_side(tmp_path):
     plt.close("all")
 
 
-def test_default_series_points_are_not_repeated():
-    two = _points(ds=(0.1,), pes=(1.0, 3.0))
-    # lowest, middle and highest of two Pe values: the middle is the highest
+def test_default_series_points_are_the_most_solid_the_most_liquid_and_the_sl_points():
+    pts = _points()  # SL (method A) only at (2.0, 2.0); liquid at (2.0, 2.0), (2.0, 3.0), (0.1, 3.0)
+    pts.loc[(pts["d"] == 0.1) & (pts["Pe"] == 1.0), "psi6_mean"] = 0.95  # the most solid
+    pts.loc[(pts["d"] == 2.0) & (pts["Pe"] == 3.0), "psi6_mean"] = 0.2  # the most liquid
+    assert PD.default_series_points(pts) == [(0.1, 1.0), (2.0, 3.0), (2.0, 2.0)]
+    two = _points(ds=(0.1,), pes=(1.0, 3.0))  # the most solid, the most liquid, no SL: two rows
+    two.loc[1, "psi6_mean"] = 0.4
     assert PD.default_series_points(two) == [(0.1, 1.0), (0.1, 3.0)]
     assert PD._unique_points([(0.1, 1.0), (0.1, 1.0 + 1e-12), (2.0, 1.0)]) == [(0.1, 1.0), (2.0, 1.0)]
 
 
-def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, capsys):
+def test_the_label_legend_sits_inside_its_panel_above_every_point():
+    import matplotlib.pyplot as plt
+
+    pts = _points(ds=(0.1, 0.25, 0.5, 1.0, 2.0))
+    fig, ax = plt.subplots(figsize=(4.6, 4.5))
+    PD._heat(ax, pts, "psi6_mean", PD.PSI_CMAP, 0, 1)
+    PD._label_markers(ax, PD.display_labels(pts))
+    fig.canvas.draw()
+    box = ax.get_legend().get_window_extent()
+    frame = ax.get_window_extent()
+    assert frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+    top = ax.transData.transform((1.0, pts["Pe"].max()))[1]
+    assert box.y0 > top  # every marker below the legend: it covers none
+    # the log d axis: labelled at the grid values, unlabelled minor ticks between them
+    assert ax.get_xscale() == "log" and ax.get_xticks().tolist() == [0.1, 0.25, 0.5, 1.0, 2.0]
+    assert len(ax.xaxis.get_minorticklocs()) > 5 and not any(t.get_text() for t in ax.xaxis.get_minorticklabels())
+    plt.close(fig)
+
+
+def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, capsys, monkeypatch):
     import h5py
 
     from warp_pf.analysis.msd import main as msd_main
@@ -111,6 +134,16 @@ def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, ca
     for name in ("phase_diagram", "phase_diagram_sl", "psi6_series", "msd"):
         for suffix in (".png", ".pdf"):
             assert (res / "figures" / f"{name}{suffix}").stat().st_size > 5_000, name
+    # the MSD figure shades the D_eff fit window and draws the t and t² guides
+    import matplotlib.pyplot as plt
+
+    drawn = []
+    monkeypatch.setattr(PD, "save_figure", lambda fig, figdir, name: drawn.append(fig) or [])
+    PD.draw_msd(res)
+    ax = drawn[0].axes[0]
+    texts = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert r"$D_{\rm eff}$ fit window" in texts and r"$\propto t^2$" in texts and r"$\propto t$" in texts
+    plt.close("all")
     capsys.readouterr()
     # D_eff from the stored MSD curves is the sweep's own, to the digits printed
     assert msd_main([str(res)]) == 0

@@ -93,7 +93,7 @@ def threshold_note(config: dict | None) -> str | None:
         return None
     return (
         f"thresholds scaled for a short run: D̄_eff > {th['d_eff_threshold']:g}, "
-        f"s.e. of |Ψ6| > {th['psi6_sem_threshold']:g} (paper: 5e-4 and 5e-4)"
+        f"s.e. of $|\\Psi_6|$ > {th['psi6_sem_threshold']:g} (paper: 5e-4 and 5e-4)"
     )
 
 
@@ -145,9 +145,10 @@ def _heat(ax, pts: pd.DataFrame, col: str, cmap: str, vmin=None, vmax=None, norm
 
 
 def _grid_axes(ax, ds: np.ndarray, pes: np.ndarray) -> None:
-    """Ticks at the grid's values (d on a log axis when it spans a decade); limits a little
-    beyond the outer points so their markers show."""
-    from matplotlib.ticker import NullLocator
+    """Ticks at the grid's values (d on a log axis when it spans a decade, with unlabelled minor
+    ticks at 2…9 × each decade so the scale reads); limits a little beyond the outer points so
+    their markers show."""
+    from matplotlib.ticker import LogLocator, NullFormatter, NullLocator
 
     logx = log_axis(ds)
     if logx:
@@ -155,7 +156,11 @@ def _grid_axes(ax, ds: np.ndarray, pes: np.ndarray) -> None:
     for axis, v, setlim, log in ((ax.xaxis, ds, ax.set_xlim, logx), (ax.yaxis, pes, ax.set_ylim, False)):
         axis.set_ticks(v)
         axis.set_ticklabels([f"{x:g}" for x in v])
-        axis.set_minor_locator(NullLocator())
+        if log:
+            axis.set_minor_locator(LogLocator(subs=np.arange(2, 10)))
+            axis.set_minor_formatter(NullFormatter())
+        else:
+            axis.set_minor_locator(NullLocator())
         if len(v) == 1:
             setlim(*tile_edges(v))
         elif log:
@@ -225,8 +230,11 @@ def _label_markers(ax, lab: pd.DataFrame) -> None:
     if "undecided" in lab and lab["undecided"].any():
         u = lab[lab["undecided"].astype(bool)]
         ax.scatter(u["d"], u["Pe"], zorder=4, **UNDECIDED_STYLE)
-    # below the panel, never over the points
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
+    # inside its panel, in a band of headroom above the highest Pe, so it covers no point
+    lo, hi = ax.get_ylim()
+    rows = (lab.groupby(["label", "by_structure"]).ngroups + bool(lab.get("undecided", pd.Series()).any()) + 1) // 2
+    ax.set_ylim(lo, hi + (0.07 + 0.06 * rows) * (hi - lo))
+    ax.legend(fontsize=7, loc="upper center", ncol=2, framealpha=0.9, borderaxespad=0.3, handletextpad=0.3)
 
 
 def method_b_note(config: dict | None) -> str | None:
@@ -258,7 +266,7 @@ def _note(fig, config: dict | None) -> None:
 #: how the method-A thresholds are drawn on the standard-error panel (white with a black outline
 #: reads on every colour of the map; dashed black for D̄_eff)
 THRESHOLD_STYLE = {
-    "psi6_sem_threshold": dict(colors="white", linestyles="solid", text="s.e. of |Ψ6|"),
+    "psi6_sem_threshold": dict(colors="white", linestyles="solid", text=r"s.e. of $|\Psi_6|$"),
     "d_eff_threshold": dict(colors="black", linestyles="dashed", text="D̄_eff"),
 }
 
@@ -348,7 +356,7 @@ def draw_phase_diagram(
         ax2.set_xlabel("deformability d = ε/α")
         lines = _threshold_lines(ax2, pts, th)
         ax2.set_ylabel("Pe")
-        ax2.set_title(f"N = {N}: fluctuations of |Ψ6|", fontsize=10)
+        ax2.set_title(f"N = {N}: fluctuations of " + r"$|\Psi_6|$", fontsize=10)
         if not lines:
             ax2.set_xlabel("deformability d = ε/α   (thresholds: on the colour bar)")
     _note(fig, config)
@@ -422,11 +430,17 @@ def _unique_points(chosen) -> list[tuple[float, float]]:
     return out
 
 
-def default_series_points(points: pd.DataFrame) -> list[tuple[float, float]]:
-    """The lowest, middle and highest Pe at the smallest d, each once (two Pe values give two rows)."""
-    d0 = points["d"].min()
-    pes = np.sort(points[np.isclose(points["d"], d0)]["Pe"].unique())
-    return _unique_points([(d0, pes[0]), (d0, pes[len(pes) // 2]), (d0, pes[-1])])
+def default_series_points(points: pd.DataFrame, most_sl: int = 2) -> list[tuple[float, float]]:
+    """The most solid point (highest ⟨|Ψ6|⟩), the most liquid (lowest) and the SL points by method A or B
+    (the ``most_sl`` with the largest SE(|Ψ6|)), each once, motile points first (Pe = 0 has no dynamics)."""
+    pts = points[np.isfinite(points["psi6_mean"].astype(float))]
+    if not len(pts):
+        return []
+    motile = pts[pts["Pe"] > 0] if (pts["Pe"] > 0).any() else pts
+    chosen = [motile.loc[motile["psi6_mean"].idxmax()], motile.loc[motile["psi6_mean"].idxmin()]]
+    sl = pts[(pts.get("label_A") == "SL") | (pts.get("label_B") == "SL")] if "label_A" in pts else pts.iloc[:0]
+    chosen += [r for _, r in sl.sort_values("psi6_sem", ascending=False).head(most_sl).iterrows()]
+    return _unique_points([(float(r["d"]), float(r["Pe"])) for r in chosen])
 
 
 def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
@@ -456,11 +470,18 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
             hit = np.flatnonzero(np.isclose(par["d"], d) & np.isclose(par["Pe"], pe) & ok)
             if hit.size:
                 b, Dr = hit[0], cfg["model"]["Dr"]
-                ax.plot(Dr * t, psi6[:, b], lw=0.8, color="#0072B2", label=r"$|\Psi_6|$")
-                ax.plot(Dr * t, defects[:, b], lw=0.8, color="#D55E00", label=r"$\langle|\Delta N_{nn}|\rangle$")
+                (l1,) = ax.plot(Dr * t, psi6[:, b], lw=0.8, color="#0072B2", label=r"$|\Psi_6|$ (left)")
+                # the defect fraction is 0 … ~0.5: on its own axis it is not flattened against |Ψ6|'s 0 … 1
+                axd = ax.twinx()
+                (l2,) = axd.plot(
+                    Dr * t, defects[:, b], lw=0.8, color="#D55E00", label=r"$\langle|\Delta N_{nn}|\rangle$ (right)"
+                )
+                axd.set_ylim(0, max(0.1, 1.1 * float(np.nanmax(defects[:, b]))))
+                axd.set_ylabel(r"$\langle|\Delta N_{nn}|\rangle$", color="#D55E00", fontsize=8)
+                axd.tick_params(axis="y", colors="#D55E00", labelsize=7)
                 c, h = pdf(psi6[:, b])
                 axp.plot(h, c, color="#0072B2")
-                ax.legend(fontsize=7, loc="upper right")
+                ax.legend(handles=[l1, l2], fontsize=7, loc="lower left", framealpha=0.85)
                 found = True
                 break
         if not found:
@@ -473,8 +494,9 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
             )
             ax.text(0.5, 0.5, why, ha="center", va="center", transform=ax.transAxes)
         ax.set_ylim(0, 1)
-        ax.set_ylabel(f"d={d:g}, Pe={pe:g}")
+        ax.set_ylabel(f"d = {d:g}, Pe = {pe:g}\n" + r"$|\Psi_6|$", fontsize=8)
         axp.set_xlabel(r"PDF of $|\Psi_6|$")
+        axp.set_ylabel(r"$|\Psi_6|$", fontsize=8)
         axp.set_ylim(0, 1)
     axes[-1, 0].set_xlabel(r"time $D_r t$")
     return save_figure(fig, results / "figures", "psi6_series")
@@ -497,21 +519,34 @@ def draw_msd(results: Path) -> list[Path]:
     fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
     cmap = plt.get_cmap("viridis")
     keys = sorted(curves)
+    lo_hi = []
     for i, key in enumerate(keys):
-        m = np.mean(curves[key], axis=0)
-        ax.loglog(
-            Dr * lag[1:],
-            m[1:] / R**2,
-            color=cmap(i / max(len(keys) - 1, 1)),
-            lw=1,
-            label=f"d={key[0]:g}, Pe={key[1]:g}",
-        )
+        c = np.asarray(curves[key])
+        m = c.mean(axis=0)
+        colour = cmap(i / max(len(keys) - 1, 1))
+        x, y = Dr * lag[1:], m[1:] / R**2
+        ax.loglog(x, y, color=colour, lw=1, label=f"d = {key[0]:g}, Pe = {key[1]:g}")
+        if len(c) > 1:  # the standard error over the replicas, where there are several
+            se = c.std(axis=0, ddof=1)[1:] / np.sqrt(len(c)) / R**2
+            ax.fill_between(x, np.maximum(y - se, y * 1e-3), y + se, color=colour, alpha=0.25, lw=0)
+        lo_hi.append((y[0], y[-1]))
+    if keys:
+        cfg = data[0][4]
+        w = cfg.get("analysis", {}).get("deff_window", [0.25, 0.75])
+        T = Dr * lag[-1]
+        ax.axvspan(w[0] * T, w[1] * T, color="#999999", alpha=0.15, lw=0, label=r"$D_{\rm eff}$ fit window")
+        # guides through the lowest curve's first point: ballistic ∝ t², diffusive ∝ t
+        x0, y0 = Dr * lag[1], min(a for a, _ in lo_hi) / 2
+        xs = np.array([x0, T])
+        ax.loglog(xs, y0 * (xs / x0) ** 2, "k:", lw=0.8, label=r"$\propto t^2$")
+        ax.loglog(xs, y0 * (xs / x0), "k--", lw=0.8, label=r"$\propto t$")
+        ax.set_ylim(min(a for a, _ in lo_hi) / 4, 2 * max(b for _, b in lo_hi))
     if not keys:
         ax.text(0.5, 0.5, "no MSD curves (observables/msd)", ha="center", va="center", transform=ax.transAxes)
     ax.set_xlabel(r"lag $D_r t$")
     ax.set_ylabel(r"MSD / $R^2$ (rest frame)")
     if 0 < len(keys) <= 12:
-        ax.legend(fontsize=6)
+        ax.legend(fontsize=6, loc="upper left", framealpha=0.85)
     return save_figure(fig, results / "figures", "msd")
 
 
@@ -560,8 +595,11 @@ def draw_fss(
         if fit.at_bound:
             lines.append("ζ is on its bound: no interior minimum of the residual")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
-        for N, (x, y) in zip(sizes, fit.collapse(sizes, pe, psi), strict=True):
-            ax.plot(x, y, "o-", ms=3, label=f"N = {N}")
+        spread = [s["psi6_replica_spread"].to_numpy(float) for _, s in sets]
+        for N, (x, y), ps, sp in zip(sizes, fit.collapse(sizes, pe, psi), psi, spread, strict=True):
+            # the replicas' standard error of ⟨|Ψ6|⟩, scaled as the point is
+            yerr = np.where(np.isfinite(sp), sp * y / ps, 0.0)
+            ax.errorbar(x, y, yerr=yerr, fmt="o-", ms=3, capsize=2, lw=1, label=f"N = {N}")
         ax.set_xlabel(r"$p N^{\nu}$, $p = Pe/Pe^* - 1$")
         ax.set_ylabel(r"$|\Psi_6| N^{-\zeta}$")
         ax.set_title("\n".join(lines), fontsize=7.5)
