@@ -23,7 +23,8 @@ from distributed import Client
 from warp_pf import config as C
 from warp_pf.dask_executor import DaskExecutor
 from warp_pf.params import ConfigError
-from warp_pf.plan import check_resources, plan
+from warp_pf.plan import plan
+from warp_pf.resources import check_resources
 from warp_pf.sweep import check_output_path, run_sweep
 
 

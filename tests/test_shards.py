@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 from warp_pf import config as C
+from warp_pf import cost_model as CM
 from warp_pf import plan as P
+from warp_pf import resources as R
 from warp_pf.merge import main as merge_main
 from warp_pf.sweep import main
 
@@ -277,7 +279,7 @@ def test_stop_in_production_cuts_a_short_segment_and_resumes_bitwise(whole, tmp_
 
 def test_dry_run_sizes_shards_by_time(tmp_path, capsys, monkeypatch):
     cfg, _ = write(tmp_path, "dry")
-    monkeypatch.setitem(P.MEASURED_RATES, "TESTCARD", 1e6)
+    monkeypatch.setitem(CM.MEASURED_RATES, "TESTCARD", 1e6)
     assert main([str(cfg), "--dry-run", "--for-device", "TESTCARD", "--shards", "2"]) == 0
     text = capsys.readouterr().out
     rows = [ln for ln in text.splitlines() if ln.startswith("  shard ")]
@@ -508,7 +510,7 @@ def test_concurrent_batches_in_turns_give_the_sequential_tables_and_stop_and_res
 def test_the_time_estimate_of_concurrent_batches_uses_the_rate_of_their_cells_together(tmp_path, capsys, monkeypatch):
     cfg, _ = write(tmp_path, "dry_turns")
     # a card whose rate grows with the cells in flight: 18 cells (0.18 replicas of N = 100) at 1e6, 72 at 4e6
-    monkeypatch.setitem(P.MEASURED_RATES, "TESTCARD", {0.18: 1e6, 0.72: 4e6})
+    monkeypatch.setitem(CM.MEASURED_RATES, "TESTCARD", {0.18: 1e6, 0.72: 4e6})
     base = [str(cfg), "--dry-run", "--for-device", "TESTCARD", "--set", "run.max_batch=2"]
 
     def rate(*extra) -> float:
@@ -550,8 +552,8 @@ def test_concurrent_batches_share_one_process_baseline_of_host_memory(tmp_path, 
     cfg, _ = write(tmp_path, "host")
     sw = C.resolve(C.load_toml(cfg))
     (b,) = P.plan(sw, "cpu")
-    one = P.batch_cost(sw, b.n, b.box, b.L, b.B, "cpu").host
-    monkeypatch.setattr(P, "host_available", lambda: int(1.5 * one))
+    one = R.batch_cost(sw, b.n, b.box, b.L, b.B, "cpu").host
+    monkeypatch.setattr(R, "host_available", lambda: int(1.5 * one))
     for k in (1, 8):
         assert main([str(cfg), "--dry-run", "--set", f"run.concurrent={k}"]) == 0, capsys.readouterr().err
         assert "1 batch(es)" in capsys.readouterr().out

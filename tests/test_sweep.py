@@ -23,7 +23,9 @@ import pandas as pd
 import pytest
 
 from warp_pf import config as C
+from warp_pf import cost_model as CM
 from warp_pf import plan as P
+from warp_pf import resources as R
 from warp_pf.batch import TIMING_COLUMNS
 from warp_pf.sweep import ResultsLock, main
 
@@ -282,7 +284,7 @@ def test_hostile_invocations_get_one_line_and_exit_2(tmp_path, capsys, args, mes
 
 def test_system_too_large_for_host_memory_is_refused(tmp_path, capsys, monkeypatch):
     cfg, out = write(tmp_path, replicas=1)
-    monkeypatch.setattr(P, "host_available", lambda: 300 << 20)
+    monkeypatch.setattr(R, "host_available", lambda: 300 << 20)
     assert main([str(cfg)]) == 2
     assert re.search(r"needs about .* of host memory; 300\.0 MiB is available", capsys.readouterr().err)
     assert not out.exists()
@@ -297,8 +299,8 @@ def test_field_snapshots_that_do_not_fit_the_disk_are_refused_also_by_the_dry_ru
         "[grid]\nd = [0.1]\nPe = [1.0]\n[protocol]\nfields_every = 50\nsample_every = 50\n"
         f"[run]\ndevice = 'cpu'\noutput = '{tmp_path / 'res'}'\n"
     )
-    monkeypatch.setattr(P, "host_available", lambda: 1 << 40)
-    monkeypatch.setattr(P.shutil, "disk_usage", lambda path: shutil._ntuple_diskusage(1 << 41, 1 << 40, 100 << 30))
+    monkeypatch.setattr(R, "host_available", lambda: 1 << 40)
+    monkeypatch.setattr(R.shutil, "disk_usage", lambda path: shutil._ntuple_diskusage(1 << 41, 1 << 40, 100 << 30))
     for args in ([str(p)], [str(p), "--dry-run"]):
         assert main(args) == 2
         err = capsys.readouterr().err
@@ -376,14 +378,14 @@ def test_dry_run_prints_plan_limits_and_writes_nothing(tmp_path, capsys, monkeyp
     assert "2 field snapshots" in txt and "0% of them spent on L > 41" in txt
     assert not out.exists()
     # a GPU gets an estimate only from a measured rate
-    monkeypatch.setattr(P, "MEASURED_RATES", {})
-    monkeypatch.setattr(P, "device_free", lambda device: (80 << 30, "NVIDIA H100 80GB HBM3"))
+    monkeypatch.setattr(CM, "MEASURED_RATES", {})
+    monkeypatch.setattr(R, "device_free", lambda device: (80 << 30, "NVIDIA H100 80GB HBM3"))
     cfgd = C.resolve(C.load_toml(cfg))
-    assert P.time_estimate(cfgd, P.plan(cfgd, "cpu"), "cuda:0", True) == (
-        "time: no measured GPU rate for NVIDIA H100 80GB HBM3, so no estimate (warp_pf.plan.MEASURED_RATES)"
+    assert CM.time_estimate(cfgd, P.plan(cfgd, "cpu"), "cuda:0", True) == (
+        "time: no measured GPU rate for NVIDIA H100 80GB HBM3, so no estimate (warp_pf.cost_model.MEASURED_RATES)"
     )
-    monkeypatch.setitem(P.MEASURED_RATES, "H100", 1e10)
-    assert "at 1.00e+10 cell-site updates/s (NVIDIA H100 80GB HBM3's rates measured" in P.time_estimate(
+    monkeypatch.setitem(CM.MEASURED_RATES, "H100", 1e10)
+    assert "at 1.00e+10 cell-site updates/s (NVIDIA H100 80GB HBM3's rates measured" in CM.time_estimate(
         cfgd, P.plan(cfgd, "cpu"), "cuda:0", True
     )
 
@@ -480,15 +482,23 @@ def test_blown_up_point_is_marked_the_rest_goes_on_and_the_exit_code_says_so(tmp
 
 
 def test_modules_import_downward_only():
-    """plan → batch → tables → sweep: executors use the batch module, nothing imports the CLI."""
+    """identity → resources → plan → cost_model; identity → batch → tables → sweep → merge: each module imports
+    only those below it (executors use the batch module, the batch knows nothing of packing or costs, nothing
+    imports a CLI)."""
+    runner = ["identity", "resources", "plan", "cost_model", "batch", "tables", "executors", "dask_executor"]
+    clis = {"sweep", "merge"}
     below = {
-        "config": set(),
-        "plan": {"sweep", "executors", "dask_executor", "batch", "tables"},
-        "batch": {"sweep", "executors", "dask_executor", "tables"},
-        "tables": {"sweep", "executors", "dask_executor"},
-        "executors": {"sweep", "tables"},
-        "dask_executor": {"sweep", "executors", "tables"},
-        "progress": {"sweep", "executors", "dask_executor", "batch", "tables", "plan"},
+        "config": {*runner, *clis},
+        "identity": {*runner[1:], *clis},
+        "resources": {*runner[2:], *clis},
+        "plan": {*runner[3:], *clis},
+        "cost_model": {*runner[4:], *clis},
+        "batch": {"resources", "plan", "cost_model", "tables", "executors", "dask_executor", *clis},
+        "tables": {"resources", "plan", "cost_model", "executors", "dask_executor", *clis},
+        "executors": {"tables", *clis},
+        "dask_executor": {"executors", "tables", *clis},
+        "sweep": {"merge"},
+        "progress": {*runner, *clis},
     }
     for mod, banned in below.items():
         tree = ast.parse((ROOT / "warp_pf" / f"{mod}.py").read_text())
@@ -537,7 +547,7 @@ def test_the_analysis_reads_arrays_and_files_only_and_imports_are_at_the_top():
 
 def test_more_local_dask_workers_than_cores_is_refused(tmp_path, capsys, monkeypatch):
     cfg, out = write(tmp_path, replicas=1)
-    monkeypatch.setattr(P.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(R.os, "cpu_count", lambda: 2)
     assert main([str(cfg), "--set", "run.executor='dask'", "--set", "run.workers=8"]) == 2
     assert "run.workers = 8: a LocalCluster of single-threaded workers on this host can use at most its 2 cores" in (
         capsys.readouterr().err
@@ -561,30 +571,31 @@ def test_device_memory_is_checked_before_anything_runs(tmp_path, monkeypatch):
     """One replica of N = 9, L = 41 takes 213.9 KiB of device memory: two φ buffers of padded 52 × 52
     subdomains, three h buffers of the 48 × 41 box, the per-cell arrays (warp_pf.layout)."""
     cfg = C.resolve(C.load_toml(write(tmp_path, replicas=2)[0]))
-    assert P.bytes_per_replica(cfg, 3, (48, 41), 41) == 2 * 9 * 52 * 52 * 4 + 3 * 48 * 41 * 4 + 9 * 84
+    assert R.bytes_per_replica(cfg, 3, (48, 41), 41) == 2 * 9 * 52 * 52 * 4 + 3 * 48 * 41 * 4 + 9 * 84
     stored = P.plan(cfg, "cpu")  # planned elsewhere: one batch of 8
-    monkeypatch.setattr(P, "device_free", lambda device: (1 << 20, "Tiny GPU"))
+    monkeypatch.setattr(R, "device_free", lambda device: (1 << 20, "Tiny GPU"))
     assert [b.B for b in P.plan(cfg, "cuda:0")] == [2, 2, 2, 2]  # half of 1 MiB holds 2
     with pytest.raises(C.ConfigError, match=r"batch 0 \(8 replicas of N = 9\) needs 1\.7 MiB .*resume there"):
-        P.check_resources(cfg, stored, "cuda:0", tmp_path / "res", stored=True)
-    monkeypatch.setattr(P, "device_free", lambda device: (100 << 10, "Tiny GPU"))
+        R.check_resources(cfg, stored, "cuda:0", tmp_path / "res", stored=True)
+    monkeypatch.setattr(R, "device_free", lambda device: (100 << 10, "Tiny GPU"))
     with pytest.raises(C.ConfigError, match=r"one replica of N = 9 with L = 41 needs 213\.9 KiB of device memory; "):
-        P.check_resources(cfg, P.plan(cfg, "cuda:0"), "cuda:0", tmp_path / "res")
+        R.check_resources(cfg, P.plan(cfg, "cuda:0"), "cuda:0", tmp_path / "res")
 
 
 def test_time_estimate_uses_the_rate_measured_at_each_batch_size(monkeypatch):
-    monkeypatch.setitem(P.MEASURED_RATES, "H100", {8: 4e10, 64: 8e10, 256: 1e11})
-    assert P.measured_rate("NVIDIA H100 80GB HBM3", 64) == 8e10
-    assert P.measured_rate("NVIDIA H100 80GB HBM3", 1) == 4e10  # clamped below the smallest measured B
-    assert P.measured_rate("NVIDIA H100 80GB HBM3", 128) == pytest.approx(9e10)  # halfway in log B
-    assert P.measured_rate("NVIDIA H100 80GB HBM3", None) == 1e11
-    assert P.measured_rate("NVIDIA A100", 64) is None
+    monkeypatch.setitem(CM.MEASURED_RATES, "H100", {8: 4e10, 64: 8e10, 256: 1e11})
+    assert CM.measured_rate("NVIDIA H100 80GB HBM3", 64) == 8e10
+    assert CM.measured_rate("NVIDIA H100 80GB HBM3", 1) == 4e10  # clamped below the smallest measured B
+    assert CM.measured_rate("NVIDIA H100 80GB HBM3", 128) == pytest.approx(9e10)  # halfway in log B
+    assert CM.measured_rate("NVIDIA H100 80GB HBM3", None) == 1e11
+    assert CM.measured_rate("NVIDIA A100", 64) is None
 
 
-def test_the_analysis_and_the_config_import_without_warp():
+def test_the_analysis_the_config_and_the_identity_import_without_warp():
+    """What reads results and checks them (the analysis, the config, a batch's identity) needs no GPU stack."""
     code = (
         "import sys, warp_pf.analysis.phases, warp_pf.analysis.msd, warp_pf.analysis.structure, "
-        "warp_pf.analysis.phase_diagram, warp_pf.config; "
+        "warp_pf.analysis.phase_diagram, warp_pf.config, warp_pf.identity; "
         "print(sorted(m for m in sys.modules if m == 'warp' or m == 'warp_pf.simulator'))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)

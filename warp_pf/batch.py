@@ -41,8 +41,8 @@ from .config import Sweep
 from .files import atomic_save_npz, atomic_write_json, load_verified_npz, sha256_file
 from .geometry import Box, triangular_lattice
 from .h5md import h5md_manifest, write_h5md
+from .identity import BatchSpec, manifest, manifest_difference, manifest_id, provenance
 from .params import ALPHA, KAPPA, V0, param_table
-from .plan import BatchSpec, manifest, manifest_difference, manifest_id, provenance
 from .simulator import Simulator, resolve_device
 from .turns import drain
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 from .batch import BatchResult, run_batch
 from .config import Sweep
+from .identity import manifest, manifest_id
 from .params import ConfigError
-from .plan import manifest, manifest_id
 from .simulator import init_warp
 
 

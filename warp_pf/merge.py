@@ -32,8 +32,9 @@ from . import config as C
 from .analysis.phase_diagram import draw_phase_diagram
 from .config import Sweep
 from .files import atomic_write_csv, atomic_write_json
+from .identity import BatchSpec, code_version
 from .params import ConfigError
-from .plan import BatchSpec, code_version, point_order, shard_assignment, stored_plan
+from .plan import point_order, shard_assignment, stored_plan
 from .sweep import check_output_path
 from .tables import RelabelError, aggregate, batch_rows, sort_rows
 

@@ -3,7 +3,7 @@
 One TOML file describes a sweep over the (d, Pe) grid with replicas (schema in
 :mod:`warp_pf.config` and the README).  The flow, one module per step:
 
-    config  (validate grid.toml)  →  plan  (batches, manifests, resource checks)
+    config  (validate grid.toml)  →  plan  (pack batches; identity, resources, cost_model)
         →  batch  (run one batch, write its files; executors decide where)
         →  tables  (replicas.csv, points.csv)  →  this CLI (lock, output directory, exit code)
 
@@ -34,26 +34,14 @@ import pandas as pd
 from . import config as C
 from .batch import TIMING_COLUMNS, BatchPaths, BatchResult, read_table  # noqa: F401  (TIMING_COLUMNS: public)
 from .config import Sweep
+from .cost_model import rate_model, shard_table, shards_for, time_estimate
 from .executors import make_executor
 from .files import atomic_write_json
 from .h5md import h5md_manifest
+from .identity import BatchSpec, code_version, manifest, provenance
 from .params import ConfigError
-from .plan import (
-    BatchSpec,
-    check_resources,
-    check_shard,
-    code_version,
-    describe_plan,
-    manifest,
-    plan,
-    plan_document,
-    provenance,
-    rate_model,
-    shard_table,
-    shards_for,
-    stored_plan,
-    time_estimate,
-)
+from .plan import check_shard, describe_plan, plan, plan_document, stored_plan
+from .resources import check_resources
 from .simulator import resolve_device
 from .tables import finish
 

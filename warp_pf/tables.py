@@ -40,7 +40,7 @@ from .analysis.phases import (
 from .batch import REPLICA_COLUMNS, BatchPaths, read_msd_prefix, read_series, read_table, relabel_rows
 from .config import Sweep
 from .files import atomic_write_csv
-from .plan import BatchSpec, manifest
+from .identity import BatchSpec, manifest
 
 POINT_COLUMNS = [
     "N",
