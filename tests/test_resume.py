@@ -10,6 +10,7 @@ import io
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -324,3 +325,65 @@ def test_a_second_sweep_while_one_runs_is_refused_and_the_first_finishes(tmp_pat
     assert re.search(rf"in use by another sweep \(host .*, pid {p.pid}, started .*res\.toml\)", err), err
     assert p.wait(timeout=300) == 0, p.stderr.read()
     assert_same_results(out, ref_one)
+
+
+def _finished_copy(ref: Path, tmp_path: Path) -> tuple[Path, Path]:
+    """A copy of the finished reference run under its own config (run.output is not part of what is simulated)."""
+    cfg, out = write(tmp_path, "res", **ONE)
+    shutil.copytree(ref, out)
+    return cfg, out
+
+
+def _edit_rows(table: Path, edit, reseal: bool) -> None:
+    from warp_pf.identity import rows_digest
+
+    doc = json.loads(table.read_text())
+    edit(doc["rows"])
+    if reseal:
+        doc["checksums"]["rows"] = rows_digest(doc["rows"])
+    elif "checksums" in doc and reseal is None:  # as a warp_pf without checksums wrote it
+        del doc["checksums"]
+    table.write_text(json.dumps(doc))
+
+
+@pytest.mark.parametrize(
+    "edit,reseal,message",
+    [
+        ("D_eff", False, r"batch_000\.json has rows that differ from what was written \(checksum mismatch"),
+        ("Pe", True, r"batch_000\.json row 1 has Pe = 3\.5 where its plan has 3\.0"),
+        ("D_eff", None, r"batch_000\.json \(written before tables carried checksums\) has D_eff values that differ"),
+    ],
+    ids=["number edited", "Pe edited, checksum made again", "number edited in a table without checksums"],
+)
+def test_a_finished_table_that_is_not_what_its_batch_wrote_is_recomputed(
+    tmp_path, capsys, ref_one, edit, reseal, message
+):
+    """An edited number fails the table's checksum; an edited Pe, checksum made again, the plan; an edited row
+    of a table without checksums (an older warp_pf's), its trajectory: the batch is recomputed, the tables are
+    an uninterrupted run's."""
+    cfg, out = _finished_copy(ref_one, tmp_path)
+    bump = {"D_eff": lambda v: v * 1.01, "Pe": lambda v: v + 0.5}[edit]
+    _edit_rows(out / "tables" / "batch_000.json", lambda rows: rows[1].update({edit: bump(rows[1][edit])}), reseal)
+    capsys.readouterr()
+    assert main([str(cfg)]) == 0
+    err = capsys.readouterr().err
+    assert re.search(message + r".*: recomputing the batch", err), err
+    assert_same_results(out, ref_one)
+
+
+def test_an_edited_plan_is_packed_again_and_a_table_without_checksums_is_reused(tmp_path, capsys, ref_one):
+    """plan.json with a seed that is not its task's is not used (the batches are packed again, the finished
+    tables that match are kept); a finished table of an older warp_pf that agrees with its trajectory is reused."""
+    cfg, out = _finished_copy(ref_one, tmp_path)
+    plan_doc = json.loads((out / "plan.json").read_text())
+    plan_doc["batches"][0]["seed"][2] += 1
+    (out / "plan.json").write_text(json.dumps(plan_doc))
+    _edit_rows(out / "tables" / "batch_000.json", lambda rows: None, None)
+    capsys.readouterr()
+    assert main([str(cfg)]) == 0
+    err = capsys.readouterr().err
+    assert "plan.json gives batch 0's replica (d = 2, Pe = 1, #0) a seed that is not its task's: packing" in err, err
+    assert "batch 0: batch_000.json was written before tables carried checksums: its rows agree with its" in err
+    assert "recomputing" not in err and "[batch" not in err  # nothing was simulated
+    assert_same_results(out, ref_one)
+    assert json.loads((out / "plan.json").read_text()) != plan_doc

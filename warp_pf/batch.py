@@ -40,8 +40,18 @@ from .analysis.structure import STRUCTURE_COLUMNS, eccentricity, local_overlap, 
 from .config import Sweep
 from .files import atomic_save_npz, atomic_write_json, load_verified_npz, sha256_file
 from .geometry import Box, triangular_lattice
-from .h5md import h5md_manifest, write_h5md
-from .identity import BatchSpec, manifest, manifest_difference, manifest_id, provenance
+from .h5md import h5md_manifest, kept_series, write_h5md
+from .identity import (
+    BatchSpec,
+    TableInvalid,
+    check_table,
+    manifest,
+    manifest_difference,
+    manifest_id,
+    provenance,
+    series_problem,
+    table_checksums,
+)
 from .params import ALPHA, KAPPA, V0, param_table
 from .simulator import Simulator, resolve_device
 from .turns import drain
@@ -124,41 +134,114 @@ def _stderr(msg: str) -> None:
 
 
 # ---------------------------------------------------------------------- finished batches
-def read_table(path: Path, man: dict | None = None) -> pd.DataFrame:
-    """The replica rows of a finished batch; ``ValueError`` if unreadable or (given ``man``) not this batch."""
+def read_table(path: Path, man: dict) -> pd.DataFrame:
+    """The replica rows of a finished batch, checked (:func:`warp_pf.identity.check_table`): ``TableInvalid``
+    (a ``ValueError``) if unreadable, another batch's, not its plan's replicas or not what was written;
+    ``FileNotFoundError`` if there is none.  ``attrs``: the [analysis] settings of its analysis columns
+    (``analysis``) and its ``checksums`` (None: written before tables carried them)."""
     try:
         doc = json.loads(path.read_text())
-        rows = doc["rows"]
-        found = doc["manifest"]
     except FileNotFoundError:
         raise
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise ValueError(f"{path.name} is unreadable ({type(e).__name__})") from None
-    if man is not None:
-        diff = manifest_difference(found, man)
-        if diff:
-            raise ValueError(f"{path.name} belongs to another batch ({diff})")
-        if len(rows) != len(man["d"]):
-            raise ValueError(f"{path.name} has {len(rows)} rows for {len(man['d'])} replicas")
-    df = pd.DataFrame(rows, columns=REPLICA_COLUMNS)
+    except (OSError, ValueError) as e:
+        raise TableInvalid(f"{path.name} is unreadable ({type(e).__name__})") from None
+    try:
+        check_table(doc, man)
+    except TableInvalid as e:
+        raise TableInvalid(f"{path.name} {e}") from None
+    df = pd.DataFrame(doc["rows"], columns=REPLICA_COLUMNS)
     df.attrs["analysis"] = doc.get("analysis")  # the [analysis] settings its analysis columns were computed with
+    df.attrs["checksums"] = doc.get("checksums")
     return df
 
 
-def trajectory_problem(p: BatchPaths, man: dict, samples: int) -> str | None:
-    """Why the finished batch's trajectory files cannot be used, or None if they look right."""
+def trajectory_problem(p: BatchPaths, man: dict, samples: int | None, series: str | None = None) -> str | None:
+    """Why the finished batch's trajectory cannot be used, or None if it is this batch's, of the right shape
+    and (given ``series``, the digest its table recorded) holds the series the batch wrote."""
+    name = p.trajectory.name
     if not p.trajectory.exists():
-        return f"trajectory {p.trajectory.name} is missing"
+        return f"trajectory {name} is missing"
     try:
         info = h5md_manifest(p.trajectory)
     except ValueError as e:
         return f"trajectory is damaged: {e}"
     diff = manifest_difference(info["manifest"], man)
     if diff:
-        return f"trajectory {p.trajectory.name} belongs to another batch ({diff})"
+        return f"trajectory {name} belongs to another batch ({diff})"
     if info["series_shape"][1:] != [len(man["d"])] or samples is not None and info["series_shape"][0] != samples:
-        return f"trajectory {p.trajectory.name} has series of shape {info['series_shape']}"
+        return f"trajectory {name} has series of shape {info['series_shape']}"
+    if series is not None:
+        try:
+            problem = series_problem(kept_series(p.trajectory), series)
+        except ValueError as e:
+            return f"trajectory is damaged: {e}"
+        if problem:
+            return f"trajectory {name}: {problem}"
     return None
+
+
+def finished_rows(cfg: Sweep, p: BatchPaths, man: dict) -> tuple[pd.DataFrame, str | None]:
+    """A finished batch's rows, checked, and what is wrong with its trajectory (None: nothing).
+
+    ``TableInvalid`` when the rows cannot be trusted (:func:`read_table`), ``FileNotFoundError`` without
+    a table.  A table that records checksums is checked against them, and its trajectory's kept series
+    against theirs.  One written before tables carried checksums is checked against its trajectory
+    instead (:func:`legacy_row_problem`) when that can be read; when it cannot, the trajectory's problem
+    says so."""
+    rows = read_table(p.table, man)
+    sums = rows.attrs["checksums"]
+    problem = trajectory_problem(p, man, cfg.protocol.samples, sums["series"] if sums else None)
+    if sums is None:
+        if problem:
+            return (
+                rows,
+                f"{problem}; {p.table.name} was written before tables carried checksums, so its rows are unchecked",
+            )
+        mismatch = legacy_row_problem(cfg, p, rows)
+        if mismatch:
+            raise TableInvalid(f"{p.table.name} (written before tables carried checksums) {mismatch}")
+    return rows, problem
+
+
+def legacy_row_problem(cfg: Sweep, p: BatchPaths, rows: pd.DataFrame) -> str | None:
+    """How the rows of a table without checksums differ from the trajectory they were computed from
+    (None: they agree): the parameters it stores (d, Pe, α, K, v0, seed, replica, L, status) exactly, the
+    analysis columns recomputed from its kept series under the table's own [analysis] settings (numbers to
+    1e-9 relative — another NumPy may round a fit differently — labels, counts and flags exactly).
+    ``fail_step``, ``border_max`` and the timing columns are in no other file and stay unchecked."""
+    analysis = rows.attrs.get("analysis")
+    if not isinstance(analysis, dict):
+        return "has no record of the [analysis] settings its labels were computed with"
+    try:
+        with h5py.File(p.trajectory, "r") as f:
+            par = {k: f["parameters"][k][()] for k in ("d", "Pe", "alpha", "K", "v0", "seed", "replica", "L", "status")}
+        psi6, defects, msd = read_series(p)
+        own = cfg.with_overrides([(f"analysis.{k}", v) for k, v in analysis.items()])
+    except Exception as e:  # an unreadable file or settings this code cannot take: the rows cannot be checked
+        return f"cannot be checked against its trajectory ({type(e).__name__}: {e})"
+    par["status"] = par["status"].astype(str)
+    for k, want in par.items():
+        got = rows[k].to_numpy()
+        try:
+            same = len(got) == len(want) and bool((got.astype(want.dtype) == want).all())
+        except (TypeError, ValueError):  # a value of another type than the trajectory's
+            same = False
+        if not same:
+            return f"has {k} values that differ from its trajectory's"
+    again = relabel_rows(own, rows, psi6, defects, msd)
+    for col in ANALYSIS_COLUMNS:
+        if not _same_column(rows[col].to_numpy(), again[col].to_numpy()):
+            return f"has {col} values that differ from those its kept series give"
+    return None
+
+
+def _same_column(a: np.ndarray, b: np.ndarray) -> bool:
+    if a.dtype.kind == "f" or b.dtype.kind == "f":
+        try:
+            return np.allclose(a.astype(float), b.astype(float), rtol=1e-9, atol=0.0, equal_nan=True)
+        except (TypeError, ValueError):
+            return False
+    return [str(x) for x in a] == [str(x) for x in b]
 
 
 # ---------------------------------------------------------------------- checkpoints
@@ -325,16 +408,16 @@ def batch_turns(
         result.messages.append(msg)
         log(f"batch {spec.id}: {msg}")
 
-    S = cfg.protocol.samples
     rebuilding = False
     if p.table.exists():
         try:
-            read_table(p.table, man)
+            rows, problem = finished_rows(cfg, p, man)
         except (ValueError, FileNotFoundError) as e:
             say(f"{e}: recomputing the batch")
             p.table.unlink(missing_ok=True)
         else:
-            problem = trajectory_problem(p, man, S)
+            if rows.attrs["checksums"] is None and problem is None:
+                say(f"{p.table.name} was written before tables carried checksums: its rows agree with its trajectory")
             if problem is None:
                 if p.bdir.exists():
                     _remove_batch_dir(p)  # left over from a kill after it finished
@@ -346,7 +429,7 @@ def batch_turns(
             else:
                 result.action = "reused-incomplete"
                 result.problem = (
-                    f"{problem} (its table is intact; to recompute it, delete {p.table.relative_to(p.out)} and rerun)"
+                    f"{problem} (its table is kept; to recompute it, delete {p.table.relative_to(p.out)} and rerun)"
                 )
                 say(result.problem)
                 return result
@@ -480,9 +563,12 @@ def _run(
         msd_prefix=None if msd_prefix is None else (lags[: len(msd_prefix)], msd_prefix),
         structure=structure,
     )
+    # the table records what the batch wrote, read back from its file (so the digest is of the series as
+    # stored), beside the manifest: a rerun or a merge trusts a row or a series only if it matches
+    sums = table_checksums(rows, kept_series(p.trajectory))
     atomic_write_json(
         p.table,
-        {"manifest": man, "provenance": provenance(), "analysis": cfg.analysis_key, "rows": rows},
+        {"manifest": man, "provenance": provenance(), "analysis": cfg.analysis_key, "checksums": sums, "rows": rows},
         indent=None,
     )
     _remove_batch_dir(p)

@@ -170,6 +170,29 @@ def h5md_manifest(path: str | os.PathLike) -> dict:
     return {"manifest": man, "series_shape": list(shape), "keep": kept}
 
 
+#: the groups a batch's table checksums (warp_pf.identity.series_digest): what the tables, labels and figures
+#: are computed from, whatever run.keep is; positions and fields (run.keep = "full") only carry Fletcher-32
+KEPT_GROUPS = ("observables", "parameters", "structure")
+
+
+def kept_series(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Every dataset under :data:`KEPT_GROUPS`, by its path in the file; ``ValueError`` if unreadable."""
+    out: dict[str, np.ndarray] = {}
+    try:
+        with h5py.File(path, "r") as f:
+
+            def keep(name: str, obj) -> None:
+                if isinstance(obj, h5py.Dataset):
+                    out[obj.name.lstrip("/")] = obj[()]
+
+            for group in KEPT_GROUPS:
+                if group in f:
+                    f[group].visititems(keep)
+    except Exception as e:  # h5py raises OSError/KeyError/RuntimeError for damaged files
+        raise ValueError(f"{Path(path).name}: unreadable ({type(e).__name__}: {e})") from None
+    return out
+
+
 def read_h5md(path: str | os.PathLike) -> dict:
     """Read a batch file back into plain NumPy arrays."""
     out: dict = {}

@@ -34,11 +34,11 @@ from .config import Sweep
 from .files import atomic_write_csv, atomic_write_json
 from .identity import BatchSpec, code_version
 from .params import ConfigError
-from .plan import point_order, shard_assignment, stored_plan
+from .plan import point_order, read_plan, shard_assignment
 from .sweep import check_output_path
-from .tables import RelabelError, aggregate, batch_rows, sort_rows
+from .tables import aggregate, finished_batch, sort_rows
 
-EXIT_OK, EXIT_REFUSED, EXIT_PARTIAL = 0, 2, 3
+EXIT_OK, EXIT_REFUSED, EXIT_INCOMPLETE = 0, 2, 3
 
 
 @dataclass
@@ -75,9 +75,10 @@ def open_shard(path: Path) -> Shard:
         raise _refuse(path, f"config.json is not a valid config ({e})") from None
     except (OSError, ValueError, TypeError, AttributeError) as e:
         raise _refuse(path, f"config.json is unreadable ({type(e).__name__})") from None
-    batches = stored_plan(path / "plan.json", cfg)
+    batches, why = read_plan(path / "plan.json", cfg)
     if batches is None:
-        raise _refuse(path, "plan.json is missing or does not match its config.json (an unstarted or damaged run)")
+        hint = "an unstarted run, or a damaged one" if why == "is missing" else "damaged, or edited"
+        raise _refuse(path, f"plan.json {why} ({hint}: rerun its sweep command, which packs its batches again)")
     try:
         versions = json.loads((path / "versions.json").read_text())
     except (OSError, ValueError):
@@ -184,15 +185,23 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
             f"N = {miss[0][0] ** 2}, d = {miss[0][1]:g}, Pe = {miss[0][2]:g}); merge them too, or --partial"
         )
     frames: list[pd.DataFrame] = []
+    problems: list[str] = []
     analysis = [(f"analysis.{k}", v) for k, v in cfg.raw["analysis"].items()]
     for s in shards:
         own = s.cfg.with_overrides(analysis)  # the shard's run (its manifests), the merge's labels
         for b in s.batches:
             try:
-                rows = batch_rows(own, s.path, b)
-            except RelabelError as e:
-                raise _refuse(s.path, str(e)) from None
-            frames.append(rows.assign(shard=s.cfg.run.shard))  # where it ran, beside its batch
+                fb = finished_batch(own, s.path, b)
+            except FileNotFoundError:
+                raise _refuse(
+                    s.path, f"unfinished: batch {b.id} has no results (resume it: rerun its sweep command)"
+                ) from None
+            except ValueError as e:  # the table cannot be trusted: nothing is merged
+                raise _refuse(s.path, f"tables/{e}; rerun its sweep command, which recomputes that batch") from None
+            if fb.problem:
+                hint = "rerun its sweep command: it rebuilds the trajectory from the batch's segments where it can"
+                problems.append(f"{s.path}: {fb.problem} ({hint}, else says what to delete)")
+            frames.append(fb.rows.assign(shard=s.cfg.run.shard))  # where it ran, beside its batch
     rows = sort_rows(frames)
     points = aggregate(rows, cfg)
     out.mkdir(parents=True, exist_ok=True)
@@ -217,11 +226,14 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
             "unfinished": [str(s.path) for s, _ in waiting],
             "missing_points": [[n * n, d, pe] for n, d, pe in miss],
             "missing_shards": missing_shards,
+            "problems": problems,
         },
     )
     if cfg.analysis.figure and len(points):
         draw_phase_diagram(points, out / "figures")
     log(f"merged {len(shards)} shard(s), {len(have)} points, {len(rows)} replicas into {out}/")
+    for p in problems:
+        print(f"incomplete: {p}", file=sys.stderr)
     if miss:
         print(
             f"partial: {len(miss)} of {len(point_order(cfg))} points missing"
@@ -229,8 +241,9 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
             + "; listed in merge.json",
             file=sys.stderr,
         )
-        return EXIT_PARTIAL
-    return EXIT_OK
+    if problems:
+        print(f"exit {EXIT_INCOMPLETE}: merged, but {len(problems)} trajectory file(s) need attention", file=sys.stderr)
+    return EXIT_INCOMPLETE if miss or problems else EXIT_OK
 
 
 def check_out(out_arg: str, dirs: list[str]) -> Path:

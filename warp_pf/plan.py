@@ -126,21 +126,47 @@ def plan_document(cfg: Sweep, batches: list[BatchSpec]) -> dict:
 
 def stored_plan(path: Path, cfg: Sweep) -> list[BatchSpec] | None:
     """The plan a previous run of this config stored (so a resume packs exactly as it did), else None."""
+    batches, _ = read_plan(path, cfg)
+    return batches
+
+
+def read_plan(path: Path, cfg: Sweep) -> tuple[list[BatchSpec] | None, str]:
+    """(the stored plan, '') or (None, why it cannot be used: a predicate for "plan.json").
+
+    The plan must be this config's packing of exactly this RESULTS_DIR's tasks, every batch the box
+    of its N and every replica the seed its task hashes to (``config.task_seed``): a plan is what every
+    batch's manifest, and so every check of its files, is made from."""
     try:
         doc = json.loads(path.read_text())
-        if not (isinstance(doc, dict) and doc.get("format") == PLAN_FORMAT):
-            return None
+    except FileNotFoundError:
+        return None, "is missing"
+    except (OSError, ValueError) as e:
+        return None, f"is unreadable ({type(e).__name__})"
+    try:
+        if not isinstance(doc, dict) or doc.get("format") != PLAN_FORMAT:
+            return None, f"is of another format ({doc.get('format') if isinstance(doc, dict) else '?'!r})"
         if doc.get("config_hash") != cfg.config_hash:
-            return None
+            return None, "was planned for another config"
         batches = [BatchSpec.from_dict(b) for b in doc["batches"]]
-    except (OSError, ValueError, KeyError, TypeError, IndexError):
-        return None
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as e:
+        return None, f"is unreadable ({type(e).__name__})"
     # the stored plan must cover exactly the tasks this config asks for
     want = sorted((n, d, pe, r, L) for n, L, d, pe, r in shard_tasks(cfg))
-    have = sorted((b.n, d, pe, r, b.L) for b in batches for d, pe, r in zip(b.d, b.Pe, b.replica, strict=True))
-    if want != have or [b.id for b in batches] != list(range(len(batches))):
-        return None
-    return batches
+    have = sorted((b.n, d, pe, r, b.L) for b in batches for d, pe, r in zip(b.d, b.Pe, b.replica, strict=False))
+    if [b.id for b in batches] != list(range(len(batches))):
+        return None, "does not number its batches 0, 1, …"
+    if any(not (len(b.d) == len(b.Pe) == len(b.replica) == len(b.seed)) for b in batches) or want != have:
+        return None, "does not hold this config's tasks"
+    for b in batches:
+        if b.box != cfg.box(b.n):
+            return None, f"gives batch {b.id} the box {b.box[0]}×{b.box[1]}, not its N's"
+        for d, pe, r, seed in zip(b.d, b.Pe, b.replica, b.seed, strict=True):
+            if seed != C.task_seed(cfg.grid.seed, b.n, d, pe, r):
+                return (
+                    None,
+                    f"gives batch {b.id}'s replica (d = {d:g}, Pe = {pe:g}, #{r}) a seed that is not its task's",
+                )
+    return batches, ""
 
 
 def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = None, rate_line: str = "") -> str:

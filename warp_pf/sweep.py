@@ -40,7 +40,7 @@ from .files import atomic_write_json
 from .h5md import h5md_manifest
 from .identity import BatchSpec, code_version, manifest, provenance
 from .params import ConfigError
-from .plan import check_shard, describe_plan, plan, plan_document, stored_plan
+from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
 from .resources import check_resources
 from .simulator import resolve_device
 from .tables import finish
@@ -370,7 +370,9 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     try:
-        stored = stored_plan(out / "plan.json", cfg)
+        stored, why = read_plan(out / "plan.json", cfg)
+        if stored is None and (out / "plan.json").exists():
+            print(f"plan.json {why}: packing the batches again (tables that match a batch are kept)", file=sys.stderr)
         if stored is not None and [b.to_dict() for b in stored] != [b.to_dict() for b in batches]:
             print("using the plan stored in RESULTS_DIR (the packing of its first run)", file=sys.stderr)
             batches = stored

@@ -23,6 +23,7 @@ change of thresholds or of method B needs no rerun.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,7 @@ from .analysis.phases import (
     pool_psi6,
     structural_label,
 )
-from .batch import REPLICA_COLUMNS, BatchPaths, read_msd_prefix, read_series, read_table, relabel_rows
+from .batch import REPLICA_COLUMNS, BatchPaths, finished_rows, read_msd_prefix, read_series, relabel_rows
 from .config import Sweep
 from .files import atomic_write_csv
 from .identity import BatchSpec, manifest
@@ -69,41 +70,54 @@ POINT_COLUMNS = [
 ]
 
 
-class RelabelError(ValueError):
-    """A finished batch's analysis columns are stale and its series cannot be read to recompute them."""
+@dataclass
+class FinishedBatch:
+    """A finished batch's rows under a config's [analysis] settings, and what is wrong with its files.
+
+    ``problem``: what is wrong with its trajectory (None: nothing); ``stale``: the rows had to be
+    relabelled and could not be (the trajectory's problem), so they keep the labels of the settings
+    they were computed with, as the table recorded them."""
+
+    rows: pd.DataFrame
+    problem: str | None = None
+    stale: bool = False
 
 
-def batch_rows(cfg: Sweep, out: Path, b: BatchSpec, man: dict | None = None) -> pd.DataFrame:
-    """The replica rows of a finished batch under this config's [analysis] settings (relabelled from the
-    kept series when the batch was analysed with others).  ``ValueError`` / ``FileNotFoundError`` if the
-    batch has no valid table; :class:`RelabelError` if it must be relabelled and cannot be."""
+def finished_batch(cfg: Sweep, out: Path, b: BatchSpec, man: dict | None = None) -> FinishedBatch:
+    """The replica rows of a finished batch, checked against its table's checksums and its plan
+    (:func:`warp_pf.batch.finished_rows`), relabelled from the kept series when the batch was analysed
+    with other [analysis] settings.  ``TableInvalid`` (a ``ValueError``) / ``FileNotFoundError`` if the
+    batch has no table that can be trusted."""
     p = BatchPaths(Path(out), b.id)
     man = man if man is not None else manifest(cfg, b)
-    rows = read_table(p.table, man)
-    if rows.attrs.get("analysis") != cfg.analysis_key:
-        try:
-            psi6, defects, msd = read_series(p, man)
-        except ValueError as e:
-            raise RelabelError(f"batch {b.id} was analysed with other [analysis] settings and {e}") from None
-        rows = relabel_rows(cfg, rows, psi6, defects, msd)
-    return rows
+    rows, problem = finished_rows(cfg, p, man)
+    if rows.attrs.get("analysis") == cfg.analysis_key:
+        return FinishedBatch(rows, problem)
+    if problem:
+        return FinishedBatch(
+            rows,
+            f"batch {b.id} was analysed with other [analysis] settings and {problem}: its rows keep those labels",
+            stale=True,
+        )
+    psi6, defects, msd = read_series(p)  # just checked against the digest its table recorded
+    return FinishedBatch(relabel_rows(cfg, rows, psi6, defects, msd))
 
 
 def collect(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
     """All replica rows of the finished batches, in a fixed order (N, d, Pe, replica).
 
-    A batch without a valid table is left out (the sweep reports it); one that cannot be relabelled
-    keeps its stored columns and is reported in ``problems``."""
+    A batch without a table that can be trusted is left out (the sweep reports it); one that cannot be
+    relabelled keeps its stored columns and is reported in ``problems`` (its trajectory's other problems
+    are the batch's own to report)."""
     frames = []
     for b in batches:
         try:
-            frames.append(batch_rows(cfg, out, b))
-        except RelabelError as e:
-            if problems is not None:
-                problems.append(str(e))
-            frames.append(read_table(BatchPaths(Path(out), b.id).table, manifest(cfg, b)))
+            fb = finished_batch(cfg, out, b)
         except (ValueError, FileNotFoundError):
             continue
+        if fb.stale and problems is not None:
+            problems.append(fb.problem)
+        frames.append(fb.rows)
     return sort_rows(frames)
 
 
@@ -212,10 +226,12 @@ def short_run(cfg: Sweep, out: Path, batches: list[BatchSpec]) -> tuple[pd.DataF
         p = BatchPaths(Path(out), b.id)
         man = manifest(cfg, b)  # the long run's files
         try:
-            rows = read_table(p.table, man)
-            psi6, defects, _ = read_series(p, man)
-        except (ValueError, FileNotFoundError):
+            rows, problem = finished_rows(cfg, p, man)  # a table that cannot be trusted raises
+        except FileNotFoundError:
             continue  # not finished
+        if problem:
+            raise ValueError(f"batch {b.id} cannot be read as a short run: {problem}")
+        psi6, defects, _ = read_series(p)
         frames.append(relabel_rows(short, rows, psi6[:S], defects[:S], read_msd_prefix(p)))
     replicas = sort_rows(frames)
     return replicas, aggregate(replicas, short), short
