@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 from pathlib import Path
 
 import h5py
 import numpy as np
+import pandas as pd
 import pytest
 
 from warp_pf import config as C
@@ -161,7 +163,7 @@ def test_merge_refuses_what_is_not_one_sweep(whole, shards3, tmp_path, capsys):
     assert "shard 1/3 is given twice" in refused(s0, s1, s1)
     assert f"{whole}: point" in refused(s0, whole) and "shards overlap" in refused(s0, whole)
     err = refused(s0, s2)
-    assert "missing shards 1/3" in err and "--partial" in err
+    assert "missing shard 1/3 of the sweep (2 of 6 points" in err and "--partial" in err
     # another config: same grid, other physics
     cfg, _ = write(tmp_path, "other")
     other = tmp_path / "other"
@@ -195,7 +197,7 @@ def test_partial_merge_writes_the_points_present_and_lists_the_missing(whole, sh
     err = capsys.readouterr().err
     doc = json.loads((out / "merge.json").read_text())
     n_missing = len(cells(s1_points := shards3[1] / "points.csv")) - 1
-    assert f"partial: {n_missing} of 6 points missing (shards 1/3)" in err
+    assert f"partial: {n_missing} of 6 points missing (shard 1/3)" in err
     assert doc["missing_shards"] == ["1/3"]
     missing = [[int(r[0]), float(r[1]), float(r[2])] for r in cells(s1_points)[1:]]
     assert doc["missing_points"] == missing
@@ -466,7 +468,7 @@ def test_partial_merge_counts_an_unfinished_shard_as_missing(shards3, tmp_path, 
     assert "unfinished: batch 0" in capsys.readouterr().err
     assert merge_main([str(s0), str(stopped), str(s2), "--out", str(tmp_path / "m"), "--partial"]) == 3
     err = capsys.readouterr().err
-    assert f"{stopped} (shard 1/3) is unfinished" in err and "(shards 1/3)" in err
+    assert f"{stopped} (shard 1/3) is unfinished" in err and "(shard 1/3)" in err
     doc = json.loads((tmp_path / "m" / "merge.json").read_text())
     assert doc["unfinished"] == [str(stopped)] and doc["missing_shards"] == ["1/3"]
 
@@ -589,3 +591,254 @@ def test_a_long_run_read_as_a_short_one_labels_as_the_short_run(tmp_path):
     # the long run's own labels come from all 800 steps: the prefix MSD is a different curve
     long_reps = pd.read_csv(long_out / "replicas.csv")
     assert not np.array_equal(long_reps["D_eff"].to_numpy(float), reps["D_eff"].to_numpy(float))
+
+
+# ---------------------------------------------------------------------- a merge as safe as a sweep (issue 27)
+RELABEL = ["--set", "analysis.d_eff_threshold=2e-3", "--set", "analysis.psi6_sem_threshold=3.7e-3"]
+
+
+def copy_of(shard: Path, tmp_path: Path) -> Path:
+    dest = tmp_path / shard.name
+    shutil.copytree(shard, dest)
+    return dest
+
+
+def edit_table(path: Path, edit, reseal: bool = False) -> None:
+    """Edit a table's document in place; ``reseal``: recompute its rows' checksum, as a careful forger would."""
+    from warp_pf.identity import rows_digest
+
+    doc = json.loads(path.read_text())
+    edit(doc)
+    if reseal:
+        doc["checksums"]["rows"] = rows_digest(doc["rows"])
+    path.write_text(json.dumps(doc))
+
+
+def _row0(**change):
+    return lambda doc: doc["rows"][0].update({k: f(doc["rows"][0][k]) for k, f in change.items()})
+
+
+TABLE_EDITS = {
+    "number": (_row0(D_eff=lambda v: v * 1.01), False, r"batch_000\.json has rows that differ from what was written"),
+    "label": (_row0(label_A=lambda v: "liquid" if v != "liquid" else "solid"), False, "differ from what was written"),
+    "status": (_row0(status=lambda v: "non_finite"), False, "differ from what was written"),
+    "Pe, resealed": (_row0(Pe=lambda v: v + 0.5), True, r"batch_000\.json row 0 has Pe = \d\.5 where its plan has \d"),
+    "seed, resealed": (_row0(seed=lambda v: v + 1), True, r"row 0 has seed = \d+ where its plan has \d+"),
+    "row dropped": (lambda doc: doc["rows"].pop(), False, r"batch_000\.json has 3 rows for 4 replicas"),
+}
+
+
+@pytest.mark.parametrize("edit", [*TABLE_EDITS, "seed in plan.json"])
+def test_merge_refuses_rows_that_are_not_what_their_batch_wrote(shards3, tmp_path, capsys, edit):
+    """An edited number, label or status fails the table's checksum; an edited Pe or seed with the checksum
+    made again fails the plan; a dropped row, the replica count; an edited plan.json, the config's seeds.
+    Each is refused with one line naming the file, no traceback, nothing written."""
+    s0, s1, s2 = shards3
+    s1 = copy_of(s1, tmp_path)
+    if edit in TABLE_EDITS:
+        change, reseal, want = TABLE_EDITS[edit]
+        edit_table(s1 / "tables" / "batch_000.json", change, reseal)
+    else:
+        plan = json.loads((s1 / "plan.json").read_text())
+        plan["batches"][0]["seed"][1] += 1
+        (s1 / "plan.json").write_text(json.dumps(plan))
+        want = r"plan\.json gives batch 0's replica \(d = .*\) a seed that is not its task's .*rerun its sweep command"
+    out = tmp_path / "merged"
+    capsys.readouterr()
+    assert merge_main([str(s0), str(s1), str(s2), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"error: {s1}: ") and "Traceback" not in err, err
+    assert re.search(want, err), err
+    assert not out.exists() and not list(tmp_path.glob(".merged.*"))  # nothing merged, not even a lock
+
+
+@pytest.mark.parametrize("damage", ["truncated", "deleted", "series edited"])
+def test_merge_reports_a_damaged_trajectory_as_the_sweep_does(whole, shards3, tmp_path, capsys, damage):
+    """Exit 3 with the file named, with and without relabelling: the verified rows are merged; a batch that
+    had to be relabelled from the damaged file keeps the labels it was computed with (as the sweep's tables
+    do), so a series edited through h5py (checksums of HDF5 made again) is never used."""
+    s0, s1, s2 = shards3
+    s1 = copy_of(s1, tmp_path)
+    traj = s1 / "trajectories" / "batch_000.h5"
+    if damage == "truncated":
+        traj.write_bytes(traj.read_bytes()[:4000])
+    elif damage == "deleted":
+        traj.unlink()
+    else:
+        with h5py.File(traj, "a") as f:
+            f["observables/psi6/value"][...] = 0.5 * f["observables/psi6/value"][()]
+    for relabel in ([], RELABEL):
+        out = tmp_path / f"merged_{len(relabel)}"
+        capsys.readouterr()
+        assert merge_main([str(s0), str(s1), str(s2), "--out", str(out), *relabel]) == 3
+        err = capsys.readouterr().err
+        assert re.search(rf"incomplete: {s1}: .*batch_000\.h5", err) and "exit 3: merged, but 1 trajectory file" in err
+        assert len(json.loads((out / "merge.json").read_text())["problems"]) == 1
+        merged = pd.read_csv(out / "replicas.csv")
+        if not relabel:  # the rows are the verified tables', as they were written
+            for name in ("points.csv", "replicas.csv"):
+                assert cells(out / name) == cells(whole / name), name
+        else:
+            own = pd.read_csv(s1 / "replicas.csv")
+            mine = merged[merged["shard"] == "1/3"].reset_index(drop=True)
+            assert mine["label_dynamical"].tolist() == own["label_dynamical"].tolist()
+            assert mine["D_eff"].tolist() == own["D_eff"].tolist()
+            assert "with other [analysis] settings" in err and "keep those labels" in err
+    if damage == "series edited":  # and its own sweep says the same
+        cfg, _ = write(tmp_path, "s")
+        assert main([str(cfg), "--shard", "1/3", "--out", str(s1)]) == 3
+        assert re.search(r"incomplete: trajectory batch_000\.h5: its kept series differ", capsys.readouterr().err)
+
+
+def test_tables_written_before_checksums_are_checked_against_their_trajectories(whole, shards3, tmp_path, capsys):
+    """An older warp_pf's RESULTS_DIR (no checksums in its tables) still merges, its rows checked against the
+    parameters and series of its trajectories; one edited is refused.  The committed reproduction data are
+    such directories."""
+    s0, s1, s2 = shards3
+    s1 = copy_of(s1, tmp_path)
+    for t in (s1 / "tables").glob("batch_*.json"):
+        edit_table(t, lambda doc: doc.pop("checksums"))
+    out = tmp_path / "merged"
+    assert merge_main([str(s0), str(s1), str(s2), "--out", str(out)]) == 0
+    assert "were written before tables carried checksums; their rows were checked" in capsys.readouterr().out
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(out / name) == cells(whole / name), name
+    sources = json.loads((out / "merge.json").read_text())["sources"]
+    assert [s["tables_without_checksums"] for s in sources] == [[], [0], []]
+    edit_table(s1 / "tables" / "batch_000.json", _row0(psi6_mean=lambda v: v * 1.01))
+    assert merge_main([str(s0), str(s1), str(s2), "--out", str(tmp_path / "m2")]) == 2
+    err = capsys.readouterr().err
+    assert (
+        "(written before tables carried checksums) has psi6_mean values that differ from those its kept series" in err
+    )
+    data = Path(__file__).resolve().parents[1] / "docs" / "data" / "cpu_short_n36"
+    shards = [str(data / "shard_0of2"), str(data / "shard_1of2")]
+    assert merge_main([*shards, "--out", str(tmp_path / "repro"), "--set", "analysis.figure=false"]) == 0
+
+
+def snapshot(d: Path) -> dict[str, bytes] | None:
+    """Every file under ``d`` with its bytes (None: no directory)."""
+    return (
+        {p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+        if d.exists()
+        else None
+    )
+
+
+def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
+    """Run the merge in a forked child, SIGKILLed right after its n-th file operation — an atomic file write's
+    rename, a directory's rename or removal, what makes a write visible (None: to its end).  Returns the
+    operations it made and whether it was killed."""
+    import os
+    import signal
+
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: count what it makes visible, and die as a kill -9 would
+        os.close(r)
+        try:
+            real = {"replace": os.replace, "rename": os.rename, "rmtree": shutil.rmtree}
+
+            def counted(name):
+                def op(*a, **k):
+                    out = real[name](*a, **k)
+                    os.write(w, b".")
+                    counted.done += 1
+                    if counted.done == n:
+                        os.kill(os.getpid(), signal.SIGKILL)
+                    return out
+
+                return op
+
+            counted.done = 0
+            os.replace, os.rename, shutil.rmtree = counted("replace"), counted("rename"), counted("rmtree")
+            merge_main(args)
+        finally:
+            os._exit(0)
+    os.close(w)
+    _, status = os.waitpid(pid, 0)
+    done = b""
+    while chunk := os.read(r, 1024):
+        done += chunk
+    os.close(r)
+    return len(done), os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL
+
+
+def test_a_killed_merge_leaves_the_earlier_merge_or_none_and_a_rerun_finishes_it(shards3, tmp_path):
+    """SIGKILL after each write of a merge, and of a re-merge over an earlier one: --out holds the earlier merge
+    whole, or nothing, or the new merge whole — never a mixture — and rerunning the merge gives the new merge
+    and leaves nothing but the lock beside it.  A directory left by an older warp_pf's killed merge (config.json
+    and replicas.csv, no merge.json) is rebuilt too."""
+    out = tmp_path / "merged"
+    dirs = [*map(str, shards3), "--out", str(out)]
+    assert merge_main(dirs) == 0
+    old = snapshot(out)
+    shutil.rmtree(out)
+    assert merge_main([*dirs, *RELABEL]) == 0
+    new = snapshot(out)
+    assert old != new and {"config.json", "replicas.csv", "points.csv", "merge.json"} <= set(new)
+    for earlier in (None, old):
+        kills = 0
+        while True:
+            shutil.rmtree(out, ignore_errors=True)
+            if earlier is not None:
+                assert merge_main(dirs) == 0
+            made, killed = merge_killed_after([*dirs, *RELABEL], kills + 1)
+            if not killed:
+                break
+            kills += 1
+            state = snapshot(out)
+            assert state is None or state == new or (earlier is not None and state == earlier), (kills, state)
+            assert merge_main([*dirs, *RELABEL]) == 0
+            assert snapshot(out) == new
+            assert sorted(p.name for p in tmp_path.glob(".merged.*")) == [".merged.merge-lock"]
+        # four files and the rename into place; a re-merge also moves the earlier one aside and removes it
+        assert kills == (5 if earlier is None else 7), kills
+    shutil.rmtree(out)
+    out.mkdir()
+    for name in ("config.json", "replicas.csv"):
+        (out / name).write_bytes(old[name])
+    assert merge_main([*dirs, *RELABEL]) == 0 and snapshot(out) == new
+
+
+def test_one_merge_at_a_time_into_an_out_and_none_of_a_shard_a_sweep_holds(shards3, tmp_path, capsys):
+    from warp_pf.merge import OutPaths
+    from warp_pf.sweep import ResultsLock
+
+    out = tmp_path / "merged"
+    dirs = [*map(str, shards3), "--out", str(out)]
+    held = OutPaths(out.resolve()).lock
+    with ResultsLock.take(out, held, str, ["python -m warp_pf.merge s0 s1 s2 --out merged"]):
+        capsys.readouterr()
+        assert merge_main(dirs) == 2
+        err = capsys.readouterr().err
+        assert re.search(
+            rf"--out {out} is in use by another merge \(host .*, pid \d+, started .*: python -m warp_pf.merge s0 s1",
+            err,
+        )
+        assert not out.exists()
+    busy = copy_of(shards3[1], tmp_path)
+    with ResultsLock.acquire(busy, ["python -m warp_pf.sweep s.toml --shard 1/3"]):
+        assert merge_main([str(shards3[0]), str(busy), str(shards3[2]), "--out", str(out)]) == 2
+        assert f"{busy}: is in use by a sweep (host" in capsys.readouterr().err
+    assert merge_main(dirs) == 0
+
+
+def test_a_re_merge_leaves_only_its_own_files(shards3, tmp_path, capsys):
+    """The figures of an earlier merge go with it; files that are not a merge's are never replaced; a merge's
+    output is not a shard."""
+    s0, _, s2 = shards3
+    out = tmp_path / "merged"
+    assert merge_main([*map(str, shards3), "--out", str(out), "--set", "analysis.figure=true"]) == 0
+    assert len(pd.read_csv(out / "figures" / "phase_diagram_labels.csv")) == 6
+    assert merge_main([str(s0), str(s2), "--out", str(out), "--partial"]) == 3
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "merge.json", "points.csv", "replicas.csv"]
+    assert len(pd.read_csv(out / "points.csv")) == 4
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert merge_main([str(s0), str(s2), "--out", str(out), "--partial"]) == 2
+    assert "holds an earlier merge and other files (notes.txt)" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "mine"
+    assert merge_main([str(out), "--out", str(tmp_path / "again")]) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: is a merge's output, not a shard: merge the shards listed in its merge.json" in err

@@ -8,21 +8,52 @@ version, each shard at most once, no point in two of them.  Without ``--partial`
 of the sweep must be present; with it, the points present are written and the missing ones are
 listed on stderr and in ``merge.json``.
 
-Exit codes: 0 merged; 2 refused (one line naming the directory and the field); 3 merged with
-``--partial`` and points missing (an unfinished shard's points count as missing then).  Shards
-analysed with different [analysis] settings are refused unless ``--set`` says which to use: the
-merge relabels every shard with one setting, recorded in ``merge.json``.  ``--out`` must be new,
-empty or an earlier merge's directory, outside every shard.  The output directory holds ``config.json`` (the sweep's,
-without a shard), ``merge.json`` (the sources: directory, shard, code version, git commit,
-device; the missing points) and the tables and figures; it is written atomically file by file
-and can be rebuilt at any time by running the merge again.
+Every row is checked before it is merged, as a sweep checks it before it reuses it
+(:func:`warp_pf.tables.finished_batch`): a shard's ``plan.json`` must be its config's packing
+(seeds and boxes included), each batch's table must be that batch's, its rows the plan's replicas
+and equal to the checksum the table records (a table written before checksums existed is checked
+against its trajectory instead).  A table that fails is refused, naming the file; a trajectory
+that is missing or damaged, or whose kept series differ from their checksum, is reported as the
+sweep reports it (exit 3, the file named): the tables are merged from the verified rows, and a
+batch that had to be relabelled from it keeps the labels it was computed with.
+
+The output is the merge's alone and is never half written.  It is built in a sibling directory
+(``.NAME.merging``) and renamed into place; an earlier merge is moved aside (``.NAME.replaced``)
+for the moment of the swap and then removed, so a kill at any point leaves either the earlier
+complete merge or none, never a mixture, and a rerun cleans up and finishes.  A lock on
+``.NAME.merge-lock`` beside ``--out`` (an exclusive ``flock``, released when the process ends,
+also on SIGKILL) lets one merge at a time write there; a second is refused naming the holder.
+
+Exit codes: 0 merged; 2 refused (one line naming the directory and the field; nothing written but
+the lock file); 3 merged, but points are missing (``--partial``; an unfinished shard's points count
+as missing then) or a trajectory needs attention (listed); 1 an I/O error (rerun); 143 SIGTERM.
+Shards analysed with different [analysis] settings are refused unless ``--set`` says which to use:
+the merge relabels every shard with one setting, recorded in ``merge.json``.  ``--out`` must be new,
+empty or an earlier merge's directory (holding nothing but a merge's files), outside every shard.
+The output holds ``config.json`` (the sweep's, without a shard), ``merge.json`` (the sources:
+directory, shard, code version, git commit, device; the missing points; the problems) and the
+tables and figures.
 """
 
 from __future__ import annotations
 
+import signal
+import sys
+
+
+def _terminated_early(signum, frame):
+    print("terminated (SIGTERM) before anything was merged", file=sys.stderr)
+    raise SystemExit(143)
+
+
+if __name__ == "__main__":  # python -m warp_pf.merge: SIGTERM during the imports below gets its message too
+    signal.signal(signal.SIGTERM, _terminated_early)
+# (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
+
 import argparse
 import json
-import sys
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,10 +66,17 @@ from .files import atomic_write_csv, atomic_write_json
 from .identity import BatchSpec, code_version
 from .params import ConfigError
 from .plan import point_order, read_plan, shard_assignment
-from .sweep import check_output_path
+from .sweep import ResultsLock, Terminated, check_output_path, lock_holder
 from .tables import aggregate, finished_batch, sort_rows
 
-EXIT_OK, EXIT_REFUSED, EXIT_INCOMPLETE = 0, 2, 3
+EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_TERMINATED = 0, 1, 2, 3, 143
+#: what a merge writes into --out; a directory holding only these is an earlier merge's (complete, or
+#: left by a merge of an older warp_pf that was killed between its writes) and is replaced whole
+MERGE_ENTRIES = frozenset({"config.json", "merge.json", "replicas.csv", "points.csv", "figures"})
+
+
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}{'' if n == 1 else 's'}"
 
 
 @dataclass
@@ -66,6 +104,11 @@ def open_shard(path: Path) -> Shard:
     """Read a RESULTS_DIR's config and plan; refuse one that is not a finished warp_pf run."""
     if not path.is_dir():
         raise _refuse(path, "not a directory")
+    if (path / "merge.json").exists():
+        raise _refuse(path, "is a merge's output, not a shard: merge the shards listed in its merge.json instead")
+    holder = lock_holder(path)
+    if holder:
+        raise _refuse(path, f"is in use by a sweep ({holder}); wait for it to finish")
     try:
         stored = json.loads((path / "config.json").read_text())
         cfg = C.reload(stored)
@@ -114,11 +157,11 @@ def check_shards(shards: list[Shard]) -> None:
             try:
                 doc = json.loads((s.path / "tables" / f"batch_{b.id:03d}.json").read_text())
                 man = doc["manifest"]
-            except (OSError, ValueError, KeyError, TypeError):
+                ver = man.get("code_version")
+            except (OSError, ValueError, KeyError, TypeError, AttributeError):
                 raise _refuse(
-                    s.path, f"unfinished: batch {b.id} has no results (resume it: rerun its sweep command)"
+                    s.path, f"tables/batch_{b.id:03d}.json is unreadable (rerun its sweep command to recompute it)"
                 ) from None
-            ver = man.get("code_version")
             if v is None:
                 v, v_from = ver, s.path
             elif ver != v:
@@ -137,22 +180,36 @@ def check_shards(shards: list[Shard]) -> None:
             owner[p] = s.path
 
 
-def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=print) -> int:
-    """Merge the RESULTS_DIRs ``dirs`` into ``out``; returns the exit code (refusals raise ConfigError)."""
+@dataclass
+class Merged:
+    """Everything a merge writes, computed (and every row checked) before anything is written."""
+
+    cfg: Sweep
+    rows: pd.DataFrame
+    points: pd.DataFrame
+    doc: dict
+    n_shards: int
+    n_points: int
+    missing: list[str]  # the stderr line about missing points ('' when none)
+    problems: list[str]  # trajectories that need attention
+    notes: list[str]
+
+
+def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) -> Merged:
+    """Read and check the shards, and compute the merged tables; refusals raise ConfigError."""
     if not dirs:
         raise ConfigError("no shard directories given")
-    shards = [open_shard(Path(d)) for d in dirs]
     bad = [k for k, _ in overrides if not k.startswith("analysis.")]
     if bad:
         raise ConfigError(f"--set {bad[0]}: the merge can only change [analysis] keys (the rest was simulated)")
+    shards = [open_shard(Path(d)) for d in dirs]
     state = [(s, unfinished(s)) for s in shards]
     waiting = [(s, ids) for s, ids in state if ids]
+    notes = []
     for s, ids in waiting:
         if not partial:
             raise _refuse(s.path, f"unfinished: batch {ids[0]} has no results (resume it: rerun its sweep command)")
-        print(
-            f"partial: {s.path} (shard {s.name}) is unfinished (batches {ids}): its points are missing", file=sys.stderr
-        )
+        notes.append(f"partial: {s.path} (shard {s.name}) is unfinished (batches {ids}): its points are missing")
     shards = [s for s, ids in state if not ids]
     if not shards:
         raise ConfigError("no finished shard to merge")
@@ -169,26 +226,29 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
                 f"(--set analysis.{k}=VALUE); the merge relabels every shard with it",
             )
     cfg = shards[0].cfg.with_overrides([("run.shard", ""), ("run.output", str(out)), *overrides])
+    order = point_order(cfg)
     have = set().union(*(s.points() for s in shards))
     ks = sorted({int(s.name.split("/")[1]) for s in shards if "/" in s.name})
-    miss = [(n, d, pe) for n, _, d, pe in point_order(cfg) if (n, d, pe) not in have]
+    miss = [(n, d, pe) for n, _, d, pe in order if (n, d, pe) not in have]
     missing_shards: list[str] = []
     if miss and len(ks) == 1:
         k = ks[0]
-        owner = shard_assignment(cfg, k)
-        shard_of = {(n, d, pe): o for (n, _, d, pe), o in zip(point_order(cfg), owner, strict=True)}
+        shard_of = {(n, d, pe): o for (n, _, d, pe), o in zip(order, shard_assignment(cfg, k), strict=True)}
         missing_shards = [f"{i}/{k}" for i in sorted({shard_of[p] for p in miss})]
+    named = f"{'shard' if len(missing_shards) == 1 else 'shards'} {', '.join(missing_shards)}"
     if miss and not partial:
-        what = f"shards {', '.join(missing_shards)}" if missing_shards else f"{len(miss)} points"
+        what = named if missing_shards else _count(len(miss), "point")
         raise ConfigError(
-            f"missing {what} of the sweep ({len(miss)} of {len(point_order(cfg))} points, first: "
+            f"missing {what} of the sweep ({len(miss)} of {_count(len(order), 'point')}, first: "
             f"N = {miss[0][0] ** 2}, d = {miss[0][1]:g}, Pe = {miss[0][2]:g}); merge them too, or --partial"
         )
     frames: list[pd.DataFrame] = []
     problems: list[str] = []
     analysis = [(f"analysis.{k}", v) for k, v in cfg.raw["analysis"].items()]
+    sources = []
     for s in shards:
         own = s.cfg.with_overrides(analysis)  # the shard's run (its manifests), the merge's labels
+        legacy = []
         for b in s.batches:
             try:
                 fb = finished_batch(own, s.path, b)
@@ -198,71 +258,192 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
                 ) from None
             except ValueError as e:  # the table cannot be trusted: nothing is merged
                 raise _refuse(s.path, f"tables/{e}; rerun its sweep command, which recomputes that batch") from None
+            if fb.rows.attrs.get("checksums") is None:
+                legacy.append(b.id)
             if fb.problem:
                 hint = "rerun its sweep command: it rebuilds the trajectory from the batch's segments where it can"
                 problems.append(f"{s.path}: {fb.problem} ({hint}, else says what to delete)")
             frames.append(fb.rows.assign(shard=s.cfg.run.shard))  # where it ran, beside its batch
+        if legacy:
+            notes.append(
+                f"note: {s.path}: the tables of batches {legacy} were written before tables carried checksums; "
+                "their rows were checked against their trajectories"
+            )
+        sources.append(
+            {
+                "path": str(s.path),
+                "shard": s.cfg.run.shard,
+                "points": len(s.points()),
+                "versions": s.versions,
+                "tables_without_checksums": legacy,
+            }
+        )
     rows = sort_rows(frames)
     points = aggregate(rows, cfg)
-    out.mkdir(parents=True, exist_ok=True)
-    atomic_write_json(out / "config.json", cfg.raw)
-    atomic_write_csv(out / "replicas.csv", rows)
-    atomic_write_csv(out / "points.csv", points)
-    atomic_write_json(
-        out / "merge.json",
-        {
-            "config_hash": cfg.config_hash,
-            "code_version": code_version(),
-            "sources": [
-                {
-                    "path": str(s.path),
-                    "shard": s.cfg.run.shard,
-                    "points": len(s.points()),
-                    "versions": s.versions,
-                }
-                for s in shards
-            ],
-            "analysis": cfg.analysis_key,
-            "unfinished": [str(s.path) for s, _ in waiting],
-            "missing_points": [[n * n, d, pe] for n, d, pe in miss],
-            "missing_shards": missing_shards,
-            "problems": problems,
-        },
-    )
-    if cfg.analysis.figure and len(points):
-        draw_phase_diagram(points, out / "figures")
-    log(f"merged {len(shards)} shard(s), {len(have)} points, {len(rows)} replicas into {out}/")
-    for p in problems:
-        print(f"incomplete: {p}", file=sys.stderr)
+    doc = {
+        "config_hash": cfg.config_hash,
+        "code_version": code_version(),
+        "sources": sources,
+        "analysis": cfg.analysis_key,
+        "unfinished": [str(s.path) for s, _ in waiting],
+        "missing_points": [[n * n, d, pe] for n, d, pe in miss],
+        "missing_shards": missing_shards,
+        "problems": problems,
+    }
+    line = ""
     if miss:
+        line = f"partial: {len(miss)} of {_count(len(order), 'point')} missing" + (
+            f" ({named})" if missing_shards else ""
+        )
+    return Merged(cfg, rows, points, doc, len(shards), len(have), line, problems, notes)
+
+
+# ---------------------------------------------------------------------- the output directory
+@dataclass
+class OutPaths:
+    """--out and its siblings: the lock, the merge being built, the earlier merge during the swap."""
+
+    out: Path
+
+    @property
+    def lock(self) -> Path:
+        return self.out.parent / f".{self.out.name}.merge-lock"
+
+    @property
+    def building(self) -> Path:
+        return self.out.parent / f".{self.out.name}.merging"
+
+    @property
+    def replaced(self) -> Path:
+        return self.out.parent / f".{self.out.name}.replaced"
+
+
+def _sync_dir(path: Path) -> None:
+    """Make the renames in a directory durable (a crash after the merge returns keeps them)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def recover(paths: OutPaths) -> str:
+    """Undo what a killed merge left (under the lock): the earlier merge back in place if the kill came
+    between the two renames of the swap, its build and its aside removed.  Says what it did ('' if nothing)."""
+    done = ""
+    if paths.replaced.exists():
+        if paths.out.exists():  # the swap was done; the earlier merge was being removed
+            shutil.rmtree(paths.replaced)
+        else:
+            os.rename(paths.replaced, paths.out)
+            _sync_dir(paths.out.parent)
+            done = "the earlier merge is back in place"
+    if paths.building.exists():
+        shutil.rmtree(paths.building)
+        done = done or "its partial output is removed"
+    return done
+
+
+def check_out_contents(out: Path, given: str) -> None:
+    """Refuse an --out whose files a merge must not replace: only nothing, or a merge's own files."""
+    if not out.is_dir():
+        return
+    entries = {e.name for e in out.iterdir()}
+    extra = sorted(entries - MERGE_ENTRIES)
+    if not extra:
+        return
+    shown = ", ".join(extra[:4]) + (" …" if len(extra) > 4 else "")
+    if "merge.json" in entries:
+        raise ConfigError(
+            f"--out {given}: holds an earlier merge and other files ({shown}); a merge replaces the directory whole: "
+            "move them out, or choose another --out"
+        )
+    raise ConfigError(f"--out {given}: a non-empty directory that holds no earlier merge; choose a new or empty one")
+
+
+def write_merge(paths: OutPaths, m: Merged) -> None:
+    """Build the merge beside --out and rename it into place (see the module doc)."""
+    build = paths.building
+    build.mkdir()
+    atomic_write_json(build / "config.json", m.cfg.raw)
+    atomic_write_csv(build / "replicas.csv", m.rows)
+    atomic_write_csv(build / "points.csv", m.points)
+    if m.cfg.analysis.figure and len(m.points):
+        draw_phase_diagram(m.points, build / "figures")  # its thresholds from build/config.json
+    atomic_write_json(build / "merge.json", m.doc)  # last: a build without it is not a merge
+    _sync_dir(build)
+    if paths.out.exists():  # an earlier merge (or an empty directory): aside for the moment of the swap
+        os.rename(paths.out, paths.replaced)
+        _sync_dir(paths.out.parent)
+    os.rename(build, paths.out)
+    _sync_dir(paths.out.parent)
+    if paths.replaced.exists():
+        shutil.rmtree(paths.replaced)
+
+
+def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=print, argv=None) -> int:
+    """Merge the RESULTS_DIRs ``dirs`` into ``out``; returns the exit code (refusals raise ConfigError)."""
+    m = prepare(dirs, Path(out), overrides, partial)
+    given = str(out)
+    paths = OutPaths(Path(out).resolve())  # the directory itself, also where --out is a symbolic link
+    paths.out.parent.mkdir(parents=True, exist_ok=True)
+    lock = ResultsLock.take(
+        paths.out,
+        paths.lock,
+        lambda holder: (
+            f"--out {given} is in use by another merge ({holder}); wait for it to finish, or choose another --out"
+        ),
+        argv or ["python -m warp_pf.merge", *map(str, dirs), "--out", given],
+    )
+    with lock:
+        done = recover(paths)
+        if done:
+            print(f"an earlier merge into {given} was interrupted: {done}", file=sys.stderr)
+        check_out_contents(paths.out, given)
+        try:
+            write_merge(paths, m)
+        except BaseException:  # SIGTERM, an I/O error: the earlier merge or none, and no build left behind
+            recover(paths)
+            raise
+    for note in m.notes:
+        if note.startswith("note:"):
+            log(note)
+        else:
+            print(note, file=sys.stderr)
+    log(f"merged {_count(m.n_shards, 'shard')}, {_count(m.n_points, 'point')}, {len(m.rows)} replicas into {given}/")
+    for p in m.problems:
+        print(f"incomplete: {p}", file=sys.stderr)
+    if m.missing:
+        print(m.missing + "; listed in merge.json", file=sys.stderr)
+    if m.problems:
         print(
-            f"partial: {len(miss)} of {len(point_order(cfg))} points missing"
-            + (f" (shards {', '.join(missing_shards)})" if missing_shards else "")
-            + "; listed in merge.json",
+            f"exit {EXIT_INCOMPLETE}: merged, but {_count(len(m.problems), 'trajectory file')} "
+            f"{'needs' if len(m.problems) == 1 else 'need'} attention (listed in merge.json)",
             file=sys.stderr,
         )
-    if problems:
-        print(f"exit {EXIT_INCOMPLETE}: merged, but {len(problems)} trajectory file(s) need attention", file=sys.stderr)
-    return EXIT_INCOMPLETE if miss or problems else EXIT_OK
+    return EXIT_INCOMPLETE if m.missing or m.problems else EXIT_OK
 
 
 def check_out(out_arg: str, dirs: list[str]) -> Path:
-    """The merge's output directory: new, empty or an earlier merge's; never inside a shard."""
+    """The merge's output path: creatable, not a file, never inside a shard nor holding one (its contents are
+    checked under the merge's lock, :func:`check_out_contents`)."""
     if not out_arg.strip():
         raise ConfigError("--out is empty; give the directory the merged tables go to")
     out = Path(out_arg)
+    if not Path(os.path.abspath(out)).name:
+        raise ConfigError(f"--out {out}: the file system's root; choose a directory below it")
     try:
         check_output_path(out)  # a file, under a file, not writable
     except ConfigError as e:
         if "not a warp_pf RESULTS_DIR" not in str(e):
             raise ConfigError(str(e).replace("run.output", "--out")) from None
-    if out.is_dir() and any(out.iterdir()) and not (out / "merge.json").exists():
-        raise ConfigError(f"--out {out}: a non-empty directory that holds no earlier merge; choose a new or empty one")
     here = out.resolve()
     for d in dirs:
         shard = Path(d).resolve()
         if here == shard or shard in here.parents:
             raise ConfigError(f"--out {out}: is inside the shard {d}; choose a directory outside the shards")
+        if here in shard.parents:
+            raise ConfigError(f"--out {out}: holds the shard {d}, and a merge replaces its --out whole")
     return out
 
 
@@ -270,7 +451,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m warp_pf.merge",
         description="Merge the RESULTS_DIRs of a sharded sweep (--shard i/k) into one set of tables and figures. "
-        "Exit codes: 0 merged, 2 refused, 3 merged with --partial and points missing.",
+        "Exit codes: 0 merged, 2 refused, 3 merged with points missing (--partial) or a trajectory that needs "
+        "attention, 1 an I/O error, 143 SIGTERM.",
     )
     p.add_argument("dirs", nargs="+", metavar="DIR", help="the shards' RESULTS_DIRs")
     p.add_argument("--out", required=True, help="where the merged tables and figures go")
@@ -283,13 +465,30 @@ def main(argv=None) -> int:
         help="relabel with another analysis setting (recomputed from the kept series; repeatable)",
     )
     a = p.parse_args(argv)
+    previous = signal.signal(signal.SIGTERM, _terminated)
     try:
         overrides = [C.parse_override(s) for s in a.set]
         out = check_out(a.out, a.dirs)
-        return merge([Path(d) for d in a.dirs], out, overrides, a.partial)
+        command = ["python -m warp_pf.merge", *(sys.argv[1:] if argv is None else argv)]
+        return merge([Path(d) for d in a.dirs], out, overrides, a.partial, argv=command)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
+    except Terminated:
+        print(
+            f"terminated (SIGTERM): {a.out} holds the earlier merge or none, never a mixture; rerun to merge",
+            file=sys.stderr,
+        )
+        return EXIT_TERMINATED
+    except OSError as e:
+        print(f"error: {e}\n{a.out} holds the earlier merge or none, never a mixture; rerun to merge", file=sys.stderr)
+        return EXIT_ERROR
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _terminated(signum, frame):
+    raise Terminated
 
 
 if __name__ == "__main__":

@@ -78,17 +78,31 @@ class ResultsLock:
     def acquire(cls, out: Path, argv: list[str] | None = None) -> ResultsLock:
         try:
             out.mkdir(parents=True, exist_ok=True)
-            fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
         except OSError as e:
             raise ConfigError(f"run.output = {str(out)!r}: cannot create it ({e.strerror or e})") from None
+        return cls.take(
+            out,
+            out / ".lock",
+            lambda holder: (
+                f"{out} is in use by another sweep ({holder}); wait for it to finish, or use another run.output"
+            ),
+            argv,
+        )
+
+    @classmethod
+    def take(cls, out: Path, path: Path, busy, argv: list[str] | None = None) -> ResultsLock:
+        """The lock of ``out`` held on the file ``path`` (created if need be); a ConfigError with
+        ``busy(holder)`` when another process holds it."""
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        except OSError as e:
+            raise ConfigError(f"{path}: cannot create the lock file ({e.strerror or e})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _read_holder(fd)
             os.close(fd)
-            raise ConfigError(
-                f"{out} is in use by another sweep ({holder}); wait for it to finish, or use another run.output"
-            ) from None
+            raise ConfigError(busy(holder)) from None
         info = {
             "host": socket.gethostname(),
             "pid": os.getpid(),
