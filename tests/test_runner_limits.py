@@ -196,3 +196,57 @@ def test_the_planned_device_memory_is_what_the_simulator_allocates(cuda_device):
     est = 8 * layout.replica_device_bytes(100, 41, (sim.box.Lx, sim.box.Ly), "float32")
     # allocations are rounded to the allocator's 2 MiB pages; the graphs and staging add little
     assert est <= used + (2 << 20) and used <= 1.2 * est + (8 << 20), (est, used)
+
+
+@pytest.mark.parametrize("cli", ["sweep", "merge"])
+def test_sigterm_while_the_cli_imports_is_reported_with_exit_143(tmp_path, cli):
+    """The handler is installed before the CLI's imports (a second or more of NumPy, pandas, Warp, h5py): a job
+    killed as it starts still says so (before: the signal's own end, -15 to Python, no message)."""
+    cfg, out = write(tmp_path, prod=200_000)
+    args = [str(cfg)] if cli == "sweep" else [str(tmp_path), "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen(
+        [sys.executable, "-X", "importtime", "-m", f"warp_pf.{cli}", *args],
+        cwd=ROOT,
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    for line in p.stderr:  # -X importtime reports each module as it is imported: NumPy is the CLI's first
+        if re.search(r"\|\s+numpy$", line.rstrip()):
+            break
+    p.send_signal(signal.SIGTERM)
+    err = p.communicate(timeout=60)[1]
+    assert p.returncode == 143, err[-2000:]
+    want = "before anything was written" if cli == "sweep" else "before anything was merged"
+    assert f"terminated (SIGTERM) {want}" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--dry-run", "--for-device", ""], "--for-device is empty; give the GPU to estimate for"),
+        (["--for-device", "H100"], "plan only: add --dry-run"),
+        (["--stop-after", "1e-300"], "--stop-after = 1e-300: leaves no time to compute (a stop keeps 5 s"),
+        (["--stop-after", "5"], "allowed (5, 1e9) seconds"),
+    ],
+)
+def test_options_that_would_be_ignored_or_leave_no_time_are_refused(tmp_path, capsys, args, message):
+    cfg, out = write(tmp_path)
+    assert main([str(cfg), *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_a_stop_whose_time_planning_used_up_writes_nothing(tmp_path, capsys):
+    from warp_pf import config as C
+    from warp_pf.plan import plan
+    from warp_pf.sweep import run_sweep
+
+    cfg_path, out = write(tmp_path)
+    cfg = C.resolve(C.load_toml(cfg_path))
+    assert run_sweep(cfg, "cpu", plan(cfg, "cpu"), deadline=time.time() + 4.0) == 2
+    assert "no batch could start; nothing was written" in capsys.readouterr().err
+    assert not out.exists()

@@ -360,13 +360,18 @@ def _prepare_dir(p: BatchPaths, man: dict, say) -> None:
         atomic_write_json(mpath, man)
 
 
+#: seconds a stop on time keeps in hand beyond twice the next chunk and checkpoint (before they are timed, all
+#: of it): a --stop-after of no more than this can never run a step
+STOP_RESERVE = 5.0
+
+
 class Deadline:
     """When a run must have stopped (``time.time()`` seconds), and how long stopping takes.
 
     A batch stops once the time left is less than what the next chunk and a checkpoint are
     expected to take (both measured as it runs, twice over for safety, plus ``reserve``)."""
 
-    def __init__(self, at: float | None, reserve: float = 5.0):
+    def __init__(self, at: float | None, reserve: float = STOP_RESERVE):
         self.at, self.reserve = at, reserve
         self.chunk = self.save = 0.0
 

@@ -16,14 +16,25 @@ damaged (listed on stderr); 4 stopped on time by ``--stop-after`` (checkpointed;
 
 from __future__ import annotations
 
+import signal
+import sys
+
+
+def _terminated_early(signum, frame):
+    print("terminated (SIGTERM) before anything was written", file=sys.stderr)
+    raise SystemExit(143)
+
+
+if __name__ == "__main__":  # python -m warp_pf.sweep: SIGTERM during the imports below gets its message too
+    signal.signal(signal.SIGTERM, _terminated_early)
+# (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
+
 import argparse
 import fcntl
 import json
 import os
 import platform
-import signal
 import socket
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -32,7 +43,13 @@ import numpy as np
 import pandas as pd
 
 from . import config as C
-from .batch import TIMING_COLUMNS, BatchPaths, BatchResult, read_table  # noqa: F401  (TIMING_COLUMNS: public)
+from .batch import (  # noqa: F401  (TIMING_COLUMNS: public)
+    STOP_RESERVE,
+    TIMING_COLUMNS,
+    BatchPaths,
+    BatchResult,
+    read_table,
+)
 from .config import Sweep
 from .cost_model import rate_model, shard_table, shards_for, time_estimate
 from .executors import make_executor
@@ -355,6 +372,14 @@ def run_sweep(
     scheduler is refused without anything written.
     """
     out = Path(cfg.run.output)
+    # planning took the time (a batch's Deadline would be due before its first step): nothing is written
+    if deadline is not None and deadline - time.time() <= STOP_RESERVE:
+        print(
+            f"error: --stop-after: {max(0.0, deadline - time.time()):.1f} s are left after planning, less than the "
+            f"{STOP_RESERVE:g} s a stop keeps for its checkpoint: no batch could start; nothing was written",
+            file=sys.stderr,
+        )
+        return EXIT_REFUSED
     if executor is None:
         executor = make_executor(cfg)
     try:
@@ -544,16 +569,25 @@ def main(argv=None) -> int:
         help="with --dry-run: estimate times at the measured rate of this GPU (e.g. H100) instead of this device",
     )
     a = p.parse_args(argv)
-    if not a.dry_run and (a.shards or a.shard_seconds or a.for_device):
+    if not a.dry_run and any(v is not None for v in (a.shards, a.shard_seconds, a.for_device)):
         print("error: --shards, --shard-seconds and --for-device plan only: add --dry-run", file=sys.stderr)
+        return EXIT_REFUSED
+    if a.for_device is not None and not a.for_device.strip():
+        print("error: --for-device is empty; give the GPU to estimate for (e.g. H100)", file=sys.stderr)
         return EXIT_REFUSED
     if a.shards is not None and not 1 <= a.shards <= 100_000:
         print(f"error: --shards = {a.shards}: allowed [1, 100000]", file=sys.stderr)
         return EXIT_REFUSED
-    for name, v in (("--stop-after", a.stop_after), ("--shard-seconds", a.shard_seconds)):
-        if v is not None and not 0 < v < 1e9:
-            print(f"error: {name} = {v:g}: allowed (0, 1e9) seconds", file=sys.stderr)
-            return EXIT_REFUSED
+    if a.shard_seconds is not None and not 0 < a.shard_seconds < 1e9:
+        print(f"error: --shard-seconds = {a.shard_seconds:g}: allowed (0, 1e9) seconds", file=sys.stderr)
+        return EXIT_REFUSED
+    if a.stop_after is not None and not STOP_RESERVE < a.stop_after < 1e9:
+        print(
+            f"error: --stop-after = {a.stop_after:g}: leaves no time to compute (a stop keeps {STOP_RESERVE:g} s for "
+            f"its checkpoint); allowed ({STOP_RESERVE:g}, 1e9) seconds",
+            file=sys.stderr,
+        )
+        return EXIT_REFUSED
     # --stop-after counts from here: after Python's start-up and the imports (about a second)
     deadline = None if a.stop_after is None else time.time() + a.stop_after
     previous = signal.signal(signal.SIGTERM, _terminated)
