@@ -8,6 +8,9 @@ A GPU's rate (cell-site updates per second, B·N·L²·steps / s) comes only fro
   ``source()``) of this sweep's device or of a named GPU;
 * :func:`time_estimate`: the dry run's one-line estimate;
 * :func:`shard_table` and :func:`shards_for`: each shard's size and time, the shard count that fits.
+
+A new way to time the CPU (or several processes sharing it) changes :func:`calibrate_cpu` and the
+:class:`RateModel` it feeds; nothing outside this module depends on how a rate is obtained.
 """
 
 from __future__ import annotations
@@ -23,6 +26,17 @@ from .geometry import Box, triangular_lattice
 from .identity import BatchSpec
 from .plan import plan, point_order, shard_assignment
 from .simulator import Simulator
+
+__all__ = [
+    "MEASURED_RATES",
+    "RateModel",
+    "calibrate_cpu",
+    "measured_rate",
+    "rate_model",
+    "shard_table",
+    "shards_for",
+    "time_estimate",
+]
 
 # Cell-site updates per second (B·N·L²·steps / s) measured with ``python -m warp_pf.bench`` on the
 # production path (float32, forward Euler, N = 100, block_dim 128), keyed by a substring of the
