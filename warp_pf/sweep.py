@@ -3,7 +3,7 @@
 One TOML file describes a sweep over the (d, Pe) grid with replicas (schema in
 :mod:`warp_pf.config` and the README).  The flow, one module per step:
 
-    config  (validate grid.toml)  →  plan  (batches, manifests, resource checks)
+    config  (validate grid.toml)  →  plan  (pack batches; identity, resources, cost_model)
         →  batch  (run one batch, write its files; executors decide where)
         →  tables  (replicas.csv, points.csv)  →  this CLI (lock, output directory, exit code)
 
@@ -16,14 +16,25 @@ damaged (listed on stderr); 4 stopped on time by ``--stop-after`` (checkpointed;
 
 from __future__ import annotations
 
+import signal
+import sys
+
+
+def _terminated_early(signum, frame):
+    print("terminated (SIGTERM) before anything was written", file=sys.stderr)
+    raise SystemExit(143)
+
+
+if __name__ == "__main__":  # python -m warp_pf.sweep: SIGTERM during the imports below gets its message too
+    signal.signal(signal.SIGTERM, _terminated_early)
+# (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
+
 import argparse
 import fcntl
 import json
 import os
 import platform
-import signal
 import socket
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -32,28 +43,22 @@ import numpy as np
 import pandas as pd
 
 from . import config as C
-from .batch import TIMING_COLUMNS, BatchPaths, BatchResult, read_table  # noqa: F401  (TIMING_COLUMNS: public)
+from .batch import (  # noqa: F401  (TIMING_COLUMNS: public)
+    STOP_RESERVE,
+    TIMING_COLUMNS,
+    BatchPaths,
+    BatchResult,
+    read_table,
+)
 from .config import Sweep
+from .cost_model import rate_model, shard_table, shards_for, time_estimate
 from .executors import make_executor
 from .files import atomic_write_json
 from .h5md import h5md_manifest
+from .identity import BatchSpec, code_version, manifest, provenance
 from .params import ConfigError
-from .plan import (
-    BatchSpec,
-    check_resources,
-    check_shard,
-    code_version,
-    describe_plan,
-    manifest,
-    plan,
-    plan_document,
-    provenance,
-    rate_model,
-    shard_table,
-    shards_for,
-    stored_plan,
-    time_estimate,
-)
+from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
+from .resources import check_resources
 from .simulator import resolve_device
 from .tables import finish
 
@@ -90,17 +95,31 @@ class ResultsLock:
     def acquire(cls, out: Path, argv: list[str] | None = None) -> ResultsLock:
         try:
             out.mkdir(parents=True, exist_ok=True)
-            fd = os.open(out / ".lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
         except OSError as e:
             raise ConfigError(f"run.output = {str(out)!r}: cannot create it ({e.strerror or e})") from None
+        return cls.take(
+            out,
+            out / ".lock",
+            lambda holder: (
+                f"{out} is in use by another sweep ({holder}); wait for it to finish, or use another run.output"
+            ),
+            argv,
+        )
+
+    @classmethod
+    def take(cls, out: Path, path: Path, busy, argv: list[str] | None = None) -> ResultsLock:
+        """The lock of ``out`` held on the file ``path`` (created if need be); a ConfigError with
+        ``busy(holder)`` when another process holds it."""
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        except OSError as e:
+            raise ConfigError(f"{path}: cannot create the lock file ({e.strerror or e})") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = _read_holder(fd)
             os.close(fd)
-            raise ConfigError(
-                f"{out} is in use by another sweep ({holder}); wait for it to finish, or use another run.output"
-            ) from None
+            raise ConfigError(busy(holder)) from None
         info = {
             "host": socket.gethostname(),
             "pid": os.getpid(),
@@ -358,6 +377,14 @@ def run_sweep(
     scheduler is refused without anything written.
     """
     out = Path(cfg.run.output)
+    # planning took the time (a batch's Deadline would be due before its first step): nothing is written
+    if deadline is not None and deadline - time.time() <= STOP_RESERVE:
+        print(
+            f"error: --stop-after: {max(0.0, deadline - time.time()):.1f} s are left after planning, less than the "
+            f"{STOP_RESERVE:g} s a stop keeps for its checkpoint: no batch could start; nothing was written",
+            file=sys.stderr,
+        )
+        return EXIT_REFUSED
     if executor is None:
         executor = make_executor(cfg)
     try:
@@ -387,7 +414,9 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     try:
-        stored = stored_plan(out / "plan.json", cfg)
+        stored, why = read_plan(out / "plan.json", cfg)
+        if stored is None and (out / "plan.json").exists():
+            print(f"plan.json {why}: packing the batches again (tables that match a batch are kept)", file=sys.stderr)
         if stored is not None and [b.to_dict() for b in stored] != [b.to_dict() for b in batches]:
             print("using the plan stored in RESULTS_DIR (the packing of its first run)", file=sys.stderr)
             batches = stored
@@ -545,16 +574,25 @@ def main(argv=None) -> int:
         help="with --dry-run: estimate times at the measured rate of this GPU (e.g. H100) instead of this device",
     )
     a = p.parse_args(argv)
-    if not a.dry_run and (a.shards or a.shard_seconds or a.for_device):
+    if not a.dry_run and any(v is not None for v in (a.shards, a.shard_seconds, a.for_device)):
         print("error: --shards, --shard-seconds and --for-device plan only: add --dry-run", file=sys.stderr)
+        return EXIT_REFUSED
+    if a.for_device is not None and not a.for_device.strip():
+        print("error: --for-device is empty; give the GPU to estimate for (e.g. H100)", file=sys.stderr)
         return EXIT_REFUSED
     if a.shards is not None and not 1 <= a.shards <= 100_000:
         print(f"error: --shards = {a.shards}: allowed [1, 100000]", file=sys.stderr)
         return EXIT_REFUSED
-    for name, v in (("--stop-after", a.stop_after), ("--shard-seconds", a.shard_seconds)):
-        if v is not None and not 0 < v < 1e9:
-            print(f"error: {name} = {v:g}: allowed (0, 1e9) seconds", file=sys.stderr)
-            return EXIT_REFUSED
+    if a.shard_seconds is not None and not 0 < a.shard_seconds < 1e9:
+        print(f"error: --shard-seconds = {a.shard_seconds:g}: allowed (0, 1e9) seconds", file=sys.stderr)
+        return EXIT_REFUSED
+    if a.stop_after is not None and not STOP_RESERVE < a.stop_after < 1e9:
+        print(
+            f"error: --stop-after = {a.stop_after:g}: leaves no time to compute (a stop keeps {STOP_RESERVE:g} s for "
+            f"its checkpoint); allowed ({STOP_RESERVE:g}, 1e9) seconds",
+            file=sys.stderr,
+        )
+        return EXIT_REFUSED
     # --stop-after counts from here: after Python's start-up and the imports (about a second)
     deadline = None if a.stop_after is None else time.time() + a.stop_after
     previous = signal.signal(signal.SIGTERM, _terminated)
