@@ -46,7 +46,7 @@ from .analysis.phases import (
     stationarity,
 )
 from .analysis.structure import STRUCTURE_COLUMNS, eccentricity, local_overlap, shape_index
-from .config import Sweep
+from .config import ANALYSIS_RULES, Sweep
 from .files import atomic_save_npz, atomic_write_json, load_verified_npz, sha256_file
 from .geometry import Box, triangular_lattice
 from .h5md import h5md_manifest, kept_series, write_h5md
@@ -230,7 +230,8 @@ def legacy_row_problem(cfg: Sweep, p: BatchPaths, rows: pd.DataFrame) -> str | N
         with h5py.File(p.trajectory, "r") as f:
             par = {k: f["parameters"][k][()] for k in ("d", "Pe", "alpha", "K", "v0", "seed", "replica", "L", "status")}
         psi6, defects, msd = read_series(p)
-        own = cfg.with_overrides([(f"analysis.{k}", v) for k, v in analysis.items()])
+        # "rules": the version of the analysis rules (config.ANALYSIS_RULES; 1 before it was recorded)
+        own = cfg.with_overrides([(f"analysis.{k}", v) for k, v in analysis.items() if k != "rules"])
     except Exception as e:  # an unreadable file or settings this code cannot take: the rows cannot be checked
         return f"cannot be checked against its trajectory ({type(e).__name__}: {e})"
     par["status"] = par["status"].astype(str)
@@ -242,6 +243,10 @@ def legacy_row_problem(cfg: Sweep, p: BatchPaths, rows: pd.DataFrame) -> str | N
             same = False
         if not same:
             return f"has {k} values that differ from its trajectory's"
+    if analysis.get("rules", 1) != ANALYSIS_RULES:
+        # computed under older rules (other columns, other labels): what this code recomputes cannot be
+        # compared; the rows are relabelled from the series they were just checked to belong to
+        return None
     again = relabel_rows(own, rows, psi6, defects, msd)
     for col in ANALYSIS_COLUMNS:
         if not _same_column(rows[col].to_numpy(), again[col].to_numpy()):
