@@ -114,6 +114,7 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "shard": ("shard", "", None, None),
         "keep": ("choice", "full", ("full", "series"), None),
         "concurrent": ("int", 1, 1, 16),
+        "processes": ("L", "auto", 1, 1024),
     },
     "analysis": {
         "deff_window": ("pair", [0.25, 0.75], 0.0, 1.0),
@@ -138,6 +139,7 @@ RUN_ONLY = {
     "run.output",
     "run.chunk",
     "run.concurrent",
+    "run.processes",
     "analysis.figure",
 }
 # keys that select which part of a sweep a RESULTS_DIR holds, or how much of it is kept: a resume must
@@ -541,6 +543,16 @@ def _cross_checks(cfg: dict) -> None:
         )
     if run["scheduler"] and run["workers"]:
         raise ConfigError("run.scheduler (an existing cluster) and run.workers (a LocalCluster) are exclusive")
+    if run["processes"] != "auto" and run["processes"] > 1 and run["executor"] != "local":
+        raise ConfigError(
+            f"run.processes = {run['processes']}: allowed 'auto' or 1 with run.executor = 'dask' (its workers are "
+            "the processes there: run.workers)"
+        )
+    if run["processes"] != "auto" and run["processes"] > 1 and run["concurrent"] > 1:
+        raise ConfigError(
+            f"run.processes = {run['processes']} with run.concurrent = {run['concurrent']}: one or the other (batches "
+            "in processes of their own on the CPU, or in turns on one GPU)"
+        )
     _check_model(cfg)
     model = _model(cfg)
     sy = cfg["system"]
@@ -750,6 +762,7 @@ class Run:
     shard: str
     keep: str
     concurrent: int
+    processes: int | str  # "auto" or a count (resources.cpu_processes)
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -29,8 +30,10 @@ from .simulator import Simulator
 
 __all__ = [
     "MEASURED_RATES",
+    "CpuRate",
     "RateModel",
     "calibrate_cpu",
+    "makespan",
     "measured_rate",
     "rate_model",
     "shard_table",
@@ -64,12 +67,35 @@ def measured_rate(device_name: str, B: float | None = None) -> float | None:
     return None
 
 
-def calibrate_cpu(cfg: Sweep, spec: BatchSpec, seconds: float = 0.3) -> float:
-    """Cell-site updates per second of this CPU, measured now on a small stand-in for ``spec``.
+@dataclass(frozen=True)
+class CpuRate:
+    """This CPU's rate for a batch, as :func:`calibrate_cpu` measured it.
+
+    idle : cell-site updates per second of CPU time (what one core gives the run when nothing else
+        competes: the steps' own cost, independent of the machine's load)
+    load : wall time / CPU time of the same steps now (1 on an idle core; 2 when another process
+        takes half of it): how much slower the run would be if the load stays as it is now
+    """
+
+    idle: float
+    load: float
+
+    @property
+    def now(self) -> float:
+        """Cell-site updates per wall-clock second at the load measured now."""
+        return self.idle / self.load
+
+
+def calibrate_cpu(cfg: Sweep, spec: BatchSpec, seconds: float = 0.6, repeats: int = 5) -> CpuRate:
+    """This CPU's rate, measured now on a small stand-in for ``spec`` (:class:`CpuRate`).
 
     Two replicas of the batch's first points, L and numerics, but only as many cells as a box that
     holds the subdomain needs (the step costs ∝ N·L² per replica, so the rate carries over to any
-    N): a fraction of a second and a few MB, whatever the sweep's size."""
+    N): a second or so and a few MB, whatever the sweep's size.  The steps are timed in CPU time of
+    this thread (Warp runs a CPU launch on the calling thread), in ``repeats`` rounds whose median
+    is taken, so other processes on the machine change the load factor, not the rate: a busy
+    machine no longer makes a sweep look 20 times longer than it runs.  Ten steps a launch, as a
+    run's chunks amortise their launches too."""
 
     B = min(2, spec.B)
     n = next((k for k in range(2, spec.n + 1) if min(cfg.box(k)) > spec.L), spec.n)
@@ -86,12 +112,27 @@ def calibrate_cpu(cfg: Sweep, spec: BatchSpec, seconds: float = 0.3) -> float:
         device="cpu",
         force=True,
     )
-    sim.advance(2, chunk=2)  # compile and capture
-    steps, t = 0, time.perf_counter()
-    while steps < 2 or (time.perf_counter() - t < seconds and steps < 200):
-        sim.advance(2, chunk=2)
-        steps += 2
-    return sim.B * sim.N * sim.L**2 * steps / (time.perf_counter() - t)
+    sim.advance(10, chunk=10)  # compile and capture
+    sites = sim.B * sim.N * sim.L**2
+    rates, loads = [], []
+    for _ in range(repeats):
+        steps, c0, w0 = 0, time.thread_time(), time.perf_counter()
+        while steps < 10 or (time.thread_time() - c0 < seconds / repeats and steps < 1000):
+            sim.advance(10, chunk=10)
+            steps += 10
+        cpu, wall = time.thread_time() - c0, time.perf_counter() - w0
+        rates.append(sites * steps / max(cpu, 1e-9))
+        loads.append(max(1.0, wall / max(cpu, 1e-9)))
+    return CpuRate(float(np.median(rates)), float(np.median(loads)))
+
+
+def makespan(seconds: list[float], processes: int) -> float:
+    """Wall time of jobs of these ``seconds`` on ``processes`` workers, largest first to the least busy
+    (the order :class:`warp_pf.executors.ProcessExecutor` submits them in)."""
+    busy = [0.0] * max(1, processes)
+    for s in sorted(seconds, reverse=True):
+        busy[busy.index(min(busy))] += s
+    return max(busy)
 
 
 def fmt_duration(seconds: float) -> str:
@@ -114,26 +155,31 @@ class RateModel:
 
     A GPU's rate comes only from :data:`MEASURED_RATES` (measured at N = 100, so a batch is looked
     up by its number of cells, B·N/100 replicas of N = 100); the CPU's is measured now on a small
-    stand-in (:func:`calibrate_cpu`)."""
+    stand-in (:func:`calibrate_cpu`, a :class:`CpuRate`), and its batches run ``processes`` at a time."""
 
-    def __init__(self, name: str, gpu: bool, cpu_rate: float | None = None):
-        self.name, self.gpu, self.cpu_rate = name, gpu, cpu_rate
+    def __init__(self, name: str, gpu: bool, cpu: CpuRate | None = None, processes: int = 1):
+        self.name, self.gpu, self.cpu, self.processes = name, gpu, cpu, max(1, int(processes))
 
     @property
     def known(self) -> bool:
-        return self.cpu_rate is not None if not self.gpu else measured_rate(self.name) is not None
+        return self.cpu is not None if not self.gpu else measured_rate(self.name) is not None
 
     def rate(self, cells: int) -> float:
-        """Cell-site updates/s with ``cells`` cells on the device at once (all replicas of the batches)."""
-        return measured_rate(self.name, cells / 100) if self.gpu else float(self.cpu_rate)
+        """Cell-site updates/s with ``cells`` cells on the device at once (all replicas of the batches);
+        on the CPU one process's rate on an idle core."""
+        return measured_rate(self.name, cells / 100) if self.gpu else float(self.cpu.idle)
 
-    def seconds(self, cfg: Sweep, batches: list[BatchSpec]) -> float:
+    def seconds(self, cfg: Sweep, batches: list[BatchSpec], load: float = 1.0) -> float:
         """Compute and start-up time of the batches; with ``run.concurrent = k`` on a GPU, k batches
         at a time share the card at the rate of their cells together (a model: the card's rate at
-        that many cells, never measured for concurrent batches), the start-ups one after another."""
+        that many cells, never measured for concurrent batches), the start-ups one after another.
+        On the CPU the batches run ``processes`` at a time, each on a core slowed by ``load``."""
         steps = cfg.protocol.total_steps
-        start = STARTUP_SECONDS["cuda" if self.gpu else "cpu"]
-        k = R.device_share(cfg) if self.gpu else 1
+        if not self.gpu:
+            each = [b.B * b.N * b.L**2 * steps / self.rate(b.B * b.N) * load + STARTUP_SECONDS["cpu"] for b in batches]
+            return makespan(each, self.processes)
+        start = STARTUP_SECONDS["cuda"]
+        k = R.device_share(cfg)
         waves = [batches[i : i + k] for i in range(0, len(batches), k)]
         compute = sum(sum(b.B * b.N * b.L**2 for b in w) * steps / self.rate(sum(b.B * b.N for b in w)) for w in waves)
         return compute + start * len(batches)
@@ -145,7 +191,11 @@ class RateModel:
                 f"{self.name}'s rates measured at these batch sizes{f' ({what})' if what else ''}, "
                 f"+ {STARTUP_SECONDS['cuda']:g} s start per batch"
             )
-        return "this CPU, measured just now on a small stand-in of the largest batch"
+        procs = f", {self.processes} processes at once" if self.processes > 1 else ""
+        return (
+            f"this CPU's {self.cpu.idle:.2e} cell-site updates per CPU-second of one core, measured just now on a "
+            f"small stand-in of the largest batch{procs}"
+        )
 
 
 def rate_model(cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None):
@@ -158,14 +208,16 @@ def rate_model(cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: boo
         return RateModel(free[1] if free else device, gpu=True)
     if not calibrate or not batches:
         return None
-    return RateModel("CPU", gpu=False, cpu_rate=calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2)))
+    cpu = calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2))
+    return RateModel("CPU", gpu=False, cpu=cpu, processes=min(R.cpu_processes(cfg, device), len(batches)))
 
 
 def time_estimate(
     cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None
 ) -> str:
     """The estimated time from a measured rate, or why there is none (one line; two when a CPU would
-    take more than a day)."""
+    take more than a day).  On the CPU a range: from the run alone on its cores to the run at the load
+    the machine has now."""
     model = rate_model(cfg, batches, device, calibrate, for_device)
     if model is None:
         return ""
@@ -173,9 +225,18 @@ def time_estimate(
         return f"time: no measured GPU rate for {model.name}, so no estimate (warp_pf.cost_model.MEASURED_RATES)"
     total = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
     seconds = model.seconds(cfg, batches)
-    compute = seconds - len(batches) * STARTUP_SECONDS["cuda" if model.gpu else "cpu"]
-    line = f"time: ≈ {fmt_duration(seconds)} at {total / compute:.2e} cell-site updates/s ({model.source()})"
-    if not model.gpu and seconds > 86400:
+    if model.gpu:
+        compute = seconds - len(batches) * STARTUP_SECONDS["cuda"]
+        return f"time: ≈ {fmt_duration(seconds)} at {total / compute:.2e} cell-site updates/s ({model.source()})"
+    busy = model.seconds(cfg, batches, load=model.cpu.load)
+    span = (
+        f"≈ {fmt_duration(seconds)}"
+        if busy < 1.15 * seconds
+        else f"≈ {fmt_duration(seconds)} with its cores to itself … {fmt_duration(busy)} at the load measured now "
+        f"(× {model.cpu.load:.1f})"
+    )
+    line = f"time: {span} ({model.source()})"
+    if seconds > 86400:
         line += (
             f"\nthis is {fmt_duration(seconds)} of CPU time: run it on a GPU (--device cuda; "
             "--dry-run --for-device H100 estimates it from here), or cut it into shards for a cluster "

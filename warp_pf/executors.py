@@ -1,4 +1,5 @@
-"""Where batches run: in this process (``local``) or on a Dask cluster (``dask``).
+"""Where batches run: in this process (``local``), in worker processes on the CPU (``local`` with
+``run.processes`` > 1, the CPU default when there are several cores), or on a Dask cluster (``dask``).
 
 An executor takes the planned batches and runs each through :func:`warp_pf.batch.run_batch`,
 which writes the batch's results itself (atomically, idempotently), so an executor only
@@ -15,9 +16,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
-from .batch import BatchResult, batch_turns
+from .batch import BatchResult, batch_turns, run_batch
 from .config import Sweep
 from .progress import Progress
+from .resources import cpu_processes
 from .turns import interleave
 
 
@@ -71,10 +73,69 @@ class LocalExecutor:
         return interleave([task(b) for b in batches], k)
 
 
-def make_executor(cfg: Sweep) -> Executor:
+def _batch_in_process(raw: dict, spec, out: str, deadline: float | None, n_batches: int) -> BatchResult:
+    """One batch in a worker process, with plain progress lines (bars of several processes would garble).
+
+    The sweep travels as its resolved table (``Sweep.raw``, plain JSON types) and is resolved again
+    here: the typed Sweep holds read-only mappings that do not pickle."""
+    import sys
+
+    from .config import reload
+
+    cfg = reload(raw)
+    label = f"batch {spec.id} ({spec.id + 1} of {n_batches}; N={spec.n**2}, L={spec.L}, B={spec.B})"
+    bar = Progress(cfg.protocol.total_steps, spec.B * spec.n**2 * spec.L**2, label, stream=sys.stderr, tty=False)
+    return run_batch(cfg, spec, out, "cpu", progress=bar, deadline=deadline)
+
+
+class ProcessExecutor:
+    """Batches on the CPU in ``processes`` worker processes at once (Warp runs a CPU launch on one
+    thread, so one process uses one core).  Each worker runs :func:`warp_pf.batch.run_batch`, which
+    writes its batch's files itself, atomically: the tables are bitwise those of a sequential run,
+    and a killed sweep resumes as any other.  Workers are started fresh (``spawn``), never forked
+    from a process that has Warp loaded."""
+
+    def __init__(self, processes: int):
+        self.processes = int(processes)
+        self.pool = None
+
+    def open(self) -> None:
+        pass
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+    def run(
+        self, cfg: Sweep, batches: list, out: Path, device: str, deadline: float | None = None
+    ) -> list[BatchResult]:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        k = min(self.processes, max(len(batches), 1))
+        self.pool = ProcessPoolExecutor(max_workers=k, mp_context=mp.get_context("spawn"))
+        try:
+            # the largest first, so the last to finish is a small one
+            order = sorted(batches, key=lambda b: -b.B * b.N * b.L**2)
+            futures = {
+                b.id: self.pool.submit(_batch_in_process, cfg.raw, b, str(out), deadline, len(batches)) for b in order
+            }
+            return [futures[b.id].result() for b in batches]
+        except BaseException:
+            # Ctrl-C / SIGTERM: the workers (which got Ctrl-C too, or are ended here) keep their last checkpoints
+            for p in list(getattr(self.pool, "_processes", {}).values()):
+                p.terminate()
+            raise
+        finally:
+            self.close()
+
+
+def make_executor(cfg: Sweep, device: str = "cuda") -> Executor:
     kind = cfg.run.executor
     if kind == "local":
-        return LocalExecutor(cfg.run.concurrent)
+        p = cpu_processes(cfg, device)
+        return ProcessExecutor(p) if p > 1 else LocalExecutor(cfg.run.concurrent)
     if kind == "dask":
         from .dask_executor import DaskExecutor
 

@@ -32,10 +32,10 @@ def batch_capacity(cfg: Sweep, n: int, L: int, device: str) -> int:
     free = R.device_free(device)
     if free is not None:
         cap = min(cap, max(1, int(0.5 * free[0] / R.device_share(cfg) // per)))
-    avail, k = R.host_available(), R.concurrency(cfg)
+    avail, k = R.host_available(), R.concurrency(cfg, device)
     if avail is not None and k:
         one = batch_cost(cfg, n, box, L, 1, device).host - R.BASELINE_HOST_BYTES
-        if cfg.run.executor == "local":  # k batches in turns share one process (one baseline)
+        if cfg.run.executor == "local" and R.cpu_processes(cfg, device) == 1:  # k in turns share one process
             budget = (0.8 * avail - R.BASELINE_HOST_BYTES) / k
         else:  # k worker processes, each with its own
             budget = 0.8 * avail / k - R.BASELINE_HOST_BYTES
@@ -98,8 +98,32 @@ def shard_tasks(cfg: Sweep) -> list[tuple[int, int, float, float, int]]:
     return [(n, L, d, pe, r) for n, L, d, pe in pts for r in range(cfg.grid.replicas)]
 
 
+#: with ``run.processes = "auto"`` a (n, L) group is split over the CPU's processes only when each part
+#: keeps at least this many cell-site updates (≈ 20 s of one core at the 5e7/s measured here): a
+#: process's start (Python, Warp, the kernels from the cache) costs a few seconds
+SPLIT_MIN_UPDATES = 1e9
+
+
+def cpu_parts(cfg: Sweep, device: str, n: int, L: int, replicas: int) -> int:
+    """Batches a (n, L) group of ``replicas`` is cut into at least, so the CPU's processes share it.
+
+    One on a GPU; with ``run.processes`` = p > 1 on the CPU, p (at most one replica each) — for
+    ``"auto"`` only while each part keeps :data:`SPLIT_MIN_UPDATES`.  A replica's results do not depend
+    on its batch, so the cut changes no number in the tables."""
+    p = R.cpu_processes(cfg, device)
+    if p == 1:
+        return 1
+    parts = min(p, replicas)
+    if cfg.run.processes == "auto":
+        work = replicas * n * n * L * L * cfg.protocol.total_steps
+        parts = max(1, min(parts, int(work // SPLIT_MIN_UPDATES)))
+    return parts
+
+
 def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
-    """Deterministic packing of every (n, d, Pe, replica) task (of the shard) into batches of one (n, L)."""
+    """Deterministic packing of every (n, d, Pe, replica) task (of the shard) into batches of one (n, L):
+    as few as fit (:func:`batch_capacity`), and on a CPU with several processes at least
+    :func:`cpu_parts` per group."""
     g = cfg.grid
     groups: dict[tuple[int, int], list] = {}
     for n, L, d, pe, r in shard_tasks(cfg):
@@ -107,8 +131,9 @@ def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
     batches: list[BatchSpec] = []
     for (n, L), tasks in groups.items():
         cap = batch_capacity(cfg, n, L, device)
-        nb = math.ceil(len(tasks) / cap)
+        nb = max(math.ceil(len(tasks) / cap), cpu_parts(cfg, device, n, L, len(tasks)))
         size = math.ceil(len(tasks) / nb)
+        nb = math.ceil(len(tasks) / size)  # no empty batch where the parts do not divide the tasks evenly
         for k in range(nb):
             spec = BatchSpec(len(batches), n, cfg.box(n), L)
             for d, pe, r in tasks[k * size : (k + 1) * size]:
@@ -233,6 +258,13 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
             f"disk: ≤ {fmt_bytes(res.disk_need)} still to write (trajectories before compression, plus segments "
             f"and checkpoints of running batches)"
             + (f"; {fmt_bytes(res.disk_free)} free at {res.disk_path}" if res.disk_free is not None else "")
+        )
+    if res is not None and res.processes > 1:
+        at_once = min(res.processes, len(batches))
+        how = "the cores available" if cfg.run.processes == "auto" else f"run.processes = {cfg.run.processes}"
+        lines.append(
+            f"run: {len(batches)} batch(es), {at_once} at once in processes of their own on the CPU ({how}: "
+            f"{res.processes}; Warp runs a CPU launch on one core; run.processes = 1 runs them one after another)"
         )
     if rate_line:
         lines.append(rate_line)

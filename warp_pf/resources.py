@@ -177,12 +177,45 @@ def device_free(device: str) -> tuple[int, str] | None:
     return int(d.free_memory), d.name
 
 
-def concurrency(cfg: Sweep) -> int | None:
+def cpu_cores() -> int:
+    """The cores this process may run on (its affinity mask: a SLURM job's or taskset's share)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def cpu_processes(cfg: Sweep, device: str) -> int:
+    """Processes that run the batches of a local sweep on the CPU at once: ``run.processes``, where
+    ``"auto"`` is the cores available (:func:`cpu_cores`); always 1 on a GPU or with Dask, and with
+    ``run.concurrent > 1`` (batches in turns in one process instead).  Warp runs a CPU launch on one
+    thread, so one process uses one core.  Refuses more processes than cores."""
+    run = cfg.run
+    if device != "cpu" or run.executor != "local" or run.concurrent > 1:
+        if run.processes not in ("auto", 1) and device != "cpu":
+            raise ConfigError(
+                f"run.processes = {run.processes}: allowed 'auto' or 1 on {device} (processes share the CPU's "
+                "cores; batches share a GPU through run.concurrent)"
+            )
+        return 1
+    cores = cpu_cores()
+    if run.processes == "auto":
+        return cores
+    if run.processes > cores:
+        raise ConfigError(
+            f"run.processes = {run.processes}: this machine lets the sweep use {cores} core(s); allowed 'auto' or "
+            f"[1, {cores}]"
+        )
+    return int(run.processes)
+
+
+def concurrency(cfg: Sweep, device: str = "cuda") -> int | None:
     """Batches that run at once on this host (None: on other hosts, a Dask scheduler's workers)."""
     run = cfg.run
     if run.executor == "dask":
         return None if run.scheduler else run.workers
-    return run.concurrent
+    p = cpu_processes(cfg, device)
+    return p if p > 1 else run.concurrent
 
 
 def device_share(cfg: Sweep) -> int:
@@ -199,6 +232,7 @@ class Resources:
     disk_free: int | None
     disk_path: str
     disk_need: int
+    processes: int = 1  # CPU worker processes running the batches at once (cpu_processes)
 
 
 def _existing_ancestor(p: Path) -> Path:
@@ -251,13 +285,15 @@ def check_resources(
                 f"run.workers = {run.workers}: a LocalCluster of single-threaded workers on this host can use "
                 f"at most its {cores} cores; allowed [1, {cores}] (or run.scheduler for a real cluster)"
             )
-    avail, k = host_available(), concurrency(cfg)
+    avail, k = host_available(), concurrency(cfg, device)
+    procs = cpu_processes(cfg, device) > 1  # each batch in a process of its own: a baseline each
     if k and run.executor == "local":
         k = min(k, max(len(batches), 1))  # never more at once than there are batches
     if avail is not None and k:
         worst = max(costs, key=lambda c: c.host)
-        times = f" × {k} {'workers' if run.executor == 'dask' else 'batches at once'}" if k > 1 else ""
-        if run.executor == "local":  # the k largest in one process: one baseline
+        at_once = "workers" if run.executor == "dask" else "processes" if procs else "batches at once"
+        times = f" × {k} {at_once}" if k > 1 else ""
+        if run.executor == "local" and not procs:  # the k largest in one process: one baseline
             extra = sorted((c.host - BASELINE_HOST_BYTES for c in costs), reverse=True)[:k]
             need_host = BASELINE_HOST_BYTES + sum(extra)
         else:
@@ -292,7 +328,7 @@ def check_resources(
             f"{fmt_bytes(disk_free)} is free"
             + ("; raise protocol.fields_every or set it to 0" if fields > need / 4 else "")
         )
-    return Resources(costs, free, avail, k, disk_free, str(anc), need)
+    return Resources(costs, free, avail, k, disk_free, str(anc), need, cpu_processes(cfg, device))
 
 
 def fmt_bytes(x: float) -> str:

@@ -386,7 +386,7 @@ def run_sweep(
         )
         return EXIT_REFUSED
     if executor is None:
-        executor = make_executor(cfg)
+        executor = make_executor(cfg, device)
     try:
         executor.open()
     except ConfigError as e:
