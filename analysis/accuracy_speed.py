@@ -47,6 +47,7 @@ import numpy as np
 import pandas as pd
 
 from warp_pf import ModelParams, Numerics, Simulator, stability
+from warp_pf._version import add_version
 from warp_pf.analysis.msd import msd_fft
 from warp_pf.analysis.neighbors import BondOrder
 from warp_pf.analysis.phase_diagram import save_figure
@@ -355,6 +356,7 @@ def main(argv=None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    add_version(p)
     p.add_argument("--device", default="auto", help="auto (CUDA if present), cpu, cuda or cuda:N (default auto)")
     p.add_argument(
         "--out",

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from warp_pf._version import add_version
 from warp_pf.analysis.fss import ensemble_pe_grid, fit_fss, liquid_level, toy_psi6
 from warp_pf.analysis.phase_diagram import draw_phase_diagram
 from warp_pf.analysis.phases import bimodality_coefficient, replica_psi6_threshold, undecided
@@ -764,6 +765,7 @@ def report(data: Path, figdir: Path, ensembles: Path = ENSEMBLES) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m analysis.reproduction", description=__doc__.split("\n\n")[0])
+    add_version(p)
     p.add_argument("--data", default="docs/data", help="where the runs' RESULTS_DIRs are committed")
     p.add_argument("--out", default="docs/reproduction.md", help="the report to write")
     p.add_argument("--ensembles", default=str(ENSEMBLES), help="the ensemble files of the pieces not run yet")

@@ -61,7 +61,7 @@ def test_processes_are_refused_where_they_cannot_run(tmp_path, monkeypatch):
     assert R.cpu_processes(auto, "cpu") == 2 and R.cpu_processes(auto, "cuda:0") == 1
     # "auto" splits a group only while each part keeps SPLIT_MIN_UPDATES: a tiny sweep stays one batch a group
     assert all(P.cpu_parts(auto, "cpu", 3, 41, 2) == 1 for _ in range(1))
-    monkeypatch.setattr(P, "SPLIT_MIN_UPDATES", 1.0)
+    monkeypatch.setattr(R, "SPLIT_MIN_UPDATES", 1.0)
     assert P.cpu_parts(auto, "cpu", 3, 41, 2) == 2
     with pytest.raises(ConfigError, match=r"run.processes = 2 with run.concurrent = 2: one or the other"):
         C.resolve({**C.load_toml(_cfg(tmp_path, "z", 2)), "run": {"processes": 2, "concurrent": 2}})

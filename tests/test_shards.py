@@ -792,8 +792,9 @@ def test_a_killed_merge_leaves_the_earlier_merge_or_none_and_a_rerun_finishes_it
             assert merge_main([*dirs, *RELABEL]) == 0
             assert snapshot(out) == new
             assert sorted(p.name for p in tmp_path.glob(".merged.*")) == [".merged.merge-lock"]
-        # four files and the rename into place; a re-merge also moves the earlier one aside and removes it
-        assert kills == (5 if earlier is None else 7), kills
+        # five files (config, the three tables, merge.json) and the rename into place; a re-merge also moves the
+        # earlier one aside and removes it
+        assert kills == (6 if earlier is None else 8), kills
     shutil.rmtree(out)
     out.mkdir()
     for name in ("config.json", "replicas.csv"):
@@ -832,7 +833,13 @@ def test_a_re_merge_leaves_only_its_own_files(shards3, tmp_path, capsys):
     assert merge_main([*map(str, shards3), "--out", str(out), "--set", "analysis.figure=true"]) == 0
     assert len(pd.read_csv(out / "figures" / "phase_diagram_labels.csv")) == 6
     assert merge_main([str(s0), str(s2), "--out", str(out), "--partial"]) == 3
-    assert sorted(p.name for p in out.iterdir()) == ["config.json", "merge.json", "points.csv", "replicas.csv"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "batches.csv",
+        "config.json",
+        "merge.json",
+        "points.csv",
+        "replicas.csv",
+    ]
     assert len(pd.read_csv(out / "points.csv")) == 4
     (out / "notes.txt").write_text("mine")
     capsys.readouterr()

@@ -26,8 +26,10 @@ from warp_pf import config as C
 from warp_pf import cost_model as CM
 from warp_pf import plan as P
 from warp_pf import resources as R
-from warp_pf.batch import TIMING_COLUMNS
 from warp_pf.sweep import ResultsLock, main
+from warp_pf.tables import CSV_TIMING
+
+TIMING_COLUMNS = tuple(CSV_TIMING.values())  # the per-batch timing replicas.csv repeats: where, not what
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,8 +81,8 @@ REPLICA_COLUMNS = [
     "label_dynamical",
     "label_A",
     "label_B",
-    "wall_time",
-    "site_updates_per_s",
+    "batch_wall_time",
+    "batch_site_updates_per_s",
 ]
 POINT_COLUMNS = [
     "N",
@@ -108,8 +110,6 @@ POINT_COLUMNS = [
     "label_B",
     "label_structural",
     "undecided",
-    "wall_time",
-    "site_updates_per_s",
 ]
 
 
@@ -383,7 +383,7 @@ def test_dry_run_prints_plan_limits_and_writes_nothing(tmp_path, capsys, monkeyp
     txt = capsys.readouterr().out
     assert "3 batch(es)" in txt and "cell-site updates" in txt and "MiB" in txt
     assert re.search(r"host ≤ .* available\)", txt) and re.search(r"disk: ≤ .* free at", txt)
-    assert re.search(r"time: ≈ .*\(this CPU, measured just now", txt)
+    assert re.search(r"time: ≈ .*\(this CPU's .* cell-site updates per CPU-second of one core, measured just now", txt)
     assert "2 field snapshots" in txt and "0% of them spent on L > 41" in txt
     assert not out.exists()
     # a GPU gets an estimate only from a measured rate
@@ -544,7 +544,7 @@ def test_the_analysis_reads_arrays_and_files_only_and_imports_are_at_the_top():
     """warp_pf.analysis imports no simulator, runner or driver module (only the result-file readers); the
     installed package never imports the clone's drivers (top-level analysis/); the project's own modules are
     imported at the top of a file, where a reader sees the dependency (the optional Dask executor aside)."""
-    allowed_in_analysis = {"..h5md", "..files", "..geometry", "..params"}
+    allowed_in_analysis = {"..h5md", "..files", "..geometry", "..params", ".._version"}
     for path in sorted((ROOT / "warp_pf" / "analysis").glob("*.py")):
         for name, _ in _project_imports(path):
             assert name.startswith(".") and not name.startswith("..") or name in allowed_in_analysis, (path.name, name)

@@ -5,3 +5,8 @@ then refused (resume, merge) instead of being mixed.  Analysis-only changes need
 runs are relabelled from their kept series."""
 
 __version__ = "0.1.0"
+
+
+def add_version(parser) -> None:
+    """``--version`` on a command line: the program's name and warp_pf's version."""
+    parser.add_argument("--version", action="version", version=f"%(prog)s (warp_pf {__version__})")

@@ -20,6 +20,7 @@ import time
 import numpy as np
 import warp as wp
 
+from ._version import add_version
 from .files import atomic_write_json
 from .params import H_SUMS, Numerics
 from .simulator import Simulator, resolve_device
@@ -125,6 +126,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m warp_pf.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    add_version(p)
     p.add_argument("--B", type=int, nargs="+", default=[1, 8, 64, 256], help="replicas per batch")
     p.add_argument("--n", type=int, default=10, help="cells per row (N = n²)")
     p.add_argument("--device", default="auto")

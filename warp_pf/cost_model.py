@@ -209,7 +209,7 @@ def rate_model(cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: boo
     if not calibrate or not batches:
         return None
     cpu = calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2))
-    return RateModel("CPU", gpu=False, cpu=cpu, processes=min(R.cpu_processes(cfg, device), len(batches)))
+    return RateModel("CPU", gpu=False, cpu=cpu, processes=R.run_processes(cfg, device, batches))
 
 
 def time_estimate(

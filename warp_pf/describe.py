@@ -120,3 +120,90 @@ def config_markdown() -> str:
             name = f"{sec}.{k}"
             out.append(f"| `{name}` | {_shown(spec[1])} | {_allowed(spec)} | {CONFIG_DOCS[name]} |")
     return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------- the tables
+_PARAMS = {
+    "N": ("1", "cells per replica (n²)"),
+    "L": ("sites", "subdomain side of the batch (numerics.L, or the point's under 'auto')"),
+    "d": ("1", "deformability ε/α"),
+    "Pe": ("1", "Péclet number v0/(D_r R)"),
+    "alpha": ("1", "α = ε/d, the cell's bulk free-energy scale"),
+    "K": ("δx²", "K = αξ²/2, the interface stiffness"),
+    "v0": ("δx/δt", "self-propulsion speed Pe·D_r·R (written at the 15 digits of the inputs)"),
+}
+#: per table: column → (unit, meaning and how it is computed); docs/model.md §5 defines the observables
+COLUMN_DOCS: dict[str, dict[str, tuple[str, str]]] = {
+    "replicas.csv": {
+        **{k: _PARAMS[k] for k in ("N",)},
+        "n": ("1", "cells per row"),
+        **{k: _PARAMS[k] for k in ("L", "d", "Pe", "alpha", "K", "v0")},
+        "replica": ("1", "replica index at its point (0 …)"),
+        "seed": ("1", "the replica's seed, hashed from (grid.seed, N, d, Pe, replica): its noise and initial state"),
+        "batch": ("1", "the batch it ran in (tables/, trajectories/batch_XXX); in a merge, per shard"),
+        "shard": ("", "merges only: the shard ('I/K') it ran in"),
+        "status": ("", "ok, or why the replica was stopped: area_runaway, left_subdomain, non_finite"),
+        "fail_step": ("steps", "the step it was stopped at (-1: never)"),
+        "border_max": ("1", "largest |φ| seen on a cell's last evolving ring (stopped past numerics.border_tol)"),
+        "D_eff": ("1", "D̄_eff: slope of the MSD over the fit window / (4 D0), D0 = v0²/(2 D_r); NaN at Pe = 0"),
+        "psi6_mean": ("1", "time average of |Ψ6|(t), the global hexatic order over the production"),
+        "psi6_var": ("1", "variance of the |Ψ6|(t) samples"),
+        "psi6_n": ("1", "samples of |Ψ6|(t)"),
+        "psi6_sem": ("1", "standard error of this replica's |Ψ6| (its own series, as the point's pooled one)"),
+        "defects_mean": ("1", "time average of ⟨|ΔN_nn|⟩(t) = ⟨|N_nn − 6|⟩ over the cells (Delaunay neighbours)"),
+        "n_jumps": ("1", "method B: jumps of the cleaned defect signal (binarised at analysis.defect_threshold)"),
+        "fraction_liquid": ("1", "method B: fraction of the production the cleaned defect signal is liquid"),
+        "intermittent": ("", "method B: ≥ min_jumps jumps and ≥ min_state_fraction of the time in each state"),
+        "psi6_first": ("1", "mean |Ψ6| of the production's first half"),
+        "psi6_second": ("1", "mean |Ψ6| of its second half"),
+        "defects_first": ("1", "mean ⟨|ΔN_nn|⟩ of the first half"),
+        "defects_second": ("1", "mean ⟨|ΔN_nn|⟩ of the second half"),
+        "stationary": ("", "false where the halves lie in different phases and differ by > 3 errors (a transient)"),
+        "label_dynamical": ("", "solid / liquid by D̄_eff and analysis.d_eff_threshold; undefined at Pe = 0"),
+        "label_A": ("", "method A for this replica alone: SL if liquid and psi6_sem > the threshold × √replicas"),
+        "label_B": ("", "method B for this replica alone: SL if liquid and intermittent"),
+        "batch_wall_time": ("s", "wall time of the whole batch (the same on each of its rows: see batches.csv)"),
+        "batch_site_updates_per_s": ("1/s", "the batch's cell-site updates per second (B·N·L²·steps / wall time)"),
+    },
+    "points.csv": {
+        **{k: _PARAMS[k] for k in ("N", "d", "Pe", "L", "alpha", "K", "v0")},
+        "replicas": ("1", "replicas at the point"),
+        "n_ok": ("1", "healthy replicas (status ok): every column below is over these"),
+        "D_eff": ("1", "D̄_eff: mean of the healthy replicas' D_eff"),
+        "D_eff_se": ("1", "standard error of D_eff: std of the replicas' / √n_ok"),
+        "psi6_mean": ("1", "⟨|Ψ6|⟩ of the pooled series"),
+        "psi6_sem": ("1", "standard error of the pooled |Ψ6| series (docs/model.md §5): method A's number"),
+        "psi6_sem_se": ("1", "its error: the jackknife over replicas"),
+        "psi6_replica_spread": ("1", "std of the replicas' psi6_mean / √n_ok"),
+        "defects_mean": ("1", "⟨|ΔN_nn|⟩ of the pooled series"),
+        "n_jumps": ("1", "method B: jumps summed over the replicas (informative)"),
+        "fraction_liquid": ("1", "method B: fraction of the pooled time liquid (informative)"),
+        "n_intermittent": ("1", "method B: healthy replicas that are intermittent"),
+        "n_nonstationary": ("1", "healthy replicas flagged not stationary"),
+        "label_dynamical": ("", "solid / liquid by D̄_eff; undefined at Pe = 0; failed without a healthy replica"),
+        "label_A": ("", "method A: SL if liquid and psi6_sem > analysis.psi6_sem_threshold"),
+        "label_B": ("", "method B: SL if liquid and more than half the healthy replicas intermittent"),
+        "label_structural": ("", "solid if ⟨|Ψ6|⟩ > 0.5, else liquid (the figures use it at Pe = 0)"),
+        "undecided": ("", "D̄_eff or SE(|Ψ6|) within two of its errors of its threshold: the labels are not decided"),
+    },
+    "batches.csv": {
+        "shard": ("", "merges only: the shard the batch ran in"),
+        "batch": ("1", "batch index (tables/, trajectories/batch_XXX)"),
+        "N": ("1", "cells per replica"),
+        "L": ("sites", "subdomain side"),
+        "replicas": ("1", "replicas in the batch (B)"),
+        "n_ok": ("1", "of them healthy"),
+        "wall_time": ("s", "wall time of the batch from its first step (or its resume) to its last"),
+        "site_updates_per_s": ("1/s", "B·N·L²·steps / wall_time (the throughput the README's benchmarks quote)"),
+    },
+}
+
+
+def columns_markdown() -> str:
+    """The column guide of the sweep's three tables (docs/outputs.md)."""
+    out = []
+    for table, cols in COLUMN_DOCS.items():
+        out += [f"### `{table}`", "", "| column | unit | meaning |", "|---|---|---|"]
+        out += [f"| `{c}` | {u or '—'} | {m} |" for c, (u, m) in cols.items()]
+        out.append("")
+    return "\n".join(out)

@@ -17,9 +17,9 @@ from pathlib import Path
 from typing import Protocol
 
 from .batch import BatchResult, batch_turns, run_batch
-from .config import Sweep
+from .config import Sweep, reload
 from .progress import Progress
-from .resources import cpu_processes
+from .resources import run_processes
 from .turns import interleave
 
 
@@ -80,8 +80,6 @@ def _batch_in_process(raw: dict, spec, out: str, deadline: float | None, n_batch
     here: the typed Sweep holds read-only mappings that do not pickle."""
     import sys
 
-    from .config import reload
-
     cfg = reload(raw)
     label = f"batch {spec.id} ({spec.id + 1} of {n_batches}; N={spec.n**2}, L={spec.L}, B={spec.B})"
     bar = Progress(cfg.protocol.total_steps, spec.B * spec.n**2 * spec.L**2, label, stream=sys.stderr, tty=False)
@@ -131,10 +129,10 @@ class ProcessExecutor:
             self.close()
 
 
-def make_executor(cfg: Sweep, device: str = "cuda") -> Executor:
+def make_executor(cfg: Sweep, device: str = "cuda", batches: list | None = None) -> Executor:
     kind = cfg.run.executor
     if kind == "local":
-        p = cpu_processes(cfg, device)
+        p = run_processes(cfg, device, batches or [])
         return ProcessExecutor(p) if p > 1 else LocalExecutor(cfg.run.concurrent)
     if kind == "dask":
         from .dask_executor import DaskExecutor

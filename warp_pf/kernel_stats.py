@@ -25,6 +25,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
+from ._version import add_version
 from .kernels import step_kernels
 from .params import ADVECTIONS, H_SUMS, LAPLACIANS
 from .simulator import init_warp
@@ -159,6 +160,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m warp_pf.kernel_stats", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    add_version(p)
     p.add_argument("--L", type=int, default=41)
     p.add_argument("--laplacian", default="9pt", choices=list(LAPLACIANS))
     p.add_argument("--advection", default="upwind3", choices=list(ADVECTIONS))

@@ -60,19 +60,20 @@ from pathlib import Path
 import pandas as pd
 
 from . import config as C
+from ._version import add_version
 from .analysis.phase_diagram import draw_phase_diagram
 from .config import Sweep
-from .files import atomic_write_csv, atomic_write_json
+from .files import atomic_write_json
 from .identity import BatchSpec, code_version
 from .params import ConfigError
 from .plan import point_order, read_plan, shard_assignment
 from .sweep import ResultsLock, Terminated, check_output_path, lock_holder
-from .tables import aggregate, finished_batch, sort_rows
+from .tables import aggregate, finished_batch, sort_rows, write_tables
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_TERMINATED = 0, 1, 2, 3, 143
 #: what a merge writes into --out; a directory holding only these is an earlier merge's (complete, or
 #: left by a merge of an older warp_pf that was killed between its writes) and is replaced whole
-MERGE_ENTRIES = frozenset({"config.json", "merge.json", "replicas.csv", "points.csv", "figures"})
+MERGE_ENTRIES = frozenset({"config.json", "merge.json", "replicas.csv", "points.csv", "batches.csv", "figures"})
 
 
 def _count(n: int, what: str) -> str:
@@ -366,8 +367,7 @@ def write_merge(paths: OutPaths, m: Merged) -> None:
     build = paths.building
     build.mkdir()
     atomic_write_json(build / "config.json", m.cfg.raw)
-    atomic_write_csv(build / "replicas.csv", m.rows)
-    atomic_write_csv(build / "points.csv", m.points)
+    write_tables(build, m.rows, m.points)
     if m.cfg.analysis.figure and len(m.points):
         draw_phase_diagram(m.points, build / "figures")  # its thresholds from build/config.json
     atomic_write_json(build / "merge.json", m.doc)  # last: a build without it is not a merge
@@ -454,6 +454,7 @@ def main(argv=None) -> int:
         "Exit codes: 0 merged, 2 refused, 3 merged with points missing (--partial) or a trajectory that needs "
         "attention, 1 an I/O error, 143 SIGTERM.",
     )
+    add_version(p)
     p.add_argument("dirs", nargs="+", metavar="DIR", help="the shards' RESULTS_DIRs")
     p.add_argument("--out", required=True, help="where the merged tables and figures go")
     p.add_argument("--partial", action="store_true", help="merge the points present; list the missing ones")

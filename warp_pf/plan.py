@@ -24,18 +24,20 @@ from .params import ConfigError
 from .resources import Resources, batch_cost, fmt_bytes, itemsize, state_bytes
 
 
-def batch_capacity(cfg: Sweep, n: int, L: int, device: str) -> int:
-    """Most replicas of (n, L) in one batch: run.max_batch, half the free device memory, the host's share."""
+def batch_capacity(cfg: Sweep, n: int, L: int, device: str, replicas: int = 1) -> int:
+    """Most replicas of (n, L) in one batch: run.max_batch, half the free device memory, the host's share
+    (``replicas``: how many the group holds, which says whether it is cut for the CPU's processes)."""
     box = cfg.box(n)
     cap = cfg.run.max_batch
     per = R.bytes_per_replica(cfg, n, box, L)
     free = R.device_free(device)
     if free is not None:
         cap = min(cap, max(1, int(0.5 * free[0] / R.device_share(cfg) // per)))
-    avail, k = R.host_available(), R.concurrency(cfg, device)
+    parts = cpu_parts(cfg, device, n, L, replicas)
+    avail, k = R.host_available(), (parts if parts > 1 else R.in_turns(cfg))
     if avail is not None and k:
         one = batch_cost(cfg, n, box, L, 1, device).host - R.BASELINE_HOST_BYTES
-        if cfg.run.executor == "local" and R.cpu_processes(cfg, device) == 1:  # k in turns share one process
+        if cfg.run.executor == "local" and parts == 1:  # k batches in turns share one process (one baseline)
             budget = (0.8 * avail - R.BASELINE_HOST_BYTES) / k
         else:  # k worker processes, each with its own
             budget = 0.8 * avail / k - R.BASELINE_HOST_BYTES
@@ -98,25 +100,19 @@ def shard_tasks(cfg: Sweep) -> list[tuple[int, int, float, float, int]]:
     return [(n, L, d, pe, r) for n, L, d, pe in pts for r in range(cfg.grid.replicas)]
 
 
-#: with ``run.processes = "auto"`` a (n, L) group is split over the CPU's processes only when each part
-#: keeps at least this many cell-site updates (≈ 20 s of one core at the 5e7/s measured here): a
-#: process's start (Python, Warp, the kernels from the cache) costs a few seconds
-SPLIT_MIN_UPDATES = 1e9
-
-
 def cpu_parts(cfg: Sweep, device: str, n: int, L: int, replicas: int) -> int:
     """Batches a (n, L) group of ``replicas`` is cut into at least, so the CPU's processes share it.
 
     One on a GPU; with ``run.processes`` = p > 1 on the CPU, p (at most one replica each) — for
-    ``"auto"`` only while each part keeps :data:`SPLIT_MIN_UPDATES`.  A replica's results do not depend
-    on its batch, so the cut changes no number in the tables."""
+    ``"auto"`` only while each part keeps :data:`~warp_pf.resources.SPLIT_MIN_UPDATES`.  A replica's
+    results do not depend on its batch, so the cut changes no number in the tables."""
     p = R.cpu_processes(cfg, device)
     if p == 1:
         return 1
     parts = min(p, replicas)
     if cfg.run.processes == "auto":
         work = replicas * n * n * L * L * cfg.protocol.total_steps
-        parts = max(1, min(parts, int(work // SPLIT_MIN_UPDATES)))
+        parts = max(1, min(parts, int(work // R.SPLIT_MIN_UPDATES)))
     return parts
 
 
@@ -130,7 +126,7 @@ def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
         groups.setdefault((n, L), []).append((d, pe, r))
     batches: list[BatchSpec] = []
     for (n, L), tasks in groups.items():
-        cap = batch_capacity(cfg, n, L, device)
+        cap = batch_capacity(cfg, n, L, device, len(tasks))
         nb = max(math.ceil(len(tasks) / cap), cpu_parts(cfg, device, n, L, len(tasks)))
         size = math.ceil(len(tasks) / nb)
         nb = math.ceil(len(tasks) / size)  # no empty batch where the parts do not divide the tasks evenly

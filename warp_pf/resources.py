@@ -209,13 +209,42 @@ def cpu_processes(cfg: Sweep, device: str) -> int:
     return int(run.processes)
 
 
-def concurrency(cfg: Sweep, device: str = "cuda") -> int | None:
-    """Batches that run at once on this host (None: on other hosts, a Dask scheduler's workers)."""
+#: with ``run.processes = "auto"`` batches go to processes of their own (and a (N, L) group is cut for
+#: them) only where each keeps at least this many cell-site updates (≈ 20 s of one core at the 5e7/s
+#: measured here): a process's start (Python, Warp, the kernels from the cache) costs a few seconds
+SPLIT_MIN_UPDATES = 1e9
+
+
+def batch_updates(cfg: Sweep, b: BatchSpec) -> float:
+    return b.B * b.N * b.L**2 * cfg.protocol.total_steps
+
+
+def run_processes(cfg: Sweep, device: str, batches: list[BatchSpec]) -> int:
+    """Processes the batches actually run in at once: :func:`cpu_processes`, at most the batches, and for
+    ``"auto"`` only the batches worth a process of their own (:data:`SPLIT_MIN_UPDATES`); 1 = this one."""
+    p = min(cpu_processes(cfg, device), len(batches))
+    if cfg.run.processes == "auto":
+        p = min(p, sum(batch_updates(cfg, b) >= SPLIT_MIN_UPDATES for b in batches))
+    return max(p, 1)
+
+
+def in_turns(cfg: Sweep) -> int | None:
+    """Batches at once without CPU worker processes: ``run.concurrent`` in turns in this process, or a
+    Dask LocalCluster's workers (None: on other hosts, a Dask scheduler's)."""
     run = cfg.run
     if run.executor == "dask":
         return None if run.scheduler else run.workers
-    p = cpu_processes(cfg, device)
-    return p if p > 1 else run.concurrent
+    return run.concurrent
+
+
+def concurrency(cfg: Sweep, device: str = "cuda") -> int | None:
+    """Batches that can run at once on this host: CPU worker processes where there are several
+    (:func:`cpu_processes`), else :func:`in_turns`."""
+    if cfg.run.executor == "local":
+        p = cpu_processes(cfg, device)
+        if p > 1:
+            return p
+    return in_turns(cfg)
 
 
 def device_share(cfg: Sweep) -> int:
@@ -286,7 +315,10 @@ def check_resources(
                 f"at most its {cores} cores; allowed [1, {cores}] (or run.scheduler for a real cluster)"
             )
     avail, k = host_available(), concurrency(cfg, device)
-    procs = cpu_processes(cfg, device) > 1  # each batch in a process of its own: a baseline each
+    n_procs = run_processes(cfg, device, batches)
+    procs = n_procs > 1  # each batch in a process of its own: a baseline each
+    if cpu_processes(cfg, device) > 1:
+        k = n_procs
     if k and run.executor == "local":
         k = min(k, max(len(batches), 1))  # never more at once than there are batches
     if avail is not None and k:
@@ -328,7 +360,7 @@ def check_resources(
             f"{fmt_bytes(disk_free)} is free"
             + ("; raise protocol.fields_every or set it to 0" if fields > need / 4 else "")
         )
-    return Resources(costs, free, avail, k, disk_free, str(anc), need, cpu_processes(cfg, device))
+    return Resources(costs, free, avail, k, disk_free, str(anc), need, n_procs)
 
 
 def fmt_bytes(x: float) -> str:

@@ -43,6 +43,7 @@ import numpy as np
 import pandas as pd
 
 from . import config as C
+from ._version import add_version
 from .batch import (  # noqa: F401  (TIMING_COLUMNS: public)
     STOP_RESERVE,
     TIMING_COLUMNS,
@@ -52,6 +53,7 @@ from .batch import (  # noqa: F401  (TIMING_COLUMNS: public)
 )
 from .config import Sweep
 from .cost_model import rate_model, shard_table, shards_for, time_estimate
+from .describe import columns_markdown, config_markdown
 from .executors import make_executor
 from .files import atomic_write_json
 from .h5md import h5md_manifest
@@ -386,7 +388,7 @@ def run_sweep(
         )
         return EXIT_REFUSED
     if executor is None:
-        executor = make_executor(cfg, device)
+        executor = make_executor(cfg, device, batches)
     try:
         executor.open()
     except ConfigError as e:
@@ -535,7 +537,18 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m warp_pf.sweep", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("config", help="grid.toml")
+    p.add_argument("config", nargs="?", help="grid.toml")
+    add_version(p)
+    p.add_argument(
+        "--describe-config",
+        action="store_true",
+        help="print the reference of every grid.toml key (default, allowed values, meaning) and exit",
+    )
+    p.add_argument(
+        "--describe-columns",
+        action="store_true",
+        help="print what every column of replicas.csv, points.csv and batches.csv means (unit, how computed)",
+    )
     p.add_argument(
         "--dry-run", action="store_true", help="print the expanded plan, its memory, disk and time, and exit"
     )
@@ -574,6 +587,12 @@ def main(argv=None) -> int:
         help="with --dry-run: estimate times at the measured rate of this GPU (e.g. H100) instead of this device",
     )
     a = p.parse_args(argv)
+    if a.describe_config or a.describe_columns:
+        print(config_markdown() if a.describe_config else columns_markdown(), end="")
+        return 0
+    if a.config is None:
+        print("error: give a grid.toml (python -m warp_pf.sweep grid.toml; --help for the options)", file=sys.stderr)
+        return EXIT_REFUSED
     if not a.dry_run and any(v is not None for v in (a.shards, a.shard_seconds, a.for_device)):
         print("error: --shards, --shard-seconds and --for-device plan only: add --dry-run", file=sys.stderr)
         return EXIT_REFUSED

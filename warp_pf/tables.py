@@ -77,9 +77,11 @@ POINT_COLUMNS = [
     "label_B",
     "label_structural",
     "undecided",
-    "wall_time",
-    "site_updates_per_s",
 ]
+#: replicas.csv names the timing of the batch a replica ran in, repeated on each of its rows, as such
+CSV_TIMING = {"wall_time": "batch_wall_time", "site_updates_per_s": "batch_site_updates_per_s"}
+#: batches.csv: one row per batch, its timing once (a sum over its rows counts each batch once)
+BATCH_COLUMNS = ["batch", "N", "L", "replicas", "n_ok", "wall_time", "site_updates_per_s"]
 
 
 @dataclass
@@ -201,10 +203,33 @@ def aggregate(rows: pd.DataFrame, cfg: Sweep) -> pd.DataFrame:
                 label_structural="failed",
                 undecided=False,
             )
-        r["wall_time"] = float(g["wall_time"].to_numpy(float).mean())
-        r["site_updates_per_s"] = float(g["site_updates_per_s"].to_numpy(float).mean())
         out.append(r)
     return pd.DataFrame(out, columns=POINT_COLUMNS)
+
+
+def batch_table(rows: pd.DataFrame) -> pd.DataFrame:
+    """One row per batch (per shard and batch in a merge): its N, L, replicas, healthy ones and timing."""
+    keys = ["shard", "batch"] if "shard" in rows else ["batch"]
+    out = []
+    for key, g in rows.groupby(keys, sort=True):
+        r = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=True))
+        r.update(
+            N=int(g["N"].iloc[0]),
+            L=int(g["L"].iloc[0]),
+            replicas=len(g),
+            n_ok=int((g["status"] == "ok").sum()),
+            wall_time=float(g["wall_time"].iloc[0]),
+            site_updates_per_s=float(g["site_updates_per_s"].iloc[0]),
+        )
+        out.append(r)
+    return pd.DataFrame(out, columns=keys[:-1] + BATCH_COLUMNS)
+
+
+def write_tables(out: Path, rows: pd.DataFrame, points: pd.DataFrame) -> None:
+    """``replicas.csv`` (its batch's timing named as such), ``points.csv`` and ``batches.csv``, atomically."""
+    atomic_write_csv(out / "replicas.csv", rows.rename(columns=CSV_TIMING))
+    atomic_write_csv(out / "points.csv", points)
+    atomic_write_csv(out / "batches.csv", batch_table(rows))
 
 
 def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
@@ -213,9 +238,8 @@ def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] 
     Batches that could not be relabelled are reported in ``problems``."""
     out = Path(out)
     rows = collect(cfg, out, batches, problems)
-    atomic_write_csv(out / "replicas.csv", rows)
     points = aggregate(rows, cfg)
-    atomic_write_csv(out / "points.csv", points)
+    write_tables(out, rows, points)
     if cfg.analysis.figure and len(points):
         draw_phase_diagram(points, out / "figures")
     return points

@@ -44,6 +44,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
+from .._version import add_version
+
 
 def lagrange4(xs: np.ndarray, ys: np.ndarray, x) -> np.ndarray | float:
     """Four-point Lagrange interpolation of sorted (xs, ys) at x (scalar or array, inside the range).
@@ -508,6 +510,7 @@ def main(argv=None) -> int:
     import pandas as pd
 
     p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.fss", description=main.__doc__)
+    add_version(p)
     p.add_argument("results", help="the pilot's RESULTS_DIR (e.g. results/fss_d0.1_pilot)")
     p.add_argument("--d", type=float, default=0.1, help="deformability of the FSS (default 0.1)")
     p.add_argument("--points", type=int, default=20, help="fine Pe values per N (default 20)")

@@ -37,6 +37,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
+from .._version import add_version
 from .neighbors import BondOrder
 from .structure import NO_FIELDS, field_centres  # noqa: E402
 
@@ -335,6 +336,7 @@ def main(argv=None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    add_version(p)
     p.add_argument("results", help="a sweep's output directory, run with protocol.fields_every > 0")
     p.add_argument("--point", required=True, metavar="d,Pe", help="the (d, Pe) point, e.g. 0.1,1.0 (Movie 1)")
     p.add_argument("--replica", type=int, default=0, help="replica index (default 0)")

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._version import add_version
 from ..h5md import read_h5md
 
 
@@ -117,6 +118,7 @@ def main(argv=None) -> int:
     from pathlib import Path
 
     p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.msd", description=main.__doc__)
+    add_version(p)
     p.add_argument("results")
     p.add_argument("--window", type=float, nargs=2, default=None, help="fit window as fractions of the longest lag")
     a = p.parse_args(argv)

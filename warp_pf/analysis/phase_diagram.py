@@ -40,6 +40,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
+from .._version import add_version
 from .fss import fit_fss, fit_fss_replicas
 from .phases import Thresholds, min_run_samples, pdf, structural_label, undecided
 
@@ -614,6 +615,7 @@ def main(argv=None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    add_version(p)
     p.add_argument("results", help="a sweep's output directory (holds points.csv)")
     p.add_argument("--points", nargs="*", default=None, metavar="d,Pe", help="points for the |Ψ6| series figure")
     p.add_argument("--labels", default="label_A", choices=["label_A", "label_B", "label_dynamical"])

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import contourpy
 import numpy as np
 
+from .._version import add_version
 from ..h5md import read_h5md
 from .neighbors import BondOrder, minimum_image
 from .stats import class_ks
@@ -410,6 +411,7 @@ def main(argv=None) -> int:
     import pandas as pd
 
     p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.structure", description=main.__doc__)
+    add_version(p)
     p.add_argument("results")
     p.add_argument(
         "--runs", type=int, default=None, help="pool only the first RUNS healthy replicas per point (the SM: 2)"
