@@ -7,7 +7,7 @@ Each SLURM job holds one GPU and runs one single-threaded Dask worker.  Workers 
 retired before the job's wall time (``--lifetime``), so a batch that is cut off
 resumes from its last checkpoint on the next worker: keep
 ``protocol.checkpoint_every`` well under what a GPU does in the lifetime (the bench
-figure in the README gives steps/s).  Results land in ``run.output``, which must be
+figure in docs/performance.md gives steps/s).  Results land in ``run.output``, which must be
 on a file system that every node sees.
 """
 

@@ -11,7 +11,7 @@ checks there at the CUDA path's block sizes (128, the default, and 32 / 64 / 256
 ``bench --block-dim`` offers), and proves that it can fail: three planted lane bugs, each a no-op
 at one lane, pass at ``block_dim = 1`` bit for bit and are caught here.
 
-What a pass shows and what it cannot: README (Tests) and docs/performance.md (Cooperative blocks).
+What a pass shows and what it cannot: docs/testing.md and docs/performance.md (CUDA's lanes on the CPU).
 
 Tolerances.  Float h: a block reduces its lanes' partial sums in an order that depends on the
 block size, so runs at different sizes differ by reduction rounding.  A step rounds each field

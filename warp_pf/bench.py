@@ -148,7 +148,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     device = resolve_device(a.device)
     cuda = device.startswith("cuda")
-    # on the CPU a step of B = 256, N = 100 takes about a second: short defaults keep the README's command to
+    # on the CPU a step of B = 256, N = 100 takes about a second: short defaults keep docs/performance.md's command to
     # minutes (the rate of a step does not depend on how relaxed the monolayer is; subnormals are flushed)
     steps = a.steps or (2000 if cuda else 10)
     relax = a.relax if a.relax is not None else (200 if cuda else 10)

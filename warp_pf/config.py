@@ -5,7 +5,7 @@ keys, wrong types, out-of-range values, settings past the stability bound, grids
 too large to expand, subdomains that cannot hold a cell and parameters that make
 the model degenerate are refused with a message that names the key, the value and
 what is allowed.  Checks that depend on the machine (memory, disk, devices) are in
-:mod:`warp_pf.resources`.  The README documents the schema; ``ensembles/*.toml`` are
+:mod:`warp_pf.resources`.  docs/configuration.md documents the schema; ``ensembles/*.toml`` are
 commented examples.
 """
 

@@ -45,10 +45,10 @@ __all__ = [
 # production path (float32, forward Euler, N = 100, block_dim 128), keyed by a substring of the
 # device name and then by the batch size B (a batch of few replicas cannot fill the GPU).  The one
 # place the time estimate takes a GPU rate from; a device without an entry gets no estimate.
-# README "Performance" gives the card, Warp version and command of each number.
+# docs/performance.md gives the card, Warp version and command of each number.
 MEASURED_RATES: dict[str, float | dict[int, float]] = {
     # NVIDIA H100 80GB HBM3, Warp 1.19.0, 2026-12-14, the first rewrite of the step (commit fbeb9c8:
-    # B = 1, 8 at block 256, B = 64, 256 at block 128); the final kernels do less per step (README)
+    # B = 1, 8 at block 256, B = 64, 256 at block 128); the final kernels do less per step (docs/performance.md)
     "H100": {1: 9.1e9, 8: 4.4e10, 64: 9.8e10, 256: 1.16e11},
 }
 # which kernels each entry measured (the dry run says so beside its estimate)

@@ -1,7 +1,7 @@
 """Ensemble runner: ``python -m warp_pf.sweep grid.toml [--dry-run] [--set k=v] [--device D] [--out DIR]``.
 
 One TOML file describes a sweep over the (d, Pe) grid with replicas (schema in
-:mod:`warp_pf.config` and the README).  The flow, one module per step:
+:mod:`warp_pf.config` and docs/configuration.md).  The flow, one module per step:
 
     config  (validate grid.toml)  →  plan  (pack batches; identity, resources, cost_model)
         →  batch  (run one batch, write its files; executors decide where)
@@ -512,7 +512,7 @@ def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchR
     return EXIT_OK
 
 
-HELP = f"""Run a sweep of the (d, Pe) grid described by a grid.toml (schema: README, "grid.toml schema").
+HELP = f"""Run a sweep of the (d, Pe) grid described by a grid.toml (every key: docs/configuration.md, or --describe-config).
 
 The flow: config (validate) -> plan (batches, resource checks) -> batches (run, checkpoint, write) ->
 tables (replicas.csv, points.csv, figures).  A sweep can be cut into shards (--shard I/K), each a
