@@ -512,7 +512,7 @@ def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchR
     return EXIT_OK
 
 
-HELP = f"""Run a sweep of the (d, Pe) grid described by a grid.toml (every key: docs/configuration.md, or --describe-config).
+HELP = f"""Run a sweep of the (d, Pe) grid described by a grid.toml (every key: docs/configuration.md).
 
 The flow: config (validate) -> plan (batches, resource checks) -> batches (run, checkpoint, write) ->
 tables (replicas.csv, points.csv, figures).  A sweep can be cut into shards (--shard I/K), each a
