@@ -18,6 +18,8 @@ from warp_pf.tables import finish
 
 from .test_sweep import table_text
 
+pytestmark = pytest.mark.slow  # a Dask LocalCluster: the full suite, not the fast subset
+
 distributed = pytest.importorskip("distributed")
 
 TOML = """

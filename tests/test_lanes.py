@@ -132,6 +132,7 @@ def test_the_environment_switch_turns_cooperative_blocks_on_before_warp_starts()
     assert r.returncode != 0 and "WARP_PF_CPU_BLOCKS = 'yes': allowed 0 or 1" in r.stderr
 
 
+@pytest.mark.slow  # the tier at every block size: the full suite; the planted bugs stay in the fast subset
 @pytest.mark.parametrize("block_dim", BLOCK_DIMS)
 @pytest.mark.parametrize(
     "laplacian,advection,integrator",
@@ -142,6 +143,7 @@ def test_step_matches_numpy_reference_with_lanes(lanes, block_dim, laplacian, ad
     assert_steps_match_reference("cpu", nm, block_dim=block_dim)
 
 
+@pytest.mark.slow  # the tier at every block size: the full suite; the planted bugs stay in the fast subset
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("integrator", ["euler", "area_implicit"])
 def test_lanes_agree_with_one_lane_to_reduction_rounding(lanes, precision, integrator):
@@ -150,6 +152,7 @@ def test_lanes_agree_with_one_lane_to_reduction_rounding(lanes, precision, integ
         assert_lanes_agree(_run(bd, precision, integrator), one)
 
 
+@pytest.mark.slow  # the tier at every block size: the full suite; the planted bugs stay in the fast subset
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 @pytest.mark.parametrize("integrator", ["euler", "area_implicit"])
 def test_fixed_h_runs_are_bitwise_equal_at_every_block_size(lanes, precision, integrator):
@@ -160,6 +163,7 @@ def test_fixed_h_runs_are_bitwise_equal_at_every_block_size(lanes, precision, in
             assert np.array_equal(got[k], one[k]), (bd, k)
 
 
+@pytest.mark.slow  # the tier at every block size: the full suite; the planted bugs stay in the fast subset
 def test_resume_with_lanes_is_bitwise(lanes, tmp_path):
     ref = _run(128, "float32", steps=150)
     ref.save_checkpoint(tmp_path / "c.npz")
@@ -172,6 +176,7 @@ def test_resume_with_lanes_is_bitwise(lanes, tmp_path):
     assert np.array_equal(ref.fields()[0], res.fields()[0])
 
 
+@pytest.mark.slow  # the tier at every block size: the full suite; the planted bugs stay in the fast subset
 def test_a_blow_up_is_flagged_at_the_same_step_with_lanes_and_stays_in_its_replica(lanes):
     # d = 0.005 is past forward Euler's local bound (forced): that replica fails, its neighbours not
     pts = [(0.5, 1.0), (0.005, 1.0), (0.5, 1.0)]

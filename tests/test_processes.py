@@ -20,6 +20,8 @@ from warp_pf.sweep import main
 from .conftest import TINY_SWEEP
 from .test_sweep import TIMING_COLUMNS
 
+pytestmark = pytest.mark.slow  # sweeps in worker processes: the full suite, not the fast subset
+
 
 def _cfg(tmp_path, name, processes, replicas=2):
     text = TINY_SWEEP.format(out=tmp_path / name, keep="series").replace("replicas = 1", f"replicas = {replicas}")

@@ -65,6 +65,7 @@ def test_report_lists_each_named_point_with_its_labels_and_what_is_missing(tmp_p
     assert "- N = 36 diagram: all 6 shards" in text
 
 
+@pytest.mark.slow  # a long and a short sweep: the full suite
 def test_the_short_run_check_sets_the_cut_runs_labels_beside_the_full_ones(tmp_path):
     """With the N = 100 piece landed (here a tiny stand-in that kept a production prefix), the report reads
     it as a short run and compares the labels point by point; the check leaves the missing list."""

@@ -29,6 +29,8 @@ from warp_pf.sweep import main
 
 from .test_sweep import table_text
 
+pytestmark = pytest.mark.slow  # end-to-end sweeps killed and resumed: the full suite, not the fast subset
+
 ROOT = Path(__file__).resolve().parents[1]
 
 BODY = """

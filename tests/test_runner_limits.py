@@ -69,6 +69,7 @@ def run_cli(*args, limit_as: int | None = None, **kw) -> subprocess.CompletedPro
     )
 
 
+@pytest.mark.slow  # a sweep in a subprocess: the full suite
 def test_a_plan_that_cannot_fit_an_address_space_limit_is_refused_before_anything_is_written(tmp_path):
     """Under `ulimit -v 6 GB`, one replica of N = 90 000 on the CPU device (≈ 2 GB of φ buffers, 5.6 GB
     at its peak while built) cannot run: the dry run and the run refuse with exit 2 naming the memory,
@@ -115,6 +116,7 @@ def test_dry_run_refuses_what_the_run_would_refuse_about_the_output(tmp_path, ca
     assert "is a file" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a sweep in a subprocess: the full suite
 def test_sigterm_is_handled_like_ctrl_c_and_keeps_what_is_finished(tmp_path):
     cfg, out = write(tmp_path, prod=200_000)
     env = dict(os.environ, PYTHONPATH=str(ROOT))

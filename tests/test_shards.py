@@ -28,6 +28,8 @@ from warp_pf.sweep import main
 
 from .test_sweep import TIMING_COLUMNS
 
+pytestmark = pytest.mark.slow  # end-to-end shard runs and merges: the full suite, not the fast subset
+
 BODY = """
 [system]
 n = 3

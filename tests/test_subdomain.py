@@ -10,6 +10,8 @@ import pytest
 from warp_pf import ModelParams, Numerics, Simulator
 from warp_pf.params import subdomain_for
 
+pytestmark = pytest.mark.slow  # long motile runs: the full suite, not the fast subset
+
 
 def reach(phi: np.ndarray, level: float) -> float:
     """Largest Chebyshev distance from the subdomain centre of a site with |φ| > level [sites]."""

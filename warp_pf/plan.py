@@ -110,6 +110,10 @@ def cpu_parts(cfg: Sweep, device: str, n: int, L: int, replicas: int) -> int:
     if p == 1:
         return 1
     parts = min(p, replicas)
+    avail = R.host_available()
+    if avail is not None:  # no more processes than the host memory holds, one replica each at least
+        one = batch_cost(cfg, n, cfg.box(n), L, 1, device).host
+        parts = min(parts, max(1, int(0.8 * avail // max(one, 1))))
     if cfg.run.processes == "auto":
         work = replicas * n * n * L * L * cfg.protocol.total_steps
         parts = max(1, min(parts, int(work // R.SPLIT_MIN_UPDATES)))

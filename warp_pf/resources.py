@@ -223,6 +223,10 @@ def run_processes(cfg: Sweep, device: str, batches: list[BatchSpec]) -> int:
     """Processes the batches actually run in at once: :func:`cpu_processes`, at most the batches, and for
     ``"auto"`` only the batches worth a process of their own (:data:`SPLIT_MIN_UPDATES`); 1 = this one."""
     p = min(cpu_processes(cfg, device), len(batches))
+    avail = host_available()
+    if avail is not None and batches and p > 1:  # no more at once than the host memory holds
+        worst = max(batch_cost(cfg, b.n, b.box, b.L, b.B, device).host for b in batches)
+        p = min(p, max(1, int(0.8 * avail // max(worst, 1))))
     if cfg.run.processes == "auto":
         p = min(p, sum(batch_updates(cfg, b) >= SPLIT_MIN_UPDATES for b in batches))
     return max(p, 1)

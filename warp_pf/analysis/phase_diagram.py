@@ -596,9 +596,13 @@ def draw_fss(
         if fit.at_bound:
             lines.append("ζ is on its bound: no interior minimum of the residual")
         fig, ax = plt.subplots(figsize=(5, 4), constrained_layout=True)
-        spread = [s["psi6_replica_spread"].to_numpy(float) for _, s in sets]
+        # the replicas' standard error of ⟨|Ψ6|⟩ where the table has it (a table of one replica per point has not)
+        spread = [
+            s["psi6_replica_spread"].to_numpy(float) if "psi6_replica_spread" in s else np.full(len(s), np.nan)
+            for _, s in sets
+        ]
         for N, (x, y), ps, sp in zip(sizes, fit.collapse(sizes, pe, psi), psi, spread, strict=True):
-            # the replicas' standard error of ⟨|Ψ6|⟩, scaled as the point is
+            # scaled as the point is
             yerr = np.where(np.isfinite(sp), sp * y / ps, 0.0)
             ax.errorbar(x, y, yerr=yerr, fmt="o-", ms=3, capsize=2, lw=1, label=f"N = {N}")
         ax.set_xlabel(r"$p N^{\nu}$, $p = Pe/Pe^* - 1$")
