@@ -478,7 +478,8 @@ def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchR
     if len(points):
         print(points[cols].to_string(index=False))
     print(
-        f"results in {out}/ (points.csv, replicas.csv, batches.csv, trajectories/" + (", figures/)" if cfg.analysis.figure else ")")
+        f"results in {out}/ (points.csv, replicas.csv, batches.csv, trajectories/"
+        + (", figures/)" if cfg.analysis.figure else ")")
     )
     missing = []
     for b in batches:
