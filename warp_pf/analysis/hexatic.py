@@ -1,9 +1,9 @@
 """Hexatic order and defect percolation: g6(r), C_G(r) and their decay, χ6 and U6, defect clusters.
 
 The observables of two-dimensional melting in their standard forms (Bernard & Krauth, PRL 107,
-155704 (2011); Digregorio et al., PRL 121, 098003 (2018)); definitions, conventions and what
-each decay means are in docs/hexatic.md.  Everything takes positions [δx] in a periodic box
-(Lx, Ly) [δx] and plain arrays, and returns plain NumPy results:
+155704 (2011); Digregorio et al., PRL 121, 098003 (2018)); definitions in docs/model.md §10,
+choices, test configurations and results in docs/hexatic.md.  Everything takes positions [δx] in a
+periodic box (Lx, Ly) [δx] and plain arrays, and returns plain NumPy results:
 
 * :class:`Correlations` — the bond-orientational correlation g6(r) = ⟨ψ6(r_j) ψ6*(r_k)⟩ and the
   translational correlation C_G(r) = ⟨exp(iG·(r_j − r_k))⟩ over pairs at distance r (minimum

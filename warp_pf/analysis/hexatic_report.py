@@ -44,8 +44,8 @@ def _text(v) -> str:
 
 
 def read_replicas(results: list[str | Path]) -> list[dict]:
-    """Every healthy replica of the RESULTS_DIRs: N, d, Pe, replica, box, |Ψ6|(t), ⟨|ΔN_nn|⟩(t), and the
-    positions (S, N, 2) when kept (else None), with the sample steps."""
+    """Every healthy replica of the RESULTS_DIRs: N, d, Pe, replica, box, |Ψ6|(t), ⟨|ΔN_nn|⟩(t), the
+    positions (S, N, 2) when kept (else None), the sample steps and the sweep's config hash."""
     import h5py
 
     out = []
@@ -80,6 +80,7 @@ def read_replicas(results: list[str | Path]) -> list[dict]:
                             "step": step,
                             "position": pos,
                             "config": cfg,
+                            "sweep": str(man.get("config_hash", "")),
                             "source": str(f),
                         }
                     )
@@ -111,6 +112,7 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
         "N": N,
         "d": reps[0]["d"],
         "Pe": reps[0]["Pe"],
+        "sweep": reps[0]["sweep"],
         "replicas": len(reps),
         "samples": st.samples,
         "psi6_mean": st.mean,
@@ -178,11 +180,13 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
 
 
 def analyse(results: list[str | Path], snapshots: int = 20, say=print) -> tuple[pd.DataFrame, dict]:
-    """The table of all points and their curves (keyed by (N, d, Pe))."""
+    """The table of all points and their curves, keyed by (N, d, Pe, sweep): the shards of one sweep (one
+    config hash) pool, two sweeps that share a point give two rows."""
     reps = read_replicas(results)
     groups: dict[tuple, list[dict]] = {}
     for r in reps:
-        groups.setdefault((r["N"], round(r["d"], 9), round(r["Pe"], 9)), []).append(r)
+        # shards of one sweep share its config hash and pool; two sweeps at one point stay two rows
+        groups.setdefault((r["N"], round(r["d"], 9), round(r["Pe"], 9), r["sweep"]), []).append(r)
     rows, curves = [], {}
     if any(r["position"] is None for r in reps):
         say(NO_POSITIONS.format(where=", ".join(str(x) for x in results)))
@@ -278,6 +282,7 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
     figdir.mkdir(parents=True, exist_ok=True)
     out: list[Path] = []
     keys = [k for k in sorted(curves) if curves[k]]
+    sweeps = {k[3] for k in curves}
     colours = plt.cm.viridis(np.linspace(0, 0.9, max(len(keys), 1)))
     if keys:
         fig, ax = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
@@ -345,7 +350,12 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
             box = curves[key]["box"]
             w = 7.5 if key[0] >= 400 else 5
             fig, ax = plt.subplots(figsize=(w, w * box[1] / box[0] + 0.8), constrained_layout=True)
-            row = table[(table["N"] == key[0]) & np.isclose(table["d"], key[1]) & np.isclose(table["Pe"], key[2])]
+            row = table[
+                (table["N"] == key[0])
+                & np.isclose(table["d"], key[1])
+                & np.isclose(table["Pe"], key[2])
+                & (table["sweep"] == key[3])
+            ]
             perc = "wraps" if cl.percolating else "none wraps"
             draw_defect_snapshot(
                 ax,
@@ -362,15 +372,15 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
             ]
             handles.append(Patch(facecolor="#C00000", label="wrapping cluster"))
             fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=7)
-            name = f"defect_clusters_N{key[0]}_d{key[1]:g}_Pe{key[2]:g}"
+            name = f"defect_clusters_N{key[0]}_d{key[1]:g}_Pe{key[2]:g}" + (f"_{key[3]}" if len(sweeps) > 1 else "")
             out += save_figure(fig, figdir, name)
             plt.close(fig)
 
     if len(table) > 1:
         fig, ax = plt.subplots(1, 3, figsize=(12, 3.6), constrained_layout=True)
-        for (N, d), g in table.groupby(["N", "d"]):
+        for (N, d, sweep), g in table.groupby(["N", "d", "sweep"]):
             g = g.sort_values("Pe")
-            lab = f"N = {N}, d = {d:g}"
+            lab = f"N = {N}, d = {d:g}" + (f" ({sweep})" if table["sweep"].nunique() > 1 else "")
             ax[0].errorbar(g["Pe"], g["chi6"], fmt="o-", ms=3, label=lab)
             ax[1].plot(g["Pe"], g["binder"], "o-", ms=3, label=lab)
         ax[0].set_yscale("log")
@@ -398,10 +408,10 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
 
 def save_curves(curves: dict, path: Path) -> None:
     arrays = {}
-    for (N, d, pe), cv in curves.items():
+    for (N, d, pe, sweep), cv in curves.items():
         if not cv:
             continue
-        tag = f"N{N}_d{d:g}_Pe{pe:g}"
+        tag = f"N{N}_d{d:g}_Pe{pe:g}_{sweep}"
         for k in ("r", "g6", "C_G", "g", "r_coarse", "g6_coarse", "C_G_coarse", "cluster_size_counts"):
             arrays[f"{tag}/{k}"] = np.asarray(cv[k], dtype=np.float64)
     np.savez_compressed(path, **arrays)
