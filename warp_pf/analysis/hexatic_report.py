@@ -24,6 +24,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,9 +44,30 @@ def _text(v) -> str:
     return v.decode() if isinstance(v, bytes) else str(v)
 
 
+@dataclass
+class PositionSeries:
+    """Where one replica's kept positions are: read only the snapshots asked for (a batch of 63 replicas
+    of N = 900 over 600 samples holds 0.5 GB of them)."""
+
+    path: str
+    replica_index: int
+    samples: int
+
+    def __len__(self) -> int:
+        return self.samples
+
+    def read(self, idx: np.ndarray) -> np.ndarray:
+        """Positions (len(idx), N, 2) [δx] at sample indices ``idx`` (increasing)."""
+        import h5py
+
+        with h5py.File(self.path, "r") as h:
+            ds = h["particles/cells/position/value"]
+            return np.asarray(ds[np.asarray(idx, dtype=np.int64), self.replica_index], dtype=np.float64)
+
+
 def read_replicas(results: list[str | Path]) -> list[dict]:
-    """Every healthy replica of the RESULTS_DIRs: N, d, Pe, replica, box, |Ψ6|(t), ⟨|ΔN_nn|⟩(t), the
-    positions (S, N, 2) when kept (else None), the sample steps and the sweep's config hash."""
+    """Every healthy replica of the RESULTS_DIRs: N, d, Pe, replica, box, |Ψ6|(t), ⟨|ΔN_nn|⟩(t), its
+    positions when kept (a :class:`PositionSeries`, else None), the sample steps and the sweep's config hash."""
     import h5py
 
     out = []
@@ -67,7 +89,7 @@ def read_replicas(results: list[str | Path]) -> list[dict]:
                 for b in range(len(par["d"])):
                     if _text(par["status"][b]) != "ok":
                         continue
-                    pos = h["particles/cells/position/value"][:, b] if has_pos else None
+                    pos = PositionSeries(str(f), b, len(step)) if has_pos else None
                     out.append(
                         {
                             "N": N,
@@ -129,7 +151,7 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
     frames = []
     for r in reps:
         idx = snapshot_indices(len(r["position"]), snapshots)
-        frames.append(np.asarray(r["position"][idx], dtype=np.float64))
+        frames.append(r["position"].read(idx))
     P = np.concatenate(frames)
     bonds = periodic_delaunay_bonds_many(P, box)
     bos = [_bond_order(p, box, b) for p, b in zip(P, bonds, strict=True)]
