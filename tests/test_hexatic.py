@@ -275,8 +275,21 @@ def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
     from warp_pf.analysis.hexatic import main
 
     full, series = tiny_results("full"), tiny_results("series")
-    assert main([str(full), "--out", str(tmp_path / "full"), "--figures", "--snapshots", "4"]) == 0
+    assert main([str(full), "--out", str(tmp_path / "full"), "--figures", "--snapshots", "4", "--cluster-series"]) == 0
+    import h5py
     import pandas as pd
+
+    # the clusters of every kept sample against the runner's own ⟨|ΔN_nn|⟩(t): each defect has |ΔN_nn| ≥ 1
+    cs = pd.read_csv(tmp_path / "full" / "defect_clusters.csv")
+    assert len(cs) == 2 * 8
+    with h5py.File(next((full / "trajectories").glob("batch_*.h5")), "r") as h:
+        dnn = h["observables/defects/value"][()]
+        pe = h["parameters/Pe"][()]
+        d = h["parameters/d"][()]
+    for b in range(len(pe)):
+        rows = cs[np.isclose(cs["d"], d[b]) & np.isclose(cs["Pe"], pe[b])].sort_values("step")
+        frac = rows["defect_fraction"].to_numpy()
+        assert np.all(frac <= dnn[:, b] + 1e-12) and np.array_equal(frac == 0, dnn[:, b] == 0)
 
     t = pd.read_csv(tmp_path / "full" / "hexatic.csv")
     assert len(t) == 2 and (t["N"] == 9).all() and (t["snapshots"] == 4).all()

@@ -10,7 +10,8 @@ Per (N, d, Pe) point, from the kept trajectories (docs/hexatic.md §5):
   defect fraction, largest cluster, mean cluster size, the fraction of frames with a wrapping cluster
   and the pooled cluster-size distribution.
 
-Writes ``hexatic.csv`` (one row per point), ``hexatic_correlations.npz`` (the curves) and, with
+Writes ``hexatic.csv`` (one row per point), ``hexatic_correlations.npz`` (the curves), with
+``--cluster-series`` ``defect_clusters.csv`` (the clusters of every kept sample) and, with
 ``--figures``, into the first RESULTS_DIR's ``figures/``: ``hexatic_correlations`` (g6 and C_G on
 log–log axes with their fits), ``chi6`` (χ6 and U6 against Pe, one curve per N, and the growth of
 the largest χ6 with N), ``cluster_sizes`` and one ``defect_clusters_N…_d…_Pe…`` snapshot per point
@@ -221,6 +222,38 @@ def analyse(results: list[str | Path], snapshots: int = 20, say=print) -> tuple[
     return pd.DataFrame(rows), curves
 
 
+def cluster_series(results: list[str | Path]) -> pd.DataFrame:
+    """Defect clusters of every kept sample of every healthy replica: one row per (replica, sample) with
+    its step, defect fraction, number of clusters, largest cluster, mean non-wrapping cluster size, the
+    largest cluster's charge and whether any cluster wraps along x / y (how percolation comes and goes)."""
+    rows = []
+    for r in read_replicas(results):
+        if r["position"] is None:
+            continue
+        P = r["position"].read(np.arange(len(r["position"])))
+        bonds = periodic_delaunay_bonds_many(P, r["box"])
+        for k, (p, b) in enumerate(zip(P, bonds, strict=True)):
+            cl = DefectClusters(r["box"]).compute(p, None, b)
+            rows.append(
+                {
+                    "N": r["N"],
+                    "d": r["d"],
+                    "Pe": r["Pe"],
+                    "sweep": r["sweep"],
+                    "replica": r["replica"],
+                    "step": int(r["step"][k]),
+                    "defect_fraction": float(cl.defect.mean()),
+                    "clusters": len(cl.sizes),
+                    "largest": cl.largest,
+                    "largest_charge": int(cl.charge[0]) if len(cl.sizes) else 0,
+                    "mean_cluster_size": cl.mean_cluster_size(),
+                    "wraps_x": bool(cl.wraps[:, 0].any()) if len(cl.sizes) else False,
+                    "wraps_y": bool(cl.wraps[:, 1].any()) if len(cl.sizes) else False,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
 def size_dependence(table: pd.DataFrame) -> pd.DataFrame:
     """Per d: the largest χ6 over Pe at each N, where it sits, and the exponent κ of χ6,max ∝ N^κ."""
     out = []
@@ -413,14 +446,16 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
         ax[1].axhline(0.5, color="0.6", lw=0.8, ls=":")
         ax[0].legend(fontsize=6)
         sd = size_dependence(table)
-        for d, g in sd.groupby("d"):
-            ax[2].loglog(g["N"], g["chi6_max"], "s-", label=f"d = {d:g}: κ = {g['kappa'].iloc[0]:.2f}")
-        if len(sd):
+        if sd["N"].nunique() > 1:
+            for d, g in sd.groupby("d"):
+                ax[2].loglog(g["N"], g["chi6_max"], "s-", label=f"d = {d:g}: κ = {g['kappa'].iloc[0]:.2f}")
             x = np.array([sd["N"].min(), sd["N"].max()], float)
             ax[2].loglog(x, sd["chi6_max"].iloc[0] * x / x[0], "k:", lw=1, label="∝ N (first order)")
+            ax[2].legend(fontsize=6)
+        else:
+            ax[2].text(0.5, 0.5, "one N: no size dependence", ha="center", va="center", transform=ax[2].transAxes)
         ax[2].set_xlabel("N")
         ax[2].set_ylabel(r"largest $\chi_6$ over Pe")
-        ax[2].legend(fontsize=6)
         if note:
             fig.suptitle(note, fontsize=8)
         out += save_figure(fig, figdir, "chi6")
@@ -450,6 +485,11 @@ def main(argv=None) -> int:
     p.add_argument("--figures", action="store_true", help="also draw the figures")
     p.add_argument("--out", help="where to write (default: the first RESULTS_DIR)")
     p.add_argument("--note", default="", help="a line printed on every figure (e.g. 'first look, D_r t = 4')")
+    p.add_argument(
+        "--cluster-series",
+        action="store_true",
+        help="also write defect_clusters.csv: the clusters of every kept sample (how percolation comes and goes)",
+    )
     a = p.parse_args(argv)
     try:
         table, curves = analyse(a.results, a.snapshots)
@@ -464,6 +504,9 @@ def main(argv=None) -> int:
         print(table.to_string(index=False))
         if table["N"].nunique() > 1:
             print(size_dependence(table).to_string(index=False))
+    if a.cluster_series:
+        cluster_series(a.results).to_csv(out / "defect_clusters.csv", index=False)
+        print(f"wrote {out / 'defect_clusters.csv'}")
     if a.figures:
         for f in draw_figures(table, curves, out / "figures", a.note):
             print(f"wrote {f}")
