@@ -367,8 +367,9 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
                         else ""
                     ),
                 )
+        rmax = max(curves[k]["r"][-1] / curves[k]["spacing"] for k in keys)
         for axi, name, eta in ((ax[0], r"$g_6(r)$", 0.25), (ax[1], r"$C_G(r)$", 1 / 3)):
-            x = np.array([1.0, 30.0])
+            x = np.array([1.0, max(rmax, 2.0)])
             axi.loglog(x, 0.9 * x**-eta, "k:", lw=1, label=f"r^−{eta:.2g} (KTHNY bound)")
             axi.set_xlabel("r / a")
             axi.set_ylabel(name)
