@@ -195,7 +195,7 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
         "C_G_coarse": co["C_G"],
         "cluster_size_counts": ns,
         "fits": (f6, fg),
-        "last": (P[-1], bos[-1].n_nn, bonds[-1], cls[-1]),
+        "last": (P[-1], bos[-1].n_nn, bonds[-1], cls[-1], bos[-1].psi6_local),
         "box": box,
         "spacing": cor.spacing,
     }
@@ -275,8 +275,10 @@ def size_dependence(table: pd.DataFrame) -> pd.DataFrame:
 
 
 # ---------------------------------------------------------------------- figures
-def voronoi_cells(points: np.ndarray, box) -> list[np.ndarray]:
-    """The Voronoi polygon (K, 2) of every point in the periodic box (images padded by three spacings)."""
+def voronoi_cells(points: np.ndarray, box) -> tuple[list[np.ndarray], np.ndarray]:
+    """The Voronoi polygons of the points in the periodic box (images padded by three spacings), each
+    repeated at ±Lx, ±Ly wherever a copy reaches into the box, so a cell across an edge is drawn on both
+    sides; returns the polygons (K, 2) and the index of the point each belongs to."""
     from scipy.spatial import Voronoi
 
     from .hexatic import mean_spacing
@@ -285,11 +287,17 @@ def voronoi_cells(points: np.ndarray, box) -> list[np.ndarray]:
     p = np.mod(np.asarray(points, float), L)
     allp, _ = _padded(p, tuple(L), 3.0 * mean_spacing(len(p), L))
     vor = Voronoi(allp)
-    cells = []
+    cells, owner = [], []
     for i in range(len(p)):
         reg = vor.regions[vor.point_region[i]]
-        cells.append(vor.vertices[[v for v in reg if v >= 0]])
-    return cells
+        poly = vor.vertices[[v for v in reg if v >= 0]]
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        for sx in (-L[0], 0.0, L[0]):
+            for sy in (-L[1], 0.0, L[1]):
+                if hi[0] + sx > 0 and lo[0] + sx < L[0] and hi[1] + sy > 0 and lo[1] + sy < L[1]:
+                    cells.append(poly + [sx, sy])
+                    owner.append(i)
+    return cells, np.array(owner, dtype=np.int64)
 
 
 def draw_defect_snapshot(ax, points, box, clusters: DefectClusters, title: str = "") -> None:
@@ -303,8 +311,8 @@ def draw_defect_snapshot(ax, points, box, clusters: DefectClusters, title: str =
 
     L = np.asarray(box, float)
     p = np.mod(np.asarray(points, float), L)
-    cells = voronoi_cells(p, L)
-    face = [matplotlib.colors.to_rgba(nn_colour(n), 0.9) for n in clusters.n_nn]
+    cells, owner = voronoi_cells(p, L)
+    face = [matplotlib.colors.to_rgba(nn_colour(clusters.n_nn[i]), 0.9) for i in owner]
     ax.add_collection(PolyCollection(cells, facecolors=face, edgecolors="0.6", linewidths=0.2))
     wrap = set(np.flatnonzero(clusters.wraps.any(axis=1)).tolist()) if len(clusters.sizes) else set()
     segs, segs_w = [], []
@@ -322,6 +330,29 @@ def draw_defect_snapshot(ax, points, box, clusters: DefectClusters, title: str =
     ax.set_yticks([])
     if title:
         ax.set_title(title, fontsize=8)
+
+
+def draw_orientation(ax, points, box, psi6_local, clusters: DefectClusters | None = None):
+    """Voronoi cells filled by the local bond angle θ6,j = arg(ψ6,j)/6 ∈ (−30°, 30°] on a cyclic map (a
+    crystal is one colour, its grains and a hexatic's slowly turning orientation show as colour domains),
+    defective cells outlined in black.  Returns the collection (for a colour bar)."""
+    from matplotlib.collections import PolyCollection
+
+    L = np.asarray(box, float)
+    p = np.mod(np.asarray(points, float), L)
+    cells, owner = voronoi_cells(p, L)
+    theta = np.degrees(np.angle(np.asarray(psi6_local)) / 6.0)
+    edge = ["black" if (clusters is not None and clusters.defect[i]) else "none" for i in owner]
+    pc = PolyCollection(cells, array=theta[owner], cmap="twilight", edgecolors=edge, linewidths=0.6)
+    pc.set_clim(-30.0, 30.0)
+    ax.add_collection(pc)
+    ax.set_xlim(0, L[0])
+    ax.set_ylim(0, L[1])
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title("local bond orientation (defects outlined)", fontsize=8)
+    return pc
 
 
 def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = "") -> list[Path]:
@@ -402,10 +433,10 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
         plt.close(fig)
 
         for key in keys:
-            p, n_nn, _, cl = curves[key]["last"]
+            p, n_nn, _, cl, psi_loc = curves[key]["last"]
             box = curves[key]["box"]
-            w = 7.5 if key[0] >= 400 else 5
-            fig, ax = plt.subplots(figsize=(w, w * box[1] / box[0] + 0.8), constrained_layout=True)
+            w = 6.0 if key[0] >= 400 else 4.2
+            fig, ax = plt.subplots(1, 2, figsize=(2 * w, w * box[1] / box[0] + 1.3), constrained_layout=True)
             row = table[
                 (table["N"] == key[0])
                 & np.isclose(table["d"], key[1])
@@ -414,20 +445,26 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
             ]
             perc = "wraps" if cl.percolating else "none wraps"
             draw_defect_snapshot(
-                ax,
+                ax[0],
                 p,
                 box,
                 cl,
-                f"N = {key[0]}, d = {key[1]:g}, Pe = {key[2]:g}, last sample: defects {cl.defect.mean():.1%}, "
-                f"largest cluster {cl.largest} cells ({perc}); KTHNY from g6/C_G: {row['phase_kthny'].iloc[0]}"
-                + (f"\n{note}" if note else ""),
+                f"defects {cl.defect.mean():.1%}, {len(cl.sizes)} cluster{'s' if len(cl.sizes) != 1 else ''}, "
+                f"largest {cl.largest} cells ({perc})",
+            )
+            mesh = draw_orientation(ax[1], p, box, psi_loc, cl)
+            fig.colorbar(mesh, ax=ax[1], shrink=0.7, label="local bond angle arg(ψ6)/6 [°]")
+            fig.suptitle(
+                f"N = {key[0]}, d = {key[1]:g}, Pe = {key[2]:g}, last sample; "
+                f"KTHNY from g6/C_G: {row['phase_kthny'].iloc[0]}" + (f"\n{note}" if note else ""),
+                fontsize=8,
             )
             handles = [
                 Patch(facecolor=nn_colour(n), edgecolor="0.5", label=lab)
                 for n, lab in ((4, "≤ 4"), (5, "5"), (6, "6"), (7, "7"), (8, "≥ 8"))
             ]
             handles.append(Patch(facecolor="#C00000", label="wrapping cluster"))
-            fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=7)
+            fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=7, title="N_nn", title_fontsize=7)
             name = f"defect_clusters_N{key[0]}_d{key[1]:g}_Pe{key[2]:g}" + (f"_{key[3]}" if len(sweeps) > 1 else "")
             out += save_figure(fig, figdir, name)
             plt.close(fig)
