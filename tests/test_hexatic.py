@@ -304,3 +304,17 @@ def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
     assert "no positions kept" in out
     ts = pd.read_csv(tmp_path / "series" / "hexatic.csv")
     assert (ts["snapshots"] == 0).all() and np.allclose(ts["chi6"], t["chi6"])
+
+
+def test_a_hexatic_or_liquid_reading_without_any_defect_is_flagged():
+    # a hexatic has free dislocations and a liquid more: where no frame has a defect, a decaying C_G is the
+    # elastic decay of an intact lattice (a crystal not relaxed, or past its stability bound, before melting)
+    from warp_pf.analysis.hexatic_report import phase_note
+
+    p, box = HC.lattice(20)
+    intact = DefectClusters(box).compute(p)
+    q, box2, _ = HC.dislocation_pair(20, separation=6)
+    pair = DefectClusters(box2).compute(q)
+    assert "elastic" in phase_note("hexatic", [intact, intact]) and "elastic" in phase_note("liquid", [intact])
+    assert phase_note("hexatic", [intact, pair]) == ""  # one frame with dislocations: the label stands
+    assert phase_note("solid", [intact]) == ""

@@ -294,7 +294,7 @@ class Correlations:
 
     def coarse(self, width: float | None = None, start: float | None = None) -> dict:
         """g6 and C_G re-binned, pair by pair, into windows of ``width`` [δx] (default one spacing a)
-        starting at ``start`` (default a/2).
+        starting at ``start`` (default a/2); a window that r_max would cut is left out.
 
         Binned by the pairs' actual distances, the correlations of a crystal ripple with the shells of
         g(r): a pair displaced into the gap between two shells is a pair whose separation moved, and its
@@ -305,7 +305,8 @@ class Correlations:
         r0 = a / 2 if start is None else float(start)
         cnt, s6, sG = self._sums
         k = np.floor((self.r - r0) / w).astype(int)
-        ok = (k >= 0) & (self.r_edges[1:] <= r0 + (k + 1) * w + 1e-9)
+        # whole windows only: a last window cut by r_max would average fewer shells than the others
+        ok = (k >= 0) & (r0 + (k + 1) * w <= self.r_edges[-1] + 1e-9)
         nb = int(k[ok].max()) + 1 if ok.any() else 0
         kk = k[ok]
         c = np.bincount(kk, cnt[ok], nb)

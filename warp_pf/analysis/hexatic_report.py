@@ -118,6 +118,16 @@ def snapshot_indices(n_samples: int, k: int) -> np.ndarray:
     return np.unique(n_samples - 1 - np.floor(np.arange(k) * n_samples / k).astype(int))
 
 
+def phase_note(phase: str, clusters: list[DefectClusters]) -> str:
+    """A warning where the decays' label cannot be an equilibrium phase: a hexatic or a liquid has free
+    dislocations, so without a single defect in any frame the decay of C_G is elastic (long-wavelength
+    displacements of an intact lattice), the state a crystal past its stability bound, or one not yet
+    relaxed, is in before it melts."""
+    if phase in ("hexatic", "liquid") and not any(c.defect.any() for c in clusters):
+        return "no defect in any frame: the positional decay is elastic, not a hexatic's or a liquid's"
+    return ""
+
+
 def _last(y: np.ndarray) -> float:
     """The value at the largest distance with pairs (NaN if none)."""
     y = y[np.isfinite(y)]
@@ -178,6 +188,7 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
             "xiG": fg.xi,
             "CG_far": _last(co["C_G"]),
             "phase_kthny": kthny_phase(f6, fg),
+            "phase_note": phase_note(kthny_phase(f6, fg), cls),
             "defect_fraction": float(np.mean([c.defect.mean() for c in cls])),
             "largest_cluster_fraction": float(np.mean([c.largest / N for c in cls])),
             "mean_cluster_size": float(np.mean([c.mean_cluster_size() for c in cls])),
