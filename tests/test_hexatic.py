@@ -318,3 +318,21 @@ def test_a_hexatic_or_liquid_reading_without_any_defect_is_flagged():
     assert "elastic" in phase_note("hexatic", [intact, intact]) and "elastic" in phase_note("liquid", [intact])
     assert phase_note("hexatic", [intact, pair]) == ""  # one frame with dislocations: the label stands
     assert phase_note("solid", [intact]) == ""
+
+
+def test_size_dependence_takes_the_largest_chi6_over_pe_at_each_n():
+    import pandas as pd
+
+    from warp_pf.analysis.hexatic_report import size_dependence
+
+    rows = []
+    for N in (100, 400, 900):
+        for pe in (1.9, 2.0, 2.1):
+            # a peak ∝ N at Pe = 2.0 for d = 0.1 (first order); flat in N for d = 2.0 (liquid)
+            rows.append({"N": N, "d": 0.1, "Pe": pe, "chi6": 0.01 * N if pe == 2.0 else 0.5})
+            rows.append({"N": N, "d": 2.0, "Pe": pe, "chi6": 0.2 + 0.01 * (pe == 1.9)})
+    sd = size_dependence(pd.DataFrame(rows))
+    stiff, soft = sd[sd["d"] == 0.1], sd[sd["d"] == 2.0]
+    assert stiff["Pe_at_max"].tolist() == [2.0, 2.0, 2.0] and stiff["chi6_max"].tolist() == [1.0, 4.0, 9.0]
+    assert stiff["kappa"].iloc[0] == pytest.approx(1.0) and soft["kappa"].iloc[0] == pytest.approx(0.0, abs=1e-12)
+    assert soft["Pe_at_max"].tolist() == [1.9, 1.9, 1.9]
