@@ -543,7 +543,8 @@ def _project_imports(path):
 def test_the_analysis_reads_arrays_and_files_only_and_imports_are_at_the_top():
     """warp_pf.analysis imports no simulator, runner or driver module (only the result-file readers); the
     installed package never imports the clone's drivers (top-level analysis/); the project's own modules are
-    imported at the top of a file, where a reader sees the dependency (the optional Dask executor aside)."""
+    imported at the top of a file, where a reader sees the dependency (the optional Dask executor and the hexatic
+    CLI's hand-over aside)."""
     allowed_in_analysis = {"..h5md", "..files", "..geometry", "..params", ".._version"}
     for path in sorted((ROOT / "warp_pf" / "analysis").glob("*.py")):
         for name, _ in _project_imports(path):
@@ -551,7 +552,10 @@ def test_the_analysis_reads_arrays_and_files_only_and_imports_are_at_the_top():
     for path in sorted((ROOT / "warp_pf").rglob("*.py")):
         for name, at_top in _project_imports(path):
             assert not name.startswith("analysis"), (path.name, name)
-            assert at_top or name == ".dask_executor", f"{path.relative_to(ROOT)}: in-function import of {name}"
+            # the optional Dask executor; and the hexatic CLI's entry, which hands over to the report module that
+            # imports it (a cycle at the top)
+            late = {".dask_executor", ".hexatic_report"}
+            assert at_top or name in late, f"{path.relative_to(ROOT)}: in-function import of {name}"
 
 
 def test_more_local_dask_workers_than_cores_is_refused(tmp_path, capsys, monkeypatch):

@@ -634,6 +634,8 @@ def _main(a, argv, deadline) -> int:
             overrides.append(("run.output", a.out))
         if a.shard is not None:
             overrides.append(("run.shard", a.shard))
+        if a.dry_run and a.for_device:  # planned as that GPU packs it: no CPU worker processes
+            overrides.append(("run.processes", 1))
         cfg = C.resolve(C.load_toml(a.config), overrides)
         check_shard(cfg)
         device = run_device(cfg)
