@@ -1,5 +1,5 @@
 """The two GPU ensembles of issue 29 plan as their headers say (docs/hexatic.md §7): every shard fits a
-10-minute GPU call (≤ 420 s at the H100's measured rates, the README's margin for start-up and writing),
+10-minute GPU call (≤ 420 s at the H100's measured rates, docs/usage.md's margin for start-up and writing),
 with the sizes and memory quoted there."""
 
 from __future__ import annotations

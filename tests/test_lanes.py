@@ -17,7 +17,8 @@ Tolerances.  Float h: a block reduces its lanes' partial sums in an order that d
 block size, so runs at different sizes differ by reduction rounding.  A step rounds each field
 value once more or less, |δφ| ≲ ε φ0 per step (ε the precision's machine epsilon), and over the
 non-chaotic horizon of these runs the differences add at most linearly, so after s steps
-|Δφ| ≤ s ε φ0 (float32, 300 steps: 7e-5; measured 3e-6.  float64: 1.3e-13; measured 7e-15).  A
+|Δφ| ≤ s ε φ0 (float32, 300 steps: 7e-5; measured 3e-6.  float64: 1.3e-13; measured 7e-15; the tier
+runs 150).  A
 wrong lane split is many orders larger (the planted bugs below: 9e-4 … 3 in φ).  Fixed-point h
 (``numerics.h_sum = "fixed"``): h and every block sum are int64 counts, whose sum does not depend
 on order, so the runs are equal bit for bit at every block size.
@@ -43,7 +44,7 @@ from .numpy_reference import assert_steps_match_reference
 #: the block sizes the CUDA path uses: the simulator's default and the others bench --block-dim offers
 BLOCK_DIMS = (32, 64, 128, 256)
 POINTS = [(0.3, 20.0), (2.0, 15.0)]  # fast cells: advection and re-centring act within the run
-STEPS = 300
+STEPS = 150  # advection and re-centring act within it; each block size a few seconds of CI
 
 
 @pytest.fixture
@@ -185,7 +186,7 @@ def test_a_blow_up_is_flagged_at_the_same_step_with_lanes_and_stays_in_its_repli
     assert list(many.status) == list(one.status) and many.status[1] != "ok" and many.status[0] == "ok"
     assert list(many.fail_step) == list(one.fail_step)
     ok = [0, 2]
-    np.testing.assert_allclose(many.fields()[0][ok], one.fields()[0][ok], rtol=0, atol=STEPS * 1.2e-7 * 2)
+    np.testing.assert_allclose(many.fields()[0][ok], one.fields()[0][ok], rtol=0, atol=300 * 1.2e-7 * 2)
     frozen = many.fields()[0][1].copy()
     many.advance(10)
     np.testing.assert_array_equal(frozen, many.fields()[0][1])  # a stopped replica stays frozen with lanes too

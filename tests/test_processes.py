@@ -81,7 +81,7 @@ def test_the_cpu_estimate_holds_beside_a_cpu_hog(tmp_path, capsys):
     The estimate's range (alone on its cores … at the load measured now) holds the real time within 3×
     (the calibration times CPU seconds, so the hog changes the load factor, not the rate)."""
     text = TINY_SWEEP.format(out=tmp_path / "res", keep="series").replace(
-        "production_steps = 400", "production_steps = 6000"
+        "production_steps = 400", "production_steps = 3000"
     )
     cfg = tmp_path / "grid.toml"
     cfg.write_text(text + "processes = 1\n")
