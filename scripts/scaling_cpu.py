@@ -36,27 +36,6 @@ def _rss() -> int:
         return int(f.read().split()[1]) * 4096
 
 
-def _owned_bytes(sim) -> int:
-    """Bytes of the distinct Warp arrays a simulator holds (views share their owner's pointer)."""
-    import warp as wp
-
-    seen: dict[int, int] = {}
-
-    def visit(v):
-        if isinstance(v, wp.array):
-            seen[v.ptr] = max(seen.get(v.ptr, 0), v.capacity)
-        elif isinstance(v, list | tuple):
-            for x in v:
-                visit(x)
-        elif isinstance(v, dict):
-            for x in v.values():
-                visit(x)
-
-    for v in vars(sim).values():
-        visit(v)
-    return sum(seen.values())
-
-
 def step_row(n: int, steps: int, repeats: int) -> dict:
     from warp_pf import Simulator, layout
     from warp_pf.params import Numerics
@@ -88,7 +67,7 @@ def step_row(n: int, steps: int, repeats: int) -> dict:
         "site_updates_per_s": N * sim.L**2 * steps / best,
         "sample_read_s": read,
         "device_bytes_planned": layout.replica_device_bytes(N, sim.L, (sim.box.Lx, sim.box.Ly), "float32"),
-        "device_bytes_owned": _owned_bytes(sim),
+        "device_bytes_owned": sim.allocated_bytes(),
         "h_bytes": 3 * sim.box.Lx * sim.box.Ly * 4,
         "build_host_bytes_planned": layout.replica_build_bytes(N, sim.L, "float32"),
         "rss_after_build_bytes": rss1,

@@ -143,27 +143,6 @@ def test_help_is_plain_text_with_the_exit_codes():
         assert code in " ".join(r.stdout.split()), code
 
 
-def _owned_bytes(sim) -> int:
-    """Bytes of the distinct Warp allocations a simulator holds (views share their owner's pointer)."""
-    import warp as wp
-
-    seen: dict[int, int] = {}
-
-    def visit(v):
-        if isinstance(v, wp.array):
-            seen[v.ptr] = max(seen.get(v.ptr, 0), v.capacity)
-        elif isinstance(v, list | tuple):
-            for x in v:
-                visit(x)
-        elif isinstance(v, dict):
-            for x in v.values():
-                visit(x)
-
-    for v in vars(sim).values():
-        visit(v)
-    return sum(seen.values())
-
-
 @pytest.mark.parametrize(
     "precision,h_sum,integrator", [("float32", "float", "euler"), ("float64", "fixed", "area_implicit")]
 )
@@ -175,7 +154,7 @@ def test_the_planned_memory_is_what_the_simulator_allocates_on_the_cpu(precision
 
     nm = Numerics(L=41, precision=precision, h_sum=h_sum, integrator=integrator)
     sim = Simulator.lattice([(0.1, 1.0)] * 8, n=10, seeds=list(range(8)), numerics=nm, device="cpu")
-    used = _owned_bytes(sim)
+    used = sim.allocated_bytes()
     est = 8 * layout.replica_device_bytes(100, 41, (sim.box.Lx, sim.box.Ly), precision, h_sum)
     assert 0 <= est - used <= 8 * 100 * layout.CELL_BYTES, (est, used)
 

@@ -657,6 +657,25 @@ class Simulator:
         return lines
 
     # ------------------------------------------------------------------ checkpoints
+    def allocated_bytes(self) -> int:
+        """Bytes of the distinct Warp arrays this simulator holds [B] (views share their owner's pointer):
+        what :func:`warp_pf.layout.replica_device_bytes` plans, as allocated, on either device."""
+        seen: dict[int, int] = {}
+
+        def visit(v):
+            if isinstance(v, wp.array):
+                seen[v.ptr] = max(seen.get(v.ptr, 0), v.capacity)
+            elif isinstance(v, list | tuple):
+                for x in v:
+                    visit(x)
+            elif isinstance(v, dict):
+                for x in v.values():
+                    visit(x)
+
+        for v in vars(self).values():
+            visit(v)
+        return sum(seen.values())
+
     def state_dict(self) -> dict:
         """Everything the next step reads, as NumPy arrays (for checkpoints).
 
