@@ -268,7 +268,8 @@ class Resources:
     processes: int = 1  # CPU worker processes running the batches at once (cpu_processes)
 
 
-def _existing_ancestor(p: Path) -> Path:
+def existing_ancestor(p: Path) -> Path:
+    """``p`` or its nearest existing parent (where a directory to be made would live)."""
     p = p.absolute()
     while not p.exists() and p != p.parent:
         p = p.parent
@@ -350,7 +351,7 @@ def check_resources(
             )
     todo = [c for b, c in zip(batches, costs, strict=True) if b.id not in finished]
     need = sum(c.trajectory for c in todo) + (k or 1) * max((c.scratch for c in todo), default=0)
-    anc = _existing_ancestor(out)
+    anc = existing_ancestor(out)
     try:
         disk_free = shutil.disk_usage(anc).free
     except OSError:

@@ -60,7 +60,7 @@ from .h5md import h5md_manifest
 from .identity import BatchSpec, code_version, manifest, provenance
 from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
-from .resources import check_resources
+from .resources import check_resources, existing_ancestor
 from .simulator import resolve_device
 from .tables import finish
 
@@ -155,18 +155,11 @@ def _read_holder(fd: int) -> str:
 
 
 # ---------------------------------------------------------------------- output directory
-def _existing_ancestor(p: Path) -> Path:
-    p = p.absolute()
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    return p
-
-
 def check_output_path(out: Path) -> None:
     """Refuse an output path that cannot be a RESULTS_DIR (writes nothing)."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
-    anc = _existing_ancestor(out)
+    anc = existing_ancestor(out)
     if not anc.is_dir():
         raise ConfigError(f"run.output = {str(out)!r}: {anc} is a file, so the directory cannot be created")
     try:  # os.access is not enough (root, read-only mounts, /proc): try it
