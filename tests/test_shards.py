@@ -439,7 +439,7 @@ def test_merge_checks_its_output_and_needs_one_analysis_setting(whole, shards3, 
     junk.mkdir()
     (junk / "notes.txt").write_text("mine")
     refused([s0, s1, s2, "--out", ""], "--out is empty")
-    refused([s0, s1, s2, "--out", junk], "holds no earlier merge")
+    refused([s0, s1, s2, "--out", junk], "holds notes.txt and no merge.json, so it is no earlier merge")
     refused([s0, s1, s2, "--out", junk / "notes.txt" / "x"], "is a file")
     refused([s0, s1, s2, "--out", s1 / "sub"], "is inside the shard")
     again = tmp_path / "again"
@@ -729,17 +729,19 @@ def snapshot(d: Path) -> dict[str, bytes] | None:
 
 def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
     """Run the merge in a forked child, SIGKILLed right after its n-th file operation — an atomic file write's
-    rename, a directory's rename or removal, what makes a write visible (None: to its end).  Returns the
+    rename, a directory's rename, swap or removal, what makes a write visible (None: to its end).  Returns the
     operations it made and whether it was killed."""
     import os
     import signal
+
+    from warp_pf import merge as M
 
     r, w = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child: count what it makes visible, and die as a kill -9 would
         os.close(r)
         try:
-            real = {"replace": os.replace, "rename": os.rename, "rmtree": shutil.rmtree}
+            real = {"replace": os.replace, "rename": os.rename, "rmtree": shutil.rmtree, "exchange": M._exchange}
 
             def counted(name):
                 def op(*a, **k):
@@ -754,6 +756,7 @@ def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
 
             counted.done = 0
             os.replace, os.rename, shutil.rmtree = counted("replace"), counted("rename"), counted("rmtree")
+            M._exchange = counted("exchange")
             merge_main(args)
         finally:
             os._exit(0)
@@ -768,9 +771,9 @@ def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
 
 def test_a_killed_merge_leaves_the_earlier_merge_or_none_and_a_rerun_finishes_it(shards3, tmp_path):
     """SIGKILL after each write of a merge, and of a re-merge over an earlier one: --out holds the earlier merge
-    whole, or nothing, or the new merge whole — never a mixture — and rerunning the merge gives the new merge
-    and leaves nothing but the lock beside it.  A directory left by an older warp_pf's killed merge (config.json
-    and replicas.csv, no merge.json) is rebuilt too."""
+    whole, or nothing (a first merge), or the new merge whole — never a mixture — and rerunning the merge gives the
+    new merge and leaves nothing but the lock beside it.  A directory left by an older warp_pf's killed merge
+    (config.json and replicas.csv, no merge.json) cannot be told from a user's files: refused, nothing deleted."""
     out = tmp_path / "merged"
     dirs = [*map(str, shards3), "--out", str(out)]
     assert merge_main(dirs) == 0
@@ -790,18 +793,19 @@ def test_a_killed_merge_leaves_the_earlier_merge_or_none_and_a_rerun_finishes_it
                 break
             kills += 1
             state = snapshot(out)
-            assert state is None or state == new or (earlier is not None and state == earlier), (kills, state)
+            assert state == new or (state is None if earlier is None else state == earlier), (kills, state)
             assert merge_main([*dirs, *RELABEL]) == 0
             assert snapshot(out) == new
             assert sorted(p.name for p in tmp_path.glob(".merged.*")) == [".merged.merge-lock"]
-        # five files (config, the three tables, merge.json) and the rename into place; a re-merge also moves the
-        # earlier one aside and removes it
-        assert kills == (6 if earlier is None else 8), kills
+        # five files (config, the three tables, merge.json) and the rename into place; a re-merge swaps it with
+        # the earlier one instead (one step) and removes that
+        assert kills == (6 if earlier is None else 7), kills
     shutil.rmtree(out)
     out.mkdir()
     for name in ("config.json", "replicas.csv"):
         (out / name).write_bytes(old[name])
-    assert merge_main([*dirs, *RELABEL]) == 0 and snapshot(out) == new
+    assert merge_main([*dirs, *RELABEL]) == 2
+    assert snapshot(out) == {name: old[name] for name in ("config.json", "replicas.csv")}
 
 
 def test_one_merge_at_a_time_into_an_out_and_none_of_a_shard_a_sweep_holds(shards3, tmp_path, capsys):
@@ -846,8 +850,114 @@ def test_a_re_merge_leaves_only_its_own_files(shards3, tmp_path, capsys):
     (out / "notes.txt").write_text("mine")
     capsys.readouterr()
     assert merge_main([str(s0), str(s2), "--out", str(out), "--partial"]) == 2
-    assert "holds an earlier merge and other files (notes.txt)" in capsys.readouterr().err
+    assert "holds notes.txt, which the earlier merge there did not write" in capsys.readouterr().err
     assert (out / "notes.txt").read_text() == "mine"
     assert merge_main([str(out), "--out", str(tmp_path / "again")]) == 2
     err = capsys.readouterr().err
     assert f"{out}: is a merge's output, not a shard: merge the shards listed in its merge.json" in err
+
+
+# ---------------------------------------------------------------------- what a merge or a sweep may write over
+def test_a_merge_writes_only_into_a_new_or_empty_out_or_an_earlier_merge_its_merge_json_proves(
+    shards3, tmp_path, capsys, monkeypatch
+):
+    """Anything in --out that no earlier merge's merge.json lists is refused (exit 2, the first such file named)
+    before any compute and before any write, the lock file included; nothing in --out is deleted."""
+    from warp_pf import merge as M
+
+    dirs = [*map(str, shards3), "--out"]
+    computed = []
+    monkeypatch.setattr(M, "prepare", lambda *a, **k: computed.append(a) or pytest.fail("computed"))
+
+    def refused(out: Path, what: str) -> None:
+        lock = out.parent / f".{out.name}.merge-lock"
+        before, entries, locked = snapshot(out), sorted(out.rglob("*")), lock.exists()
+        capsys.readouterr()
+        assert merge_main([*dirs, str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1 and what in err, err
+        assert snapshot(out) == before and sorted(out.rglob("*")) == entries
+        assert not computed and lock.exists() == locked  # refused before the shards are read or the lock taken
+
+    u = tmp_path / "u"  # issue 33's case: merge-named entries only, no merge.json
+    (u / "figures").mkdir(parents=True)
+    (u / "figures" / "thesis.png").write_bytes(b"my thesis")
+    (u / "config.json").write_text("{}")
+    refused(u, "--out " + str(u) + ": holds config.json and no merge.json, so it is no earlier merge")
+    (u / "config.json").unlink()
+    refused(u, "holds figures/thesis.png and no merge.json")
+    monkeypatch.undo()
+    merged = tmp_path / "merged"
+    assert merge_main([*dirs, str(merged), "--set", "analysis.figure=true"]) == 0
+    listed = json.loads((merged / "merge.json").read_text())["files"]
+    assert listed == sorted(p.relative_to(merged).as_posix() for p in merged.rglob("*") if p.is_file())
+    assert "figures/phase_diagram.png" in listed
+    monkeypatch.setattr(M, "prepare", lambda *a, **k: computed.append(a) or pytest.fail("computed"))
+    (merged / "figures" / "thesis.png").write_bytes(b"my thesis")
+    refused(merged, "holds figures/thesis.png, which the earlier merge there did not write")
+    (merged / "figures" / "thesis.png").unlink()
+    doc = json.loads((merged / "merge.json").read_text())
+    del doc["files"]  # a merge of a warp_pf before the list: which of its files are a merge's cannot be told
+    (merged / "merge.json").write_text(json.dumps(doc))
+    refused(merged, "holds a merge whose merge.json lists no files (written by an older warp_pf, or damaged)")
+    (merged / "merge.json").unlink()
+    refused(merged, "holds batches.csv and no merge.json")
+
+
+def test_a_kill_between_the_two_renames_of_a_merge_is_undone_by_the_next_merge_even_a_refused_one(
+    shards3, tmp_path, capsys, monkeypatch
+):
+    """Where the file system has no atomic swap, a re-merge moves the earlier merge aside and renames the new one
+    in: killed between the two, the next merge puts the earlier one back before it refuses (or merges)."""
+    from warp_pf import merge as M
+
+    out = tmp_path / "merged"
+    dirs = [*map(str, shards3), "--out", str(out)]
+    assert merge_main(dirs) == 0
+    old = snapshot(out)
+    monkeypatch.setattr(M, "_exchange", lambda a, b: False)
+    # five files, the swap tried (there is none here), the earlier merge aside: killed before the rename into place
+    assert merge_killed_after([*dirs, *RELABEL], 7) == (7, True)
+    assert not out.exists() and snapshot(tmp_path / ".merged.replaced") == old
+    capsys.readouterr()
+    assert merge_main([str(shards3[0]), str(shards3[2]), "--out", str(out)]) == 2  # refused: a shard missing
+    err = capsys.readouterr().err
+    assert "the earlier merge is back in place" in err and "missing shard 1/3" in err
+    assert snapshot(out) == old and not (tmp_path / ".merged.replaced").exists()
+    assert merge_main([*dirs, *RELABEL]) == 0 and snapshot(out) != old
+
+
+def test_a_sweep_runs_only_in_its_own_results_dir_and_resumes_there_bitwise(whole, tmp_path, capsys, monkeypatch):
+    """A directory that is no sweep's (no .lock, no warp_pf config.json) or holds a file warp_pf does not write
+    there is refused (exit 2, the first such file named) with nothing written or deleted; the sweep's own
+    stopped run resumes to the uninterrupted tables, beside what warp_pf's analysis tools add to a RESULTS_DIR."""
+    cfg, out = write(tmp_path, "mine")
+
+    def refused(what: str) -> None:
+        before, entries = snapshot(out), sorted(out.rglob("*"))
+        capsys.readouterr()
+        assert main([str(cfg)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1 and what in err, err
+        assert snapshot(out) == before and sorted(out.rglob("*")) == entries
+
+    (out / "figures").mkdir(parents=True)
+    (out / "figures" / "thesis.png").write_bytes(b"my thesis")
+    (out / "config.json").write_text("{}")
+    refused("holds config.json, and is not a warp_pf RESULTS_DIR (no .lock, no config)")
+    shutil.rmtree(out)
+    stop_after_checks(monkeypatch, 4)
+    assert main([str(cfg), "--stop-after", "1000"]) == 4
+    monkeypatch.undo()
+    bdir = next((out / "batches").glob("batch_*"))
+    for mine in (bdir / "notes.txt", out / "figures" / "thesis.png", out / "merge.json"):
+        mine.parent.mkdir(exist_ok=True)
+        mine.write_text("mine")
+        refused(f"holds {mine.relative_to(out).as_posix()}, which a sweep does not write")
+        mine.unlink()
+    (out / "figures" / "msd.png").write_text("an analysis figure")  # warp_pf.analysis.phase_diagram's
+    (out / "hexatic.csv").write_text("a table of warp_pf.analysis.hexatic")
+    assert main([str(cfg)]) == 0
+    for name in ("points.csv", "replicas.csv"):
+        assert cells(out / name) == cells(whole / name), name
+    assert (out / "figures" / "msd.png").read_text() == "an analysis figure" and (out / "hexatic.csv").exists()

@@ -269,7 +269,7 @@ def _hostile(tmp_path):
         (["{t}/good.toml", "--out", "{t}/afile"], r"run\.output = '.*afile' is a file, not a directory"),
         (["{t}/good.toml", "--out", "{t}/afile/res"], r"afile is a file, so the directory cannot be created"),
         (["{t}/good.toml", "--out", "/proc/warp_pf_results"], r"cannot write in /proc"),
-        (["{t}/good.toml", "--out", "{t}/other"], r"non-empty directory that is not a warp_pf RESULTS_DIR"),
+        (["{t}/good.toml", "--out", "{t}/other"], r"holds notes\.txt, and is not a warp_pf RESULTS_DIR"),
         (["{t}/good.toml", "--out", ""], r"run\.output is empty"),
         (["{t}/good.toml", "--device", "cuda:abc"], r"run\.device = 'cuda:abc': allowed"),
         (["{t}/good.toml", "--set", "grid.d"], r"--set 'grid\.d': expected section\.key=value"),
@@ -361,6 +361,11 @@ def test_corrupt_config_json_is_refused_with_a_message(tmp_path, capsys):
     cfg, out = write(tmp_path, replicas=1, prod=400, fields=0)
     out.mkdir()
     (out / "config.json").write_bytes(b'{"grid": {"d": [0.1')
+    assert main([str(cfg)]) == 2  # no .lock and no config: no sweep's directory, nothing written there
+    err = capsys.readouterr().err
+    assert "holds config.json, and is not a warp_pf RESULTS_DIR" in err and err.count("\n") == 1
+    assert sorted(p.name for p in out.iterdir()) == ["config.json"]
+    (out / ".lock").touch()  # a sweep's RESULTS_DIR (its lock is the first thing it writes) whose config.json broke
     assert main([str(cfg)]) == 2
     err = capsys.readouterr().err
     assert "unreadable config.json" in err and "--new-run" in err and err.count("\n") == 1

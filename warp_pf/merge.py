@@ -18,21 +18,24 @@ sweep reports it (exit 3, the file named): the tables are merged from the verifi
 batch that had to be relabelled from it keeps the labels it was computed with.
 
 The output is the merge's alone and is never half written.  It is built in a sibling directory
-(``.NAME.merging``) and renamed into place; an earlier merge is moved aside (``.NAME.replaced``)
-for the moment of the swap and then removed, so a kill at any point leaves either the earlier
-complete merge or none, never a mixture, and a rerun cleans up and finishes.  A lock on
-``.NAME.merge-lock`` beside ``--out`` (an exclusive ``flock``, released when the process ends,
-also on SIGKILL) lets one merge at a time write there; a second is refused naming the holder.
+(``.NAME.merging``) and swapped with an earlier merge in one step (``renameat2(RENAME_EXCHANGE)``),
+which is then removed, so a kill at any point leaves either the earlier complete merge or the new
+one at ``--out``, never a mixture and never nothing; where the file system has no such swap, the
+earlier merge is moved aside (``.NAME.replaced``) for the moment of the rename, and the next merge
+(even one refused for its shards) puts it back.  A lock on ``.NAME.merge-lock`` beside ``--out``
+(an exclusive ``flock``, released when the process ends, also on SIGKILL) lets one merge at a time
+write there; a second is refused naming the holder.
 
 Exit codes: 0 merged; 2 refused (one line naming the directory and the field; nothing written but
 the lock file); 3 merged, but points are missing (``--partial``; an unfinished shard's points count
 as missing then) or a trajectory needs attention (listed); 1 an I/O error (rerun); 143 SIGTERM.
 Shards analysed with different [analysis] settings are refused unless ``--set`` says which to use:
 the merge relabels every shard with one setting, recorded in ``merge.json``.  ``--out`` must be new,
-empty or an earlier merge's directory (holding nothing but a merge's files), outside every shard.
-The output holds ``config.json`` (the sweep's, without a shard), ``merge.json`` (the sources:
-directory, shard, code version, git commit, device; the missing points; the problems) and the
-tables and figures.
+empty or an earlier merge proven by its ``merge.json``, holding nothing but the files that lists
+(anything else is refused, naming the first such file, before any compute or write), and outside
+every shard.  The output holds ``config.json`` (the sweep's, without a shard), ``merge.json`` (the
+sources: directory, shard, code version, git commit, device; the missing points; the problems; the
+files the merge wrote) and the tables and figures.
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ if __name__ == "__main__":  # python -m warp_pf.merge: SIGTERM during the import
 # (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
 
 import argparse
+import ctypes
+import errno
 import json
 import os
 import shutil
@@ -67,13 +72,10 @@ from .files import atomic_write_json
 from .identity import BatchSpec, code_version
 from .params import ConfigError
 from .plan import point_order, read_plan, shard_assignment
-from .sweep import ResultsLock, Terminated, check_output_path, lock_holder
+from .sweep import ResultsLock, Terminated, check_output_path, first_foreign, lock_holder
 from .tables import aggregate, finished_batch, sort_rows, write_tables
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_TERMINATED = 0, 1, 2, 3, 143
-#: what a merge writes into --out; a directory holding only these is an earlier merge's (complete, or
-#: left by a merge of an older warp_pf that was killed between its writes) and is replaced whole
-MERGE_ENTRIES = frozenset({"config.json", "merge.json", "replicas.csv", "points.csv", "batches.csv", "figures"})
 
 
 def _count(n: int, what: str) -> str:
@@ -345,35 +347,81 @@ def recover(paths: OutPaths) -> str:
     return done
 
 
+def merged_files(out: Path) -> set[str] | None:
+    """The files an earlier merge at ``out`` wrote, as its ``merge.json`` lists them (relative paths, merge.json
+    included); None when there is no merge.json or it lists none (a merge of a warp_pf before the list)."""
+    try:
+        doc = json.loads((out / "merge.json").read_text())
+    except (OSError, ValueError, RecursionError):
+        return None
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files) or "merge.json" not in files:
+        return None
+    return set(files)
+
+
 def check_out_contents(out: Path, given: str) -> None:
-    """Refuse an --out whose files a merge must not replace: only nothing, or a merge's own files."""
-    if not out.is_dir():
+    """Refuse an --out that is not new, empty or an earlier merge proven by its ``merge.json``, whose listed files
+    are then all it may hold (a merge replaces its --out whole): the first other file is named.  Writes nothing."""
+    if not out.is_dir() or not any(out.iterdir()):
         return
-    entries = {e.name for e in out.iterdir()}
-    extra = sorted(entries - MERGE_ENTRIES)
-    if not extra:
-        return
-    shown = ", ".join(extra[:4]) + (" …" if len(extra) > 4 else "")
-    if "merge.json" in entries:
+    files = merged_files(out)
+    if files is not None:
+        dirs = {f"{p}/" for f in files for p in Path(f).parents if str(p) != "."}
+        foreign = first_foreign(out, lambda rel: rel in files or rel in dirs)
+        if foreign is None:
+            return
         raise ConfigError(
-            f"--out {given}: holds an earlier merge and other files ({shown}); a merge replaces the directory whole: "
-            "move them out, or choose another --out"
+            f"--out {given}: holds {foreign}, which the earlier merge there did not write (its merge.json does not "
+            "list it), and a merge replaces its --out whole: move it away, or choose another --out"
         )
-    raise ConfigError(f"--out {given}: a non-empty directory that holds no earlier merge; choose a new or empty one")
+    if (out / "merge.json").exists():
+        raise ConfigError(
+            f"--out {given}: holds a merge whose merge.json lists no files (written by an older warp_pf, or damaged), "
+            "so its files cannot be told from others: move the directory away (or delete it), or choose another --out"
+        )
+    foreign = first_foreign(out, lambda rel: rel.endswith("/")) or first_foreign(out, lambda rel: False)
+    raise ConfigError(
+        f"--out {given}: holds {foreign} and no merge.json, so it is no earlier merge, and a merge replaces its "
+        "--out whole: move it away, or choose a new or empty --out"
+    )
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two directories in one step (Linux ``renameat2(RENAME_EXCHANGE)``), so that neither path is ever
+    absent.  False where the C library or the file system has no such swap (then two renames do it)."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
 
 
 def write_merge(paths: OutPaths, m: Merged) -> None:
-    """Build the merge beside --out and rename it into place (see the module doc)."""
+    """Build the merge beside --out and swap it into place (see the module doc)."""
     build = paths.building
     build.mkdir()
     atomic_write_json(build / "config.json", m.cfg.raw)
     write_tables(build, m.rows, m.points)
     if m.cfg.analysis.figure and len(m.points):
         draw_phase_diagram(m.points, build / "figures")  # its thresholds from build/config.json
-    atomic_write_json(build / "merge.json", m.doc)  # last: a build without it is not a merge
+    files = [p.relative_to(build).as_posix() for p in build.rglob("*") if not p.is_dir()]
+    # last: a build without it is not a merge; the files it lists are the only ones a later merge replaces
+    atomic_write_json(build / "merge.json", {**m.doc, "files": sorted([*files, "merge.json"])})
     _sync_dir(build)
-    if paths.out.exists():  # an earlier merge (or an empty directory): aside for the moment of the swap
-        os.rename(paths.out, paths.replaced)
+    if paths.out.exists():  # an earlier merge (or an empty directory)
+        if _exchange(build, paths.out):  # the new merge at --out, the earlier one where the build was
+            _sync_dir(paths.out.parent)
+            shutil.rmtree(build)
+            return
+        os.rename(paths.out, paths.replaced)  # no swap here: aside for the moment of the rename (recover())
         _sync_dir(paths.out.parent)
     os.rename(build, paths.out)
     _sync_dir(paths.out.parent)
@@ -382,23 +430,33 @@ def write_merge(paths: OutPaths, m: Merged) -> None:
 
 
 def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=print, argv=None) -> int:
-    """Merge the RESULTS_DIRs ``dirs`` into ``out``; returns the exit code (refusals raise ConfigError)."""
-    m = prepare(dirs, Path(out), overrides, partial)
+    """Merge the RESULTS_DIRs ``dirs`` into ``out``; returns the exit code (refusals raise ConfigError).
+
+    What a killed merge left beside --out is undone before anything can refuse, so that even a merge refused for
+    its shards puts back an earlier merge that a kill between two renames left aside."""
     given = str(out)
     paths = OutPaths(Path(out).resolve())  # the directory itself, also where --out is a symbolic link
-    paths.out.parent.mkdir(parents=True, exist_ok=True)
-    lock = ResultsLock.take(
-        paths.out,
-        paths.lock,
-        lambda holder: (
-            f"--out {given} is in use by another merge ({holder}); wait for it to finish, or choose another --out"
-        ),
-        argv or ["python -m warp_pf.merge", *map(str, dirs), "--out", given],
-    )
-    with lock:
+
+    def locked() -> ResultsLock:
+        paths.out.parent.mkdir(parents=True, exist_ok=True)
+        lock = ResultsLock.take(
+            paths.out,
+            paths.lock,
+            lambda holder: (
+                f"--out {given} is in use by another merge ({holder}); wait for it to finish, or choose another --out"
+            ),
+            argv or ["python -m warp_pf.merge", *map(str, dirs), "--out", given],
+        )
         done = recover(paths)
         if done:
             print(f"an earlier merge into {given} was interrupted: {done}", file=sys.stderr)
+        return lock
+
+    if paths.replaced.exists() or paths.building.exists():  # rare: else a refusal writes nothing, not even a lock
+        with locked():
+            check_out_contents(paths.out, given)  # what is back at --out, before any compute
+    m = prepare(dirs, Path(out), overrides, partial)
+    with locked():
         check_out_contents(paths.out, given)
         try:
             write_merge(paths, m)
@@ -433,10 +491,9 @@ def check_out(out_arg: str, dirs: list[str]) -> Path:
     if not Path(os.path.abspath(out)).name:
         raise ConfigError(f"--out {out}: the file system's root; choose a directory below it")
     try:
-        check_output_path(out)  # a file, under a file, not writable
+        check_output_path(out, contents=False)  # a file, under a file, not writable
     except ConfigError as e:
-        if "not a warp_pf RESULTS_DIR" not in str(e):
-            raise ConfigError(str(e).replace("run.output", "--out")) from None
+        raise ConfigError(str(e).replace("run.output", "--out")) from None
     here = out.resolve()
     for d in dirs:
         shard = Path(d).resolve()
@@ -444,6 +501,7 @@ def check_out(out_arg: str, dirs: list[str]) -> Path:
             raise ConfigError(f"--out {out}: is inside the shard {d}; choose a directory outside the shards")
         if here in shard.parents:
             raise ConfigError(f"--out {out}: holds the shard {d}, and a merge replaces its --out whole")
+    check_out_contents(here, out_arg)  # before any compute or write (again under the lock, after recover())
     return out
 
 

@@ -34,6 +34,7 @@ import fcntl
 import json
 import os
 import platform
+import re
 import socket
 import tempfile
 import time
@@ -67,20 +68,21 @@ from .tables import finish
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
-# entries that mark a directory as a warp_pf RESULTS_DIR
-RESULT_ENTRIES = {
-    ".lock",
-    "config.json",
-    "versions.json",
-    "plan.json",
-    "tables",
-    "batches",
-    "trajectories",
-    "figures",
-    "replicas.csv",
-    "points.csv",
-    "structure.csv",
-}
+#: every path warp_pf writes into a RESULTS_DIR (relative, a directory with a trailing "/"): the sweep's files
+#: and those its analysis tools add there (figures, hexatic/structure tables, movies).  Anything else in a
+#: RESULTS_DIR is someone else's, and the sweep refuses to run there (it never deletes such a file).
+_TMP = r"\.[^/]*\.tmp"  # an atomic write a kill interrupted (warp_pf.files.temporary)
+_FIGURES = (  # warp_pf.analysis: phase_diagram (also the sweep's), hexatic_report
+    r"(phase_diagram|phase_diagram_sl|psi6_series|msd|fss_collapse_d[^/]*|hexatic_correlations|cluster_sizes|chi6"
+    r"|defect_clusters_N[^/]*)\.(png|pdf)|phase_diagram_labels\.csv"
+)
+RESULTS_DIR_PATHS = re.compile(
+    rf"\.lock|\.warp_pf-probe-[^/]*|{_TMP}|(config|versions|plan)\.json|(replicas|points|batches|structure)\.csv"
+    r"|hexatic\.csv|hexatic_correlations\.npz|defect_clusters\.csv|(tables|trajectories|batches|figures|movies)/"
+    rf"|tables/(batch_\d+\.json|replicas_batch_\d+\.csv|{_TMP})|trajectories/(batch_\d+\.h5|{_TMP})"
+    rf"|batches/batch_\d+/(manifest\.json|ckpt_[01]\.(npz|json)|seg_\d+\.npz|{_TMP})?"
+    rf"|figures/({_FIGURES}|{_TMP})|movies/movie_[^/]*"
+)
 
 
 # ---------------------------------------------------------------------- lock
@@ -155,27 +157,60 @@ def _read_holder(fd: int) -> str:
 
 
 # ---------------------------------------------------------------------- output directory
-def check_output_path(out: Path) -> None:
-    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing)."""
+def first_foreign(out: Path, own) -> str | None:
+    """The first entry under ``out`` (sorted, depth first; relative, a directory with a trailing "/") that
+    ``own(path)`` does not claim: a claimed directory is searched, a symbolic link is never followed.
+    None when every entry is claimed."""
+    for e in sorted(os.scandir(out), key=lambda e: e.name):
+        is_dir = e.is_dir(follow_symlinks=False)
+        rel = e.name + ("/" if is_dir else "")
+        if not own(rel):
+            return rel
+        if is_dir:
+            inner = first_foreign(Path(e.path), lambda r, d=rel: own(d + r))
+            if inner is not None:
+                return rel + inner
+    return None
+
+
+def _is_config(path: Path) -> bool:
+    """Whether ``path`` is a config.json a sweep wrote (a warp_pf config that validates)."""
+    try:
+        C.reload(json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError, AttributeError, KeyError, RecursionError, ConfigError):
+        return False
+    return True
+
+
+def check_output_path(out: Path, contents: bool = True) -> None:
+    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing).
+
+    With ``contents``, an existing directory must be empty or a sweep's own: proven by its ``.lock`` (the first
+    thing a sweep writes there, never removed) or a ``config.json`` that is a warp_pf config, and holding nothing
+    but what warp_pf writes there (:data:`RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
     anc = existing_ancestor(out)
     if not anc.is_dir():
         raise ConfigError(f"run.output = {str(out)!r}: {anc} is a file, so the directory cannot be created")
+    if contents and out.is_dir():  # before the probe below: nothing is written into a directory that is not ours
+        try:
+            ours = (out / ".lock").is_file() or _is_config(out / "config.json")
+            foreign = first_foreign(out, lambda rel: ours and RESULTS_DIR_PATHS.fullmatch(rel) is not None)
+        except OSError as e:
+            raise ConfigError(f"run.output = {str(out)!r}: cannot read it ({e.strerror or e})") from None
+        if foreign is not None:
+            why = "which a sweep does not write" if ours else "and is not a warp_pf RESULTS_DIR (no .lock, no config)"
+            raise ConfigError(
+                f"run.output = {str(out)!r} holds {foreign}, {why}; the sweep never runs among files it did not "
+                "write: move them away, or choose a new or empty directory"
+            )
     try:  # os.access is not enough (root, read-only mounts, /proc): try it
         fd, probe = tempfile.mkstemp(dir=anc, prefix=".warp_pf-probe-")
         os.close(fd)
         os.unlink(probe)
     except OSError as e:
         raise ConfigError(f"run.output = {str(out)!r}: cannot write in {anc} ({e.strerror or e})") from None
-    if out.is_dir():
-        entries = {e.name for e in out.iterdir()}
-        if entries and not entries & RESULT_ENTRIES:
-            shown = ", ".join(sorted(entries)[:4]) + (" …" if len(entries) > 4 else "")
-            raise ConfigError(
-                f"run.output = {str(out)!r} is a non-empty directory that is not a warp_pf RESULTS_DIR "
-                f"(it holds {shown}); choose a new or empty directory"
-            )
 
 
 def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
