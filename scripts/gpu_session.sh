@@ -15,10 +15,11 @@
 #
 # A lease, call by call (the machine waits only ~30 s between calls; write nothing new in between):
 #   1. carry [".devwarp/a"]:  mkdir -p $HOME/wstage && cp .devwarp/a/* $HOME/wstage/
-#   2. carry [".devwarp/b"]:  D=$(( $(date +%s) + LEFT )); timeout 480 bash scripts/gpu_session.sh tests bench_min;
-#      bash scripts/gpu_session.sh daemon:repro_n36:6:FIRST:$(( D - $(date +%s) ))
-#      (unpacks Warp first; LEFT = the lease's seconds left less ~150 for the last collect; FIRST = the
-#      first shard not yet in docs/data/repro_n36/)
+#   2. carry [".devwarp/b"]:  D=$(( $(date +%s) + LEFT )); timeout 330 bash scripts/gpu_session.sh bench_min;
+#      bash scripts/gpu_session.sh daemon:repro_n36:6:FIRST:$(( D - $(date +%s) )); timeout 240 bash scripts/gpu_session.sh tests
+#      (unpacks Warp first; the bench runs alone on the card, then the daemon starts and the CUDA tests run
+#      beside it, so no device second is idle; LEFT = the lease's seconds left less ~150 for the last
+#      collect; FIRST = the first shard not yet in docs/data/repro_n36/)
 #   3. bash scripts/gpu_session.sh collect:540   … again until "daemon finished"; land each call's files
 #   Without the daemon: bash scripts/gpu_session.sh shard:repro_n36:1/6:420 … one shard a call
 #   N = 100 named points: shard:repro_n100_points:0/1:480; an unfinished run comes back in parts, lands
