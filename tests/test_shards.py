@@ -928,9 +928,9 @@ def test_a_kill_between_the_two_renames_of_a_merge_is_undone_by_the_next_merge_e
 
 
 def test_a_sweep_runs_only_in_its_own_results_dir_and_resumes_there_bitwise(whole, tmp_path, capsys, monkeypatch):
-    """A directory that is no sweep's (no .lock, no warp_pf config.json) or holds a file warp_pf does not write
-    there is refused (exit 2, the first such file named) with nothing written or deleted; the sweep's own
-    stopped run resumes to the uninterrupted tables, beside what warp_pf's analysis tools add to a RESULTS_DIR."""
+    """A directory that is no sweep's (no .lock, warp_pf config.json or batch manifest) or holds a file warp_pf
+    does not write there is refused (exit 2, the first such file named) with nothing written or deleted; the
+    sweep's own stopped run resumes to the uninterrupted tables, beside what warp_pf's analysis tools add."""
     cfg, out = write(tmp_path, "mine")
 
     def refused(what: str) -> None:
@@ -944,7 +944,7 @@ def test_a_sweep_runs_only_in_its_own_results_dir_and_resumes_there_bitwise(whol
     (out / "figures").mkdir(parents=True)
     (out / "figures" / "thesis.png").write_bytes(b"my thesis")
     (out / "config.json").write_text("{}")
-    refused("holds config.json, and is not a warp_pf RESULTS_DIR (no .lock, no config)")
+    refused("holds config.json, and is not a warp_pf RESULTS_DIR (no .lock, config, batch)")
     shutil.rmtree(out)
     stop_after_checks(monkeypatch, 4)
     assert main([str(cfg), "--stop-after", "1000"]) == 4

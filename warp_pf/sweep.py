@@ -186,8 +186,9 @@ def check_output_path(out: Path, contents: bool = True) -> None:
     """Refuse an output path that cannot be a RESULTS_DIR (writes nothing).
 
     With ``contents``, an existing directory must be empty or a sweep's own: proven by its ``.lock`` (the first
-    thing a sweep writes there, never removed) or a ``config.json`` that is a warp_pf config, and holding nothing
-    but what warp_pf writes there (:data:`RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
+    thing a sweep writes there, never removed), a ``config.json`` that is a warp_pf config or a batch's directory
+    or table (what :func:`warp_pf.batch.run_batch` writes first and last), and holding nothing but what warp_pf
+    writes there (:data:`RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
     anc = existing_ancestor(out)
@@ -195,12 +196,19 @@ def check_output_path(out: Path, contents: bool = True) -> None:
         raise ConfigError(f"run.output = {str(out)!r}: {anc} is a file, so the directory cannot be created")
     if contents and out.is_dir():  # before the probe below: nothing is written into a directory that is not ours
         try:
-            ours = (out / ".lock").is_file() or _is_config(out / "config.json")
+            ours = (
+                (out / ".lock").is_file()
+                or _is_config(out / "config.json")
+                or any(p.is_dir() for p in out.glob("batches/batch_*"))  # also one a kill left partly written
+                or any(out.glob("tables/batch_*.json"))
+            )
             foreign = first_foreign(out, lambda rel: ours and RESULTS_DIR_PATHS.fullmatch(rel) is not None)
         except OSError as e:
             raise ConfigError(f"run.output = {str(out)!r}: cannot read it ({e.strerror or e})") from None
         if foreign is not None:
-            why = "which a sweep does not write" if ours else "and is not a warp_pf RESULTS_DIR (no .lock, no config)"
+            why = "which a sweep does not write"
+            if not ours:
+                why = "and is not a warp_pf RESULTS_DIR (no .lock, config, batch)"
             raise ConfigError(
                 f"run.output = {str(out)!r} holds {foreign}, {why}; the sweep never runs among files it did not "
                 "write: move them away, or choose a new or empty directory"
