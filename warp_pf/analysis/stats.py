@@ -5,8 +5,10 @@
   errors apart their means are (an equilibration check, docs/model.md §5);
 * :func:`jackknife_se`: the replica jackknife of a statistic of pooled replicas;
 * :func:`class_ks`: two-sample Kolmogorov–Smirnov distances between classes of per-cell samples
-  (the SM's KS table), with p-values from a permutation null that keeps every cell's time track
-  whole and with bootstrap confidence intervals of D from resampled cell tracks.
+  (the SM's KS table), with p-values from a randomisation null that keeps every cell's time track
+  whole — the class tracks moved among the cells by a symmetry of the lattice
+  (:class:`LatticeSymmetry`, which keeps their spatial arrangement) or by any permutation — and
+  with bootstrap confidence intervals of D from resampled cell tracks.
 
 Pure NumPy: the sweep's tables (:mod:`warp_pf.tables`) and the structure table use them alike.
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from math import isqrt
 
 import numpy as np
 from scipy import stats
@@ -100,17 +103,94 @@ def jackknife_se(stat: Callable[[np.ndarray], float], n: int) -> float:
 
 # ------------------------------------------------------------------ KS tests of per-cell samples
 @dataclass(frozen=True)
+class LatticeSymmetry:
+    """The symmetries of the simulator's ``n × n`` triangular lattice on its periodic box, as
+    permutations of the cells.
+
+    Cell ``i = r n + k`` starts at column ``k`` of row ``r`` of :func:`warp_pf.geometry.triangular_lattice`
+    (odd rows shifted by half a spacing).  The isometries of the torus that map this set of sites
+    onto itself are the lattice translations — any whole number of columns, and, for even ``n`` (an
+    odd ``n`` leaves a seam where two unshifted rows meet), any number of rows, each row moving by
+    half a spacing — composed with the four reflections of the rectangle (x ↦ −x, y ↦ −y, both):
+    ``4 n²`` elements for even ``n``, ``4 n`` for odd.  (A 60° rotation maps the triangular lattice
+    onto itself but not the rectangular box, so it is no symmetry of the periodic system.)
+
+    Where every cell starts on its site and the dynamics are translation and reflection invariant
+    (the model's are; the seeded jitter and the angles are drawn independently per cell), the joint
+    law of all cells' tracks is unchanged when the cells are relabelled by one of these
+    permutations: the basis of the KS null of :func:`class_ks`.  A site moved by a translation that
+    is not a whole number of grid sites (rows are Ly/n apart) is rounded by the grid, so on the
+    grid the symmetry holds to a sub-δx shift of the initial centres, which the dynamics forget.
+    """
+
+    n: int
+
+    def __post_init__(self):
+        if int(self.n) != self.n or self.n < 1:
+            raise ValueError(f"LatticeSymmetry: n = {self.n!r} must be a positive integer")
+
+    @classmethod
+    def for_cells(cls, cells: int) -> LatticeSymmetry:
+        """The symmetry of the simulator's lattice of ``cells`` = n² cells; ``ValueError`` otherwise."""
+        n = isqrt(int(cells))
+        if n * n != cells or n < 1:
+            raise ValueError(
+                f"{cells} cells are not the n × n lattice the simulator starts from: its symmetries are unknown "
+                "(the exchangeable-cells null, null='tracks', needs no lattice)"
+            )
+        return cls(n)
+
+    @property
+    def cells(self) -> int:
+        return self.n * self.n
+
+    @property
+    def translations(self) -> int:
+        """Lattice translations of the periodic box: n² for even n, n (columns only) for odd."""
+        return self.n * self.n if self.n % 2 == 0 else self.n
+
+    @property
+    def order(self) -> int:
+        """Elements of the group (translations × the rectangle's four reflections)."""
+        return 4 * self.translations
+
+    def element(self, index: np.ndarray) -> np.ndarray:
+        """(M, N) permutations g of the cells for element numbers ``index`` (M,) in [0, order): cell i's
+        site is mapped to cell g[i]'s.  Element ``4 t + m`` is reflection ``m`` (bit 0: x ↦ −x, bit 1:
+        y ↦ −y) followed by translation ``t`` (t mod n columns, t // n rows); element 0 is the identity."""
+        n = self.n
+        idx = np.asarray(index, dtype=np.int64).reshape(-1, 1)
+        m, t = idx % 4, idx // 4
+        a, b = t % n, t // n
+        cell = np.arange(n * n, dtype=np.int64)[None, :]
+        r, k = cell // n, cell % n
+        # x ↦ −x about a site of an even row: u = k + (r % 2)/2 ↦ −u, so an odd row's k ↦ −k − 1
+        k = np.where(m & 1, (-k - r % 2) % n, k)
+        # y ↦ −y keeping every row's parity (its half-spacing shift): r ↦ −r (even n), n − 1 − r (odd n)
+        r = np.where(m & 2, (-r) % n if n % 2 == 0 else n - 1 - r, r)
+        # b rows up moves x by b/2 spacings: the column changes by (r % 2 + b − (r + b) % 2)/2
+        k = (k + a + (r % 2 + b - (r + b) % 2) // 2) % n
+        r = (r + b) % n
+        return r * n + k
+
+    def draw(self, rng: np.random.Generator, M: int) -> np.ndarray:
+        """(M, N) elements drawn uniformly (with replacement) from the group."""
+        return self.element(rng.integers(0, self.order, M))
+
+
+@dataclass(frozen=True)
 class ClassKS:
     """Two-sample KS comparison of two classes of per-cell samples.
 
     statistic : D, the largest distance between the two empirical distributions
-    pvalue : permutation p-value, (1 + #{D_perm ≥ D}) / (1 + permutations); never below
-        1/(1 + permutations)
+    pvalue : randomisation p-value, (1 + #{D_perm ≥ D}) / (1 + permutations); never below
+        1/(1 + permutations), nor (with a :class:`LatticeSymmetry`) much below 1/order^replicas, as
+        the identity is drawn as often as any other element
     ci : (low, high) percentile bootstrap interval of D over resampled cell tracks (``level``)
     n1, n2 : samples in each class (cell × frame)
     pvalue_iid : what ``scipy.stats.ks_2samp`` would say if every sample were independent (it is not:
         kept for comparison only)
-    permutations : the permutations behind ``pvalue``
+    permutations : the permutations (draws of the null) behind ``pvalue``
     null_median : median D of the permutations: the distance that sampling noise alone gives samples
         this correlated (D is never 0 in a finite sample; an observed D near this floor says nothing)
     """
@@ -156,20 +236,31 @@ def class_ks(
     level: float = 0.95,
     block: int | None = None,
     seed: int = 0,
+    symmetry: LatticeSymmetry | None = None,
 ) -> dict[str, ClassKS]:
     """KS distances between classes of per-cell samples, with a null that respects their correlations.
 
     Samples of one cell at successive frames are correlated, a cell may keep a static offset
     of its value for the whole run, and a defect may live for many frames: a test that treats
-    every (cell, frame) as independent rejects a true null far too often.  Under the null
-    hypothesis (the class a cell is in is independent of its value) the class tracks of the cells
-    can be exchanged among the cells without changing the joint law.  So the p-value counts the
-    permutations of whole class tracks among the cells of a replica (one permutation per replica,
-    or per ``block`` consecutive frames of it) whose D is at least the observed one.  Each
-    frame keeps its number of cells per class; the time structure of both the values and the
-    classes is kept.  Permuting within every frame instead (``block = 1``) would spread a
-    persistent defect's samples over many cells and is valid only for classes that forget faster
-    than a frame.
+    every (cell, frame) as independent rejects a true null far too often.  So the p-value counts
+    the relabellings of whole class tracks among the cells of a replica (one per replica, or per
+    ``block`` consecutive frames of it) whose D is at least the observed one; each frame keeps its
+    number of cells per class, and the time structure of both the values and the classes is kept.
+    The relabellings are a group G of permutations of the cells, and the test is exact (its
+    rejection rate at p ≤ α is at most α) for the null hypothesis "the class tracks are
+    independent of the value tracks, and their joint law is unchanged by every element of G":
+
+    * ``symmetry = None``: G is every permutation, so the cells must be exchangeable.  Cells of a
+      tissue are not: a value correlated between neighbours and defects in compact clusters make
+      the observed D far noisier than that of the scattered classes a permutation gives, and the
+      test rejects a true null too often (docs/model.md §5, KS tests; ``python -m analysis.ks_null``);
+    * a :class:`LatticeSymmetry`: G is the lattice's translations and reflections on the periodic
+      box, which keep the spatial arrangement of the classes (a cluster stays a cluster, a 5–7 pair
+      a pair) and move it as a whole relative to the values.  Its null needs only the symmetry of
+      the initial lattice and of the dynamics, which the model has.
+
+    Permuting within every frame instead (``block = 1``) would spread a persistent defect's samples
+    over many cells and is valid only for classes that forget faster than a frame.
 
     The confidence interval of D resamples the cells of each replica with replacement, each
     with its whole track of values and classes (the correlations a cell carries stay inside its
@@ -188,6 +279,8 @@ def class_ks(
     level : confidence level of the interval
     block : frames per permutation block (default: the replica's whole run)
     seed : seed of the permutations and the resampling
+    symmetry : the group the null draws from (cells in the order of its lattice); None: every
+        permutation of the N cells
 
     Returns
     -------
@@ -196,6 +289,8 @@ def class_ks(
     v = np.asarray(values, dtype=np.float64)
     c = np.asarray(classes)
     F, N = v.shape
+    if symmetry is not None and symmetry.cells != N:
+        raise ValueError(f"class_ks: a symmetry of {symmetry.cells} cells for samples of {N} cells")
     g = np.zeros(F, dtype=np.int64) if groups is None else np.asarray(groups)
     ok = np.isfinite(v)
     order = np.argsort(v[ok], kind="stable")
@@ -210,28 +305,52 @@ def class_ks(
         step = frames.size if block is None else max(int(block), 1)
         blocks += [frames[k : k + step] for k in range(0, frames.size, step)]
 
+    # the frame and cell of every kept sample in sorted order, and the permutation block of its frame
+    frame_s, cell_s = np.divmod(np.flatnonzero(keep)[order], N)
+    block_of = np.empty(F, dtype=np.int64)
+    for b, fr in enumerate(blocks):
+        block_of[fr] = b
+    block_s = block_of[frame_s]
+    flat_c = c.ravel()
+
     def permuted(M: int) -> np.ndarray:
         """(M, n) classes of the kept samples, in sorted order, under M permutations of the tracks."""
-        idx = np.empty((M, F, N), dtype=np.int64)
-        for fr in blocks:
-            perm = np.argsort(rng.random((M, N)), axis=1)  # cell n takes the class track of cell perm[n]
-            idx[:, fr, :] = fr[None, :, None] * N + perm[:, None, :]
-        cls = c.ravel()[idx.reshape(M, -1)]
-        return cls[:, keep][:, order]
+        perm = np.empty((M, len(blocks), N), dtype=np.int64)
+        for b in range(len(blocks)):
+            # cell n takes the class track of cell perm[n]
+            perm[:, b] = np.argsort(rng.random((M, N)), axis=1) if symmetry is None else symmetry.draw(rng, M)
+        return flat_c[frame_s * N + perm[:, block_s, cell_s]]
 
     codes = list(dict.fromkeys(k for _, a, b in pairs for k in (a, b)))
     obs_cls = c[ok][order][None, :]
     one = np.ones((1, sv.size))
     cdf = _cdfs(one, obs_cls, codes, ends)
     observed = {name: float(_distance(cdf, a, b)[0]) if sv.size else np.nan for name, a, b in pairs}
-    # permutation null: the same permuted tracks for every pair (one draw, all comparisons)
+    # permutation null: the same permuted tracks for every pair (one draw, all comparisons).  In integers
+    # (exact, and several times faster than the CDFs in floats): D = max |C_a n_b − C_b n_a| / (n_a n_b)
+    # with C the running counts of a class at the ends of the runs of equal values and n its total;
+    # every sample's counts ("None") do not depend on the classes
     null: dict[str, list] = {name: [] for name, _, _ in pairs}
+    at = None if ends.all() else np.flatnonzero(ends)
+    itype = np.int32 if sv.size * sv.size < 2**31 else np.int64  # C_a n_b ≤ n²
+    every = np.arange(1, sv.size + 1, dtype=itype)[None]
+    every = (every if at is None else every[:, at], np.full((1, 1), sv.size, dtype=itype))
     done = 0
     while done < permutations and sv.size:
         M = min(64, permutations - done)
-        cdf = _cdfs(one, permuted(M), codes, ends)
+        cls = permuted(M)
+        counts = {}
+        for k in codes:
+            if k is None:
+                counts[k] = every
+                continue
+            cum = np.cumsum(cls == k, axis=1, dtype=itype)
+            counts[k] = (cum if at is None else cum[:, at], cum[:, -1:])
         for name, a, b in pairs:
-            null[name].append(_distance(cdf, a, b))
+            (ca, na), (cb, nb) = counts[a], counts[b]
+            den = (na * nb).astype(np.float64)[:, 0]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                null[name].append(np.where(den > 0, np.abs(ca * nb - cb * na).max(axis=1) / den, np.nan))
         done += M
     # bootstrap: each cell of each replica drawn with replacement, with its whole track
     boots: dict[str, list] = {name: [] for name, _, _ in pairs}

@@ -16,7 +16,7 @@ import numpy as np
 from .._version import add_version
 from ..h5md import read_h5md
 from .neighbors import BondOrder, minimum_image
-from .stats import class_ks
+from .stats import LatticeSymmetry, class_ks
 
 
 def allowed_wavevectors(box: tuple[float, float], qmax: float) -> np.ndarray:
@@ -189,6 +189,10 @@ KS_PAIRS = (
     ("six_vs_negative", 0, -1),
 )
 
+#: the nulls of :func:`defect_ks`: the lattice's symmetries (the default, valid under spatial correlation)
+#: and every permutation of the cells (exact only for exchangeable cells; the code's earlier default)
+KS_NULLS = ("lattice", "tracks")
+
 
 def defect_ks(
     values: np.ndarray,
@@ -197,6 +201,7 @@ def defect_ks(
     permutations: int = 999,
     boot: int = 500,
     seed: int = 0,
+    null: str = "lattice",
 ) -> dict:
     """KS tests of a per-cell observable (the overlap χ) between defect classes, as SM Table S2.
 
@@ -205,10 +210,14 @@ def defect_ks(
     each defect class with the six-fold cells (:data:`KS_PAIRS`).  So: (1) keep only frames with at
     least one defect (:func:`defect_frames`), all classes, "all cells" included; (2) run the
     comparisons of :func:`warp_pf.analysis.stats.class_ks` on every sample of those frames.  Its
-    p-values come from permutations of whole neighbour-number tracks among the cells of each
-    replica, so they hold although a cell's χ is correlated in time, carries a static offset, and a
-    defect lives for many frames; D has a bootstrap interval over resampled cell tracks.  No
-    frames are thinned: the null distribution accounts for the correlations instead.
+    p-values move whole neighbour-number tracks among the cells of each replica, so they hold
+    although a cell's χ is correlated in time, carries a static offset, and a defect lives for many
+    frames; D has a bootstrap interval over resampled cell tracks.  No frames are thinned: the null
+    distribution accounts for the correlations instead.  ``null = "lattice"`` (the default) moves
+    the tracks by a symmetry of the n × n lattice the cells start on (a translation, a reflection:
+    :class:`warp_pf.analysis.stats.LatticeSymmetry`), which keeps their spatial arrangement, so the
+    null holds although χ is correlated between neighbours and defects sit in clusters or pairs;
+    ``"tracks"`` permutes them arbitrarily, exact only for exchangeable cells (docs/model.md §5).
 
     Which regime the frames come from (intermittent or liquid, as in the SM) is the caller's choice.
 
@@ -218,6 +227,7 @@ def defect_ks(
     n_nn : (F, N) coordination numbers (Delaunay) of the same cells
     groups : (F,) replica of each frame (replicas stacked along the frames); default one replica
     permutations, boot, seed : as :func:`warp_pf.analysis.stats.class_ks`
+    null : one of :data:`KS_NULLS`; "lattice" needs N = n² cells in the simulator's order
 
     Returns
     -------
@@ -226,11 +236,23 @@ def defect_ks(
     """
     v = np.asarray(values, dtype=np.float64)
     n = np.asarray(n_nn)
+    if null not in KS_NULLS:
+        raise ValueError(f"defect_ks: null = {null!r}, not one of {KS_NULLS}")
+    sym = LatticeSymmetry.for_cells(v.shape[1]) if null == "lattice" else None
     keep = defect_frames(n)
     g = np.zeros(len(v), dtype=np.int64) if groups is None else np.asarray(groups)
     out: dict = {"frames": int(keep.sum())}
     out.update(
-        class_ks(v[keep], np.sign(n[keep] - 6), KS_PAIRS, g[keep], permutations=permutations, boot=boot, seed=seed)
+        class_ks(
+            v[keep],
+            np.sign(n[keep] - 6),
+            KS_PAIRS,
+            g[keep],
+            permutations=permutations,
+            boot=boot,
+            seed=seed,
+            symmetry=sym,
+        )
     )
     return out
 
@@ -303,7 +325,9 @@ NO_SNAPSHOTS = (
 )
 
 
-def structure_table(results, runs: int | None = None, permutations: int = 999, boot: int = 500, seed: int = 0):
+def structure_table(
+    results, runs: int | None = None, permutations: int = 999, boot: int = 500, seed: int = 0, null: str = "lattice"
+):
     """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of SM Table S2.
 
     Replicas with status 'ok' are pooled by stacking their frames (frames are selected
@@ -314,10 +338,10 @@ def structure_table(results, runs: int | None = None, permutations: int = 999, b
     point, whatever its label; the labels (method A and, if present, B, from points.csv) stand
     beside them ('unknown' without points.csv), so a point the paper calls liquid but we label
     solid still gets its D and p.  Per comparison of :data:`KS_PAIRS`: ``ks_chi_<pair>_D``, its
-    bootstrap interval ``_D_lo`` … ``_D_hi``, the permutation p-value ``_p`` (resolution
-    1/(permutations + 1)), the null's median D ``_D_null``, the sample sizes ``_n`` and, for
-    comparison only, the p-value of a test that takes every sample as independent ``_p_iid``
-    (:func:`defect_ks`).
+    bootstrap interval ``_D_lo`` … ``_D_hi``, the randomisation p-value ``_p`` (resolution
+    1/(permutations + 1); its null ``ks_null``, :func:`defect_ks`), the null's median D ``_D_null``,
+    the sample sizes ``_n`` and, for comparison only, the p-value of a test that takes every sample as
+    independent ``_p_iid``.
     """
     from pathlib import Path
 
@@ -388,8 +412,9 @@ def structure_table(results, runs: int | None = None, permutations: int = 999, b
                 row[f"{name}_{c}"] = m[c]
             # the SM's relative differences between defect types (≈ 1 % for A, ≈ 12 % for d_nn)
             row[f"{name}_neg_pos_rel"] = (m["negative"] - m["positive"]) / m["all"] if m["all"] else np.nan
-        ks = defect_ks(cat["chi"], cat["n_nn"], group, permutations=permutations, boot=boot, seed=seed)
+        ks = defect_ks(cat["chi"], cat["n_nn"], group, permutations=permutations, boot=boot, seed=seed, null=null)
         row["ks_permutations"] = permutations
+        row["ks_null"] = null
         for pair, _, _ in KS_PAIRS:
             r = ks[pair]
             row[f"ks_chi_{pair}_D"] = r.statistic
@@ -423,6 +448,13 @@ def main(argv=None) -> int:
         help="permutations of the KS tests' null (p-values down to 1/(PERMUTATIONS + 1); default 999)",
     )
     p.add_argument("--boot", type=int, default=500, help="bootstrap resamples of the KS distances' intervals")
+    p.add_argument(
+        "--null",
+        choices=KS_NULLS,
+        default="lattice",
+        help="the KS tests' null: the class tracks moved by the lattice's translations and reflections (default; "
+        "holds under spatial correlation) or by any permutation (exact only for exchangeable cells)",
+    )
     a = p.parse_args(argv)
     if a.runs is not None and a.runs < 1:
         print("error: --runs must be at least 1", file=sys.stderr)
@@ -430,7 +462,7 @@ def main(argv=None) -> int:
     if a.permutations < 0 or a.boot < 0:
         print("error: --permutations and --boot must be at least 0", file=sys.stderr)
         return 2
-    df = structure_table(a.results, a.runs, a.permutations, a.boot)
+    df = structure_table(a.results, a.runs, a.permutations, a.boot, null=a.null)
     if df.empty:
         print("error: " + NO_SNAPSHOTS.format(results=a.results), file=sys.stderr)
         return 2
