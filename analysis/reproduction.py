@@ -534,7 +534,9 @@ def ks_lines(piece: Piece, runs: int = 2, permutations: int = 999, boot: int = 5
     lines = [
         f"χ of each defect class against all cells, the six-fold cells and each other, over the snapshots with "
         f"defects of the first {runs} healthy replicas; p from {permutations} permutations of whole "
-        f"neighbour-number tracks among each replica's cells (so p ≥ {1 / (permutations + 1):.0e}; the SM's "
+        "neighbour-number tracks among each replica's cells by the symmetries of the lattice they start on "
+        "(translations and reflections, which keep the defects' clusters and pairs whole; the null hypothesis: "
+        f"the tracks are independent of χ; p ≥ {1 / (permutations + 1):.0e}, so the SM's "
         f"p < 1e-4 needs 1e4), D's 95 % interval from {boot} resamples of cell tracks, and the null's median D "
         "(what noise alone gives; docs/model.md §5, KS tests). The paper's D are for N = 100, two runs.",
         "",
