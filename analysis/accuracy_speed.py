@@ -50,8 +50,8 @@ from warp_pf import ModelParams, Numerics, Simulator, stability
 from warp_pf._version import add_version
 from warp_pf.analysis.msd import msd_fft
 from warp_pf.analysis.neighbors import BondOrder
-from warp_pf.analysis.phase_diagram import save_figure
 from warp_pf.geometry import Box
+from warp_pf.reports.figures import save_figure
 from warp_pf.simulator import resolve_device
 
 SCENES = [(0.1, 2.0), (2.0, 1.0)]

@@ -30,14 +30,16 @@ import numpy as np
 import pandas as pd
 
 from warp_pf._version import add_version
-from warp_pf.analysis.fss import ensemble_pe_grid, fit_fss, liquid_level, toy_psi6
-from warp_pf.analysis.phase_diagram import draw_phase_diagram
+from warp_pf.analysis.fss import fit_fss, liquid_level, toy_psi6
 from warp_pf.analysis.phases import bimodality_coefficient, replica_psi6_threshold, undecided
-from warp_pf.analysis.structure import KS_PAIRS, structure_table
+from warp_pf.analysis.structure import KS_PAIRS
 from warp_pf.config import Sweep, load_toml, reload, resolve
 from warp_pf.merge import merge
 from warp_pf.params import ConfigError
 from warp_pf.plan import stored_plan
+from warp_pf.reports.figures import draw_phase_diagram
+from warp_pf.reports.structure import structure_table
+from warp_pf.results import ResultsDir, Trajectory, healthy
 from warp_pf.tables import short_run
 
 ENSEMBLES = Path(__file__).resolve().parents[1] / "ensembles"
@@ -347,22 +349,27 @@ def _bimodality(piece: Piece, d: float, pe: float) -> float:
     return bimodality_coefficient(np.concatenate(series)) if series else np.nan
 
 
+def pe_grid(sw: Sweep) -> dict[int, np.ndarray]:
+    """``{n: Pe values}`` of an ensemble's grid axes (N = n²)."""
+    return {n: np.asarray(sw.pe_axis(n)) for n in sw.sizes}
+
+
 def _psi6_series(piece: Piece, d: float, pe: float) -> list[np.ndarray]:
     return _series(piece, d, pe, "psi6")
 
 
 def _series(piece: Piece, d: float, pe: float, name: str) -> list[np.ndarray]:
     """The healthy replicas' ``observables/<name>`` series of a point, in replica order of the files."""
-    import h5py
-
     out = []
     for root in piece.dirs:
-        for f in sorted((root / "trajectories").glob("batch_*.h5")):
-            with h5py.File(f) as h:
-                dd, pp, st = h["parameters/d"][()], h["parameters/Pe"][()], h["parameters/status"][()]
-                for b in np.flatnonzero(np.isclose(dd, d) & np.isclose(pp, pe)):
-                    if st[b] in (b"ok", "ok"):
-                        out.append(h[f"observables/{name}/value"][:, b])
+        for f in ResultsDir(root).trajectory_files():
+            t = Trajectory(f)
+            par = t.parameters(("d", "Pe", "status"))
+            ok = healthy(par["status"])
+            hits = [b for b in np.flatnonzero(np.isclose(par["d"], d) & np.isclose(par["Pe"], pe)) if ok[b]]
+            if hits:
+                (value,) = t.datasets([f"observables/{name}/value"])
+                out += [value[:, b] for b in hits]
     return out
 
 
@@ -483,17 +490,15 @@ def boundary_lines(piece: Piece) -> list[str]:
 
 def structure_lines(piece: Piece) -> list[str]:
     """Shape index and eccentricity per point from the kept structure rows (Figs. S5/S6)."""
-    import h5py
-
     acc: dict[tuple[float, float], list] = {}
     for root in piece.dirs:
-        for f in sorted((root / "trajectories").glob("batch_*.h5")):
-            with h5py.File(f) as h:
-                if "structure" not in h:
-                    continue
-                q, e = h["structure/q"][()], h["structure/ecc"][()]
-                for b, (d, pe) in enumerate(zip(h["parameters/d"][()], h["parameters/Pe"][()], strict=True)):
-                    acc.setdefault((float(d), float(pe)), []).append((q[:, b].ravel(), e[:, b].ravel()))
+        for f in ResultsDir(root).trajectory_files():
+            t = Trajectory(f)
+            if not t.has("structure"):
+                continue
+            q, e, dd, pp = t.datasets(["structure/q", "structure/ecc", "parameters/d", "parameters/Pe"])
+            for b, (d, pe) in enumerate(zip(dd, pp, strict=True)):
+                acc.setdefault((float(d), float(pe)), []).append((q[:, b].ravel(), e[:, b].ravel()))
     if not acc:
         return ["No structure rows yet (they come with the N = 36 shards: 4 snapshots a replica)."]
     rows = []
@@ -569,7 +574,7 @@ def fss_liquid_lines(pieces: list[Piece], ensembles: Path, d: float = 0.1) -> li
         "| toy's Pe* (truth 1.967) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    grid = ensemble_pe_grid(grid_file) if grid_file.exists() else None
+    grid = pe_grid(resolve(load_toml(grid_file))) if grid_file.exists() else None
     found = False
     for piece in pieces:
         th = piece.sweep.analysis.defect_threshold
@@ -624,7 +629,7 @@ def diagram_figure(piece: Piece, figdir: Path) -> list[Path]:
     made = []
     for col in ("label_A", "label_B"):
         with tempfile.TemporaryDirectory() as tmp:
-            for p in draw_phase_diagram(piece.points, Path(tmp), label_col=col, config=piece.cfg):
+            for p in draw_phase_diagram(piece.points, Path(tmp), label_col=col, sweep=piece.sweep):
                 if p.suffix == ".png":
                     dest = figdir / f"repro_{piece.name}_diagram_{col}.png"
                     figdir.mkdir(parents=True, exist_ok=True)
@@ -722,7 +727,7 @@ def report(data: Path, figdir: Path, ensembles: Path = ENSEMBLES) -> str:
     if n100 is None:
         L += [
             "Not run yet: the N = 100 named points (structure rows at every field snapshot) feed "
-            "`python -m warp_pf.analysis.structure`. The paper's KS distances, for comparison: "
+            "`python -m warp_pf.reports.structure`. The paper's KS distances, for comparison: "
             + "; ".join(
                 f"({d:g}, {pe:g}): " + ", ".join(f"{k.replace('_', ' ')} {v:g}" for k, v in t.items())
                 for (d, pe), t in KS_TABLE.items()

@@ -344,7 +344,7 @@ def test_defect_ks_uses_frames_with_defects_and_signed_classes():
 def test_fss_collapse_figure_from_a_points_table(tmp_path):
     import pandas as pd
 
-    from warp_pf.analysis.phase_diagram import draw_fss
+    from warp_pf.reports.curves import draw_fss
 
     pe_star, nu, zeta = 1.967, 0.75, -0.044
     pe = np.linspace(1.85, 2.1, 26)
@@ -360,7 +360,7 @@ def test_fss_collapse_figure_from_a_points_table(tmp_path):
 def test_fss_collapse_figure_quotes_bootstrap_errors_from_replicas(tmp_path):
     import pandas as pd
 
-    from warp_pf.analysis.phase_diagram import _replica_matrix, draw_fss
+    from warp_pf.reports.curves import _replica_matrix, draw_fss
 
     pe_star, nu, zeta = 1.967, 0.75, -0.044
     pe = np.linspace(1.85, 2.1, 26)
@@ -407,7 +407,7 @@ def _points_with_pe0():
 
 
 def test_pe0_points_are_labelled_by_structure():
-    from warp_pf.analysis.phase_diagram import display_labels
+    from warp_pf.reports.figures import display_labels
 
     pts = _points_with_pe0()
     shown = display_labels(pts, "label_A")
@@ -423,7 +423,7 @@ def test_pe0_points_are_labelled_by_structure():
 def test_phase_diagram_figure_draws_and_records_pe0_by_structure(tmp_path):
     import pandas as pd
 
-    from warp_pf.analysis.phase_diagram import draw_phase_diagram
+    from warp_pf.reports.figures import draw_phase_diagram
 
     paths = draw_phase_diagram(_points_with_pe0(), tmp_path)
     assert any(p.suffix == ".png" and p.stat().st_size > 10_000 for p in paths)

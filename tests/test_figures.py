@@ -7,7 +7,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from warp_pf.analysis import phase_diagram as PD
+from warp_pf.config import resolve
+from warp_pf.reports import curves, figures, phase_diagram
+
+
+def _sweep(**sections):
+    """A sweep of one point with the given sections (the figures read its thresholds and protocol)."""
+    return resolve({"grid": {"d": [0.1], "Pe": [1.0]}, **sections})
 
 
 def _points(ds=(0.1, 2.0), pes=(1.0, 2.0, 3.0), N=16):
@@ -34,14 +40,14 @@ def _points(ds=(0.1, 2.0), pes=(1.0, 2.0, 3.0), N=16):
 
 def test_tiles_stay_inside_the_sampled_range_and_ticks_sit_at_the_grid():
     # the coarse d grid where the old extrapolated edge reached d = 0.2 − 1.05 < 0
-    e = PD.tile_edges(np.array([0.1, 2.0]))
+    e = figures.tile_edges(np.array([0.1, 2.0]))
     assert e.tolist() == [0.1, 1.05, 2.0]
-    e = PD.tile_edges(np.array([0.1, 0.25, 0.3, 0.5]))
+    e = figures.tile_edges(np.array([0.1, 0.25, 0.3, 0.5]))
     assert e[0] == 0.1 and e[-1] == 0.5 and np.all(np.diff(e) > 0)
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots()
-    mesh = PD._heat(ax, _points(), "psi6_mean", PD.PSI_CMAP, 0, 1)
+    mesh = figures._heat(ax, _points(), "psi6_mean", figures.PSI_CMAP, 0, 1)
     xs = mesh.get_coordinates()[0, :, 0]
     assert xs.min() == 0.1 and xs.max() == 2.0  # no tile below the smallest sampled d
     assert ax.get_xticks().tolist() == [0.1, 2.0] and ax.get_yticks().tolist() == [1.0, 2.0, 3.0]
@@ -52,20 +58,20 @@ def test_thresholds_are_drawn_on_the_standard_error_panel_and_noted_when_scaled(
     import matplotlib.pyplot as plt
 
     pts = _points()
-    th = PD.label_thresholds(None)
-    assert th == PD.PAPER_THRESHOLDS and PD.threshold_note(None) is None
+    th = figures.label_thresholds(None)
+    assert th == figures.PAPER_THRESHOLDS and figures.threshold_note(None) is None
     fig, ax = plt.subplots()
-    drawn = PD._threshold_lines(ax, pts, th)
+    drawn = figures._threshold_lines(ax, pts, th)
     # both cross the grid (SEM 1e-4 … 2e-3, D_eff 1e-5 … 1e-2 around 5e-4): two contour lines
     assert len(drawn) == 2 and r"s.e. of $|\Psi_6|$ = 0.0005" in drawn[0] and "D̄_eff = 0.0005" in drawn[1]
     plt.close(fig)
-    scaled = {"analysis": {"d_eff_threshold": 2e-3, "psi6_sem_threshold": 1e-2}}
-    note = PD.threshold_note(scaled)
+    scaled = _sweep(analysis={"d_eff_threshold": 2e-3, "psi6_sem_threshold": 1e-2})
+    note = figures.threshold_note(scaled)
     assert "scaled for a short run" in note and "0.002" in note and "0.01" in note
     fig, ax = plt.subplots()
-    assert PD._threshold_lines(ax, pts, PD.label_thresholds(scaled)) == ["D̄_eff = 0.002 (dashed black)"]
+    assert figures._threshold_lines(ax, pts, figures.label_thresholds(scaled)) == ["D̄_eff = 0.002 (dashed black)"]
     plt.close(fig)  # a SEM threshold above every point has no contour: it is on the colour bar only
-    paths = PD.draw_phase_diagram(pts, tmp_path / "figures", config=scaled)
+    paths = figures.draw_phase_diagram(pts, tmp_path / "figures", sweep=scaled)
     assert {p.suffix for p in paths} == {".png", ".pdf"}
     assert (tmp_path / "figures" / "phase_diagram.pdf").read_bytes()[:5] == b"%PDF-"
 
@@ -74,17 +80,17 @@ def test_both_sl_methods_side_by_side(tmp_path):
     import matplotlib.pyplot as plt
 
     captured = {}
-    real_save = PD.save_figure
+    real_save = figures.save_figure
 
     def keep(fig, figdir, name):
         captured[name] = [ax.get_title() for ax in fig.axes]
         return real_save(fig, figdir, name)
 
-    PD.save_figure = keep
+    figures.save_figure = keep
     try:
-        PD.draw_sl_methods(pd.concat([_points(), _points(N=36)]), tmp_path)
+        figures.draw_sl_methods(pd.concat([_points(), _points(N=36)]), tmp_path)
     finally:
-        PD.save_figure = real_save
+        figures.save_figure = real_save
     titles = [t for t in captured["phase_diagram_sl"] if t]
     assert sum("method A" in t for t in titles) == 2 and sum("method B" in t for t in titles) == 2
     assert {t.split(",")[0] for t in titles} == {"N = 16", "N = 36"}
@@ -95,11 +101,11 @@ def test_default_series_points_are_the_most_solid_the_most_liquid_and_the_sl_poi
     pts = _points()  # SL (method A) only at (2.0, 2.0); liquid at (2.0, 2.0), (2.0, 3.0), (0.1, 3.0)
     pts.loc[(pts["d"] == 0.1) & (pts["Pe"] == 1.0), "psi6_mean"] = 0.95  # the most solid
     pts.loc[(pts["d"] == 2.0) & (pts["Pe"] == 3.0), "psi6_mean"] = 0.2  # the most liquid
-    assert PD.default_series_points(pts) == [(0.1, 1.0), (2.0, 3.0), (2.0, 2.0)]
+    assert curves.default_series_points(pts) == [(0.1, 1.0), (2.0, 3.0), (2.0, 2.0)]
     two = _points(ds=(0.1,), pes=(1.0, 3.0))  # the most solid, the most liquid, no SL: two rows
     two.loc[1, "psi6_mean"] = 0.4
-    assert PD.default_series_points(two) == [(0.1, 1.0), (0.1, 3.0)]
-    assert PD._unique_points([(0.1, 1.0), (0.1, 1.0 + 1e-12), (2.0, 1.0)]) == [(0.1, 1.0), (2.0, 1.0)]
+    assert curves.default_series_points(two) == [(0.1, 1.0), (0.1, 3.0)]
+    assert curves._unique_points([(0.1, 1.0), (0.1, 1.0 + 1e-12), (2.0, 1.0)]) == [(0.1, 1.0), (2.0, 1.0)]
 
 
 def test_the_label_legend_sits_inside_its_panel_above_every_point():
@@ -107,8 +113,8 @@ def test_the_label_legend_sits_inside_its_panel_above_every_point():
 
     pts = _points(ds=(0.1, 0.25, 0.5, 1.0, 2.0))
     fig, ax = plt.subplots(figsize=(4.6, 4.5))
-    PD._heat(ax, pts, "psi6_mean", PD.PSI_CMAP, 0, 1)
-    PD._label_markers(ax, PD.display_labels(pts))
+    figures._heat(ax, pts, "psi6_mean", figures.PSI_CMAP, 0, 1)
+    figures._label_markers(ax, figures.display_labels(pts))
     fig.canvas.draw()
     box = ax.get_legend().get_window_extent()
     frame = ax.get_window_extent()
@@ -124,13 +130,13 @@ def test_the_label_legend_sits_inside_its_panel_above_every_point():
 def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, capsys, monkeypatch):
     import h5py
 
-    from warp_pf.analysis.msd import main as msd_main
-    from warp_pf.analysis.structure import main as structure_main
+    from warp_pf.reports.msd import main as msd_main
+    from warp_pf.reports.structure import main as structure_main
 
     res = tiny_results("series")
     with h5py.File(res / "trajectories" / "batch_000.h5") as f:
         assert "position" not in f["particles/cells"] and "fields" not in f  # observables only
-    assert PD.main([str(res)]) == 0
+    assert phase_diagram.main([str(res)]) == 0
     for name in ("phase_diagram", "phase_diagram_sl", "psi6_series", "msd"):
         for suffix in (".png", ".pdf"):
             assert (res / "figures" / f"{name}{suffix}").stat().st_size > 5_000, name
@@ -138,8 +144,8 @@ def test_figures_and_d_eff_from_a_results_dir_without_positions(tiny_results, ca
     import matplotlib.pyplot as plt
 
     drawn = []
-    monkeypatch.setattr(PD, "save_figure", lambda fig, figdir, name: drawn.append(fig) or [])
-    PD.draw_msd(res)
+    monkeypatch.setattr(curves, "save_figure", lambda fig, figdir, name: drawn.append(fig) or [])
+    curves.draw_msd(res)
     ax = drawn[0].axes[0]
     texts = [t.get_text() for t in ax.get_legend().get_texts()]
     assert r"$D_{\rm eff}$ fit window" in texts and r"$\propto t^2$" in texts and r"$\propto t$" in texts
@@ -166,11 +172,11 @@ def test_undecided_points_are_ringed_per_method_and_a_too_short_run_says_method_
     pts["D_eff"] = [4e-4, 1e-2, 1e-2]
     pts["D_eff_se"] = [1e-4, 1e-4, 5e-4]
     pts["psi6_sem_se"] = [1e-5, 1e-5, 5e-4]
-    a, b = PD.display_labels(pts, "label_A"), PD.display_labels(pts, "label_B")
+    a, b = figures.display_labels(pts, "label_A"), figures.display_labels(pts, "label_B")
     assert a["undecided"].tolist() == [True, False, True] and b["undecided"].tolist() == [True, False, False]
     fig, ax = plt.subplots()
-    PD._label_markers(ax, a)
-    rings = [c for c in ax.collections if c.get_label() == PD.UNDECIDED_STYLE["label"]]
+    figures._label_markers(ax, a)
+    rings = [c for c in ax.collections if c.get_label() == figures.UNDECIDED_STYLE["label"]]
     assert len(rings) == 1 and len(rings[0].get_offsets()) == 2
     plt.close(fig)
     # the CPU short run: 2e5 steps of Δt 0.5 at D_r 1e-4, sampled every 1e3 → 200 samples, 5/D_r = 100
@@ -180,6 +186,8 @@ def test_undecided_points_are_ringed_per_method_and_a_too_short_run_says_method_
         "model": {"Dr": 1e-4},
         "analysis": {"min_duration": 5.0, "min_jumps": 2},
     }
-    assert PD.method_b_note(short) == "cannot return SL here: 200 samples hold 2 dwells of 5/D_r, 3 needed"
+    assert (
+        figures.method_b_note(_sweep(**short)) == "cannot return SL here: 200 samples hold 2 dwells of 5/D_r, 3 needed"
+    )
     short["protocol"]["production_steps"] = 500_000  # the long CPU run: 5 dwells
-    assert PD.method_b_note(short) is None and PD.method_b_note(None) is None
+    assert figures.method_b_note(_sweep(**short)) is None and figures.method_b_note(None) is None

@@ -22,7 +22,6 @@ import pytest
 
 from warp_pf.analysis.fss import (
     RESIDUALS,
-    ensemble_pe_grid,
     fit_fss,
     fit_fss_replicas,
     liquid_level,
@@ -31,10 +30,22 @@ from warp_pf.analysis.fss import (
     residual,
     toy_psi6,
 )
+from warp_pf.config import expand_axis, load_toml, resolve
 
 ENSEMBLE = Path(__file__).resolve().parents[1] / "ensembles" / "fss_d0.1.toml"
 PILOT = ENSEMBLE.with_name("fss_d0.1_pilot.toml")
-PAPER = (1.967, 0.75, -0.044)  # SM: Pe* = 1.967(7), ν = 0.75(2), ζ = −0.044(3)
+PAPER = (1.967, 0.75, -0.044)
+
+
+def ensemble_pe_grid(path: Path) -> dict[int, np.ndarray]:
+    """{n: Pe values} of an ensemble's grid (N = n²), as the sweep expands it."""
+    sweep = resolve(load_toml(path))
+    return {n: np.asarray(sweep.pe_axis(n)) for n in sweep.sizes}
+
+
+def expand_range(g: dict) -> np.ndarray:
+    """A {start, stop, step} table of Pe values as the sweep expands it."""
+    return np.asarray(expand_axis("grid.Pe", g, None, None))  # SM: Pe* = 1.967(7), ν = 0.75(2), ζ = −0.044(3)
 
 
 def master(x):
@@ -257,8 +268,6 @@ def test_fine_grids_from_the_pilot_overlap_in_x_whatever_pe_star_and_nu_are(trut
     x ∈ [−1.4, 12] at every N, the p < 0 side included, in steps δx < 1.1 (the paper-centred
     grid's are < 0.9) — for a Pe* 3 % above or below the paper's and ν ± 0.1, where the
     paper-centred grid leaves parts of that window empty."""
-    from warp_pf.analysis.fss import expand_range
-
     grids = pilot_grids(_pilot_points(truth), 0.1)
     assert sorted(grids) == [6, 10, 16, 20, 30]
     for n, g in grids.items():
@@ -298,7 +307,7 @@ def test_pilot_that_does_not_bracket_the_drop_is_refused():
 def test_the_pilot_cli_prints_a_table_the_fine_ensemble_can_take(tmp_path, capsys):
     import tomllib
 
-    from warp_pf.analysis.fss import expand_range, main
+    from warp_pf.reports.fss import main
 
     _pilot_points(PAPER).to_csv(tmp_path / "points.csv", index=False)
     assert main([str(tmp_path)]) == 0

@@ -272,7 +272,7 @@ def test_order_statistics_of_ordered_liquid_and_coexisting_series():
 
 
 def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
-    from warp_pf.analysis.hexatic import main
+    from warp_pf.reports.hexatic import main
 
     full, series = tiny_results("full"), tiny_results("series")
     assert main([str(full), "--out", str(tmp_path / "full"), "--figures", "--snapshots", "4", "--cluster-series"]) == 0
@@ -309,7 +309,7 @@ def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
 def test_a_hexatic_or_liquid_reading_without_any_defect_is_flagged():
     # a hexatic has free dislocations and a liquid more: where no frame has a defect, a decaying C_G is the
     # elastic decay of an intact lattice (a crystal not relaxed, or past its stability bound, before melting)
-    from warp_pf.analysis.hexatic_report import phase_note
+    from warp_pf.reports.hexatic import phase_note
 
     p, box = HC.lattice(20)
     intact = DefectClusters(box).compute(p)
@@ -323,7 +323,7 @@ def test_a_hexatic_or_liquid_reading_without_any_defect_is_flagged():
 def test_size_dependence_takes_the_largest_chi6_over_pe_at_each_n():
     import pandas as pd
 
-    from warp_pf.analysis.hexatic_report import size_dependence
+    from warp_pf.analysis.hexatic import size_dependence
 
     rows = []
     for N in (100, 400, 900):

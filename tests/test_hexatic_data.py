@@ -16,8 +16,8 @@ import h5py
 import numpy as np
 import pandas as pd
 
-from warp_pf.analysis.hexatic_report import cluster_series
 from warp_pf.analysis.neighbors import BondOrder
+from warp_pf.reports.hexatic import cluster_series
 
 DATA = Path(__file__).resolve().parents[1] / "docs" / "data"
 

@@ -34,8 +34,8 @@ keep = "full"
 
 def test_ten_thousand_cells_run_and_are_analysed(tmp_path, capsys):
     from warp_pf import layout
-    from warp_pf.analysis.hexatic import main as hexatic_main
-    from warp_pf.analysis.phase_diagram import main as figures_main
+    from warp_pf.reports.hexatic import main as hexatic_main
+    from warp_pf.reports.phase_diagram import main as figures_main
     from warp_pf.sweep import main as sweep_main
 
     cfg = tmp_path / "large.toml"

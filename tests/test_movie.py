@@ -1,11 +1,11 @@
-"""Movies of field snapshots (warp_pf.analysis.movie): a tiny sweep rendered, and the frame's contents checked."""
+"""Movies of field snapshots (warp_pf.reports.movie): a tiny sweep rendered, and the frame's contents checked."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from warp_pf.analysis.movie import (
+from warp_pf.reports.movie import (
     Replica,
     cell_polygons,
     draw_frame,

@@ -386,7 +386,7 @@ def test_series_mode_keeps_the_structure_rows_a_full_run_gives_from_its_fields(t
     # the rows are stored in float32, so the two tables agree to its rounding
     import pandas as pd
 
-    from warp_pf.analysis.structure import structure_table
+    from warp_pf.reports.structure import structure_table
 
     from_rows = structure_table(tmp_path / "series")
     assert len(from_rows) == 2 and np.isfinite(from_rows["shape_index"]).all()  # both points of the grid

@@ -6,9 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from warp_pf.analysis.structure import field_centres, local_overlap, main, shape_index, structure_table
+from warp_pf.analysis.structure import field_centres, local_overlap, shape_index
 from warp_pf.geometry import paper_box, triangular_lattice
 from warp_pf.h5md import write_h5md
+from warp_pf.reports.structure import main, structure_table
 
 L, RADIUS = 41, 10
 

@@ -171,7 +171,7 @@ def test_tiny_grid_end_to_end(tmp_path, capsys):
     err = capsys.readouterr().err
     assert re.search(r"step 700/700 .* site-upd/s ETA", err), err
     # the figure tool adds |Ψ6| series/PDFs and MSD curves from the same directory
-    from warp_pf.analysis.phase_diagram import main as figures
+    from warp_pf.reports.phase_diagram import main as figures
 
     assert figures([str(out), "--points", "0.1,1.0", "2.0,3.0"]) == 0
     for name in ("psi6_series", "msd"):
@@ -541,20 +541,17 @@ def _project_imports(path):
 
 
 def test_the_analysis_reads_arrays_and_files_only_and_imports_are_at_the_top():
-    """warp_pf.analysis imports no simulator, runner or driver module (only the result-file readers); the
-    installed package never imports the clone's drivers (top-level analysis/); the project's own modules are
-    imported at the top of a file, where a reader sees the dependency (the optional Dask executor and the hexatic
-    CLI's hand-over aside)."""
-    allowed_in_analysis = {"..h5md", "..files", "..geometry", "..params", ".._version"}
+    """warp_pf.analysis imports nothing of warp_pf but itself (observables on arrays); the installed package
+    never imports the clone's drivers (top-level analysis/); the project's own modules are imported at the top of
+    a file, where a reader sees the dependency (the optional Dask executor and the merge's figure aside)."""
     for path in sorted((ROOT / "warp_pf" / "analysis").glob("*.py")):
         for name, _ in _project_imports(path):
-            assert name.startswith(".") and not name.startswith("..") or name in allowed_in_analysis, (path.name, name)
+            assert name.startswith(".") and not name.startswith(".."), (path.name, name)
     for path in sorted((ROOT / "warp_pf").rglob("*.py")):
         for name, at_top in _project_imports(path):
             assert not name.startswith("analysis"), (path.name, name)
-            # the optional Dask executor; and the hexatic CLI's entry, which hands over to the report module that
-            # imports it (a cycle at the top)
-            late = {".dask_executor", ".hexatic_report"}
+            # the optional Dask executor; and the merge's figure (the figure module switches matplotlib's backend)
+            late = {".dask_executor", ".reports.figures"}
             assert at_top or name in late, f"{path.relative_to(ROOT)}: in-function import of {name}"
 
 
@@ -608,7 +605,7 @@ def test_the_analysis_the_config_and_the_identity_import_without_warp():
     """What reads results and checks them (the analysis, the config, a batch's identity) needs no GPU stack."""
     code = (
         "import sys, warp_pf.analysis.phases, warp_pf.analysis.msd, warp_pf.analysis.structure, "
-        "warp_pf.analysis.phase_diagram, warp_pf.config, warp_pf.identity; "
+        "warp_pf.reports.figures, warp_pf.results, warp_pf.config, warp_pf.identity; "
         "print(sorted(m for m in sys.modules if m == 'warp' or m == 'warp_pf.simulator'))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)

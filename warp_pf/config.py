@@ -839,6 +839,14 @@ class Sweep:
         g = self.grid
         return grid_points(g.points, g.d, g.Pe, g.Pe_for_n, n)
 
+    def pe_axis(self, n: int) -> tuple[float, ...]:
+        """The Pe axis of N = n² (``grid.Pe_for_n``, else ``grid.Pe``); ``ValueError`` for a sweep of
+        explicit ``grid.points``, which has none."""
+        g = self.grid
+        if g.points is not None:
+            raise ValueError("grid.points: this sweep has no Pe axis")
+        return tuple(g.Pe_for_n.get(str(n), g.Pe))
+
     def box(self, n: int) -> tuple[int, int]:
         """(Lx, Ly) of the box of N = n² cells [δx]: system.Lx/Ly, or the paper's box of n rows of n cells."""
         sy = self.system

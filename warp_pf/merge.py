@@ -61,7 +61,6 @@ import pandas as pd
 
 from . import config as C
 from ._version import add_version
-from .analysis.phase_diagram import draw_phase_diagram
 from .config import Sweep
 from .files import atomic_write_json
 from .identity import BatchSpec, code_version
@@ -369,7 +368,10 @@ def write_merge(paths: OutPaths, m: Merged) -> None:
     atomic_write_json(build / "config.json", m.cfg.raw)
     write_tables(build, m.rows, m.points)
     if m.cfg.analysis.figure and len(m.points):
-        draw_phase_diagram(m.points, build / "figures")  # its thresholds from build/config.json
+        # the figure module switches matplotlib's backend: imported here, where the merge draws, not on import
+        from .reports.figures import draw_phase_diagram
+
+        draw_phase_diagram(m.points, build / "figures", sweep=m.cfg)
     atomic_write_json(build / "merge.json", m.doc)  # last: a build without it is not a merge
     _sync_dir(build)
     if paths.out.exists():  # an earlier merge (or an empty directory): aside for the moment of the swap

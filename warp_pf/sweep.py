@@ -60,6 +60,7 @@ from .h5md import h5md_manifest
 from .identity import BatchSpec, code_version, manifest, provenance
 from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
+from .reports.figures import draw_phase_diagram
 from .resources import check_resources, existing_ancestor
 from .simulator import resolve_device
 from .tables import finish
@@ -429,6 +430,8 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         results = executor.run(cfg, batches, out, device, deadline)
         relabel_problems: list[str] = []
         points = finish(cfg, out, batches, relabel_problems)
+        if cfg.analysis.figure and len(points):
+            draw_phase_diagram(points, out / "figures", sweep=cfg)
         results = [*results, *(BatchResult(-1, "relabel", problem=p) for p in relabel_problems)]
     except KeyboardInterrupt as e:
         term = isinstance(e, Terminated)

@@ -35,7 +35,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .analysis.phase_diagram import draw_phase_diagram
 from .analysis.phases import (
     dynamical_label,
     label_method_a,
@@ -233,15 +232,14 @@ def write_tables(out: Path, rows: pd.DataFrame, points: pd.DataFrame) -> None:
 
 
 def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
-    """Write ``replicas.csv``, ``points.csv`` and the phase-diagram figure; returns the points.
+    """Write ``replicas.csv``, ``points.csv`` and ``batches.csv``; returns the points (the sweep draws the
+    phase diagram from them, :func:`warp_pf.reports.figures.draw_phase_diagram`).
 
     Batches that could not be relabelled are reported in ``problems``."""
     out = Path(out)
     rows = collect(cfg, out, batches, problems)
     points = aggregate(rows, cfg)
     write_tables(out, rows, points)
-    if cfg.analysis.figure and len(points):
-        draw_phase_diagram(points, out / "figures")
     return points
 
 

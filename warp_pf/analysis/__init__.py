@@ -4,9 +4,8 @@ Modules: ``msd`` (rest-frame MSD, D̄_eff), ``neighbors`` (periodic Delaunay, Ψ
 ``phases`` (|Ψ6| standard errors, intermittency, labels), ``structure`` (S(q), shape
 index, eccentricity, overlap χ, KS tests), ``stats`` (correlation times, half means, the
 replica jackknife, KS tests with a permutation null), ``fss`` (finite-size scaling),
-``phase_diagram`` (figures), ``movie`` (rendered trajectories), ``hexatic`` (g6, C_G, χ6, U6,
-defect clusters and their percolation; ``hexatic_report`` applies them to a sweep, docs/hexatic.md).
-They read arrays and result files (:mod:`warp_pf.h5md`), never the simulator; the runner imports them, not the
-other way round.  Experiments that need both (the accuracy chart, the reproduction report)
-are the drivers in the repository's top-level ``analysis/`` folder.
+``hexatic`` (g6, C_G, χ6, U6, defect clusters and their percolation, docs/hexatic.md).
+Each takes arrays (positions [δx], fields, series) and returns plain results: no file I/O, no
+figures, no command line, and no import of any other part of warp_pf.  What reads a RESULTS_DIR and
+draws it is :mod:`warp_pf.reports`; the runner labels its rows with these functions.
 """

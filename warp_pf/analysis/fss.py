@@ -37,14 +37,10 @@ side that breaks the ansatz gives (:func:`toy_psi6`, docs/model.md §5).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize
-
-from .._version import add_version
 
 
 def lagrange4(xs: np.ndarray, ys: np.ndarray, x) -> np.ndarray | float:
@@ -386,28 +382,6 @@ def liquid_level(psi6, defects, threshold: float = 0.05) -> tuple[float, int]:
     return (float(p[liq].mean()) if liq.any() else float("nan")), int(liq.sum())
 
 
-def expand_range(v) -> np.ndarray:
-    """A grid axis as the sweep expands it: a list, a number, or {start, stop, step} with stop included."""
-    if isinstance(v, dict):
-        a, b, s = float(v["start"]), float(v["stop"]), float(v["step"])
-        n = int(math.floor((b - a) / s + 1e-9)) + 1
-        return np.array([round(a + i * s, 12) for i in range(n)])
-    return np.atleast_1d(np.asarray(v, dtype=np.float64))
-
-
-def ensemble_pe_grid(path: str | Path) -> dict[int, np.ndarray]:
-    """Pe grid per system size of an ensemble TOML: {n: Pe values}, N = n².
-
-    ``grid.Pe_for_n`` (keys: values of ``system.n`` as strings) overrides ``grid.Pe``
-    for that n, as the sweep's schema does.
-    """
-    cfg = tomllib.loads(Path(path).read_text())
-    ns = cfg.get("system", {}).get("n", 6)
-    ns = ns if isinstance(ns, list) else [ns]
-    per = cfg["grid"].get("Pe_for_n", {})
-    return {int(n): expand_range(per.get(str(n), cfg["grid"]["Pe"])) for n in ns}
-
-
 @dataclass
 class PilotDrop:
     """Where one N's pilot ⟨|Ψ6|⟩(Pe) drops from its solid to its liquid level.
@@ -477,7 +451,7 @@ def fine_grid(drop: PilotDrop, below: float = 2.2, above: float = 1.5, points: i
     """
     start = drop.pe_half - below * drop.width
     step = (below + above) * drop.width / (points - 1)
-    # a step of 3 significant digits, and a stop that expand_range reproduces exactly
+    # a step of 3 significant digits, and a stop that the sweep reproduces exactly (warp_pf.config.expand_axis)
     step = float(f"{step:.3g}")
     start = round(start, 4)
     return {"start": start, "stop": round(start + (points - 1) * step, 10), "step": step}
@@ -500,53 +474,3 @@ def pilot_grids(points, d: float, **kw) -> dict[int, dict]:
     kw : passed to :func:`fine_grid`
     """
     return {n: fine_grid(drop, **kw) for n, drop in pilot_drops(points, d).items()}
-
-
-def main(argv=None) -> int:
-    """Print the fine [grid.Pe_for_n] table of the FSS ensemble from a pilot sweep's points.csv."""
-    import argparse
-    import sys
-
-    import pandas as pd
-
-    p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.fss", description=main.__doc__)
-    add_version(p)
-    p.add_argument("results", help="the pilot's RESULTS_DIR (e.g. results/fss_d0.1_pilot)")
-    p.add_argument("--d", type=float, default=0.1, help="deformability of the FSS (default 0.1)")
-    p.add_argument("--points", type=int, default=20, help="fine Pe values per N (default 20)")
-    a = p.parse_args(argv)
-    pts_file = Path(a.results) / "points.csv"
-    if not pts_file.exists():
-        print(f"error: {pts_file} not found (run the pilot first)", file=sys.stderr)
-        return 2
-    points = pd.read_csv(pts_file)
-    try:
-        drops = pilot_drops(points, a.d)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if not drops:
-        print(f"error: no points at d = {a.d:g} in {pts_file}", file=sys.stderr)
-        return 2
-    for n, dr in sorted(drops.items()):
-        print(
-            f"# N = {n * n}: Pe_half = {dr.pe_half:.4g}, 20–80 % width {dr.width:.3g} (pilot step {dr.step:g})",
-            file=sys.stderr,
-        )
-        if not dr.inside:
-            print(
-                f"warning: N = {n * n}: no pilot point inside the drop; its width is an upper bound, "
-                f"so the fine grid may be coarser than needed (refine the pilot near Pe = {dr.pe_half:.3g})",
-                file=sys.stderr,
-            )
-    print("[grid.Pe_for_n]")
-    for n, dr in sorted(drops.items()):
-        g = fine_grid(dr, points=a.points)
-        print(f'"{n}" = {{ start = {g["start"]:.10g}, stop = {g["stop"]:.10g}, step = {g["step"]:.10g} }}')
-    return 0
-
-
-if __name__ == "__main__":
-    import sys
-
-    sys.exit(main())

@@ -15,8 +15,10 @@ periodic box (Lx, Ly) [δx] and plain arrays, and returns plain NumPy results:
 * :class:`DefectClusters` — connected components of non-six-fold cells over Delaunay bonds,
   their size distribution, topological charge and whether they wrap around the periodic box.
 
-``python -m warp_pf.analysis.hexatic RESULTS_DIR`` applies all of it to a sweep
-(:mod:`warp_pf.analysis.hexatic_report`).
+* :func:`size_dependence` — per d, the largest χ6 over Pe at each N of a table and its exponent.
+
+``python -m warp_pf.reports.hexatic RESULTS_DIR`` applies all of it to a sweep
+(:mod:`warp_pf.reports.hexatic`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 from scipy.spatial import cKDTree
 
 from .neighbors import BondOrder, minimum_image, periodic_delaunay_bonds
@@ -581,14 +584,21 @@ class DefectClusters:
         return float(np.sum(s.astype(float) ** 2) / np.sum(s)) if s.size else 0.0
 
 
-def main(argv=None) -> int:
-    """``python -m warp_pf.analysis.hexatic RESULTS_DIR``: see :mod:`warp_pf.analysis.hexatic_report`."""
-    from .hexatic_report import main as report_main
-
-    return report_main(argv)
-
-
-if __name__ == "__main__":
-    import sys
-
-    sys.exit(main())
+def size_dependence(table: pd.DataFrame) -> pd.DataFrame:
+    """Per d: the largest χ6 over Pe at each N, where it sits, and the exponent κ of χ6,max ∝ N^κ."""
+    out = []
+    for d, g in table.groupby("d"):
+        best = g.loc[g.groupby("N")["chi6"].idxmax()].sort_values("N")
+        fit = size_exponent(best["N"].to_numpy(), best["chi6"].to_numpy())
+        for _, r in best.iterrows():
+            out.append(
+                {
+                    "d": d,
+                    "N": int(r["N"]),
+                    "Pe_at_max": r["Pe"],
+                    "chi6_max": r["chi6"],
+                    "kappa": fit.exponent,
+                    "kappa_stderr": fit.stderr,
+                }
+            )
+    return pd.DataFrame(out)

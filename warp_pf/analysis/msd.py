@@ -1,17 +1,13 @@
 """Mean-square displacement in the monolayer's rest frame and the effective diffusivity.
 
-``python -m warp_pf.analysis.msd RESULTS_DIR`` prints D̄_eff per replica of a sweep.
+``python -m warp_pf.reports.msd RESULTS_DIR`` prints D̄_eff per replica of a sweep.
 """
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 
 import numpy as np
-
-from .._version import add_version
-from ..h5md import read_h5md
 
 
 def rest_frame(positions: np.ndarray) -> np.ndarray:
@@ -89,58 +85,3 @@ class MSD:
         self.msd = msd_fft(positions, self.rest)
         self.lag_time = np.arange(len(self.msd)) * float(sample_dt)
         return self
-
-
-def replica_msds(path) -> tuple[dict, np.ndarray, list[np.ndarray]]:
-    """(read_h5md dict, lag times [δt], per-replica MSD curves [δx²]) of one batch trajectory.
-
-    The curves the sweep stored in the file (``observables/msd``: the same :func:`msd_fft` of the
-    same positions, present whatever ``run.keep``).  Raises ``FileNotFoundError`` for a file
-    without them (written by an older warp_pf) whose positions are not kept either.
-    """
-    from pathlib import Path
-
-    path = Path(path)
-    t = read_h5md(path)
-    if "msd" in t["observables"]:
-        m = np.asarray(t["observables"]["msd"], dtype=np.float64)
-        return t, np.asarray(t["lag_time"], dtype=np.float64), [m[:, b] for b in range(m.shape[1])]
-    if "position" in t:
-        dt = t["time"][1] - t["time"][0]
-        curves = [MSD().compute(t["position"][:, b], dt) for b in range(t["position"].shape[1])]
-        return t, curves[0].lag_time, [c.msd for c in curves]
-    raise FileNotFoundError(f"{path.name} keeps neither MSD curves (observables/msd) nor positions")
-
-
-def main(argv=None) -> int:
-    """Print D̄_eff of every replica of a sweep's RESULTS_DIR (positions, or the stored MSD curves)."""
-    import argparse
-    from pathlib import Path
-
-    p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.msd", description=main.__doc__)
-    add_version(p)
-    p.add_argument("results")
-    p.add_argument("--window", type=float, nargs=2, default=None, help="fit window as fractions of the longest lag")
-    a = p.parse_args(argv)
-    files = sorted(Path(a.results, "trajectories").glob("batch_*.h5"))
-    if not files:
-        print(f"error: no trajectories in {a.results}/trajectories", file=sys.stderr)
-        return 2
-    print(f"{'file':<16} {'d':>6} {'Pe':>6} {'replica':>7} {'D_eff':>11}")
-    for f in files:
-        try:
-            t, lag, curves = replica_msds(f)
-        except FileNotFoundError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        cfg = t["config"]
-        window = tuple(a.window or cfg["analysis"]["deff_window"])
-        par = t["parameters"]
-        for b, m in enumerate(curves):
-            r = d_eff(m, lag, float(par["v0"][b]), cfg["model"]["Dr"], window)
-            print(f"{f.name:<16} {par['d'][b]:>6g} {par['Pe'][b]:>6g} {int(par['replica'][b]):>7d} {r.value:>11.4e}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -13,8 +13,6 @@ from dataclasses import dataclass
 import contourpy
 import numpy as np
 
-from .._version import add_version
-from ..h5md import read_h5md
 from .neighbors import BondOrder, minimum_image
 from .stats import class_ks
 
@@ -271,7 +269,7 @@ def snapshot_centres(t: dict, b: int) -> np.ndarray:
 STRUCTURE_COLUMNS = ("n_nn", "d_nn", "chi", "area", "q", "ecc")
 
 
-def _replica_structure(t: dict, b: int) -> dict:
+def replica_structure(t: dict, b: int) -> dict:
     """Per-frame, per-cell observables of replica ``b`` of one H5MD batch at its field snapshots."""
 
     box = tuple(t["box"])
@@ -288,161 +286,3 @@ def _replica_structure(t: dict, b: int) -> dict:
         "q": np.array([[sh.shape_index for sh in row] for row in shapes]),
         "ecc": np.array([[eccentricity(fs["value"][k, b, n]) for n in range(N)] for k in range(F)]),
     }
-
-
-#: what a RESULTS_DIR without field snapshots lacks, for the error messages of structure and movie
-NO_FIELDS = (
-    "no field snapshots in {results}/trajectories: the sweep ran with protocol.fields_every = 0, "
-    "or with run.keep = 'series', which keeps the observables only; rerun with fields_every > 0 "
-    "and run.keep = 'full'"
-)
-#: what a RESULTS_DIR without snapshots of either kind lacks, for the structure table
-NO_SNAPSHOTS = (
-    "no field snapshots and no structure rows in {results}/trajectories: the sweep ran with "
-    "protocol.fields_every = 0; rerun with fields_every > 0 (run.keep = 'series' keeps the structure rows)"
-)
-
-
-def structure_table(results, runs: int | None = None, permutations: int = 999, boot: int = 500, seed: int = 0):
-    """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of SM Table S2.
-
-    Replicas with status 'ok' are pooled by stacking their frames (frames are selected
-    per run, so a defect in one replica never admits a defect-free frame of another);
-    ``runs`` keeps only the first ``runs`` healthy replicas by replica index (the SM's KS
-    table pools two runs).  Class means and the KS tests use the frames in which defects
-    exist; shape index and eccentricity average all frames.  The KS tests are run at every
-    point, whatever its label; the labels (method A and, if present, B, from points.csv) stand
-    beside them ('unknown' without points.csv), so a point the paper calls liquid but we label
-    solid still gets its D and p.  Per comparison of :data:`KS_PAIRS`: ``ks_chi_<pair>_D``, its
-    bootstrap interval ``_D_lo`` … ``_D_hi``, the permutation p-value ``_p`` (resolution
-    1/(permutations + 1)), the null's median D ``_D_null``, the sample sizes ``_n`` and, for
-    comparison only, the p-value of a test that takes every sample as independent ``_p_iid``
-    (:func:`defect_ks`).
-    """
-    from pathlib import Path
-
-    import h5py
-    import pandas as pd
-
-    results = Path(results)
-    labels: dict = {}
-    pts = results / "points.csv"
-    if pts.exists():
-        for _, r in pd.read_csv(pts).iterrows():
-            key = (int(r["N"]), round(float(r["d"]), 9), round(float(r["Pe"]), 9))
-            labels[key] = {c: r[c] for c in ("label_A", "label_B") if c in r}
-
-    # first the parameters only (cheap), to choose the replicas of every point …
-    groups: dict = {}
-    for f in sorted((results / "trajectories").glob("batch_*.h5")):
-        with h5py.File(f, "r") as h:
-            # the fields (run.keep = "full"), or the per-cell rows made from them as the run went ("series")
-            src = "fields/value" if "fields" in h else "structure/n_nn" if "structure" in h else None
-            if src is None:
-                continue
-            par = {k: h["parameters"][k][()] for k in ("d", "Pe", "replica", "status")}
-            N = int(h[src].shape[2])
-        for b, st in enumerate(par["status"]):
-            if (st.decode() if isinstance(st, bytes) else str(st)) != "ok":
-                continue
-            key = (N, round(float(par["d"][b]), 9), round(float(par["Pe"][b]), 9))
-            groups.setdefault(key, []).append((int(par["replica"][b]), f, b))
-    chosen = {key: sorted(v, key=lambda e: e[0])[: runs if runs else None] for key, v in groups.items()}
-    # … then each file once, for the replicas chosen from it
-    per_file: dict = {}
-    for key, v in chosen.items():
-        for rep, f, b in v:
-            per_file.setdefault(f, []).append((key, rep, b))
-    measured: dict = {}
-    for f, todo in sorted(per_file.items()):
-        t = read_h5md(f)
-        for key, rep, b in todo:
-            if "fields" in t:
-                measured[(key, rep)] = _replica_structure(t, b)
-            else:
-                measured[(key, rep)] = {k: np.asarray(t["structure"][k][:, b]) for k in STRUCTURE_COLUMNS}
-        del t
-    rows = []
-    for key in sorted(chosen):
-        reps = [measured[(key, rep)] for rep, _, _ in chosen[key]]
-        cat = {k: np.concatenate([r[k] for r in reps]) for k in reps[0]}
-        group = np.concatenate([np.full(len(r["n_nn"]), k) for k, r in enumerate(reps)])
-        lab = labels.get(key, {})
-        keep = defect_frames(cat["n_nn"])
-        row = {
-            "N": key[0],
-            "d": key[1],
-            "Pe": key[2],
-            "label_A": lab.get("label_A", "unknown"),
-            **({"label_B": lab["label_B"]} if "label_B" in lab else {}),
-            "replicas": len(reps),
-            "frames": int(keep.size),
-            "defect_frames": int(keep.sum()),
-            "shape_index": float(np.nanmean(cat["q"])) if np.isfinite(cat["q"]).any() else np.nan,
-            "eccentricity": float(np.nanmean(cat["ecc"])) if np.isfinite(cat["ecc"]).any() else np.nan,
-        }
-        for name in ("chi", "area", "d_nn"):
-            g = by_defect(cat[name][keep], cat["n_nn"][keep])
-            m = {c: float(np.nanmean(g[c])) if np.isfinite(g[c]).any() else np.nan for c in g}
-            for c in ("negative", "positive", "all"):
-                row[f"{name}_{c}"] = m[c]
-            # the SM's relative differences between defect types (≈ 1 % for A, ≈ 12 % for d_nn)
-            row[f"{name}_neg_pos_rel"] = (m["negative"] - m["positive"]) / m["all"] if m["all"] else np.nan
-        ks = defect_ks(cat["chi"], cat["n_nn"], group, permutations=permutations, boot=boot, seed=seed)
-        row["ks_permutations"] = permutations
-        for pair, _, _ in KS_PAIRS:
-            r = ks[pair]
-            row[f"ks_chi_{pair}_D"] = r.statistic
-            row[f"ks_chi_{pair}_D_lo"], row[f"ks_chi_{pair}_D_hi"] = r.ci
-            row[f"ks_chi_{pair}_D_null"] = r.null_median
-            row[f"ks_chi_{pair}_p"] = r.pvalue
-            row[f"ks_chi_{pair}_p_iid"] = r.pvalue_iid
-            row[f"ks_chi_{pair}_n"] = f"{r.n1}/{r.n2}"
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def main(argv=None) -> int:
-    """Shape index, eccentricity; overlap χ, contour area, neighbour distance by defect class (field snapshots)."""
-    import argparse
-    import sys
-    from pathlib import Path
-
-    import pandas as pd
-
-    p = argparse.ArgumentParser(prog="python -m warp_pf.analysis.structure", description=main.__doc__)
-    add_version(p)
-    p.add_argument("results")
-    p.add_argument(
-        "--runs", type=int, default=None, help="pool only the first RUNS healthy replicas per point (the SM: 2)"
-    )
-    p.add_argument(
-        "--permutations",
-        type=int,
-        default=999,
-        help="permutations of the KS tests' null (p-values down to 1/(PERMUTATIONS + 1); default 999)",
-    )
-    p.add_argument("--boot", type=int, default=500, help="bootstrap resamples of the KS distances' intervals")
-    a = p.parse_args(argv)
-    if a.runs is not None and a.runs < 1:
-        print("error: --runs must be at least 1", file=sys.stderr)
-        return 2
-    if a.permutations < 0 or a.boot < 0:
-        print("error: --permutations and --boot must be at least 0", file=sys.stderr)
-        return 2
-    df = structure_table(a.results, a.runs, a.permutations, a.boot)
-    if df.empty:
-        print("error: " + NO_SNAPSHOTS.format(results=a.results), file=sys.stderr)
-        return 2
-    out = Path(a.results) / "structure.csv"
-    df.to_csv(out, index=False)
-    with pd.option_context("display.width", 200, "display.max_columns", 40):
-        print(df.to_string(index=False, float_format=lambda x: f"{x:.4g}"))
-    print(out)
-    return 0
-
-
-if __name__ == "__main__":
-    import sys
-
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """Movies of a replica's field snapshots, like the SM's Movies 1–4.
 
-``python -m warp_pf.analysis.movie RESULTS_DIR --point d,Pe [--replica r] [--N N] [--out FILE] [--style contour|field]``
+``python -m warp_pf.reports.movie RESULTS_DIR --point d,Pe [--replica r] [--N N] [--out FILE] [--style contour|field]``
 
 Each frame draws the monolayer on the periodic box at one field snapshot (``fields/`` of the
 trajectory, every ``protocol.fields_every`` steps of production):
@@ -25,7 +25,6 @@ found, else GIF.  A progress bar counts the frames.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,9 +36,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
-from .._version import add_version
-from .neighbors import BondOrder
-from .structure import NO_FIELDS, field_centres  # noqa: E402
+from .._version import add_version  # noqa: E402
+from ..analysis.neighbors import BondOrder  # noqa: E402
+from ..analysis.structure import field_centres  # noqa: E402
+from ..results import ResultsDir, Trajectory  # noqa: E402
+from .structure import NO_FIELDS  # noqa: E402
 
 #: fill of a cell by its number of neighbours (Okabe–Ito; 6-fold cells stay pale so defects stand out)
 NN_COLOURS = {4: "#004488", 5: "#56B4E9", 6: "#F0F0F0", 7: "#E69F00", 8: "#D55E00"}
@@ -72,10 +73,6 @@ class Replica:
     status: str
 
 
-def _text(v) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
-
-
 def find_replica(results: str | Path, d: float, Pe: float, replica: int = 0, N: int | None = None) -> Replica:
     """Read one replica's field snapshots; only its slice of the batch's fields is loaded.
 
@@ -83,20 +80,18 @@ def find_replica(results: str | Path, d: float, Pe: float, replica: int = 0, N: 
     snapshots (fields_every = 0, or run.keep = 'series'), and ``LookupError`` when no
     snapshot-carrying replica matches (d, Pe, replica[, N]), naming those that exist.
     """
-    import h5py
-
     results = Path(results)
-    files = sorted((results / "trajectories").glob("batch_*.h5"))
+    files = ResultsDir(results).trajectory_files()
     if not files:
         raise FileNotFoundError(f"no trajectories in {results}/trajectories (run the sweep first)")
     hits, have, any_fields = [], set(), False
     for f in files:
-        with h5py.File(f, "r") as h:
-            if "fields" not in h:
-                continue
-            any_fields = True
-            par = {k: h["parameters"][k][()] for k in ("d", "Pe", "replica", "status")}
-            n_cells = int(h["fields/value"].shape[2])
+        traj = Trajectory(f)
+        if traj.snapshot_source() != "fields":
+            continue
+        any_fields = True
+        par = traj.parameters(("d", "Pe", "replica", "status"))
+        n_cells = traj.snapshot_cells()
         for b in range(len(par["d"])):
             have.add((n_cells, float(par["d"][b]), float(par["Pe"][b]), int(par["replica"][b])))
             if (
@@ -116,20 +111,9 @@ def find_replica(results: str | Path, d: float, Pe: float, replica: int = 0, N: 
     if len({n for _, _, n in hits}) > 1:
         raise LookupError(f"(d, Pe) = ({d:g}, {Pe:g}) exists for N = {sorted({n for _, _, n in hits})}: pass --N")
     f, b, n_cells = hits[0]
-    with h5py.File(f, "r") as h:
-        step = h["fields/step"][()]
-        value = h["fields/value"][:, b]  # (F, N, L, L): this replica's slice only
-        offsets = h["fields/offsets"][:, b]
-        box = tuple(int(round(v)) for v in h["particles/cells/box/edges"][()])
-        cfg = json.loads(h["parameters"].attrs["config"])
-        status = _text(h["parameters/status"][b])
-        cells = h["particles/cells"]
-        centres = None
-        if "position" in cells:  # run.keep = "full": the simulator's centres at the snapshot steps
-            ps = cells["position/step"][()]
-            idx = np.searchsorted(ps, step)
-            if np.all(idx < len(ps)) and np.array_equal(ps[idx], step):
-                centres = np.mod(cells["position/value"][idx, b], box)
+    snap = Trajectory(f).replica_fields(b)
+    step, value, offsets, box = snap["step"], snap["value"], snap["offsets"], snap["box"]
+    cfg, status, centres = snap["config"], snap["status"], snap["centres"]
     if centres is None:
         centres = field_centres(value, offsets, box)
     return Replica(step, value, offsets, centres, box, cfg, float(d), float(Pe), int(replica), n_cells, status)
@@ -332,7 +316,7 @@ def render(
 def main(argv=None) -> int:
     """Render a replica's field snapshots as a movie (SM Movies 1–4)."""
     p = argparse.ArgumentParser(
-        prog="python -m warp_pf.analysis.movie",
+        prog="python -m warp_pf.reports.movie",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
