@@ -183,7 +183,7 @@ def _point(d_effs, psi6_series=None):
     import pandas as pd
 
     from warp_pf.config import resolve
-    from warp_pf.tables import aggregate
+    from warp_pf.labels import aggregate
 
     cfg = resolve({"grid": {"d": [0.1], "Pe": [2.4]}})
     rows = []
@@ -263,8 +263,8 @@ def test_a_replicas_own_method_a_threshold_is_scaled_for_its_share_of_the_sample
     method A, and neither may any replica be: one replica holds a third of the samples, so its threshold
     is 5e-4 · √3 = 8.7e-4 (the unscaled 5e-4 would call every replica SL)."""
     from warp_pf.analysis.phases import replica_psi6_threshold
-    from warp_pf.batch import replica_analysis
     from warp_pf.config import resolve
+    from warp_pf.labels import replica_analysis
 
     cfg = resolve({"grid": {"d": [0.1], "Pe": [2.4], "replicas": 3}, "protocol": {"production_steps": 200_000}})
     assert replica_psi6_threshold(cfg.thresholds, 3) == pytest.approx(5e-4 * math.sqrt(3))

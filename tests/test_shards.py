@@ -363,8 +363,9 @@ def test_slurm_array_script_runs_the_shards_then_the_merge(whole, tmp_path):
 def test_series_mode_keeps_the_structure_rows_a_full_run_gives_from_its_fields(tmp_path):
     """With field snapshots, run.keep = "series" stores per-cell structure rows (computed segment by
     segment, so no segment holds fields) equal to those computed from a full run's stored fields."""
-    from warp_pf.batch import STRUCTURE_COLUMNS, structure_rows
+    from warp_pf.analysis.structure import STRUCTURE_COLUMNS
     from warp_pf.h5md import read_h5md
+    from warp_pf.segments import structure_rows
 
     extra = ["--set", "protocol.fields_every=100", "--set", "grid.d=[0.1]"]
     runs = {}
@@ -569,7 +570,7 @@ def test_a_long_run_read_as_a_short_one_labels_as_the_short_run(tmp_path):
     of that length with the same seeds, under the scaled |Ψ6| threshold (CPU: bitwise)."""
     import pandas as pd
 
-    from warp_pf.batch import ANALYSIS_COLUMNS
+    from warp_pf.rows import ANALYSIS_COLUMNS
     from warp_pf.tables import short_run
 
     long_cfg, long_out = write(tmp_path, "long")

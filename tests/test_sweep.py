@@ -26,8 +26,8 @@ from warp_pf import config as C
 from warp_pf import cost_model as CM
 from warp_pf import plan as P
 from warp_pf import resources as R
+from warp_pf.rows import CSV_TIMING
 from warp_pf.sweep import ResultsLock, main
-from warp_pf.tables import CSV_TIMING
 
 TIMING_COLUMNS = tuple(CSV_TIMING.values())  # the per-batch timing replicas.csv repeats: where, not what
 

@@ -97,7 +97,7 @@ def test_once_a_batch_stops_on_time_no_other_batch_starts(monkeypatch):
     from types import SimpleNamespace
 
     from warp_pf import executors as EX
-    from warp_pf.batch import BatchResult
+    from warp_pf.rows import BatchResult
 
     started = []
 

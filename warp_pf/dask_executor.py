@@ -15,10 +15,11 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from .batch import BatchResult, run_batch
+from .batch import run_batch
 from .config import Sweep
 from .identity import manifest, manifest_id
 from .params import ConfigError
+from .rows import BatchResult
 from .simulator import init_warp
 
 

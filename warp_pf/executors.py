@@ -16,10 +16,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
-from .batch import BatchResult, batch_turns, run_batch
+from .batch import batch_turns, run_batch
 from .config import Sweep, reload
 from .progress import Progress
 from .resources import run_processes
+from .rows import BatchResult
 from .turns import interleave
 
 

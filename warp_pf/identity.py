@@ -19,7 +19,7 @@ replica, seed, in order) or whose rows differ from their checksum; :func:`series
 when a trajectory's kept series differ from theirs.  The manifest itself is unchanged by the
 checksums (they sit beside it), so checkpoints and batch directories of earlier runs still
 resume; tables written before checksums existed are checked against their trajectory instead
-(:func:`warp_pf.batch.finished_rows`).
+(:func:`warp_pf.finished.finished_rows`).
 
 This module imports neither Warp nor the simulator: whatever checks results needs no GPU.
 """

@@ -44,24 +44,21 @@ import pandas as pd
 
 from . import config as C
 from ._version import add_version
-from .batch import (  # noqa: F401  (TIMING_COLUMNS: public)
-    STOP_RESERVE,
-    TIMING_COLUMNS,
-    BatchPaths,
-    BatchResult,
-    read_table,
-)
+from .batch import STOP_RESERVE
 from .config import Sweep
 from .cost_model import rate_model, shard_table, shards_for, time_estimate
 from .describe import columns_markdown, config_markdown
 from .executors import make_executor
 from .files import atomic_write_json
+from .finished import read_table
 from .h5md import h5md_manifest
 from .identity import BatchSpec, code_version, manifest, provenance
 from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
 from .reports.figures import draw_phase_diagram
 from .resources import check_resources, existing_ancestor
+from .results import ResultsDir
+from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .simulator import resolve_device
 from .tables import finish
 
@@ -480,7 +477,7 @@ def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchR
     missing = []
     for b in batches:
         try:
-            read_table(BatchPaths(out, b.id).table, manifest(cfg, b))
+            read_table(ResultsDir(out).batch(b.id).table, manifest(cfg, b))
         except (ValueError, FileNotFoundError):
             missing.append(b.id)
     failed = points[points["n_ok"] == 0] if len(points) else points

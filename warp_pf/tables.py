@@ -5,22 +5,7 @@ finished one, the Dask executor — reads the same ``tables/batch_XXX.json`` fil
 (written with shortest round-trip floats) and aggregates them the same way, so the
 tables are bit for bit the same (timing columns aside).
 
-A point (N, d, Pe) pools its healthy replicas:
-
-* ``D_eff``: mean of the replicas' D̄_eff (the least-squares slope is linear in the MSD,
-  so this equals the fit of the replica-averaged MSD);
-* ``psi6_mean``, ``psi6_sem``: mean and docs/model.md §5 standard error of the pooled |Ψ6| series
-  (:func:`warp_pf.analysis.phases.pool_psi6`); ``psi6_replica_spread``: std of the replica means / √replicas;
-* method B per replica: ``n_intermittent`` counts the healthy replicas whose own defect signal is
-  intermittent (:func:`warp_pf.analysis.phases.is_intermittent`); the point is SL when most of them are and
-  D̄_eff is above threshold (:func:`warp_pf.analysis.phases.label_point_b`); ``n_jumps`` (summed) and
-  ``fraction_liquid`` (of the pooled time) are informative;
-* ``D_eff_se`` (std of the replicas' D_eff / √replicas) and ``psi6_sem_se`` (the replica jackknife of
-  ``psi6_sem``, :func:`warp_pf.analysis.phases.psi6_sem_error`): the errors of the two numbers the labels
-  compare with thresholds; ``undecided`` where either lies within two of its errors of its threshold
-  (:func:`warp_pf.analysis.phases.undecided`), beside the labels, which are still given;
-* ``n_nonstationary``: healthy replicas whose production changed phase between its halves
-  (:func:`warp_pf.analysis.phases.stationarity`).
+A point pools its healthy replicas as :func:`warp_pf.labels.aggregate` says.
 
 A batch whose analysis columns were computed with other [analysis] settings than this config's is
 *relabelled*: its columns are recomputed from the series the batch kept (``trajectories/``), so a
@@ -35,52 +20,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .analysis.phases import (
-    dynamical_label,
-    label_method_a,
-    label_point_b,
-    pool_intermittency,
-    pool_psi6,
-    psi6_sem_error,
-    structural_label,
-    undecided,
-)
-from .batch import REPLICA_COLUMNS, BatchPaths, finished_rows, read_msd_prefix, read_series, relabel_rows
 from .config import Sweep
 from .files import atomic_write_csv
+from .finished import finished_rows, read_msd_prefix, read_series
 from .identity import BatchSpec, manifest
-
-POINT_COLUMNS = [
-    "N",
-    "d",
-    "Pe",
-    "L",
-    "alpha",
-    "K",
-    "v0",
-    "replicas",
-    "n_ok",
-    "D_eff",
-    "D_eff_se",
-    "psi6_mean",
-    "psi6_sem",
-    "psi6_sem_se",
-    "psi6_replica_spread",
-    "defects_mean",
-    "n_jumps",
-    "fraction_liquid",
-    "n_intermittent",
-    "n_nonstationary",
-    "label_dynamical",
-    "label_A",
-    "label_B",
-    "label_structural",
-    "undecided",
-]
-#: replicas.csv names the timing of the batch a replica ran in, repeated on each of its rows, as such
-CSV_TIMING = {"wall_time": "batch_wall_time", "site_updates_per_s": "batch_site_updates_per_s"}
-#: batches.csv: one row per batch, its timing once (a sum over its rows counts each batch once)
-BATCH_COLUMNS = ["batch", "N", "L", "replicas", "n_ok", "wall_time", "site_updates_per_s"]
+from .labels import aggregate, relabel_rows
+from .results import ResultsDir
+from .rows import BATCH_COLUMNS, CSV_TIMING, REPLICA_COLUMNS
 
 
 @dataclass
@@ -98,10 +44,10 @@ class FinishedBatch:
 
 def finished_batch(cfg: Sweep, out: Path, b: BatchSpec, man: dict | None = None) -> FinishedBatch:
     """The replica rows of a finished batch, checked against its table's checksums and its plan
-    (:func:`warp_pf.batch.finished_rows`), relabelled from the kept series when the batch was analysed
+    (:func:`warp_pf.finished.finished_rows`), relabelled from the kept series when the batch was analysed
     with other [analysis] settings.  ``TableInvalid`` (a ``ValueError``) / ``FileNotFoundError`` if the
     batch has no table that can be trusted."""
-    p = BatchPaths(Path(out), b.id)
+    p = ResultsDir(out).batch(b.id)
     man = man if man is not None else manifest(cfg, b)
     rows, problem = finished_rows(cfg, p, man)
     if rows.attrs.get("analysis") == cfg.analysis_key:
@@ -141,71 +87,6 @@ def sort_rows(frames: list[pd.DataFrame]) -> pd.DataFrame:
     return rows.sort_values(["N", "d", "Pe", "replica"], kind="mergesort").reset_index(drop=True)
 
 
-def aggregate(rows: pd.DataFrame, cfg: Sweep) -> pd.DataFrame:
-    """One row per (N, d, Pe) from the replica rows (healthy replicas only; see the module doc)."""
-
-    th = cfg.thresholds
-    out = []
-    for (N, d, Pe), g in rows.groupby(["N", "d", "Pe"], sort=True):
-        ok = g[g["status"] == "ok"]
-        n_ok = len(ok)
-        r = {
-            "N": N,
-            "d": d,
-            "Pe": Pe,
-            "L": int(g["L"].iloc[0]),
-            "alpha": g["alpha"].iloc[0],
-            "K": g["K"].iloc[0],
-            "v0": g["v0"].iloc[0],
-            "replicas": len(g),
-            "n_ok": n_ok,
-        }
-        if n_ok:
-            st = pool_psi6(ok["psi6_n"], ok["psi6_mean"], ok["psi6_var"])
-            jumps, frac = pool_intermittency(ok["n_jumps"], ok["fraction_liquid"], ok["psi6_n"])
-            de = ok["D_eff"].to_numpy(float)
-            r.update(
-                D_eff=float(de.mean()),
-                D_eff_se=float(de.std(ddof=1) / np.sqrt(n_ok)) if n_ok > 1 else np.nan,
-                psi6_mean=st.mean,
-                psi6_sem=st.sem,
-                psi6_sem_se=psi6_sem_error(ok["psi6_n"], ok["psi6_mean"], ok["psi6_var"]),
-                psi6_replica_spread=st.replica_spread,
-                defects_mean=float(ok["defects_mean"].to_numpy(float).mean()),
-                n_jumps=jumps,
-                fraction_liquid=frac,
-                n_intermittent=int(ok["intermittent"].astype(bool).sum()),
-                # NaN (a stored table from before the column that could not be relabelled) flags nothing
-                n_nonstationary=sum(isinstance(v, bool | np.bool_) and not v for v in ok["stationary"]),
-            )
-            r["label_dynamical"] = dynamical_label(r["D_eff"], th)
-            r["label_A"] = label_method_a(r["D_eff"], r["psi6_sem"], th)
-            r["label_B"] = label_point_b(r["D_eff"], r["n_intermittent"], n_ok, th)
-            r["label_structural"] = structural_label(st.mean)
-            r["undecided"] = undecided(r["D_eff"], r["D_eff_se"], r["psi6_sem"], r["psi6_sem_se"], th).any
-        else:
-            r.update(
-                D_eff=np.nan,
-                D_eff_se=np.nan,
-                psi6_mean=np.nan,
-                psi6_sem=np.nan,
-                psi6_sem_se=np.nan,
-                psi6_replica_spread=np.nan,
-                defects_mean=np.nan,
-                n_jumps=-1,
-                fraction_liquid=np.nan,
-                n_intermittent=0,
-                n_nonstationary=0,
-                label_dynamical="failed",
-                label_A="failed",
-                label_B="failed",
-                label_structural="failed",
-                undecided=False,
-            )
-        out.append(r)
-    return pd.DataFrame(out, columns=POINT_COLUMNS)
-
-
 def batch_table(rows: pd.DataFrame) -> pd.DataFrame:
     """One row per batch (per shard and batch in a merge): its N, L, replicas, healthy ones and timing."""
     keys = ["shard", "batch"] if "shard" in rows else ["batch"]
@@ -226,9 +107,10 @@ def batch_table(rows: pd.DataFrame) -> pd.DataFrame:
 
 def write_tables(out: Path, rows: pd.DataFrame, points: pd.DataFrame) -> None:
     """``replicas.csv`` (its batch's timing named as such), ``points.csv`` and ``batches.csv``, atomically."""
-    atomic_write_csv(out / "replicas.csv", rows.rename(columns=CSV_TIMING))
-    atomic_write_csv(out / "points.csv", points)
-    atomic_write_csv(out / "batches.csv", batch_table(rows))
+    rd = ResultsDir(out)
+    atomic_write_csv(rd.replicas_csv, rows.rename(columns=CSV_TIMING))
+    atomic_write_csv(rd.points_csv, points)
+    atomic_write_csv(rd.batches_csv, batch_table(rows))
 
 
 def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
@@ -267,7 +149,7 @@ def short_run(cfg: Sweep, out: Path, batches: list[BatchSpec]) -> tuple[pd.DataF
     S = pr.msd_prefix // pr.sample_every
     frames = []
     for b in batches:
-        p = BatchPaths(Path(out), b.id)
+        p = ResultsDir(out).batch(b.id)
         man = manifest(cfg, b)  # the long run's files
         try:
             rows, problem = finished_rows(cfg, p, man)  # a table that cannot be trusted raises
