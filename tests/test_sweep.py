@@ -490,36 +490,8 @@ def test_blown_up_point_is_marked_the_rest_goes_on_and_the_exit_code_says_so(tmp
     assert pts.loc[0.005, "label_A"] == "failed" and pts.loc[0.005, "n_ok"] == 0
 
 
-def test_modules_import_downward_only():
-    """identity → resources → plan → cost_model; identity → batch → tables → sweep → merge: each module imports
-    only those below it (executors use the batch module, the batch knows nothing of packing or costs, nothing
-    imports a CLI)."""
-    runner = ["identity", "resources", "plan", "cost_model", "batch", "tables", "executors", "dask_executor"]
-    clis = {"sweep", "merge"}
-    below = {
-        "config": {*runner, *clis},
-        "identity": {*runner[1:], *clis},
-        "resources": {*runner[2:], *clis},
-        "plan": {*runner[3:], *clis},
-        "cost_model": {*runner[4:], *clis},
-        "batch": {"resources", "plan", "cost_model", "tables", "executors", "dask_executor", *clis},
-        "tables": {"resources", "plan", "cost_model", "executors", "dask_executor", *clis},
-        "executors": {"tables", *clis},
-        "dask_executor": {"executors", "tables", *clis},
-        "sweep": {"merge"},
-        "progress": {*runner, *clis},
-    }
-    for mod, banned in below.items():
-        tree = ast.parse((ROOT / "warp_pf" / f"{mod}.py").read_text())
-        imported = set()
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
-                imported.add((node.module or "").split(".")[0])
-                imported |= {a.name for a in node.names if node.module is None}
-            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("warp_pf."):
-                imported.add(node.module.split(".")[1])
-        assert not imported & banned, (mod, imported & banned)
-    # the parameter table is read by named columns only
+def test_the_parameter_table_is_read_by_named_columns_only():
+    """The layering itself is tests/test_layers.py's; here: the batch reads the parameter table by name."""
     assert not re.search(r"table\[[^\]]*,\s*\d+\]", (ROOT / "warp_pf" / "batch.py").read_text())
 
 

@@ -1,0 +1,126 @@
+"""The schema of a sweep's ``grid.toml``: every key with its type, default and range, and which keys a
+RESULTS_DIR's identity covers (what is simulated, what only runs it).
+
+The model's and the numerics' defaults and bounds are those of :class:`warp_pf.params.ModelParams` and
+:class:`warp_pf.params.Numerics` (their rules hold for the API too).  The reference generated from this
+schema is docs/configuration.md (:func:`warp_pf.describe.config_markdown`).
+"""
+
+from __future__ import annotations
+
+from ..geometry import BOX_SIDE
+from ..params import ADVECTIONS, H_SUMS, INTEGRATORS, L_RANGE, LAPLACIANS, PRECISIONS, ModelParams, Numerics
+
+# Limits checked before a grid is expanded (a typo in a step must not exhaust memory).
+MAX_AXIS_VALUES = 10_000  # values of one grid axis
+
+
+MAX_TASKS = 100_000  # (N, d, Pe, replica) tasks of one sweep
+
+
+MAX_CONFIG_BYTES = 1 << 20  # a grid.toml is a few hundred bytes
+
+
+#: version of the rules that turn kept series into the analysis columns; raised whenever a rule changes,
+#: so that tables computed under the old ones are relabelled.  2: a replica's own method-A threshold is
+#: scaled by √replicas, and replicas carry the stationarity columns (half means, ``stationary``).
+ANALYSIS_RULES = 2
+
+_MODEL, _NUMERICS = ModelParams(), Numerics()
+
+
+# (type, default, lo, hi); lo/hi None = open.  type "int" accepts integral floats (1e5).  The model's and
+# the numerics' defaults and bounds are those of ModelParams and Numerics (their rules hold for the API
+# too): the schema checks only the type of those keys, resolve() builds the dataclasses to check the rest.
+SCHEMA: dict[str, dict[str, tuple]] = {
+    "system": {
+        "n": ("int_or_list", 6, 2, 1000),
+        "spacing": ("float", 16.0, 4.0, 1000.0),
+        "Lx": ("int_or_none", None, *BOX_SIDE),
+        "Ly": ("int_or_none", None, *BOX_SIDE),
+        "init_radius": ("float", 7.0, 1.0, 100.0),
+        "jitter": ("float", 0.5, 0.0, 4.0),
+    },
+    "model": {k: ("float", getattr(_MODEL, k), None, None) for k in ("eps", "phi0", "R", "lam", "gamma", "Dr", "xi")},
+    "grid": {
+        "d": ("axis", None, 1e-6, 100.0),
+        "Pe": ("axis", None, 0.0, 1000.0),
+        "points": ("points", None, (1e-6, 100.0), (0.0, 1000.0)),
+        "Pe_for_n": ("axis_table", {}, 0.0, 1000.0),
+        "replicas": ("int", 3, 1, 100000),
+        "seed": ("int", 0, 0, 2**31 - 1),
+    },
+    "protocol": {
+        "relax_steps": ("int", 10_000, 0, 2**31 - 2),
+        "equilibrate_steps": ("int", 1_000_000, 0, 2**31 - 2),
+        "production_steps": ("int", 20_000_000, 1, 2**31 - 2),
+        "sample_every": ("int", 1000, 1, 2**31 - 2),
+        "fields_every": ("int", 0, 0, 2**31 - 2),
+        "checkpoint_every": ("int", 100_000, 1, 2**31 - 2),
+        "msd_every": ("int", 0, 0, 2**31 - 2),
+        "msd_prefix": ("int", 0, 0, 2**31 - 2),
+    },
+    "numerics": {
+        "dt": ("float", _NUMERICS.dt, None, None),
+        "precision": ("choice", _NUMERICS.precision, PRECISIONS, None),
+        "laplacian": ("choice", _NUMERICS.laplacian, tuple(LAPLACIANS), None),
+        "advection": ("choice", _NUMERICS.advection, tuple(ADVECTIONS), None),
+        "L": ("L", "auto", *L_RANGE),  # the sweep's default picks L per point (subdomain_for)
+        "recentre": ("float", _NUMERICS.recentre, None, None),
+        "border_tol": ("float", _NUMERICS.border_tol, None, None),
+        "area_range": ("pair", list(_NUMERICS.area_range), None, None),
+        "force_unstable": ("bool", False, None, None),
+        "integrator": ("choice", _NUMERICS.integrator, INTEGRATORS, None),
+        "h_sum": ("choice", _NUMERICS.h_sum, H_SUMS, None),
+    },
+    "run": {
+        "device": ("device", "auto", None, None),
+        "max_batch": ("int", 256, 1, 1 << 20),
+        "output": ("path", "results", None, None),
+        "executor": ("choice", "local", ("local", "dask"), None),
+        "scheduler": ("str", "", None, None),
+        "workers": ("int", 0, 0, 1024),
+        "chunk": ("int", 1000, 1, 1 << 20),
+        "shard": ("shard", "", None, None),
+        "keep": ("choice", "full", ("full", "series"), None),
+        "concurrent": ("int", 1, 1, 16),
+        "processes": ("L", "auto", 1, 1024),
+    },
+    "analysis": {
+        "deff_window": ("pair", [0.25, 0.75], 0.0, 1.0),
+        "d_eff_threshold": ("float", 5e-4, 0.0, None),
+        "psi6_sem_threshold": ("float", 5e-4, 0.0, None),
+        "defect_threshold": ("float", 0.05, 0.0, 6.0),
+        "min_duration": ("float", 5.0, 0.0, None),
+        "min_jumps": ("int", 2, 1, 1 << 20),
+        "min_state_fraction": ("float", 0.1, 0.0, 0.5),
+        "figure": ("bool", True, None, None),
+    },
+}
+
+
+# keys that do not change results: a resumed run may differ in these (run.max_batch only changes the
+# packing of a new RESULTS_DIR; a resume keeps the stored plan, and a replica's results do not depend on its batch)
+RUN_ONLY = {
+    "run.device",
+    "run.max_batch",
+    "run.executor",
+    "run.scheduler",
+    "run.workers",
+    "run.output",
+    "run.chunk",
+    "run.concurrent",
+    "run.processes",
+    "analysis.figure",
+}
+
+
+# keys that select which part of a sweep a RESULTS_DIR holds, or how much of it is kept: a resume must
+# agree on them (physics_key), but shards of one sweep share one config hash, so the merge can tell
+# they belong together
+NOT_HASHED = {"run.shard", "run.keep"}
+
+
+# sections whose values determine what is simulated; [analysis] only labels what was simulated, and a
+# change there relabels a finished RESULTS_DIR from its kept series instead of recomputing it
+SIMULATION_SECTIONS = ("system", "model", "grid", "protocol", "numerics")
