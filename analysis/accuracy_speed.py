@@ -52,7 +52,7 @@ from warp_pf.analysis.msd import msd_fft
 from warp_pf.analysis.neighbors import BondOrder
 from warp_pf.geometry import Box
 from warp_pf.reports.figures import save_figure
-from warp_pf.simulator import resolve_device
+from warp_pf.warp_runtime import resolve_device
 
 SCENES = [(0.1, 2.0), (2.0, 1.0)]
 DEFAULT = {

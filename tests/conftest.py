@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from warp_pf.simulator import init_warp
+from warp_pf.warp_runtime import init_warp
 
 
 def _devices() -> list[str]:

@@ -171,7 +171,7 @@ def assert_steps_match_reference(device: str, nm, block_dim: int | None = None, 
     phi, off = s["phi"].copy(), s["offsets"].copy()
     phi[0, 0] = np.roll(phi[0, 0], 3, axis=1)
     off[0, 0, 0] -= 3
-    sim = Simulator(
+    sim = Simulator.from_state(
         phi, off, s["theta"], base.d, base.Pe, base.seeds, base.box, numerics=nm, device=device,
         step=int(s["step"]), block_dim=block_dim,
     )  # fmt: skip

@@ -6,7 +6,7 @@ import pytest
 import warp as wp
 
 from warp_pf import kernels
-from warp_pf.simulator import init_warp
+from warp_pf.warp_runtime import init_warp
 
 
 @pytest.mark.parametrize("precision", ["float32", "float64"])

@@ -118,7 +118,7 @@ def test_fixed_runs_repeat_and_resume_bit_for_bit(device, tmp_path):
     ref.advance(150)
     again = _sim(device, precision="float32")
     again.advance(300)
-    resumed = Simulator.load_checkpoint(tmp_path / "ck.npz", device=device)
+    resumed = Simulator.from_checkpoint(tmp_path / "ck.npz", device=device)
     assert resumed.numerics.h_sum == "fixed"
     resumed.advance(150)
     want = ref.state_dict()
@@ -135,8 +135,8 @@ def test_a_float_h_is_converted_for_the_fixed_path(device):
     s = flt.state_dict()
     nm = Numerics(precision="float64", h_sum="fixed")
     kw = {k: s[k] for k in ("shift", "h", "sums", "com")}
-    sim = Simulator(s["phi"], s["offsets"], s["theta"], flt.d, flt.Pe, flt.seeds, flt.box, numerics=nm, device=device,
-                    step=int(s["step"]), **kw)  # fmt: skip
+    sim = Simulator.from_state(s["phi"], s["offsets"], s["theta"], flt.d, flt.Pe, flt.seeds, flt.box, numerics=nm,
+                               device=device, step=int(s["step"]), **kw)  # fmt: skip
     assert np.abs(sim.global_h() - s["h"]).max() <= K.H_QUANTUM / 2
 
 

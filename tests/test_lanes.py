@@ -26,7 +26,6 @@ on order, so the runs are equal bit for bit at every block size.
 
 from __future__ import annotations
 
-import functools
 import os
 import subprocess
 import sys
@@ -37,8 +36,9 @@ import warp as wp
 
 from warp_pf import Numerics, Simulator
 from warp_pf import kernels as K
-from warp_pf.simulator import CPU_BLOCKS_ENV, init_warp, resolve_block_dim
+from warp_pf.warp_runtime import CPU_BLOCKS_ENV, init_warp, resolve_block_dim
 
+from .lane_faults import FAULT_SUMS, LANE_FAULTS, faulty_step_kernels
 from .numpy_reference import assert_steps_match_reference
 
 #: the block sizes the CUDA path uses: the simulator's default and the others bench --block-dim offers
@@ -56,12 +56,12 @@ def lanes(monkeypatch):
 
 @pytest.fixture
 def fault(monkeypatch):
-    """Build the simulator's kernels with one planted lane bug (``kernels.step_kernels(lane_fault=…)``)."""
+    """Build the simulator's kernels with one planted lane bug (tests/lane_faults.py), or none."""
 
     def plant(name: str | None) -> None:
-        monkeypatch.setattr(K, "step_kernels", functools.partial(_correct_kernels, lane_fault=name))
+        monkeypatch.setattr(K, "step_kernels", _correct_kernels if name is None else faulty_step_kernels(name))
         # the barrier fault sums through per-cell scratch columns of ``sums``, allocated from N_SUMS
-        monkeypatch.setattr(K, "N_SUMS", K.FAULT_SUMS if name == "barrier" else 1)
+        monkeypatch.setattr(K, "N_SUMS", FAULT_SUMS if name == "barrier" else 1)
 
     return plant
 
@@ -118,7 +118,7 @@ def test_the_switch_and_the_block_size_rules(monkeypatch):
 
 def test_the_environment_switch_turns_cooperative_blocks_on_before_warp_starts():
     code = (
-        "from warp_pf.simulator import init_warp, cpu_blocks; from warp_pf import Simulator;"
+        "from warp_pf.warp_runtime import init_warp, cpu_blocks; from warp_pf import Simulator;"
         "init_warp(); s = Simulator.lattice([(1.0, 0.0)], n=3, device='cpu'); print(cpu_blocks(), s.block_dim)"
     )
 
@@ -169,7 +169,7 @@ def test_resume_with_lanes_is_bitwise(lanes, tmp_path):
     ref = _run(128, "float32", steps=150)
     ref.save_checkpoint(tmp_path / "c.npz")
     full = ref.run(150, sample_every=50)
-    res = Simulator.load_checkpoint(tmp_path / "c.npz", device="cpu", block_dim=128)
+    res = Simulator.from_checkpoint(tmp_path / "c.npz", device="cpu", block_dim=128)
     assert res.block_dim == 128 and res.step == 150
     part = res.run(150, sample_every=50)
     for k in ("position", "theta", "area"):
@@ -192,7 +192,7 @@ def test_a_blow_up_is_flagged_at_the_same_step_with_lanes_and_stays_in_its_repli
     np.testing.assert_array_equal(frozen, many.fields()[0][1])  # a stopped replica stays frozen with lanes too
 
 
-@pytest.mark.parametrize("name", K.LANE_FAULTS)
+@pytest.mark.parametrize("name", LANE_FAULTS)
 def test_a_planted_lane_bug_passes_one_lane_and_is_caught_with_lanes(lanes, fault, name):
     """The tier can fail: each fault leaves a one-lane run bit for bit as it was (so no test at
     ``block_dim = 1`` can see it) and breaks both checks of this file at CUDA's block size."""

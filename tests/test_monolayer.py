@@ -92,7 +92,7 @@ def test_checkpoint_resume_is_exact(device, tmp_path):
     ref.advance(150)
     ref.save_checkpoint(tmp_path / "c.npz")
     full = ref.run(300, sample_every=50)
-    res = Simulator.load_checkpoint(tmp_path / "c.npz", device=device)
+    res = Simulator.from_checkpoint(tmp_path / "c.npz", device=device)
     assert res.step == 200
     part = res.run(300, sample_every=50)
     if device == "cpu":

@@ -319,7 +319,7 @@ def test_field_snapshots_that_do_not_fit_the_disk_are_refused_also_by_the_dry_ru
 
 
 def test_cuda_device_missing_is_refused(tmp_path, capsys):
-    from warp_pf.simulator import init_warp
+    from warp_pf.warp_runtime import init_warp
 
     init_warp()
     import warp as wp

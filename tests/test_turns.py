@@ -87,7 +87,7 @@ def test_the_step_counter_mirrors_the_device_clock_through_relax_run_and_checkpo
     sim.run(20, 10)
     assert sim.step == 57 == int(sim._clock[sim._cur].numpy()[0])
     sim.save_checkpoint(tmp_path / "c.npz")
-    back = Simulator.load_checkpoint(tmp_path / "c.npz", device="cpu")
+    back = Simulator.from_checkpoint(tmp_path / "c.npz", device="cpu")
     assert back.step == 57 == int(back._clock[back._cur].numpy()[0])
 
 

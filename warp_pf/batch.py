@@ -45,8 +45,9 @@ from .params import ALPHA, KAPPA, V0, param_table
 from .results import BatchFiles, ResultsDir
 from .rows import BatchResult
 from .segments import BatchDamaged, field_blocks, gather, merge_parts
-from .simulator import Simulator, resolve_device
+from .simulator import Simulator
 from .turns import drain
+from .warp_runtime import resolve_device
 
 
 def _stderr(msg: str) -> None:

@@ -23,8 +23,9 @@ import warp as wp
 from ._version import add_version
 from .files import atomic_write_json
 from .params import H_SUMS, Numerics
-from .simulator import Simulator, resolve_device
+from .simulator import Simulator
 from .turns import interleave
+from .warp_runtime import resolve_device
 
 
 def copy_bandwidth(device: str, nbytes: int = 1 << 30, reps: int = 10) -> float:

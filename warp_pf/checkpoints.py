@@ -70,7 +70,7 @@ class Checkpoints:
                         raise ValueError(f"the segment {seg.name} it counts is missing")
                     if sha256_file(seg) != digest:
                         raise ValueError(f"the segment {seg.name} it counts is damaged")
-                sim = Simulator.load_checkpoint(self.npz(slot), device=device, stream=stream)
+                sim = Simulator.from_checkpoint(self.npz(slot), device=device, stream=stream)
             except FileNotFoundError:
                 say(f"checkpoint ckpt_{slot}.npz (step {step}) is missing{older}")
                 continue

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import resources as R
+from . import resources
 from .config import Sweep
 from .geometry import Box, triangular_lattice
 from .identity import BatchSpec
@@ -179,7 +179,7 @@ class RateModel:
             each = [b.B * b.N * b.L**2 * steps / self.rate(b.B * b.N) * load + STARTUP_SECONDS["cpu"] for b in batches]
             return makespan(each, self.processes)
         start = STARTUP_SECONDS["cuda"]
-        k = R.device_share(cfg)
+        k = resources.device_share(cfg)
         waves = [batches[i : i + k] for i in range(0, len(batches), k)]
         compute = sum(sum(b.B * b.N * b.L**2 for b in w) * steps / self.rate(sum(b.B * b.N for b in w)) for w in waves)
         return compute + start * len(batches)
@@ -204,12 +204,12 @@ def rate_model(cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: boo
     if for_device:
         return RateModel(for_device, gpu=True)
     if device.startswith("cuda"):
-        free = R.device_free(device)
+        free = resources.device_free(device)
         return RateModel(free[1] if free else device, gpu=True)
     if not calibrate or not batches:
         return None
     cpu = calibrate_cpu(cfg, max(batches, key=lambda b: b.B * b.N * b.L**2))
-    return RateModel("CPU", gpu=False, cpu=cpu, processes=R.run_processes(cfg, device, batches))
+    return RateModel("CPU", gpu=False, cpu=cpu, processes=resources.run_processes(cfg, device, batches))
 
 
 def time_estimate(

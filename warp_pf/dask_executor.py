@@ -20,7 +20,7 @@ from .config import Sweep
 from .identity import manifest, manifest_id
 from .params import ConfigError
 from .rows import BatchResult
-from .simulator import init_warp
+from .warp_runtime import init_warp
 
 
 def _device_for_worker(device: str) -> str:

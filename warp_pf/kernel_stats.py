@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from ._version import add_version
 from .kernels import step_kernels
 from .params import ADVECTIONS, H_SUMS, LAPLACIANS
-from .simulator import init_warp
+from .warp_runtime import init_warp
 
 
 def tool(name: str) -> str | None:

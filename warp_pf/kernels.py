@@ -93,12 +93,11 @@ H_PHI0_MAX = 4.0  # largest φ0 the cap is checked for (transient 1.8 φ0 stays 
 PHI_CAP = 2.0 ** (H_CAP_BITS // 2)  # |φ| cap of the fixed-point block sums: √H_CAP = 16
 # The per-cell block sums of fixed-point h: Σφ² in counts of H_QUANTUM (the same counts h holds), Σφ and
 # the first moments in counts of M_QUANTUM = 2⁻²⁴ (≈ 6e-8, a float32 ulp at φ ≈ 1; a site's moment weight 2(j − C) ≤ L),
-# exact int64 sums at most H_MAX_SITES evolving sites a cell (the int64 bound N · 2⁴⁸ < 2⁶³ of h again)
+# exact int64 sums over at most H_MAX_CELLS evolving sites a cell (the int64 bound N · 2⁴⁸ < 2⁶³ of h again)
 M_FRAC_BITS = 24
 M_QUANTUM = 2.0**-M_FRAC_BITS
 M_SCALE = 2.0**M_FRAC_BITS
 M_HALF = 0.5 * M_QUANTUM  # the moments' unit (their weights are 2(j − C))
-H_MAX_SITES = H_MAX_CELLS
 
 
 @wp.func
@@ -124,16 +123,7 @@ def gauss(seed: wp.int32, step: wp.int32, like: Any):
     return r * wp.cos(two_pi * type(like)(u2))
 
 
-#: planted lane bugs of :func:`step_kernels`' test-only ``lane_fault`` (each a no-op at one lane per
-#: block, so only a launch with several lanes, CUDA or cooperative CPU blocks, can see it)
-LANE_FAULTS = ("stride", "reduction", "barrier")
-#: per-cell scratch columns the "barrier" fault accumulates into (after S_AREA; its tests allocate them)
-FAULT_SUMS = 6
-
-
-def step_kernels(
-    L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float", lane_fault: str | None = None
-) -> dict:
+def step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float") -> dict:
     """The per-cell kernels for one subdomain side, stencil pair, precision and h accumulation.
 
     Parameters
@@ -144,13 +134,6 @@ def step_kernels(
     precision : "float32" or "float64"
     h_sum : "float" (h in the working precision, float atomics) or "fixed" (int64 counts of
         ``H_QUANTUM``, integer atomics: order-independent)
-    lane_fault : test-only (tests/test_lanes.py), never set by the simulator: one planted lane bug of
-        :data:`LANE_FAULTS`, in a module of its own, to prove that the cooperative-block tests fail
-        when the kernels' lanes are wrong: ``"stride"`` — ``update``'s site loop stops ``nb − 1``
-        sites early (the lanes' partition off by one); ``"reduction"`` — the block sums keep each
-        lane's own value; ``"barrier"`` — the block sums go through per-cell global atomics (columns
-        1…5 of a ``sums`` of :data:`FAULT_SUMS` columns) that lane 0 reads, and the cell's new state
-        it writes, with no barrier after the other lanes' contributions and reads
 
     Returns
     -------
@@ -160,18 +143,16 @@ def step_kernels(
     of their own (``warp_pf_step_L{L}_{laplacian}{advection}_{precision}``, ``…_hfixed``
     for fixed-point h), compiled on first use.
     """
-    return _step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum), lane_fault)
+    return _step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum))
 
 
 @functools.cache
-def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str, lane_fault) -> dict:
+def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str, fault: str | None = None) -> dict:
+    """:func:`step_kernels`, and with ``fault`` the same kernels with one of the planted lane bugs the
+    cooperative-block tests build (tests/lane_faults.py, a module of its own each; never the simulator's)."""
     if h_sum not in ("float", "fixed"):
         raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
-    if lane_fault is not None and lane_fault not in LANE_FAULTS:
-        raise ValueError(f"lane_fault = {lane_fault!r}: allowed None or one of {LANE_FAULTS}")
-    if lane_fault == "barrier" and h_sum == "fixed":
-        raise ValueError("lane_fault = 'barrier' is planted in the float block sums: use h_sum = 'float'")
-    s = _shared(L, laplacian, advection, precision, h_sum == "fixed", lane_fault)
+    s = _shared(L, laplacian, advection, precision, h_sum == "fixed", fault)
     predict, correct = _area_implicit(s)
     return {
         "update": _euler(s),

@@ -16,8 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import config as C
-from . import resources as R
+from . import config, resources
 from .config import Sweep
 from .identity import PLAN_FORMAT, BatchSpec
 from .params import ConfigError
@@ -29,18 +28,18 @@ def batch_capacity(cfg: Sweep, n: int, L: int, device: str, replicas: int = 1) -
     (``replicas``: how many the group holds, which says whether it is cut for the CPU's processes)."""
     box = cfg.box(n)
     cap = cfg.run.max_batch
-    per = R.bytes_per_replica(cfg, n, box, L)
-    free = R.device_free(device)
+    per = resources.bytes_per_replica(cfg, n, box, L)
+    free = resources.device_free(device)
     if free is not None:
-        cap = min(cap, max(1, int(0.5 * free[0] / R.device_share(cfg) // per)))
+        cap = min(cap, max(1, int(0.5 * free[0] / resources.device_share(cfg) // per)))
     parts = cpu_parts(cfg, device, n, L, replicas)
-    avail, k = R.host_available(), (parts if parts > 1 else R.in_turns(cfg))
+    avail, k = resources.host_available(), (parts if parts > 1 else resources.in_turns(cfg))
     if avail is not None and k:
-        one = batch_cost(cfg, n, box, L, 1, device).host - R.BASELINE_HOST_BYTES
+        one = batch_cost(cfg, n, box, L, 1, device).host - resources.BASELINE_HOST_BYTES
         if cfg.run.executor == "local" and parts == 1:  # k batches in turns share one process (one baseline)
-            budget = (0.8 * avail - R.BASELINE_HOST_BYTES) / k
+            budget = (0.8 * avail - resources.BASELINE_HOST_BYTES) / k
         else:  # k worker processes, each with its own
-            budget = 0.8 * avail / k - R.BASELINE_HOST_BYTES
+            budget = 0.8 * avail / k - resources.BASELINE_HOST_BYTES
         cap = min(cap, max(1, int(budget // max(one, 1))))
     return cap
 
@@ -106,17 +105,17 @@ def cpu_parts(cfg: Sweep, device: str, n: int, L: int, replicas: int) -> int:
     One on a GPU; with ``run.processes`` = p > 1 on the CPU, p (at most one replica each) — for
     ``"auto"`` only while each part keeps :data:`~warp_pf.resources.SPLIT_MIN_UPDATES`.  A replica's
     results do not depend on its batch, so the cut changes no number in the tables."""
-    p = R.cpu_processes(cfg, device)
+    p = resources.cpu_processes(cfg, device)
     if p == 1:
         return 1
     parts = min(p, replicas)
-    avail = R.host_available()
+    avail = resources.host_available()
     if avail is not None:  # no more processes than the host memory holds, one replica each at least
         one = batch_cost(cfg, n, cfg.box(n), L, 1, device).host
         parts = min(parts, max(1, int(0.8 * avail // max(one, 1))))
     if cfg.run.processes == "auto":
         work = replicas * n * n * L * L * cfg.protocol.total_steps
-        parts = max(1, min(parts, int(work // R.SPLIT_MIN_UPDATES)))
+        parts = max(1, min(parts, int(work // resources.SPLIT_MIN_UPDATES)))
     return parts
 
 
@@ -140,7 +139,7 @@ def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
                 spec.d.append(d)
                 spec.Pe.append(pe)
                 spec.replica.append(r)
-                spec.seed.append(C.task_seed(g.seed, n, d, pe, r))
+                spec.seed.append(config.task_seed(g.seed, n, d, pe, r))
             batches.append(spec)
     return batches
 
@@ -186,7 +185,7 @@ def read_plan(path: Path, cfg: Sweep) -> tuple[list[BatchSpec] | None, str]:
         if b.box != cfg.box(b.n):
             return None, f"gives batch {b.id} the box {b.box[0]}×{b.box[1]}, not its N's"
         for d, pe, r, seed in zip(b.d, b.Pe, b.replica, b.seed, strict=True):
-            if seed != C.task_seed(cfg.grid.seed, b.n, d, pe, r):
+            if seed != config.task_seed(cfg.grid.seed, b.n, d, pe, r):
                 return (
                     None,
                     f"gives batch {b.id}'s replica (d = {d:g}, Pe = {pe:g}, #{r}) a seed that is not its task's",

@@ -19,7 +19,7 @@ from . import layout
 from .config import Sweep
 from .identity import BatchSpec
 from .params import ConfigError
-from .simulator import init_warp
+from .warp_runtime import init_warp
 
 BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
 

@@ -25,7 +25,7 @@ from dataclasses import replace
 import numpy as np
 import warp as wp
 
-from . import kernels as K
+from . import kernels
 from .files import atomic_save_npz
 from .geometry import Box, initial_disks, paper_box, triangular_lattice
 from .params import (
@@ -45,16 +45,16 @@ from .params import (
     param_table,
 )
 from .turns import drain
+from .warp_runtime import resolve_block_dim, resolve_device
 
 STATUS_NAMES = {
-    K.OK: "ok",
-    K.AREA_RUNAWAY: "area_runaway",
-    K.LEFT_SUBDOMAIN: "left_subdomain",
-    K.NON_FINITE: "non_finite",
+    kernels.OK: "ok",
+    kernels.AREA_RUNAWAY: "area_runaway",
+    kernels.LEFT_SUBDOMAIN: "left_subdomain",
+    kernels.NON_FINITE: "non_finite",
 }
-NO_FAIL = K.NO_FAIL
+NO_FAIL = kernels.NO_FAIL
 MAX_STEPS = np.iinfo(np.int32).max - 1
-_initialised = False
 
 
 def check_rules(model: ModelParams, nm: Numerics, d, Pe, dt, force: bool = False) -> None:
@@ -67,60 +67,6 @@ def check_rules(model: ModelParams, nm: Numerics, d, Pe, dt, force: bool = False
         check_point(d[b], Pe[b], model)
         check_range("dt", dt[b], 0.0, None, lo_open=True)
         check_stability(model, replace(nm, dt=float(dt[b])), d[b], force=force)
-
-
-#: CUDA's threads per cell block (the kernels' lanes); also the CPU's with cooperative blocks on
-CUDA_BLOCK_DIM = 128
-#: environment switch: ``WARP_PF_CPU_BLOCKS=1`` runs CPU launches with CUDA's block size as cooperative
-#: fibers (``wp.config.enable_cpu_blocks``), so the lane split, barriers and block reductions of the
-#: CUDA path run on the CPU too (about 4× slower than one lane per block; docs/performance.md)
-CPU_BLOCKS_ENV = "WARP_PF_CPU_BLOCKS"
-
-
-def init_warp() -> None:
-    """Initialise Warp once, quietly; with ``WARP_PF_CPU_BLOCKS=1`` CPU blocks become cooperative."""
-    global _initialised
-    if not _initialised:
-        wp.config.log_level = wp.LOG_WARNING
-        flag = os.environ.get(CPU_BLOCKS_ENV, "0").strip()
-        if flag not in ("", "0", "1"):
-            raise ConfigError(f"{CPU_BLOCKS_ENV} = {flag!r}: allowed 0 or 1")
-        if flag == "1":
-            wp.config.enable_cpu_blocks = True
-        wp.init()
-        _initialised = True
-
-
-def cpu_blocks() -> bool:
-    """Whether CPU launches run CUDA's block semantics (cooperative fibers, Warp ≥ 1.18)."""
-    return bool(wp.config.enable_cpu_blocks)
-
-
-def resolve_block_dim(device: str, block_dim: int | None = None) -> int:
-    """Threads per cell block a launch on ``device`` uses.
-
-    CUDA: ``block_dim`` (default :data:`CUDA_BLOCK_DIM`).  CPU: one lane per block (Warp's
-    historical CPU model, the fastest there) unless cooperative blocks are on
-    (:func:`cpu_blocks`), when the CPU runs the same block size as CUDA would.
-    """
-    bd = CUDA_BLOCK_DIM if block_dim is None else int(block_dim)
-    if not 1 <= bd <= 1024:
-        raise ConfigError(f"block_dim = {bd}: allowed 1 … 1024")
-    if device == "cpu" and not cpu_blocks():
-        return 1
-    return bd
-
-
-def resolve_device(device: str = "auto") -> str:
-    """``"auto"`` picks the first CUDA device when one is present, else the CPU."""
-    init_warp()
-    if device == "auto":
-        return "cuda:0" if wp.is_cuda_available() else "cpu"
-    if device.startswith("cuda") and not wp.is_cuda_available():
-        raise ConfigError(f"device = {device!r}: no CUDA device is available; use 'cpu' or 'auto'")
-    if device != "cpu" and not device.startswith("cuda"):
-        raise ConfigError(f"device = {device!r}: allowed 'auto', 'cpu', 'cuda' or 'cuda:N'")
-    return device
 
 
 def cell_seeds(seed: int, n_cells: int) -> np.ndarray:
@@ -148,17 +94,16 @@ class Simulator:
     model, numerics : constants and discretisation
     device : "auto", "cpu" or "cuda[:N]"
     force : run settings past the stability bound (for stability studies)
-    step : value of the step counter (resumed runs)
-    shift : (B, N, 2) pending re-centring shifts (resumed runs)
-    h : (B, Ly, Lx) h field consistent with ``phi`` (resumed runs; rebuilt if None): float, or
-        with ``numerics.h_sum = "fixed"`` the int64 counts of ``kernels.H_QUANTUM`` that
-        :meth:`state_dict` saves (a float h is converted either way; one step rebuilds h from φ)
     dt : (B,) per-replica time steps (default ``numerics.dt`` for all); for stability studies
     block_dim : threads per cell block (default 128); on the CPU only with cooperative blocks on
         (``WARP_PF_CPU_BLOCKS=1``), else 1 there (see :func:`resolve_block_dim`)
     stream : on CUDA, run on a stream of its own (so that several simulators advancing in turn
         overlap on the card, see :meth:`advancing`); every launch, graph and copy of this
         simulator then goes to that stream and host reads wait for it alone.  No effect on CPU.
+
+    A run stopped and resumed comes back through :meth:`from_checkpoint` (a file) or :meth:`from_state`
+    (the arrays of :meth:`state_dict`), which also restore the step counter, pending shifts, h and the
+    replicas' health.
     """
 
     def __init__(
@@ -174,6 +119,30 @@ class Simulator:
         numerics: Numerics | None = None,
         device: str = "auto",
         force: bool = False,
+        dt=None,
+        block_dim: int | None = None,
+        stream: bool = False,
+    ):
+        self._build(phi, offsets, theta, d, Pe, seeds, box, model, numerics, device, force, dt, block_dim, stream)
+
+    @classmethod
+    def from_state(
+        cls,
+        phi: np.ndarray,
+        offsets: np.ndarray,
+        theta: np.ndarray,
+        d,
+        Pe,
+        seeds,
+        box: Box,
+        model: ModelParams | None = None,
+        numerics: Numerics | None = None,
+        device: str = "auto",
+        force: bool = False,
+        dt=None,
+        block_dim: int | None = None,
+        stream: bool = False,
+        *,
         step: int = 0,
         shift: np.ndarray | None = None,
         h: np.ndarray | None = None,
@@ -182,10 +151,50 @@ class Simulator:
         status: np.ndarray | None = None,
         fail_step: np.ndarray | None = None,
         border_max: np.ndarray | None = None,
-        dt=None,
-        block_dim: int | None = None,
-        stream: bool = False,
-    ):
+    ) -> Simulator:
+        """A simulator in a saved state: the constructor's arguments, and what a run adds to them.
+
+        Parameters
+        ----------
+        step : value of the step counter
+        shift : (B, N, 2) pending re-centring shifts
+        h : (B, Ly, Lx) h field consistent with ``phi`` (rebuilt if None): float, or with
+            ``numerics.h_sum = "fixed"`` the int64 counts of ``kernels.H_QUANTUM`` that
+            :meth:`state_dict` saves (a float h is converted either way; one step rebuilds h from φ)
+        sums, com : (B, N, ·) the block sums and centres that go with ``h`` (all three, or none)
+        status, fail_step, border_max : (B,) the replicas' health so far
+        """
+        sim = cls.__new__(cls)
+        restore = dict(
+            step=step, shift=shift, h=h, sums=sums, com=com, status=status, fail_step=fail_step, border_max=border_max
+        )
+        sim._build(
+            phi, offsets, theta, d, Pe, seeds, box, model, numerics, device, force, dt, block_dim, stream, restore
+        )
+        return sim
+
+    def _build(
+        self,
+        phi,
+        offsets,
+        theta,
+        d,
+        Pe,
+        seeds,
+        box,
+        model,
+        numerics,
+        device,
+        force,
+        dt,
+        block_dim,
+        stream,
+        restore=None,
+    ) -> None:
+        """The constructor's work; ``restore``: :meth:`from_state`'s saved state (None: a fresh start)."""
+        r = restore or {}
+        step, shift, h, sums, com = r.get("step", 0), r.get("shift"), r.get("h"), r.get("sums"), r.get("com")
+        status, fail_step, border_max = r.get("status"), r.get("fail_step"), r.get("border_max")
         self.model = model or ModelParams()
         self.numerics = numerics or Numerics()
         self.box = box
@@ -198,15 +207,15 @@ class Simulator:
         if L != nm.L:
             raise ConfigError(f"phi subdomain side {L} differs from numerics.L = {nm.L}")
         if nm.h_sum == "fixed":
-            if N > K.H_MAX_CELLS:
+            if N > kernels.H_MAX_CELLS:
                 raise ConfigError(
-                    f"numerics.h_sum = 'fixed' holds at most {K.H_MAX_CELLS} cells per replica "
+                    f"numerics.h_sum = 'fixed' holds at most {kernels.H_MAX_CELLS} cells per replica "
                     f"(int64 range of a site's sum), got N = {N}; use h_sum = 'float'"
                 )
-            if self.model.phi0 > K.H_PHI0_MAX:
+            if self.model.phi0 > kernels.H_PHI0_MAX:
                 raise ConfigError(
-                    f"numerics.h_sum = 'fixed' caps one cell's φ² at {K.H_CAP:g}, checked for "
-                    f"model.phi0 ≤ {K.H_PHI0_MAX:g}; got phi0 = {self.model.phi0:g}; use h_sum = 'float'"
+                    f"numerics.h_sum = 'fixed' caps one cell's φ² at {kernels.H_CAP:g}, checked for "
+                    f"model.phi0 ≤ {kernels.H_PHI0_MAX:g}; got phi0 = {self.model.phi0:g}; use h_sum = 'float'"
                 )
         if box.Lx < L or box.Ly < L:
             raise ConfigError(
@@ -240,14 +249,14 @@ class Simulator:
         wdt = wp.float32 if dtype == np.float32 else wp.float64
         self.wdtype = wdt
 
-        # stored with a zero margin of K.PAD sites; the K.HELD outer rings are held at 0
-        self._kern = K.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision, nm.h_sum)
-        P, LP, R = K.PAD, self._kern["LP"], K.HELD
+        # stored with a zero margin of kernels.PAD sites; the kernels.HELD outer rings are held at 0
+        self._kern = kernels.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision, nm.h_sum)
+        P, LP, R = kernels.PAD, self._kern["LP"], kernels.HELD
         padded = np.zeros((B, N, LP, LP), dtype)
         padded[:, :, P + R : P + L - R, P + R : P + L - R] = phi[:, :, R : L - R, R : L - R]
         self.phi = [wp.array(padded, dtype=wdt, device=dev), wp.zeros(padded.shape, dtype=wdt, device=dev)]
         # three h buffers in rotation (read, scatter into, clear for the next step); int64 counts
-        # of K.H_QUANTUM with h_sum = "fixed"
+        # of kernels.H_QUANTUM with h_sum = "fixed"
         hdt = self._kern["h_dtype"]
         self.h = [wp.zeros((B, box.Ly, box.Lx), dtype=hdt, device=dev) for _ in range(3)]
         # flat views: the kernels index the per-site arrays with one integer
@@ -261,7 +270,7 @@ class Simulator:
         sh = np.zeros((B, N, 2), np.int32) if shift is None else np.asarray(shift, np.int32)
         self.shift = wp.array(sh, dtype=wp.int32, device=dev)
         self.com = wp.zeros((B, N, 2), dtype=wdt, device=dev)
-        self.sums = wp.zeros((B, N, K.N_SUMS), dtype=wdt, device=dev)
+        self.sums = wp.zeros((B, N, kernels.N_SUMS), dtype=wdt, device=dev)
         self.quad = wp.zeros((B, N, 3), dtype=wdt, device=dev) if nm.integrator == "area_implicit" else None
         st = np.zeros(B, np.int32) if status is None else np.asarray(status, np.int32)
         fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
@@ -282,7 +291,7 @@ class Simulator:
                 raise ConfigError("a state with pending shifts needs its saved h, sums and com")
         else:
             self.h[self._hq].assign(self._h_stored(np.asarray(h)))
-            self.sums.assign(np.asarray(sums, dtype)[:, :, : K.N_SUMS])
+            self.sums.assign(np.asarray(sums, dtype)[:, :, : kernels.N_SUMS])
             self.com.assign(np.asarray(com, dtype))
         if self.stream is not None:  # the uploads above ran on the device's current stream
             self.stream.wait_stream(wp.get_device(dev).stream)
@@ -293,9 +302,9 @@ class Simulator:
         """A given h (float, or int64 fixed-point counts) as this simulator's h buffers hold it."""
         fixed = self.numerics.h_sum == "fixed"
         if np.issubdtype(h.dtype, np.integer):
-            return h.astype(np.int64) if fixed else (h * K.H_QUANTUM).astype(self.numerics.np_dtype)
+            return h.astype(np.int64) if fixed else (h * kernels.H_QUANTUM).astype(self.numerics.np_dtype)
         if fixed:
-            return np.round(np.minimum(h.astype(np.float64), self.N * K.H_CAP) * K.H_SCALE).astype(np.int64)
+            return np.round(np.minimum(h.astype(np.float64), self.N * kernels.H_CAP) * kernels.H_SCALE).astype(np.int64)
         return h.astype(self.numerics.np_dtype)
 
     # ------------------------------------------------------------------ builders
@@ -607,7 +616,7 @@ class Simulator:
             "step": self.step,
             "position": off.astype(np.float64) + com.astype(np.float64),
             "theta": theta.astype(np.float64),
-            "area": sums[:, :, K.S_AREA].astype(np.float64) / self.model.area0,
+            "area": sums[:, :, kernels.S_AREA].astype(np.float64) / self.model.area0,
         }
 
     def fields(self) -> tuple[np.ndarray, np.ndarray]:
@@ -617,14 +626,14 @@ class Simulator:
 
     def _window(self, buf) -> np.ndarray:
         """The L × L subdomains of a padded field buffer, as a NumPy copy."""
-        P = K.PAD
+        P = kernels.PAD
         return np.ascontiguousarray(self._host(buf)[:, :, P : P + self.L, P : P + self.L])
 
     def global_h(self) -> np.ndarray:
         """h(r) = Σ φ² of the current fields, (B, Ly, Lx), in the working precision."""
         h = self._host(self.h[self._hq])
         if self.numerics.h_sum == "fixed":
-            return (h * K.H_QUANTUM).astype(self.numerics.np_dtype)
+            return (h * kernels.H_QUANTUM).astype(self.numerics.np_dtype)
         return h.copy()
 
     @property
@@ -703,17 +712,19 @@ class Simulator:
         }
 
     def save_checkpoint(self, path: str | os.PathLike) -> None:
-        """Write the full state atomically; :meth:`load_checkpoint` resumes it exactly."""
+        """Write the full state atomically; :meth:`from_checkpoint` resumes it exactly."""
         atomic_save_npz(path, **self.state_dict())
 
     @classmethod
-    def load_checkpoint(cls, path: str | os.PathLike, device: str = "auto", **kw) -> Simulator:
+    def from_checkpoint(cls, path: str | os.PathLike, device: str = "auto", **kw) -> Simulator:
+        """The simulator :meth:`save_checkpoint` wrote to ``path``, exactly as it was (``kw``: how it runs here,
+        e.g. ``stream``, ``block_dim``)."""
         with np.load(path) as z:
             s = {k: z[k] for k in z.files}
         meta = json.loads(str(s["meta"]))
         model = ModelParams(**meta["model"])
         numerics = Numerics.from_dict(meta["numerics"])
-        sim = cls(
+        sim = cls.from_state(
             s["phi"],
             s["offsets"],
             s["theta"],

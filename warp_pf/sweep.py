@@ -59,8 +59,8 @@ from .reports.figures import draw_phase_diagram
 from .resources import check_resources, existing_ancestor
 from .results import ResultsDir
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
-from .simulator import resolve_device
 from .tables import finish
+from .warp_runtime import resolve_device
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
