@@ -202,21 +202,22 @@ def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
         return False
 
     rel = lambda p: str(p.relative_to(out))  # noqa: E731
-    for f in sorted(out.glob("tables/batch_*.json")):
+    rd = ResultsDir(out)
+    for f in rd.table_files():
         try:
             man = json.loads(f.read_text())["manifest"]
         except (OSError, ValueError, KeyError, TypeError):
             continue
         if check(rel(f), man):
             mine.add(int(man["batch"]))
-    for f in sorted(out.glob("tables/replicas_batch_*.csv")):
+    for f in rd.legacy_table_files():
         foreign.append(f"{rel(f)} (written by an older warp_pf, without a manifest)")
-    for f in sorted(out.glob("batches/batch_*/manifest.json")):
+    for f in rd.running_manifests():
         try:
             check(rel(f.parent), json.loads(f.read_text()))
         except (OSError, ValueError):
             continue
-    for f in sorted(out.glob("trajectories/batch_*.h5")):
+    for f in rd.trajectory_files():
         try:
             check(rel(f), h5md_manifest(f)["manifest"])
         except ValueError as e:
@@ -312,7 +313,7 @@ def prepare_results_dir(out: Path, cfg: Sweep, new_run: bool, lock: ResultsLock,
         lock.release()
         print(f"moved the previous run to {aside}", file=sys.stderr)
         return new
-    for tmp in [*out.glob(".*.tmp"), *out.glob("tables/.*.tmp"), *out.glob("trajectories/.*.tmp")]:
+    for tmp in ResultsDir(out).temporary_files():
         tmp.unlink(missing_ok=True)  # writes a kill interrupted
     return lock
 
