@@ -26,8 +26,8 @@ from warp_pf import config as C
 from warp_pf import cost_model as CM
 from warp_pf import plan as P
 from warp_pf import resources as R
+from warp_pf.rows import CSV_TIMING
 from warp_pf.sweep import ResultsLock, main
-from warp_pf.tables import CSV_TIMING
 
 TIMING_COLUMNS = tuple(CSV_TIMING.values())  # the per-batch timing replicas.csv repeats: where, not what
 
@@ -171,7 +171,7 @@ def test_tiny_grid_end_to_end(tmp_path, capsys):
     err = capsys.readouterr().err
     assert re.search(r"step 700/700 .* site-upd/s ETA", err), err
     # the figure tool adds |Ψ6| series/PDFs and MSD curves from the same directory
-    from warp_pf.analysis.phase_diagram import main as figures
+    from warp_pf.reports.phase_diagram import main as figures
 
     assert figures([str(out), "--points", "0.1,1.0", "2.0,3.0"]) == 0
     for name in ("psi6_series", "msd"):
@@ -319,7 +319,7 @@ def test_field_snapshots_that_do_not_fit_the_disk_are_refused_also_by_the_dry_ru
 
 
 def test_cuda_device_missing_is_refused(tmp_path, capsys):
-    from warp_pf.simulator import init_warp
+    from warp_pf.warp_runtime import init_warp
 
     init_warp()
     import warp as wp
@@ -490,36 +490,8 @@ def test_blown_up_point_is_marked_the_rest_goes_on_and_the_exit_code_says_so(tmp
     assert pts.loc[0.005, "label_A"] == "failed" and pts.loc[0.005, "n_ok"] == 0
 
 
-def test_modules_import_downward_only():
-    """identity → resources → plan → cost_model; identity → batch → tables → sweep → merge: each module imports
-    only those below it (executors use the batch module, the batch knows nothing of packing or costs, nothing
-    imports a CLI)."""
-    runner = ["identity", "resources", "plan", "cost_model", "batch", "tables", "executors", "dask_executor"]
-    clis = {"sweep", "merge"}
-    below = {
-        "config": {*runner, *clis},
-        "identity": {*runner[1:], *clis},
-        "resources": {*runner[2:], *clis},
-        "plan": {*runner[3:], *clis},
-        "cost_model": {*runner[4:], *clis},
-        "batch": {"resources", "plan", "cost_model", "tables", "executors", "dask_executor", *clis},
-        "tables": {"resources", "plan", "cost_model", "executors", "dask_executor", *clis},
-        "executors": {"tables", *clis},
-        "dask_executor": {"executors", "tables", *clis},
-        "sweep": {"merge"},
-        "progress": {*runner, *clis},
-    }
-    for mod, banned in below.items():
-        tree = ast.parse((ROOT / "warp_pf" / f"{mod}.py").read_text())
-        imported = set()
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
-                imported.add((node.module or "").split(".")[0])
-                imported |= {a.name for a in node.names if node.module is None}
-            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("warp_pf."):
-                imported.add(node.module.split(".")[1])
-        assert not imported & banned, (mod, imported & banned)
-    # the parameter table is read by named columns only
+def test_the_parameter_table_is_read_by_named_columns_only():
+    """The layering itself is tests/test_layers.py's; here: the batch reads the parameter table by name."""
     assert not re.search(r"table\[[^\]]*,\s*\d+\]", (ROOT / "warp_pf" / "batch.py").read_text())
 
 
@@ -541,20 +513,17 @@ def _project_imports(path):
 
 
 def test_the_analysis_reads_arrays_and_files_only_and_imports_are_at_the_top():
-    """warp_pf.analysis imports no simulator, runner or driver module (only the result-file readers); the
-    installed package never imports the clone's drivers (top-level analysis/); the project's own modules are
-    imported at the top of a file, where a reader sees the dependency (the optional Dask executor and the hexatic
-    CLI's hand-over aside)."""
-    allowed_in_analysis = {"..h5md", "..files", "..geometry", "..params", ".._version"}
+    """warp_pf.analysis imports nothing of warp_pf but itself (observables on arrays); the installed package
+    never imports the clone's drivers (top-level analysis/); the project's own modules are imported at the top of
+    a file, where a reader sees the dependency (the optional Dask executor and the merge's figure aside)."""
     for path in sorted((ROOT / "warp_pf" / "analysis").glob("*.py")):
         for name, _ in _project_imports(path):
-            assert name.startswith(".") and not name.startswith("..") or name in allowed_in_analysis, (path.name, name)
+            assert name.startswith(".") and not name.startswith(".."), (path.name, name)
     for path in sorted((ROOT / "warp_pf").rglob("*.py")):
         for name, at_top in _project_imports(path):
             assert not name.startswith("analysis"), (path.name, name)
-            # the optional Dask executor; and the hexatic CLI's entry, which hands over to the report module that
-            # imports it (a cycle at the top)
-            late = {".dask_executor", ".hexatic_report"}
+            # the optional Dask executor; and the merge's figure (the figure module switches matplotlib's backend)
+            late = {".dask_executor", ".reports.figures"}
             assert at_top or name in late, f"{path.relative_to(ROOT)}: in-function import of {name}"
 
 
@@ -608,7 +577,7 @@ def test_the_analysis_the_config_and_the_identity_import_without_warp():
     """What reads results and checks them (the analysis, the config, a batch's identity) needs no GPU stack."""
     code = (
         "import sys, warp_pf.analysis.phases, warp_pf.analysis.msd, warp_pf.analysis.structure, "
-        "warp_pf.analysis.phase_diagram, warp_pf.config, warp_pf.identity; "
+        "warp_pf.reports.figures, warp_pf.results, warp_pf.config, warp_pf.identity; "
         "print(sorted(m for m in sys.modules if m == 'warp' or m == 'warp_pf.simulator'))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
