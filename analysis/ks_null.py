@@ -29,7 +29,7 @@ shifted by half a spacing) of an ideal triangular torus, n × n cells, R replica
 
 A planted effect (negative defects' values + ``effect``, positive ones' − ``effect``, the SM's sign)
 checks that the lattice null still finds one.  ``report()`` gives the rows of the table in
-docs/model.md §5 (KS tests); the run takes a few minutes on one core.
+docs/model.md §5 (KS tests); the whole study takes ≈ 20 min on one core, 4–9 min a null (``--only``).
 """
 
 from __future__ import annotations
