@@ -66,7 +66,6 @@ import pandas as pd
 
 from . import config as C
 from ._version import add_version
-from .analysis.phase_diagram import draw_phase_diagram
 from .config import Sweep
 from .files import atomic_write_json
 from .identity import BatchSpec, code_version
@@ -411,7 +410,10 @@ def write_merge(paths: OutPaths, m: Merged) -> None:
     atomic_write_json(build / "config.json", m.cfg.raw)
     write_tables(build, m.rows, m.points)
     if m.cfg.analysis.figure and len(m.points):
-        draw_phase_diagram(m.points, build / "figures")  # its thresholds from build/config.json
+        # the figure module switches matplotlib's backend: imported here, where the merge draws, not on import
+        from .reports.figures import draw_phase_diagram
+
+        draw_phase_diagram(m.points, build / "figures", sweep=m.cfg)
     files = [p.relative_to(build).as_posix() for p in build.rglob("*") if not p.is_dir()]
     # last: a build without it is not a merge; the files it lists are the only ones a later merge replaces
     atomic_write_json(build / "merge.json", {**m.doc, "files": sorted([*files, "merge.json"])})
