@@ -71,7 +71,8 @@ from .files import atomic_write_json
 from .identity import BatchSpec, code_version
 from .params import ConfigError
 from .plan import point_order, read_plan, shard_assignment
-from .sweep import ResultsLock, Terminated, check_output_path, first_foreign, lock_holder
+from .results import first_foreign
+from .sweep import ResultsLock, Terminated, check_output_path, lock_holder
 from .tables import aggregate, finished_batch, sort_rows, write_tables
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_TERMINATED = 0, 1, 2, 3, 143

@@ -18,6 +18,8 @@ trajectories: a new reader goes here, so a change of the layout is made in one p
 from __future__ import annotations
 
 import json
+import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,22 +31,46 @@ from .config import Sweep, reload
 from .h5md import read_h5md
 from .params import ConfigError
 
-#: entries that mark a directory as a warp_pf RESULTS_DIR
-RESULT_ENTRIES = frozenset(
-    {
-        ".lock",
-        "config.json",
-        "versions.json",
-        "plan.json",
-        "tables",
-        "batches",
-        "trajectories",
-        "figures",
-        "replicas.csv",
-        "points.csv",
-        "structure.csv",
-    }
+#: every path warp_pf writes into a RESULTS_DIR (relative, a directory with a trailing "/"): the sweep's files
+#: and those its analysis tools add there (figures, hexatic/structure tables, movies).  Anything else in a
+#: RESULTS_DIR is someone else's, and the sweep refuses to run there (it never deletes such a file).
+_TMP = r"\.[^/]*\.tmp"  # an atomic write a kill interrupted (warp_pf.files.temporary)
+_FIGURES = (  # warp_pf.reports: figures (the sweep's too), curves, hexatic_figures
+    r"(phase_diagram|phase_diagram_sl|psi6_series|msd|fss_collapse_d[^/]*|hexatic_correlations|cluster_sizes|chi6"
+    r"|defect_clusters_N[^/]*)\.(png|pdf)|phase_diagram_labels\.csv"
 )
+RESULTS_DIR_PATHS = re.compile(
+    rf"\.lock|\.warp_pf-probe-[^/]*|{_TMP}|(config|versions|plan)\.json|(replicas|points|batches|structure)\.csv"
+    r"|hexatic\.csv|hexatic_correlations\.npz|defect_clusters\.csv|(tables|trajectories|batches|figures|movies)/"
+    rf"|tables/(batch_\d+\.json|replicas_batch_\d+\.csv|{_TMP})|trajectories/(batch_\d+\.h5|{_TMP})"
+    rf"|batches/batch_\d+/(manifest\.json|ckpt_[01]\.(npz|json)|seg_\d+\.npz|{_TMP})?"
+    rf"|figures/({_FIGURES}|{_TMP})|movies/movie_[^/]*"
+)
+
+
+def first_foreign(out: Path, own) -> str | None:
+    """The first entry under ``out`` (sorted, depth first; relative, a directory with a trailing "/") that
+    ``own(path)`` does not claim: a claimed directory is searched, a symbolic link is never followed.
+    None when every entry is claimed."""
+    for e in sorted(os.scandir(out), key=lambda e: e.name):
+        is_dir = e.is_dir(follow_symlinks=False)
+        rel = e.name + ("/" if is_dir else "")
+        if not own(rel):
+            return rel
+        if is_dir:
+            inner = first_foreign(Path(e.path), lambda r, d=rel: own(d + r))
+            if inner is not None:
+                return rel + inner
+    return None
+
+
+def _is_config(path: Path) -> bool:
+    """Whether ``path`` is a config.json a sweep wrote (a warp_pf config that validates)."""
+    try:
+        reload(json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError, AttributeError, KeyError, RecursionError, ConfigError):
+        return False
+    return True
 
 
 def decode_status(values) -> np.ndarray:
@@ -144,6 +170,17 @@ class ResultsDir:
 
     def batch(self, id: int) -> BatchFiles:
         return BatchFiles(self.path, id)
+
+    def written_by_sweep(self) -> bool:
+        """Whether a sweep has written here: its ``.lock`` (the first thing a sweep writes, never removed), a
+        ``config.json`` that is a warp_pf config, or a batch's directory or table (what
+        :func:`warp_pf.batch.run_batch` writes first and last; a directory also when a kill left it partly written)."""
+        return (
+            (self.path / ".lock").is_file()
+            or _is_config(self.config)
+            or any(p.is_dir() for p in self.path.glob("batches/batch_*"))
+            or any(self.path.glob("tables/batch_*.json"))
+        )
 
     # -------------------------------------------------------------- what it holds
     def trajectory_files(self, recursive: bool = False) -> list[Path]:

@@ -34,7 +34,6 @@ import fcntl
 import json
 import os
 import platform
-import re
 import socket
 import tempfile
 import time
@@ -58,29 +57,13 @@ from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
 from .reports.figures import draw_phase_diagram
 from .resources import check_resources, existing_ancestor
-from .results import ResultsDir
+from .results import RESULTS_DIR_PATHS, ResultsDir, first_foreign
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
 from .warp_runtime import resolve_device
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
-
-#: every path warp_pf writes into a RESULTS_DIR (relative, a directory with a trailing "/"): the sweep's files
-#: and those its analysis tools add there (figures, hexatic/structure tables, movies).  Anything else in a
-#: RESULTS_DIR is someone else's, and the sweep refuses to run there (it never deletes such a file).
-_TMP = r"\.[^/]*\.tmp"  # an atomic write a kill interrupted (warp_pf.files.temporary)
-_FIGURES = (  # warp_pf.reports: figures (the sweep's too), curves, hexatic_figures
-    r"(phase_diagram|phase_diagram_sl|psi6_series|msd|fss_collapse_d[^/]*|hexatic_correlations|cluster_sizes|chi6"
-    r"|defect_clusters_N[^/]*)\.(png|pdf)|phase_diagram_labels\.csv"
-)
-RESULTS_DIR_PATHS = re.compile(
-    rf"\.lock|\.warp_pf-probe-[^/]*|{_TMP}|(config|versions|plan)\.json|(replicas|points|batches|structure)\.csv"
-    r"|hexatic\.csv|hexatic_correlations\.npz|defect_clusters\.csv|(tables|trajectories|batches|figures|movies)/"
-    rf"|tables/(batch_\d+\.json|replicas_batch_\d+\.csv|{_TMP})|trajectories/(batch_\d+\.h5|{_TMP})"
-    rf"|batches/batch_\d+/(manifest\.json|ckpt_[01]\.(npz|json)|seg_\d+\.npz|{_TMP})?"
-    rf"|figures/({_FIGURES}|{_TMP})|movies/movie_[^/]*"
-)
 
 
 # ---------------------------------------------------------------------- lock
@@ -155,38 +138,13 @@ def _read_holder(fd: int) -> str:
 
 
 # ---------------------------------------------------------------------- output directory
-def first_foreign(out: Path, own) -> str | None:
-    """The first entry under ``out`` (sorted, depth first; relative, a directory with a trailing "/") that
-    ``own(path)`` does not claim: a claimed directory is searched, a symbolic link is never followed.
-    None when every entry is claimed."""
-    for e in sorted(os.scandir(out), key=lambda e: e.name):
-        is_dir = e.is_dir(follow_symlinks=False)
-        rel = e.name + ("/" if is_dir else "")
-        if not own(rel):
-            return rel
-        if is_dir:
-            inner = first_foreign(Path(e.path), lambda r, d=rel: own(d + r))
-            if inner is not None:
-                return rel + inner
-    return None
-
-
-def _is_config(path: Path) -> bool:
-    """Whether ``path`` is a config.json a sweep wrote (a warp_pf config that validates)."""
-    try:
-        C.reload(json.loads(path.read_text()))
-    except (OSError, ValueError, TypeError, AttributeError, KeyError, RecursionError, ConfigError):
-        return False
-    return True
-
-
 def check_output_path(out: Path, contents: bool = True) -> None:
     """Refuse an output path that cannot be a RESULTS_DIR (writes nothing).
 
     With ``contents``, an existing directory must be empty or a sweep's own: proven by its ``.lock`` (the first
     thing a sweep writes there, never removed), a ``config.json`` that is a warp_pf config or a batch's directory
     or table (what :func:`warp_pf.batch.run_batch` writes first and last), and holding nothing but what warp_pf
-    writes there (:data:`RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
+    writes there (:data:`warp_pf.results.RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
     anc = existing_ancestor(out)
@@ -194,12 +152,7 @@ def check_output_path(out: Path, contents: bool = True) -> None:
         raise ConfigError(f"run.output = {str(out)!r}: {anc} is a file, so the directory cannot be created")
     if contents and out.is_dir():  # before the probe below: nothing is written into a directory that is not ours
         try:
-            ours = (
-                (out / ".lock").is_file()
-                or _is_config(out / "config.json")
-                or any(p.is_dir() for p in out.glob("batches/batch_*"))  # also one a kill left partly written
-                or any(out.glob("tables/batch_*.json"))
-            )
+            ours = ResultsDir(out).written_by_sweep()
             foreign = first_foreign(out, lambda rel: ours and RESULTS_DIR_PATHS.fullmatch(rel) is not None)
         except OSError as e:
             raise ConfigError(f"run.output = {str(out)!r}: cannot read it ({e.strerror or e})") from None
