@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from .errors import ConfigError  # noqa: F401  (params.ConfigError: the name every module imports)
 from .layout import HELD_RINGS
 
 # Column layout of the per-replica parameter table that the kernels read.
@@ -27,10 +28,6 @@ INTEGRATORS = ("euler", "area_implicit")
 H_SUMS = ("float", "fixed")
 L_RANGE = (9, 255)  # subdomain side [sites]
 DT_MAX = 100.0  # [δt]; far past every stability bound, a typo guard
-
-
-class ConfigError(ValueError):
-    """A setting is out of its allowed range; the message names field, value and range."""
 
 
 def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=False) -> None:

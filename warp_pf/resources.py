@@ -19,6 +19,7 @@ from . import layout
 from .config import Sweep
 from .identity import BatchSpec
 from .params import ConfigError
+from .paths import existing_ancestor
 from .warp_runtime import init_warp
 
 BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
@@ -266,14 +267,6 @@ class Resources:
     disk_path: str
     disk_need: int
     processes: int = 1  # CPU worker processes running the batches at once (cpu_processes)
-
-
-def existing_ancestor(p: Path) -> Path:
-    """``p`` or its nearest existing parent (where a directory to be made would live)."""
-    p = p.absolute()
-    while not p.exists() and p != p.parent:
-        p = p.parent
-    return p
 
 
 def check_resources(
