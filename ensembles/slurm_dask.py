@@ -15,17 +15,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from dask_jobqueue import SLURMCluster
 from distributed import Client
 
-from warp_pf import config as C
+from warp_pf.cli import EXIT_REFUSED
 from warp_pf.dask_executor import DaskExecutor
-from warp_pf.params import ConfigError
-from warp_pf.plan import plan
-from warp_pf.resources import check_resources
-from warp_pf.sweep import check_output_path, run_sweep
+from warp_pf.errors import ConfigError
+from warp_pf.sweep import load_sweep, run_sweep, setup
 
 
 def main(argv=None) -> int:
@@ -41,14 +38,12 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     # the batches run on the SLURM workers (one GPU each), not on this login node
     remote = [("run.device", "cuda:0"), ("run.executor", "dask"), ("run.scheduler", "slurm"), ("run.workers", 0)]
-    try:
-        cfg = C.resolve(C.load_toml(a.config), [C.parse_override(s) for s in a.set] + remote)
-        check_output_path(Path(cfg.run.output))
-        batches = plan(cfg, "cuda:0")
-        check_resources(cfg, batches, "cuda:0", Path(cfg.run.output))
+    try:  # the sweep's own checks and plan (shard, output path, batches, resources), planned for the workers' GPU
+        cfg = load_sweep(a.config, a.set, remote)
+        _, batches, _ = setup(cfg, "cuda:0")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_REFUSED
     cluster = SLURMCluster(
         queue=a.partition,
         account=a.account,

@@ -40,42 +40,41 @@ files the merge wrote) and the tables and figures.
 
 from __future__ import annotations
 
-import signal
 import sys
 
-
-def _terminated_early(signum, frame):
-    print("terminated (SIGTERM) before anything was merged", file=sys.stderr)
-    raise SystemExit(143)
-
+from .cli import (
+    EXIT_ERROR,
+    EXIT_INCOMPLETE,
+    EXIT_OK,
+    EXIT_REFUSED,
+    EXIT_TERMINATED,
+    ResultsLock,
+    Terminated,
+    check_output_path,
+    exit_early_on_sigterm,
+    lock_holder,
+    sigterm_raises,
+)
 
 if __name__ == "__main__":  # python -m warp_pf.merge: SIGTERM during the imports below gets its message too
-    signal.signal(signal.SIGTERM, _terminated_early)
+    exit_early_on_sigterm("anything was merged")
 # (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
 
 import argparse
-import ctypes
-import errno
 import json
 import os
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
-from . import config as C
 from ._version import add_version
-from .config import Sweep
-from .files import atomic_write_json
+from .config import Sweep, parse_override, reload, simulation_key
 from .identity import BatchSpec, code_version
+from .merge_output import Merged, OutPaths, check_out_contents, recover, write_merge
 from .params import ConfigError
 from .plan import point_order, read_plan, shard_assignment
-from .results import first_foreign
-from .sweep import ResultsLock, Terminated, check_output_path, lock_holder
-from .tables import aggregate, finished_batch, sort_rows, write_tables
-
-EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_TERMINATED = 0, 1, 2, 3, 143
+from .tables import aggregate, finished_batch, sort_rows
 
 
 def _count(n: int, what: str) -> str:
@@ -114,7 +113,7 @@ def open_shard(path: Path) -> Shard:
         raise _refuse(path, f"is in use by a sweep ({holder}); wait for it to finish")
     try:
         stored = json.loads((path / "config.json").read_text())
-        cfg = C.reload(stored)
+        cfg = reload(stored)
     except FileNotFoundError:
         raise _refuse(path, "config.json is missing (not a warp_pf RESULTS_DIR)") from None
     except ConfigError as e:
@@ -133,7 +132,7 @@ def open_shard(path: Path) -> Shard:
 
 
 def _first_difference(a: dict, b: dict) -> str:
-    ka, kb = C.simulation_key(a), C.simulation_key(b)
+    ka, kb = simulation_key(a), simulation_key(b)
     diff = sorted(k for k in set(ka) | set(kb) if ka.get(k) != kb.get(k))
     k = diff[0] if diff else "?"
     return f"{k} = {ka.get(k, 'default')!r} here, {kb.get(k, 'default')!r} there"
@@ -181,21 +180,6 @@ def check_shards(shards: list[Shard]) -> None:
                     f"point (N = {p[0] ** 2}, d = {p[1]:g}, Pe = {p[2]:g}) is also in {owner[p]}: shards overlap",
                 )
             owner[p] = s.path
-
-
-@dataclass
-class Merged:
-    """Everything a merge writes, computed (and every row checked) before anything is written."""
-
-    cfg: Sweep
-    rows: pd.DataFrame
-    points: pd.DataFrame
-    doc: dict
-    n_shards: int
-    n_points: int
-    missing: list[str]  # the stderr line about missing points ('' when none)
-    problems: list[str]  # trajectories that need attention
-    notes: list[str]
 
 
 def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) -> Merged:
@@ -301,137 +285,6 @@ def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) ->
     return Merged(cfg, rows, points, doc, len(shards), len(have), line, problems, notes)
 
 
-# ---------------------------------------------------------------------- the output directory
-@dataclass
-class OutPaths:
-    """--out and its siblings: the lock, the merge being built, the earlier merge during the swap."""
-
-    out: Path
-
-    @property
-    def lock(self) -> Path:
-        return self.out.parent / f".{self.out.name}.merge-lock"
-
-    @property
-    def building(self) -> Path:
-        return self.out.parent / f".{self.out.name}.merging"
-
-    @property
-    def replaced(self) -> Path:
-        return self.out.parent / f".{self.out.name}.replaced"
-
-
-def _sync_dir(path: Path) -> None:
-    """Make the renames in a directory durable (a crash after the merge returns keeps them)."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def recover(paths: OutPaths) -> str:
-    """Undo what a killed merge left (under the lock): the earlier merge back in place if the kill came
-    between the two renames of the swap, its build and its aside removed.  Says what it did ('' if nothing)."""
-    done = ""
-    if paths.replaced.exists():
-        if paths.out.exists():  # the swap was done; the earlier merge was being removed
-            shutil.rmtree(paths.replaced)
-        else:
-            os.rename(paths.replaced, paths.out)
-            _sync_dir(paths.out.parent)
-            done = "the earlier merge is back in place"
-    if paths.building.exists():
-        shutil.rmtree(paths.building)
-        done = done or "its partial output is removed"
-    return done
-
-
-def merged_files(out: Path) -> set[str] | None:
-    """The files an earlier merge at ``out`` wrote, as its ``merge.json`` lists them (relative paths, merge.json
-    included); None when there is no merge.json or it lists none (a merge of a warp_pf before the list)."""
-    try:
-        doc = json.loads((out / "merge.json").read_text())
-    except (OSError, ValueError, RecursionError):
-        return None
-    files = doc.get("files") if isinstance(doc, dict) else None
-    if not isinstance(files, list) or not all(isinstance(f, str) for f in files) or "merge.json" not in files:
-        return None
-    return set(files)
-
-
-def check_out_contents(out: Path, given: str) -> None:
-    """Refuse an --out that is not new, empty or an earlier merge proven by its ``merge.json``, whose listed files
-    are then all it may hold (a merge replaces its --out whole): the first other file is named.  Writes nothing."""
-    if not out.is_dir() or not any(out.iterdir()):
-        return
-    files = merged_files(out)
-    if files is not None:
-        dirs = {f"{p}/" for f in files for p in Path(f).parents if str(p) != "."}
-        foreign = first_foreign(out, lambda rel: rel in files or rel in dirs)
-        if foreign is None:
-            return
-        raise ConfigError(
-            f"--out {given}: holds {foreign}, which the earlier merge there did not write (its merge.json does not "
-            "list it), and a merge replaces its --out whole: move it away, or choose another --out"
-        )
-    if (out / "merge.json").exists():
-        raise ConfigError(
-            f"--out {given}: holds a merge whose merge.json lists no files (written by an older warp_pf, or damaged), "
-            "so its files cannot be told from others: move the directory away (or delete it), or choose another --out"
-        )
-    foreign = first_foreign(out, lambda rel: rel.endswith("/")) or first_foreign(out, lambda rel: False)
-    raise ConfigError(
-        f"--out {given}: holds {foreign} and no merge.json, so it is no earlier merge, and a merge replaces its "
-        "--out whole: move it away, or choose a new or empty --out"
-    )
-
-
-def _exchange(a: Path, b: Path) -> bool:
-    """Swap two directories in one step (Linux ``renameat2(RENAME_EXCHANGE)``), so that neither path is ever
-    absent.  False where the C library or the file system has no such swap (then two renames do it)."""
-    try:
-        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
-    except (OSError, AttributeError):
-        return False
-    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
-    at_fdcwd, rename_exchange = -100, 2
-    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
-        return True
-    err = ctypes.get_errno()
-    if err in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EOPNOTSUPP):
-        return False
-    raise OSError(err, os.strerror(err), str(b))
-
-
-def write_merge(paths: OutPaths, m: Merged) -> None:
-    """Build the merge beside --out and swap it into place (see the module doc)."""
-    build = paths.building
-    build.mkdir()
-    atomic_write_json(build / "config.json", m.cfg.raw)
-    write_tables(build, m.rows, m.points)
-    if m.cfg.analysis.figure and len(m.points):
-        # the figure module switches matplotlib's backend: imported here, where the merge draws, not on import
-        from .reports.figures import draw_phase_diagram
-
-        draw_phase_diagram(m.points, build / "figures", sweep=m.cfg)
-    files = [p.relative_to(build).as_posix() for p in build.rglob("*") if not p.is_dir()]
-    # last: a build without it is not a merge; the files it lists are the only ones a later merge replaces
-    atomic_write_json(build / "merge.json", {**m.doc, "files": sorted([*files, "merge.json"])})
-    _sync_dir(build)
-    if paths.out.exists():  # an earlier merge (or an empty directory)
-        if _exchange(build, paths.out):  # the new merge at --out, the earlier one where the build was
-            _sync_dir(paths.out.parent)
-            shutil.rmtree(build)
-            return
-        os.rename(paths.out, paths.replaced)  # no swap here: aside for the moment of the rename (recover())
-        _sync_dir(paths.out.parent)
-    os.rename(build, paths.out)
-    _sync_dir(paths.out.parent)
-    if paths.replaced.exists():
-        shutil.rmtree(paths.replaced)
-
-
 def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=print, argv=None) -> int:
     """Merge the RESULTS_DIRs ``dirs`` into ``out``; returns the exit code (refusals raise ConfigError).
 
@@ -527,9 +380,13 @@ def main(argv=None) -> int:
         help="relabel with another analysis setting (recomputed from the kept series; repeatable)",
     )
     a = p.parse_args(argv)
-    previous = signal.signal(signal.SIGTERM, _terminated)
+    with sigterm_raises():
+        return _main(a, argv)
+
+
+def _main(a, argv) -> int:
     try:
-        overrides = [C.parse_override(s) for s in a.set]
+        overrides = [parse_override(s) for s in a.set]
         out = check_out(a.out, a.dirs)
         command = ["python -m warp_pf.merge", *(sys.argv[1:] if argv is None else argv)]
         return merge([Path(d) for d in a.dirs], out, overrides, a.partial, argv=command)
@@ -545,12 +402,6 @@ def main(argv=None) -> int:
     except OSError as e:
         print(f"error: {e}\n{a.out} holds the earlier merge or none, never a mixture; rerun to merge", file=sys.stderr)
         return EXIT_ERROR
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
-def _terminated(signum, frame):
-    raise Terminated
 
 
 if __name__ == "__main__":

@@ -16,302 +16,53 @@ damaged (listed on stderr); 4 stopped on time by ``--stop-after`` (checkpointed;
 
 from __future__ import annotations
 
-import signal
 import sys
 
-
-def _terminated_early(signum, frame):
-    print("terminated (SIGTERM) before anything was written", file=sys.stderr)
-    raise SystemExit(143)
-
+from .cli import (
+    EXIT_ERROR,
+    EXIT_INCOMPLETE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_REFUSED,
+    EXIT_STOPPED,
+    EXIT_TERMINATED,
+    ResultsLock,
+    Terminated,
+    check_output_path,
+    exit_early_on_sigterm,
+    sigterm_raises,
+)
 
 if __name__ == "__main__":  # python -m warp_pf.sweep: SIGTERM during the imports below gets its message too
-    signal.signal(signal.SIGTERM, _terminated_early)
+    exit_early_on_sigterm("anything was written")
 # (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
 
 import argparse
-import fcntl
-import json
-import os
 import platform
-import socket
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from . import config as C
 from ._version import add_version
 from .batch import STOP_RESERVE
-from .config import Sweep
+from .config import Sweep, load_toml, parse_override, resolve
 from .cost_model import rate_model, shard_table, shards_for, time_estimate
 from .describe import columns_markdown, config_markdown
 from .executors import make_executor
 from .files import atomic_write_json
 from .finished import read_table
-from .h5md import h5md_manifest
-from .identity import BatchSpec, code_version, manifest, provenance
+from .identity import BatchSpec, manifest, provenance
 from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
 from .reports.figures import draw_phase_diagram
-from .resources import check_resources, existing_ancestor
-from .results import RESULTS_DIR_PATHS, ResultsDir, first_foreign
+from .resources import check_resources
+from .results import ResultsDir
+from .resumable import check_results_dir, prepare_results_dir, scan_results
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
 from .warp_runtime import resolve_device
-
-EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
-EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
-
-
-# ---------------------------------------------------------------------- lock
-class ResultsLock:
-    """An exclusive lock on a RESULTS_DIR: ``flock`` on ``RESULTS_DIR/.lock``, which names its holder.
-
-    The lock goes with the process (also on SIGKILL); the file stays and names the last holder.
-    """
-
-    def __init__(self, out: Path, fd: int):
-        self.out, self.fd = out, fd
-
-    @classmethod
-    def acquire(cls, out: Path, argv: list[str] | None = None) -> ResultsLock:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise ConfigError(f"run.output = {str(out)!r}: cannot create it ({e.strerror or e})") from None
-        return cls.take(
-            out,
-            out / ".lock",
-            lambda holder: (
-                f"{out} is in use by another sweep ({holder}); wait for it to finish, or use another run.output"
-            ),
-            argv,
-        )
-
-    @classmethod
-    def take(cls, out: Path, path: Path, busy, argv: list[str] | None = None) -> ResultsLock:
-        """The lock of ``out`` held on the file ``path`` (created if need be); a ConfigError with
-        ``busy(holder)`` when another process holds it."""
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-        except OSError as e:
-            raise ConfigError(f"{path}: cannot create the lock file ({e.strerror or e})") from None
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = _read_holder(fd)
-            os.close(fd)
-            raise ConfigError(busy(holder)) from None
-        info = {
-            "host": socket.gethostname(),
-            "pid": os.getpid(),
-            "started": time.strftime("%Y-%m-%d %H:%M:%S %z"),
-            "command": " ".join(argv if argv is not None else sys.argv),
-        }
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
-        os.fsync(fd)
-        return cls(out, fd)
-
-    def release(self) -> None:
-        if self.fd >= 0:
-            fcntl.flock(self.fd, fcntl.LOCK_UN)
-            os.close(self.fd)
-            self.fd = -1
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.release()
-
-
-def _read_holder(fd: int) -> str:
-    try:
-        info = json.loads(os.pread(fd, 4096, 0).decode())
-        return f"host {info['host']}, pid {info['pid']}, started {info['started']}: {info['command']}"
-    except (OSError, ValueError, KeyError, TypeError):
-        return "holder unknown"
-
-
-# ---------------------------------------------------------------------- output directory
-def check_output_path(out: Path, contents: bool = True) -> None:
-    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing).
-
-    With ``contents``, an existing directory must be empty or a sweep's own: proven by its ``.lock`` (the first
-    thing a sweep writes there, never removed), a ``config.json`` that is a warp_pf config or a batch's directory
-    or table (what :func:`warp_pf.batch.run_batch` writes first and last), and holding nothing but what warp_pf
-    writes there (:data:`warp_pf.results.RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
-    anc = existing_ancestor(out)
-    if not anc.is_dir():
-        raise ConfigError(f"run.output = {str(out)!r}: {anc} is a file, so the directory cannot be created")
-    if contents and out.is_dir():  # before the probe below: nothing is written into a directory that is not ours
-        try:
-            ours = ResultsDir(out).written_by_sweep()
-            foreign = first_foreign(out, lambda rel: ours and RESULTS_DIR_PATHS.fullmatch(rel) is not None)
-        except OSError as e:
-            raise ConfigError(f"run.output = {str(out)!r}: cannot read it ({e.strerror or e})") from None
-        if foreign is not None:
-            why = "which a sweep does not write"
-            if not ours:
-                why = "and is not a warp_pf RESULTS_DIR (no .lock, config, batch)"
-            raise ConfigError(
-                f"run.output = {str(out)!r} holds {foreign}, {why}; the sweep never runs among files it did not "
-                "write: move them away, or choose a new or empty directory"
-            )
-    try:  # os.access is not enough (root, read-only mounts, /proc): try it
-        fd, probe = tempfile.mkstemp(dir=anc, prefix=".warp_pf-probe-")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise ConfigError(f"run.output = {str(out)!r}: cannot write in {anc} ({e.strerror or e})") from None
-
-
-def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
-    """(what in ``out`` belongs to another config or code version, ids of batches whose table is this config's).
-
-    Reads only; unreadable files are left to the batches, which recompute them.
-    """
-    h, v = cfg.config_hash, code_version()
-    foreign: list[str] = []
-    mine: set[int] = set()
-
-    def check(where: str, man) -> bool:
-        if not isinstance(man, dict):
-            return False
-        if man.get("config_hash") != h:
-            foreign.append(f"{where} (config {man.get('config_hash')}, this one is {h})")
-        elif man.get("shard", "") != cfg.run.shard:
-            foreign.append(
-                f"{where} (shard {man.get('shard') or 'none: the whole sweep'}, this one is "
-                f"{cfg.run.shard or 'none: the whole sweep'})"
-            )
-        elif man.get("code_version") != v:
-            foreign.append(f"{where} (computed by warp_pf {man.get('code_version')}, this is {v})")
-        else:
-            return True
-        return False
-
-    rel = lambda p: str(p.relative_to(out))  # noqa: E731
-    rd = ResultsDir(out)
-    for f in rd.table_files():
-        try:
-            man = json.loads(f.read_text())["manifest"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-        if check(rel(f), man):
-            mine.add(int(man["batch"]))
-    for f in rd.legacy_table_files():
-        foreign.append(f"{rel(f)} (written by an older warp_pf, without a manifest)")
-    for f in rd.running_manifests():
-        try:
-            check(rel(f.parent), json.loads(f.read_text()))
-        except (OSError, ValueError):
-            continue
-    for f in rd.trajectory_files():
-        try:
-            check(rel(f), h5md_manifest(f)["manifest"])
-        except ValueError as e:
-            if "no manifest" in str(e):
-                foreign.append(f"{rel(f)} (written by an older warp_pf, without a manifest)")
-    return foreign, mine
-
-
-def _aside(out: Path) -> Path:
-    base = out.with_name(out.name + time.strftime(".old-%Y%m%d-%H%M%S"))
-    aside, k = base, 1
-    while aside.exists():
-        aside, k = base.with_name(f"{base.name}.{k}"), k + 1
-    return aside
-
-
-def results_dir_problems(out: Path, cfg: Sweep) -> list[str]:
-    """Why ``out`` holds results this config must not resume (another config, shard or code version)."""
-    problems = []
-    stored = out / "config.json"
-    if stored.exists():
-        try:
-            old = json.loads(stored.read_text())
-            a, b = C.physics_key(old), cfg.physics_key
-        except (OSError, ValueError, TypeError, AttributeError, KeyError) as e:
-            problems.append(
-                f"an unreadable config.json ({type(e).__name__}); delete it to have the batches' manifests "
-                "checked instead"
-            )
-        else:
-            diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-            if diff:
-                shown = ", ".join(f"{k}: {_shown(a, k)} → {_shown(b, k)}" for k in diff[:6])
-                problems.append(f"a run with a different config ({shown}{' …' if len(diff) > 6 else ''})")
-    foreign, _ = scan_results(out, cfg)
-    if foreign:
-        more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
-        problems.append("results of another config or code version: " + "; ".join(foreign[:3]) + more)
-    return problems
-
-
-def _shown(key: dict, k: str) -> str:
-    """A config value as a diff shows it: keys at their default are left out of the physics key, so
-    those are shown at the schema's default value."""
-    if k in key:
-        return repr(key[k])
-    sec, _, name = k.partition(".")
-    spec = C.SCHEMA.get(sec, {}).get(name)
-    return f"{spec[1]!r} (default)" if spec is not None else "not set"
-
-
-def lock_holder(out: Path) -> str | None:
-    """Who holds the lock of ``out`` now (None: nobody), without taking it or writing anything."""
-    try:
-        fd = os.open(out / ".lock", os.O_RDONLY | os.O_CLOEXEC)
-    except OSError:
-        return None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return _read_holder(fd)
-    finally:
-        os.close(fd)  # also releases the shared lock just taken
-    return None
-
-
-def check_results_dir(out: Path, cfg: Sweep, new_run: bool = False) -> None:
-    """What the run would refuse about ``out``, checked without writing (the dry run's check)."""
-    holder = lock_holder(out) if out.is_dir() else None
-    if holder:
-        raise ConfigError(
-            f"{out} is in use by another sweep ({holder}); wait for it to finish, or use another run.output"
-        )
-    problems = results_dir_problems(out, cfg) if out.is_dir() else []
-    if problems and not new_run:
-        raise ConfigError(
-            f"{out} holds {' and '.join(problems)}; use another run.output, or --new-run to move the old results aside"
-        )
-
-
-def prepare_results_dir(out: Path, cfg: Sweep, new_run: bool, lock: ResultsLock, argv=None) -> ResultsLock:
-    """Under the lock: refuse (or with ``new_run`` move aside) a RESULTS_DIR holding other results."""
-    problems = results_dir_problems(out, cfg)
-    if problems:
-        if not new_run:
-            raise ConfigError(
-                f"{out} holds {' and '.join(problems)}; use another run.output, or --new-run to move the old "
-                "results aside"
-            )
-        aside = _aside(out)
-        out.rename(aside)  # still holding the lock, now on aside/.lock
-        new = ResultsLock.acquire(out, argv)
-        lock.release()
-        print(f"moved the previous run to {aside}", file=sys.stderr)
-        return new
-    for tmp in ResultsDir(out).temporary_files():
-        tmp.unlink(missing_ok=True)  # writes a kill interrupted
-    return lock
 
 
 # ---------------------------------------------------------------------- driver
@@ -516,14 +267,6 @@ healthy replica or some trajectory needs attention (listed); {EXIT_STOPPED} stop
 {EXIT_INTERRUPTED} interrupted by Ctrl-C, {EXIT_TERMINATED} by SIGTERM (both keep everything finished)."""
 
 
-def _terminated(signum, frame):
-    raise Terminated
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (what ``timeout`` and SLURM send): handled like Ctrl-C."""
-
-
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m warp_pf.sweep", description=HELP, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -605,19 +348,17 @@ def main(argv=None) -> int:
         return EXIT_REFUSED
     # --stop-after counts from here: after Python's start-up and the imports (about a second)
     deadline = None if a.stop_after is None else time.time() + a.stop_after
-    previous = signal.signal(signal.SIGTERM, _terminated)
-    try:
-        return _main(a, argv, deadline)
-    except Terminated:  # before the sweep's own handler was reached (planning)
-        print("terminated (SIGTERM) before anything was written", file=sys.stderr)
-        return EXIT_TERMINATED
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with sigterm_raises():
+        try:
+            return _main(a, argv, deadline)
+        except Terminated:  # before the sweep's own handler was reached (planning)
+            print("terminated (SIGTERM) before anything was written", file=sys.stderr)
+            return EXIT_TERMINATED
 
 
 def _main(a, argv, deadline) -> int:
     try:
-        overrides = [C.parse_override(s) for s in a.set]
+        overrides = []
         if a.device is not None:
             overrides.append(("run.device", a.device))
         if a.out is not None:
@@ -626,24 +367,41 @@ def _main(a, argv, deadline) -> int:
             overrides.append(("run.shard", a.shard))
         if a.dry_run and a.for_device:  # planned as that GPU packs it: no CPU worker processes
             overrides.append(("run.processes", 1))
-        cfg = C.resolve(C.load_toml(a.config), overrides)
-        check_shard(cfg)
-        device = run_device(cfg)
-        out = Path(cfg.run.output)
-        check_output_path(out)
+        cfg = load_sweep(a.config, a.set, overrides)
+        device, batches, finished = setup(cfg, dry_run=a.dry_run, new_run=a.new_run)
         if a.dry_run:
-            check_results_dir(out, cfg, a.new_run)
-        batches = plan(cfg, device)
-        finished = scan_results(out, cfg)[1] if out.is_dir() else set()
-        if a.dry_run:
-            return dry_run(cfg, device, out, batches, finished, a)
-        check_resources(cfg, batches, device, out, finished)
+            return dry_run(cfg, device, Path(cfg.run.output), batches, finished, a)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     return run_sweep(
         cfg, device, batches, a.new_run, argv=["python -m warp_pf.sweep", *(argv or sys.argv[1:])], deadline=deadline
     )
+
+
+def load_sweep(path: str, sets: list[str], overrides=()) -> Sweep:
+    """A grid.toml validated with the command line's ``--set KEY=VALUE`` and then ``overrides`` applied."""
+    return resolve(load_toml(path), [*(parse_override(s) for s in sets), *overrides])
+
+
+def setup(
+    cfg: Sweep, device: str | None = None, dry_run: bool = False, new_run: bool = False
+) -> tuple[str, list[BatchSpec], set[int]]:
+    """(device, batches, finished batch ids): what a sweep checks and plans before it runs, shared with the
+    SLURM entry (``ensembles/slurm_dask.py``, which names its workers' ``device``).  Refusals raise ConfigError:
+    the shard, the device (``device`` None: the config's, checked to exist here), the output path, and for a
+    dry run what the run would refuse about the RESULTS_DIR, else the resources."""
+    check_shard(cfg)
+    device = device or run_device(cfg)
+    out = Path(cfg.run.output)
+    check_output_path(out)
+    if dry_run:
+        check_results_dir(out, cfg, new_run)
+    batches = plan(cfg, device)
+    finished = scan_results(out, cfg)[1] if out.is_dir() else set()
+    if not dry_run:
+        check_resources(cfg, batches, device, out, finished)
+    return device, batches, finished
 
 
 def dry_run(cfg: Sweep, device: str, out: Path, batches: list[BatchSpec], finished: set[int], a) -> int:
