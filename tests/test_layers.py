@@ -18,7 +18,10 @@ PKG = ROOT / "warp_pf"
 
 #: bottom first: (name, modules or packages (a trailing ".*": every module of that package))
 LAYERS = [
-    ("foundation", {"_version", "layout", "params", "geometry", "files", "energy", "turns", "progress"}),
+    (
+        "foundation",
+        {"_version", "errors", "paths", "layout", "params", "geometry", "files", "energy", "turns", "progress"},
+    ),
     ("observables", {"analysis", "analysis.*"}),
     ("engine", {"warp_runtime", "kernels", "simulator", "h5md"}),
     ("config", {"config", "config.*"}),
@@ -27,7 +30,10 @@ LAYERS = [
     ("a batch", {"rows", "labels", "checkpoints", "segments", "finished", "batch", "tables"}),
     ("executors", {"executors", "dask_executor"}),
     ("reports", {"reports", "reports.*"}),
-    ("command lines and the package's face", {"cli", "sweep", "merge", "describe", "bench", "kernel_stats", "warp_pf"}),
+    (
+        "command lines and the package's face",
+        {"cli", "resumable", "sweep", "merge_output", "merge", "describe", "bench", "kernel_stats", "warp_pf"},
+    ),
 ]
 MAX_LINES = 450
 
@@ -165,3 +171,18 @@ def test_modules_are_short_or_say_why():
         if long[mod] > MAX_LINES and f"`{path.relative_to(ROOT)}`" not in doc.split("## Longer modules", 1)[-1]
     ]
     assert not unexplained, unexplained
+
+
+def test_the_command_lines_shared_parts_import_no_numpy():
+    """``python -m warp_pf.sweep`` and ``merge`` install their SIGTERM handler from warp_pf.cli before their other
+    imports, so that module (and what it imports) must load without NumPy, pandas, h5py or Warp."""
+    import subprocess
+    import sys
+
+    heavy = ("numpy", "pandas", "h5py", "warp")
+    code = f"import sys, warp_pf.cli; print([m for m in {heavy!r} if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
+    assert out.strip() == "[]", out
+    for cmd in ("sweep", "merge"):  # and the handler comes before the first heavy import of each
+        text = (PKG / f"{cmd}.py").read_text()
+        assert text.index("exit_early_on_sigterm(") < text.index("import numpy" if cmd == "sweep" else "import pandas")

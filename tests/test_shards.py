@@ -735,7 +735,7 @@ def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
     import os
     import signal
 
-    from warp_pf import merge as M
+    from warp_pf import merge_output as M
 
     r, w = os.pipe()
     pid = os.fork()
@@ -810,8 +810,8 @@ def test_a_killed_merge_leaves_the_earlier_merge_or_none_and_a_rerun_finishes_it
 
 
 def test_one_merge_at_a_time_into_an_out_and_none_of_a_shard_a_sweep_holds(shards3, tmp_path, capsys):
-    from warp_pf.merge import OutPaths
-    from warp_pf.sweep import ResultsLock
+    from warp_pf.cli import ResultsLock
+    from warp_pf.merge_output import OutPaths
 
     out = tmp_path / "merged"
     dirs = [*map(str, shards3), "--out", str(out)]
@@ -910,7 +910,7 @@ def test_a_kill_between_the_two_renames_of_a_merge_is_undone_by_the_next_merge_e
 ):
     """Where the file system has no atomic swap, a re-merge moves the earlier merge aside and renames the new one
     in: killed between the two, the next merge puts the earlier one back before it refuses (or merges)."""
-    from warp_pf import merge as M
+    from warp_pf import merge_output as M
 
     out = tmp_path / "merged"
     dirs = [*map(str, shards3), "--out", str(out)]
