@@ -5,8 +5,8 @@ them, so a refusal, a lock held by another process or a ``timeout`` reads and ex
 
 This module imports the standard library only (and :mod:`warp_pf.errors`) at import time: the sweep and the merge
 import it first and install :func:`exit_early_on_sigterm` before their own imports (NumPy, pandas, Warp: about a
-second), so a job killed while it starts still says so and exits 143.  What the output-path check needs of the
-RESULTS_DIR's owner (:mod:`warp_pf.results`, which imports NumPy and h5py) is imported when a path is checked.
+second), so a job killed while it starts still says so and exits 143.  What a sweep's output directory may
+hold is the sweep's rule (:func:`warp_pf.resumable.check_contents`, given to :func:`check_output_path`).
 """
 
 from __future__ import annotations
@@ -150,34 +150,18 @@ def lock_holder(out: Path) -> str | None:
 
 
 # ---------------------------------------------------------------------- output directory
-def check_output_path(out: Path, contents: bool = True) -> None:
-    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing).
-
-    With ``contents``, an existing directory must be empty or a sweep's own: proven by its ``.lock`` (the first
-    thing a sweep writes there, never removed), a ``config.json`` that is a warp_pf config or a batch's directory
-    or table (what :func:`warp_pf.batch.run_batch` writes first and last), and holding nothing but what warp_pf
-    writes there (:data:`warp_pf.results.RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
+def check_output_path(out: Path, contents: Callable[[Path], None] | None = None) -> None:
+    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing): a file, a path below a file, a
+    directory this user cannot write in.  ``contents(out)``, for a directory that exists, refuses what it holds
+    before anything is written there (the sweep's rule, :func:`warp_pf.resumable.check_contents`; a merge checks
+    its --out under its lock instead)."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
     anc = existing_ancestor(out)
     if not anc.is_dir():
         raise ConfigError(f"run.output = {str(out)!r}: {anc} is a file, so the directory cannot be created")
-    if contents and out.is_dir():  # before the probe below: nothing is written into a directory that is not ours
-        from .results import RESULTS_DIR_PATHS, ResultsDir, first_foreign  # NumPy, h5py: after the start-up
-
-        try:
-            ours = ResultsDir(out).written_by_sweep()
-            foreign = first_foreign(out, lambda rel: ours and RESULTS_DIR_PATHS.fullmatch(rel) is not None)
-        except OSError as e:
-            raise ConfigError(f"run.output = {str(out)!r}: cannot read it ({e.strerror or e})") from None
-        if foreign is not None:
-            why = "which a sweep does not write"
-            if not ours:
-                why = "and is not a warp_pf RESULTS_DIR (no .lock, config, batch)"
-            raise ConfigError(
-                f"run.output = {str(out)!r} holds {foreign}, {why}; the sweep never runs among files it did not "
-                "write: move them away, or choose a new or empty directory"
-            )
+    if contents is not None and out.is_dir():  # before the probe below: nothing is written into one not ours
+        contents(out)
     try:  # os.access is not enough (root, read-only mounts, /proc): try it
         fd, probe = tempfile.mkstemp(dir=anc, prefix=".warp_pf-probe-")
         os.close(fd)

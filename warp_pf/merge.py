@@ -347,7 +347,7 @@ def check_out(out_arg: str, dirs: list[str]) -> Path:
     if not Path(os.path.abspath(out)).name:
         raise ConfigError(f"--out {out}: the file system's root; choose a directory below it")
     try:
-        check_output_path(out, contents=False)  # a file, under a file, not writable
+        check_output_path(out)  # a file, under a file, not writable
     except ConfigError as e:
         raise ConfigError(str(e).replace("run.output", "--out")) from None
     here = out.resolve()

@@ -19,7 +19,7 @@ from .config import SCHEMA, Sweep, physics_key
 from .h5md import h5md_manifest
 from .identity import code_version
 from .params import ConfigError
-from .results import ResultsDir
+from .results import RESULTS_DIR_PATHS, ResultsDir, first_foreign
 
 
 def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
@@ -113,6 +113,27 @@ def _aside(out: Path) -> Path:
     while aside.exists():
         aside, k = base.with_name(f"{base.name}.{k}"), k + 1
     return aside
+
+
+def check_contents(out: Path) -> None:
+    """Refuse a directory a sweep must not run in (writes nothing): it must be empty or a sweep's own — proven by
+    its ``.lock`` (the first thing a sweep writes there, never removed), a ``config.json`` that is a warp_pf
+    config or a batch's directory or table (what :func:`warp_pf.batch.run_batch` writes first and last) — and hold
+    nothing but what warp_pf writes there (:data:`warp_pf.results.RESULTS_DIR_PATHS`); else the first foreign
+    entry is named."""
+    try:
+        ours = ResultsDir(out).written_by_sweep()
+        foreign = first_foreign(out, lambda rel: ours and RESULTS_DIR_PATHS.fullmatch(rel) is not None)
+    except OSError as e:
+        raise ConfigError(f"run.output = {str(out)!r}: cannot read it ({e.strerror or e})") from None
+    if foreign is not None:
+        why = "which a sweep does not write"
+        if not ours:
+            why = "and is not a warp_pf RESULTS_DIR (no .lock, config, batch)"
+        raise ConfigError(
+            f"run.output = {str(out)!r} holds {foreign}, {why}; the sweep never runs among files it did not "
+            "write: move them away, or choose a new or empty directory"
+        )
 
 
 def check_results_dir(out: Path, cfg: Sweep, new_run: bool = False) -> None:

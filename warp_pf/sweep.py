@@ -59,7 +59,7 @@ from .plan import check_shard, describe_plan, plan, plan_document, read_plan, st
 from .reports.figures import draw_phase_diagram
 from .resources import check_resources
 from .results import ResultsDir
-from .resumable import check_results_dir, prepare_results_dir, scan_results
+from .resumable import check_contents, check_results_dir, prepare_results_dir, scan_results
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
 from .warp_runtime import resolve_device
@@ -394,7 +394,7 @@ def setup(
     check_shard(cfg)
     device = device or run_device(cfg)
     out = Path(cfg.run.output)
-    check_output_path(out)
+    check_output_path(out, check_contents)
     if dry_run:
         check_results_dir(out, cfg, new_run)
     batches = plan(cfg, device)
