@@ -1,0 +1,251 @@
+"""Whether a run can decide its labels, and the reason where it cannot (docs/model.md §5, "Undecided").
+
+A label compares numbers with thresholds; the comparison means what the paper means only where the run
+measures what the threshold was set for:
+
+* **D̄_eff** is the limit MSD(t)/(4 D0 t) of long times.  Its fit window measures that limit only where the
+  MSD has reached an asymptotic regime there.  :func:`msd_exponent` gives the logarithmic slope α of the
+  MSD over the window, :func:`decide_d_eff` whether the window's verdict stands: a diffusive window
+  (|α − 1| ≤ :data:`ALPHA_DIFFUSIVE` − 1) decides either way; a caged or sub-diffusive one (α below the
+  band) decides *solid* only, since its MSD bends down and the slope it gives only falls later, while a
+  liquid verdict there may be a cage the cells have not yet left (or a crystal's slow wander); a
+  super-diffusive one (α above the band) decides *liquid* only and only once the window starts past the
+  persistence time 1/D_r (:data:`PERSISTENCE_DRT`): before it self-propelled cells move ballistically
+  whether or not they are caged, after it a caged cell no longer does, and the slope of a persistent walk
+  rises to its limit from below.
+* **SE(|Ψ6|)** compares the size of |Ψ6|'s fluctuations with a threshold; it says so only where the series
+  holds enough independent samples for its standard deviation to be measured.  :func:`effective_samples`
+  measures the integrated autocorrelation time τ_int on the series themselves
+  (:func:`warp_pf.analysis.stats.correlation_time`); :func:`decide_psi6_sem` asks each series to span at
+  least :data:`MIN_CORRELATION_TIMES` of it.
+
+The bounds are chosen from this project's committed runs (docs/model.md §5 gives the numbers).  Each
+decision carries its reason, worded for a reader of points.csv; :func:`join_reasons` puts several in one
+``why_undecided`` cell.  Pure NumPy; the rule set (authors' or ours, :mod:`warp_pf.analysis.rules`) does
+not enter: the same MSD and the same series are judged under either.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .stats import correlation_time
+
+#: α of a diffusive window: [lo, hi].  lo: above the largest α a crystal shows over its window in the
+#: committed runs (0.85, the defect-free N = 900 crystal at (0.1, 2.05); 0.84 at (2.0, 0.6), N = 36) and
+#: below the smallest of a stationary liquid pooled over its replicas (0.92 at (0.1, 3.0), N = 36);
+#: hi: as far above 1 (a replica's α scatters by ≈ 0.1 about its point's, (2.0, 2.0)), and below the
+#: sub-cage motion of a crystal before 1/D_r (1.40 and 1.57 at N = 16, (0.1, 2.0), D_r t ∈ [0.1, 0.3])
+ALPHA_DIFFUSIVE = (0.9, 1.1)
+#: D_r t the fit window must start at for a super-diffusive window to decide a liquid: the persistence time
+PERSISTENCE_DRT = 1.0
+#: correlation times (length/τ_int, measured) each |Ψ6| series must span for its standard error to be compared
+#: with a threshold
+MIN_CORRELATION_TIMES = 20.0
+
+
+@dataclass(frozen=True)
+class Decision:
+    """Whether a comparison is decided; ``reason`` says why not ("" where it is)."""
+
+    decided: bool
+    reason: str = ""
+
+
+DECIDED = Decision(True)
+
+
+def _g(x: float) -> str:
+    """A number as a reason prints it: 2 significant digits (3 for an integer part of 3 digits or more)."""
+    return f"{x:.2g}" if abs(x) < 100 else f"{x:.0f}"
+
+
+# ------------------------------------------------------------------ the MSD's exponent over the fit window
+def msd_exponent(msd: np.ndarray, lag_time: np.ndarray, window: tuple[float, float]) -> float:
+    """α = d ln MSD / d ln t over the fit window: the least-squares slope of ln MSD against ln t.
+
+    Parameters
+    ----------
+    msd : (S,) MSD(t) [δx²]
+    lag_time : (S,) lags t [any unit, the window's]
+    window : (a, b) the window in the unit of ``lag_time`` (e.g. D_r t with ``lag_time`` in D_r t)
+
+    Returns
+    -------
+    α (2 ballistic, 1 diffusive, 0 caged); NaN for fewer than 3 lags in the window with MSD > 0 and t > 0
+    (an MSD that does not grow at all has no exponent: :func:`decide_d_eff` reads NaN as caged).
+    """
+    m = np.asarray(msd, dtype=np.float64).ravel()
+    t = np.asarray(lag_time, dtype=np.float64).ravel()
+    a, b = window
+    sel = (t >= a) & (t <= b) & (t > 0) & (m > 0) & np.isfinite(m)
+    if sel.sum() < 3:
+        return float("nan")
+    return float(np.polyfit(np.log(t[sel]), np.log(m[sel]), 1)[0])
+
+
+def msd_regime(alpha: float, band: tuple[float, float] = ALPHA_DIFFUSIVE) -> str:
+    """'sub-diffusive' (α below the band; NaN, an MSD that does not grow, counts), 'diffusive' or
+    'super-diffusive'."""
+    lo, hi = band
+    if not np.isfinite(alpha) or alpha < lo:
+        return "sub-diffusive"
+    return "diffusive" if alpha <= hi else "super-diffusive"
+
+
+def decide_d_eff(
+    label: str,
+    alpha: float,
+    window_drt: tuple[float, float],
+    band: tuple[float, float] = ALPHA_DIFFUSIVE,
+    persistence_drt: float = PERSISTENCE_DRT,
+) -> Decision:
+    """Whether D̄_eff's verdict ``label`` ('solid' or 'liquid') over the fit window stands (module docstring).
+
+    label : the dynamical label the window gives ('undefined', 'failed' and any other label are decided:
+        no threshold is compared there)
+    alpha : :func:`msd_exponent` over the window
+    window_drt : the fit window in D_r t
+    """
+    if label not in ("solid", "liquid"):
+        return DECIDED
+    regime = msd_regime(alpha, band)
+    a, b = window_drt
+    where = f"over D_r t [{_g(a)}, {_g(b)}]"
+    shown = "α undefined (the MSD does not grow)" if not np.isfinite(alpha) else f"α = {alpha:.2f}"
+    if regime == "diffusive":
+        return DECIDED
+    if regime == "sub-diffusive":
+        if label == "solid":
+            return DECIDED
+        return Decision(
+            False,
+            f"MSD sub-diffusive {where} ({shown} < {band[0]:g}): D̄_eff above its threshold there may be "
+            "cells not yet settled in their cages; the run is too short to tell",
+        )
+    # super-diffusive
+    if label == "liquid" and a >= persistence_drt:
+        return DECIDED
+    if a < persistence_drt:
+        return Decision(
+            False,
+            f"MSD not asymptotic {where} ({shown} > {band[1]:g}): the window starts before the persistence "
+            f"time (D_r t = {persistence_drt:g}), where caged and free cells both move ballistically; the run "
+            "is too short",
+        )
+    return Decision(
+        False,
+        f"MSD super-diffusive {where} ({shown} > {band[1]:g}): D̄_eff below its threshold there may still "
+        "rise; the run is too short",
+    )
+
+
+def window_reaches_asymptote(window_drt: tuple[float, float], persistence_drt: float = PERSISTENCE_DRT) -> bool:
+    """Whether the fit window starts past the persistence time (the dry run's question: can a liquid
+    that is still super-diffusive over the window be decided at all?)."""
+    return window_drt[0] >= persistence_drt
+
+
+# ------------------------------------------------------------------ independent samples of a series
+@dataclass(frozen=True)
+class Samples:
+    """The correlation of one point's (or one replica's) series.
+
+    n : samples in all; length : samples of each series (the shortest where they differ); tau : τ_int
+    [samples] measured over all the series together; spans : length / tau, the correlation times one
+    series spans; effective : n / tau, the independent samples of all of them
+    """
+
+    n: int
+    length: int
+    tau: float
+    spans: float
+    effective: float
+
+
+def effective_samples(series: Iterable[np.ndarray]) -> Samples:
+    """τ_int of a point's replicas' series, measured over all of them, and what the series span of it.
+
+    The replicas are independent realisations of one process, so their autocorrelations are summed
+    before normalising (:func:`warp_pf.analysis.stats.correlation_time` of the (length, R) array, each
+    series cut to the shortest), which narrows the estimate's scatter but not its bias: Sokal's window
+    cannot reach past the series, so series of a few correlation times read a τ_int that is too short.
+    On three AR(1) replicas of k true correlation times each, length/τ_int reads ≈ 11 for k = 2, 20 for
+    k = 10 and 30 for k = 20 (docs/model.md §5).  The rule (:func:`decide_psi6_sem`) is therefore on
+    ``spans``, the correlation times each series spans, not on the independent samples of all of them:
+    two replicas of 2 τ each read ≈ 25 of those.  Series with no finite sample are left out.
+    """
+    xs = []
+    for s in series:
+        x = np.asarray(s, dtype=np.float64).ravel()
+        x = x[np.isfinite(x)]
+        if x.size:
+            xs.append(x)
+    if not xs:
+        return Samples(0, 0, float("nan"), 0.0, 0.0)
+    length = min(x.size for x in xs)
+    n = sum(x.size for x in xs)
+    tau = correlation_time(np.stack([x[:length] for x in xs], axis=1))
+    return Samples(n, length, tau, length / tau, n / tau)
+
+
+def decide_psi6_sem(
+    samples: Samples, minimum: float = MIN_CORRELATION_TIMES, sample_drt: float | None = None
+) -> Decision:
+    """Whether SE(|Ψ6|) can be compared with its threshold: each series spans at least ``minimum`` of its
+    measured correlation times (:func:`effective_samples`).
+
+    sample_drt : D_r t between samples, to state the correlation time in units of 1/D_r as well
+    """
+    if samples.n == 0 or samples.spans >= minimum:
+        return DECIDED  # no samples (a failed point): nothing is compared
+    unit = f" = D_r t {_g(samples.tau * sample_drt)}" if sample_drt else ""
+    return Decision(
+        False,
+        f"|Ψ6|(t) spans {_g(samples.spans)} correlation times ({samples.length} samples a series, τ_int ≈ "
+        f"{_g(samples.tau)} samples{unit}, measured; {minimum:g} needed): SE(|Ψ6|) cannot be compared with "
+        "its threshold; the run is too short",
+    )
+
+
+def expected_effective_samples(production_drt: float, replicas: int, tau_drt: float = 1.0) -> float:
+    """Independent |Ψ6| samples a run will likely hold, before it runs (the dry run's estimate): its
+    replicas' production over τ_int, R · D_r t / (D_r τ_int).  τ_int ≈ 1/D_r is what the committed runs
+    measure (0.2–1.3/D_r on series of D_r t = 5–25, the longest reading 1.0–1.2; docs/model.md §5)."""
+    return float(replicas) * float(production_drt) / float(tau_drt)
+
+
+# ------------------------------------------------------------------ putting reasons together
+def join_reasons(decisions: Iterable[Decision]) -> str:
+    """The reasons of the undecided comparisons, in order, each once, joined by '; ' ("" if all decided)."""
+    out: list[str] = []
+    for d in decisions:
+        if not d.decided and d.reason and d.reason not in out:
+            out.append(d.reason)
+    return "; ".join(out)
+
+
+def label_or_undecided(label: str, *decisions: Decision) -> str:
+    """``label`` where every comparison it rests on is decided, else 'undecided'."""
+    return label if all(d.decided for d in decisions) else "undecided"
+
+
+def close_to_threshold_reasons(d_eff: bool, psi6_sem: bool, n_ok: int, k: float) -> list[Decision]:
+    """The reasons of :func:`warp_pf.analysis.phases.undecided`'s flags (a value within ``k`` of its
+    standard errors of its threshold, or without an error where one healthy replica gives none)."""
+    one = n_ok < 2
+    out = []
+    if d_eff:
+        why = "one healthy replica gives D̄_eff no error" if one else f"D̄_eff lies within {k:g} s.e. of its threshold"
+        out.append(Decision(False, why))
+    if psi6_sem:
+        why = (
+            "one healthy replica gives SE(|Ψ6|) no error"
+            if one
+            else f"SE(|Ψ6|) lies within {k:g} of its s.e. of its threshold"
+        )
+        out.append(Decision(False, why))
+    return out
