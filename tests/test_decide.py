@@ -17,6 +17,7 @@ from warp_pf.analysis.decide import (
     decide_psi6_sem,
     effective_samples,
     expected_effective_samples,
+    foresee,
     join_reasons,
     label_or_undecided,
     msd_exponent,
@@ -195,3 +196,23 @@ def test_the_dry_runs_estimate_and_the_reasons_put_together():
     ]
     three = close_to_threshold_reasons(True, False, 3, 2.0)
     assert [d.reason for d in three] == ["D̄_eff lies within 2 s.e. of its threshold"]
+
+
+def test_the_dry_run_foresees_the_acceptance_run_and_the_papers():
+    from warp_pf.analysis.rules import hold_full_jumps, hold_max_jumps
+
+    # N = 16, 8000 steps sampled every 100 (80 samples), 2 replicas: every part warns
+    f = foresee((0.099, 0.3), 0.4, 80, 2, 201, hold_max_jumps(80, 201), hold_full_jumps(80, 201), 2, "authors")
+    assert len(f.warnings) == 3
+    assert "before the persistence time" in f.warnings[0] and "cannot return SL" in f.warnings[2]
+    # the CPU short run under the authors' rules: SL only through an end excursion
+    f = foresee((2.49, 7.46), 10.0, 200, 3, 101, hold_max_jumps(200, 101), hold_full_jumps(200, 101), 2, "authors")
+    assert [w.split(":")[0] for w in f.warnings] == [
+        "|Ψ6| series will span ≈ 10 correlation times (< 20)",
+        "method B can return SL only through a short first or last excursion (0 jump(s) with full dwells)",
+    ]
+    # the paper's protocol: nothing to warn about
+    f = foresee(
+        (250.0, 750.0), 1000.0, 20000, 3, 101, hold_max_jumps(20000, 101), hold_full_jumps(20000, 101), 2, "authors"
+    )
+    assert f.warnings == () and any("1000 correlation times" in line for line in f.lines)

@@ -22,6 +22,7 @@ from warp_pf.analysis.rules import (
     hold_debounce,
     hold_frames,
     hold_intermittency,
+    hold_full_jumps,
     hold_max_jumps,
     mean_and_error,
     rule_set,
@@ -134,6 +135,9 @@ def test_hold_max_jumps_is_reached_and_not_exceeded(samples):
     worst = np.concatenate([np.full(n, k % 2, np.int8) for k, n in enumerate([1] + [H - 1] * samples)])[:samples]
     assert jumps(worst) <= J
     assert hold_max_jumps(200, H) == 2 and hold_max_jumps(102, H) == 1 and hold_max_jumps(1, H) == 0
+    # with every dwell a full hold (no short end excursion): ⌊S/101⌋ − 1
+    assert [hold_full_jumps(s, H) for s in (100, 200, 202, 303, 20000)] == [0, 0, 1, 2, 197]
+    assert jumps(runs((0, 101), (1, 101))) == 1 == hold_full_jumps(202, H)
 
 
 def test_run_se_and_the_combination_of_three_replicas_by_hand():

@@ -249,3 +249,72 @@ def close_to_threshold_reasons(d_eff: bool, psi6_sem: bool, n_ok: int, k: float)
         )
         out.append(Decision(False, why))
     return out
+
+
+# ------------------------------------------------------------------ before the run: what it can decide
+@dataclass(frozen=True)
+class Foresight:
+    """What a run of a config can decide, from the config alone (the dry run's lines).
+
+    lines : statements, one a line; warnings : where labels will likely be undecided (also in ``lines``)
+    """
+
+    lines: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+
+def foresee(
+    window_drt: tuple[float, float],
+    production_drt: float,
+    samples: int,
+    replicas: int,
+    method_b_frames: int,
+    method_b_max_jumps: int,
+    method_b_full_jumps: int,
+    min_jumps: int,
+    rule_set: str,
+    persistence_drt: float = PERSISTENCE_DRT,
+    minimum: float = MIN_CORRELATION_TIMES,
+    tau_drt: float = 1.0,
+) -> Foresight:
+    """The dry run's account of what a run can decide (module docstring), from numbers of its config.
+
+    window_drt : the D̄_eff fit window in D_r t; production_drt : D_r t of production; samples : |Ψ6| and
+    defect samples a replica; replicas : replicas a point; method_b_frames : the shortest dwell method B
+    keeps [samples]; method_b_max_jumps : the most jumps a replica's smoothed signal can hold;
+    method_b_full_jumps : … with every dwell at least ``method_b_frames`` long (the same as the most under
+    our rules; fewer under the authors', whose cut look-ahead lets a short first or last excursion stand);
+    tau_drt : the |Ψ6| correlation time assumed [1/D_r] (the committed runs measure ≈ 1)
+    """
+    a, b = window_drt
+    lines, warn = [], []
+    lines.append(f"D̄_eff: fit window D_r t [{_g(a)}, {_g(b)}] of D_r t {_g(production_drt)} of production")
+    if a < persistence_drt:
+        warn.append(
+            f"the D̄_eff fit window starts at D_r t = {_g(a)}, before the persistence time 1/D_r: labels will "
+            "likely be undecided (a window there sees ballistic motion, caged or not; run D_r t ≥ "
+            f"{_g(4 * persistence_drt)} of production for a window past it)"
+        )
+    spans = production_drt / tau_drt
+    lines.append(
+        f"|Ψ6|: {samples} samples a replica, × {replicas} replicas; at τ_int ≈ {_g(tau_drt)}/D_r a series spans "
+        f"≈ {_g(spans)} correlation times ({minimum:g} needed to compare SE(|Ψ6|) with its threshold)"
+    )
+    if spans < minimum:
+        warn.append(
+            f"|Ψ6| series will span ≈ {_g(spans)} correlation times (< {minimum:g}): method A's SL-or-liquid will "
+            f"likely be undecided (run D_r t ≥ {_g(minimum * tau_drt)} of production)"
+        )
+    rule = "the authors' hold" if rule_set == "authors" else "our deletion of short runs"
+    lines.append(
+        f"method B ({rule}): dwells of ≥ {method_b_frames} samples; a replica holds at most "
+        f"{method_b_max_jumps} jump(s), {method_b_full_jumps} with every dwell that long; SL needs {min_jumps}"
+    )
+    if method_b_max_jumps < min_jumps:
+        warn.append(f"method B cannot return SL in this run: a replica holds at most {method_b_max_jumps} jump(s)")
+    elif method_b_full_jumps < min_jumps:
+        warn.append(
+            f"method B can return SL only through a short first or last excursion ({method_b_full_jumps} jump(s) "
+            "with full dwells)"
+        )
+    return Foresight(tuple(lines + [f"warning: {w}" for w in warn]), tuple(warn))

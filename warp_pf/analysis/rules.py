@@ -204,3 +204,9 @@ def mean_and_error(values) -> tuple[float, float]:
         return float("nan"), float("nan")
     err = float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else float("nan")
     return float(x.mean()), err
+
+
+def hold_full_jumps(samples: int, hold: int) -> int:
+    """The most jumps :func:`hold_debounce` leaves where every dwell, the first and the last too, lasts the
+    hold: ⌊samples / hold⌋ − 1 (at least 0) — the jumps a run holds without a short end excursion."""
+    return max(int(samples) // max(int(hold), 1) - 1, 0)
