@@ -20,8 +20,10 @@ from warp_pf.analysis.decide import (
     foresee,
     join_reasons,
     label_or_undecided,
+    msd_blocks,
     msd_exponent,
     msd_regime,
+    pooled_exponent,
 )
 
 # lags in units of 1/D_r, 200 of them over a run of D_r t = T (the sweep's: one per sample)
@@ -44,12 +46,19 @@ def abp(t: np.ndarray) -> np.ndarray:
 def test_pure_power_laws_give_their_exponent():
     t = lags(10.0)
     w = window(10.0)
-    assert msd_exponent(3.0 * t**2, t, w) == pytest.approx(2.0, abs=1e-12)  # ballistic
+    # α from the mean MSD of the window's first and last third: exact where the MSD is linear in t (or
+    # flat), off by the curvature of t^α across a third elsewhere (≈ 1 % for t²)
+    assert msd_exponent(3.0 * t**2, t, w) == pytest.approx(2.0, abs=0.03)  # ballistic
     assert msd_exponent(0.4 * t, t, w) == pytest.approx(1.0, abs=1e-12)  # diffusive
-    assert msd_exponent(5.0 * t**0.5, t, w) == pytest.approx(0.5, abs=1e-12)
+    assert msd_exponent(5.0 * t**0.5, t, w) == pytest.approx(0.5, abs=0.01)
     # caged: a plateau reached long before the window
     cage = 2.0 * (1.0 - np.exp(-t / 0.05))
     assert abs(msd_exponent(cage, t, w)) < 1e-9
+    # a point's α is that of its replicas' mean MSD, from their blocks alone
+    curves = [0.4 * t, 3.0 * t**2, cage]
+    blocks = [msd_blocks(c, t, w) for c in curves]
+    pooled = pooled_exponent([b.early for b in blocks], [b.late for b in blocks], blocks[0].t_early, blocks[0].t_late)
+    assert pooled == pytest.approx(msd_exponent(np.mean(curves, axis=0), t, w), rel=1e-12)
     # nothing moves: no exponent (the MSD is 0 in the window)
     assert math.isnan(msd_exponent(np.zeros_like(t), t, w))
     assert [msd_regime(a) for a in (0.0, 0.5, 0.95, 1.0, 1.1, 1.3, np.nan)] == [
@@ -167,13 +176,13 @@ def test_series_of_a_few_correlation_times_are_undecided_and_say_why():
 
 
 @pytest.mark.parametrize(
-    "k, lo, hi, passing", [(2, 9.0, 14.0, (0.0, 0.15)), (10, 17.0, 24.0, (0.35, 0.65)), (20, 26.0, 35.0, (0.85, 1.0))]
+    "k, lo, hi, passing", [(2, 10.0, 16.0, (0.0, 0.15)), (10, 17.0, 24.0, (0.4, 0.7)), (20, 25.0, 34.0, (0.85, 1.0))]
 )
 def test_the_span_short_series_read_and_the_rules_20(k, lo, hi, passing):
     # the bias and scatter the rule lives with: 200 points of three replicas of k τ each (τ = 20 samples,
     # the committed runs' |Ψ6| at one sample per 10³ steps), their median span read and how many pass 20.
-    # Measured (docs/model.md §5): 2 τ read 11 and pass 7 %, 10 τ read 20 and pass half, 20 τ read 30 and
-    # pass 91 %; the bounds leave the scatter of 200 draws (a binomial σ of 3.5 % at one half)
+    # Measured (docs/model.md §5): 2 τ read 13 and pass 6.5 %, 10 τ read 21 and pass 55 %, 20 τ read 29 and
+    # pass 92.5 %; the bounds leave the scatter of 200 draws (a binomial σ of 3.5 % at one half)
     rng = np.random.default_rng(k + 300)
     x = ar1(rng, 20.0, (20 * k, 600))
     spans = np.array([effective_samples(list(x[:, 3 * j : 3 * j + 3].T)).spans for j in range(200)])

@@ -27,6 +27,7 @@ not enter: the same MSD and the same series are judged under either.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -35,10 +36,10 @@ import numpy as np
 from .stats import correlation_time
 
 #: α of a diffusive window: [lo, hi].  lo: above the largest α a crystal shows over its window in the
-#: committed runs (0.85, the defect-free N = 900 crystal at (0.1, 2.05); 0.84 at (2.0, 0.6), N = 36) and
-#: below the smallest of a stationary liquid pooled over its replicas (0.92 at (0.1, 3.0), N = 36);
-#: hi: as far above 1 (a replica's α scatters by ≈ 0.1 about its point's, (2.0, 2.0)), and below the
-#: sub-cage motion of a crystal before 1/D_r (1.40 and 1.57 at N = 16, (0.1, 2.0), D_r t ∈ [0.1, 0.3])
+#: committed runs (0.82, the defect-free N = 900 crystal at (0.1, 2.05); 0.83 at (2.0, 0.6), N = 36) and
+#: at or below the smallest of a stationary liquid's point (0.91 at (0.1, 3.0), N = 36); hi: as far above
+#: 1 (a replica's α scatters by ≈ 0.1 about its point's, (2.0, 2.0)), and below the sub-cage motion of a
+#: crystal before 1/D_r (1.35 and 1.53 at N = 16, (0.1, 2.0), D_r t ∈ [0.1, 0.3]); docs/model.md §5
 ALPHA_DIFFUSIVE = (0.9, 1.1)
 #: D_r t the fit window must start at for a super-diffusive window to decide a liquid: the persistence time
 PERSISTENCE_DRT = 1.0
@@ -64,27 +65,57 @@ def _g(x: float) -> str:
 
 
 # ------------------------------------------------------------------ the MSD's exponent over the fit window
-def msd_exponent(msd: np.ndarray, lag_time: np.ndarray, window: tuple[float, float]) -> float:
-    """α = d ln MSD / d ln t over the fit window: the least-squares slope of ln MSD against ln t.
+@dataclass(frozen=True)
+class MsdBlocks:
+    """The MSD over the first and the last third of the fit window's lags: their mean MSD [δx²] and their
+    mean lag [the window's unit].  Means over replicas are a point's (:func:`pooled_exponent`)."""
 
-    Parameters
-    ----------
-    msd : (S,) MSD(t) [δx²]
-    lag_time : (S,) lags t [any unit, the window's]
-    window : (a, b) the window in the unit of ``lag_time`` (e.g. D_r t with ``lag_time`` in D_r t)
+    early: float
+    late: float
+    t_early: float
+    t_late: float
 
-    Returns
-    -------
-    α (2 ballistic, 1 diffusive, 0 caged); NaN for fewer than 3 lags in the window with MSD > 0 and t > 0
-    (an MSD that does not grow at all has no exponent: :func:`decide_d_eff` reads NaN as caged).
+
+def msd_blocks(msd: np.ndarray, lag_time: np.ndarray, window: tuple[float, float]) -> MsdBlocks:
+    """:class:`MsdBlocks` of one MSD curve; NaN where the window holds fewer than 3 lags.
+
+    msd : (S,) MSD(t) [δx²]; lag_time : (S,) lags [any unit]; window : (a, b) in the unit of ``lag_time``
     """
     m = np.asarray(msd, dtype=np.float64).ravel()
     t = np.asarray(lag_time, dtype=np.float64).ravel()
-    a, b = window
-    sel = (t >= a) & (t <= b) & (t > 0) & (m > 0) & np.isfinite(m)
-    if sel.sum() < 3:
+    sel = np.flatnonzero((t >= window[0]) & (t <= window[1]))
+    k = sel.size // 3
+    if k < 1:
+        return MsdBlocks(np.nan, np.nan, np.nan, np.nan)
+    first, last = sel[:k], sel[-k:]
+    return MsdBlocks(float(m[first].mean()), float(m[last].mean()), float(t[first].mean()), float(t[last].mean()))
+
+
+def block_exponent(b: MsdBlocks) -> float:
+    """α = ln(MSD_late / MSD_early) / ln(t_late / t_early); NaN where either MSD is not positive (an MSD
+    that does not grow at all has no exponent: :func:`decide_d_eff` reads NaN as caged)."""
+    if not (b.early > 0 and b.late > 0 and b.t_early > 0 and b.t_late > b.t_early):
         return float("nan")
-    return float(np.polyfit(np.log(t[sel]), np.log(m[sel]), 1)[0])
+    return float(math.log(b.late / b.early) / math.log(b.t_late / b.t_early))
+
+
+def msd_exponent(msd: np.ndarray, lag_time: np.ndarray, window: tuple[float, float]) -> float:
+    """α = d ln MSD / d ln t over the fit window, from the mean MSD of its first and last third of lags
+    (:func:`msd_blocks`, :func:`block_exponent`): 2 ballistic, 1 diffusive, 0 caged; exact for a power
+    law.  Thirds, not a least-squares fit of ln MSD: a point's α is then that of its replicas' mean MSD
+    (the curve its D̄_eff is the slope of) from the replicas' blocks alone (:func:`pooled_exponent`).
+    On the committed runs the two estimates differ by 0.05 at most."""
+    return block_exponent(msd_blocks(msd, lag_time, window))
+
+
+def pooled_exponent(early, late, t_early: float, t_late: float) -> float:
+    """α of the replicas' mean MSD from their :class:`MsdBlocks` (the lags are the same for all)."""
+    e = np.asarray(early, dtype=np.float64).ravel()
+    la = np.asarray(late, dtype=np.float64).ravel()
+    keep = np.isfinite(e) & np.isfinite(la)
+    if not keep.any():
+        return float("nan")
+    return block_exponent(MsdBlocks(float(e[keep].mean()), float(la[keep].mean()), float(t_early), float(t_late)))
 
 
 def msd_regime(alpha: float, band: tuple[float, float] = ALPHA_DIFFUSIVE) -> str:
@@ -152,11 +183,11 @@ def window_reaches_asymptote(window_drt: tuple[float, float], persistence_drt: f
 # ------------------------------------------------------------------ independent samples of a series
 @dataclass(frozen=True)
 class Samples:
-    """The correlation of one point's (or one replica's) series.
+    """The correlation of one point's (or one replica's) |Ψ6| series.
 
     n : samples in all; length : samples of each series (the shortest where they differ); tau : τ_int
-    [samples] measured over all the series together; spans : length / tau, the correlation times one
-    series spans; effective : n / tau, the independent samples of all of them
+    [samples], the mean of the series' own; spans : length / tau, the correlation times one series spans;
+    effective : n / tau, the independent samples of all of them
     """
 
     n: int
@@ -166,30 +197,38 @@ class Samples:
     effective: float
 
 
-def effective_samples(series: Iterable[np.ndarray]) -> Samples:
-    """τ_int of a point's replicas' series, measured over all of them, and what the series span of it.
+def pooled_samples(n, tau) -> Samples:
+    """:class:`Samples` of a point from its replicas' sample counts and τ_int (replicas with no sample left
+    out): τ_int their mean, ``spans`` the shortest series over it."""
+    n = np.asarray(n, dtype=np.float64).ravel()
+    tau = np.asarray(tau, dtype=np.float64).ravel()
+    keep = (n > 0) & np.isfinite(tau)
+    if not keep.any():
+        return Samples(0, 0, float("nan"), 0.0, 0.0)
+    t = float(tau[keep].mean())
+    length = int(n[keep].min())
+    return Samples(int(n[keep].sum()), length, t, length / t, float(n[keep].sum()) / t)
 
-    The replicas are independent realisations of one process, so their autocorrelations are summed
-    before normalising (:func:`warp_pf.analysis.stats.correlation_time` of the (length, R) array, each
-    series cut to the shortest), which narrows the estimate's scatter but not its bias: Sokal's window
-    cannot reach past the series, so series of a few correlation times read a τ_int that is too short.
-    On three AR(1) replicas of k true correlation times each, length/τ_int reads ≈ 11 for k = 2, 20 for
-    k = 10 and 30 for k = 20 (docs/model.md §5).  The rule (:func:`decide_psi6_sem`) is therefore on
-    ``spans``, the correlation times each series spans, not on the independent samples of all of them:
-    two replicas of 2 τ each read ≈ 25 of those.  Series with no finite sample are left out.
+
+def effective_samples(series: Iterable[np.ndarray]) -> Samples:
+    """τ_int of each of a point's replicas' series, and what the series span of their mean.
+
+    τ_int is Sokal's window estimate (:func:`warp_pf.analysis.stats.correlation_time`) on each series; a
+    point's is the mean over its replicas (:func:`pooled_samples`), which narrows the scatter but not the
+    bias: the window cannot reach past the series, so series of a few correlation times read a τ_int that
+    is too short.  On three AR(1) replicas of k true correlation times each, length/τ_int reads ≈ 13 for
+    k = 2, 21 for k = 10 and 29 for k = 20 (docs/model.md §5).  The rule (:func:`decide_psi6_sem`) is
+    therefore on ``spans``, the correlation times each series spans, not on the independent samples of
+    all of them: two replicas of 2 τ each read ≈ 25 of those.  Series with no finite sample are left out.
     """
-    xs = []
+    n, tau = [], []
     for s in series:
         x = np.asarray(s, dtype=np.float64).ravel()
         x = x[np.isfinite(x)]
         if x.size:
-            xs.append(x)
-    if not xs:
-        return Samples(0, 0, float("nan"), 0.0, 0.0)
-    length = min(x.size for x in xs)
-    n = sum(x.size for x in xs)
-    tau = correlation_time(np.stack([x[:length] for x in xs], axis=1))
-    return Samples(n, length, tau, length / tau, n / tau)
+            n.append(x.size)
+            tau.append(correlation_time(x))
+    return pooled_samples(n, tau)
 
 
 def decide_psi6_sem(
@@ -214,7 +253,7 @@ def decide_psi6_sem(
 def expected_effective_samples(production_drt: float, replicas: int, tau_drt: float = 1.0) -> float:
     """Independent |Ψ6| samples a run will likely hold, before it runs (the dry run's estimate): its
     replicas' production over τ_int, R · D_r t / (D_r τ_int).  τ_int ≈ 1/D_r is what the committed runs
-    measure (0.2–1.3/D_r on series of D_r t = 5–25, the longest reading 1.0–1.2; docs/model.md §5)."""
+    measure (0.16–1.1/D_r on series of D_r t = 4–25, the longest reading 1.1; docs/model.md §5)."""
     return float(replicas) * float(production_drt) / float(tau_drt)
 
 
