@@ -14,6 +14,7 @@ from warp_pf.analysis.decide import (
     Decision,
     close_to_threshold_reasons,
     decide_d_eff,
+    decide_method_b,
     decide_psi6_sem,
     effective_samples,
     expected_effective_samples,
@@ -225,3 +226,13 @@ def test_the_dry_run_foresees_the_acceptance_run_and_the_papers():
         (250.0, 750.0), 1000.0, 20000, 3, 101, hold_max_jumps(20000, 101), hold_full_jumps(20000, 101), 2, "authors"
     )
     assert f.warnings == () and any("1000 correlation times" in line for line in f.lines)
+
+
+def test_method_b_is_undecided_where_the_run_cannot_hold_its_jumps():
+    from warp_pf.analysis.rules import hold_max_jumps
+
+    # ours at 200 samples: two 100-sample dwells, one jump; the authors' hold: two (through an end excursion)
+    d = decide_method_b("liquid", 200 // 100 - 1, 2)
+    assert not d.decided and "at most 1 jump(s), 2 needed" in d.reason
+    assert decide_method_b("liquid", hold_max_jumps(200, 101), 2).decided
+    assert decide_method_b("solid", 0, 2).decided and decide_method_b("undefined", 0, 2).decided

@@ -257,6 +257,21 @@ def expected_effective_samples(production_drt: float, replicas: int, tau_drt: fl
     return float(replicas) * float(production_drt) / float(tau_drt)
 
 
+# ------------------------------------------------------------------ method B's reach
+def decide_method_b(label: str, max_jumps: int, min_jumps: int) -> Decision:
+    """Whether method B's verdict between liquid and SL can be made: where D̄_eff says liquid, a replica's
+    smoothed signal must be able to hold ``min_jumps`` jumps at all (``max_jumps``, from the run's length:
+    :func:`warp_pf.analysis.rules.hold_max_jumps`, or one less than the dwells our smoothing leaves).  A
+    solid is decided whatever the signal (SL needs D̄_eff above its threshold)."""
+    if label != "liquid" or max_jumps >= min_jumps:
+        return DECIDED
+    return Decision(
+        False,
+        f"method B cannot return SL in this run: a replica's smoothed defect signal holds at most {max_jumps} "
+        f"jump(s), {min_jumps} needed; the run is too short",
+    )
+
+
 # ------------------------------------------------------------------ putting reasons together
 def join_reasons(decisions: Iterable[Decision]) -> str:
     """The reasons of the undecided comparisons, in order, each once, joined by '; ' ("" if all decided)."""
