@@ -186,3 +186,41 @@ def test_rule_sets_are_named_for_their_source():
     assert (o.debounce, o.min_state_fraction, o.se, o.clamp) == ("delete_short", 0.1, "pooled", False)
     with pytest.raises(ValueError, match="unknown rule set"):
         rule_set("paper")
+
+
+def test_a_rule_set_applied_to_replicas_and_points():
+    from warp_pf.analysis.phases import pool_psi6, psi6_sem_error
+    from warp_pf.analysis.rules import (
+        AUTHORS,
+        OURS,
+        max_jumps,
+        point_se,
+        replica_d_eff,
+        replica_intermittency,
+        replica_se,
+        state_fraction,
+    )
+
+    assert (
+        replica_d_eff(AUTHORS, -2.3e-4, -1.0, 0.00288) == 0.0 and replica_d_eff(OURS, -2.3e-4, -1.0, 0.00288) == -2.3e-4
+    )
+    x = np.array([0.8, 0.9, 1.0])
+    assert replica_se(AUTHORS, x) == pytest.approx(0.1 / math.sqrt(3)) and replica_se(OURS, x) == pytest.approx(
+        x.std() / math.sqrt(3)
+    )
+    series = [np.array([0.8, 0.9, 1.0]), np.array([0.5, 0.7]), np.array([0.6, 0.6, 0.6, 1.0])]
+    n, v, m = [s.size for s in series], [s.var() for s in series], [s.mean() for s in series]
+    se, err = point_se(AUTHORS, n, v, m)
+    assert se == pytest.approx(math.sqrt(0.01 / 3 + 0.02) / 3, rel=1e-12) and err > 0
+    assert point_se(OURS, n, v, m) == (pool_psi6(n, m, v).sem, psi6_sem_error(n, m, v))
+    assert (
+        state_fraction(AUTHORS, None) == 0.0
+        and state_fraction(OURS, None) == 0.1
+        and state_fraction(AUTHORS, 0.2) == 0.2
+    )
+    # a 30-frame liquid start: a jump under the authors' hold, none under ours (at 500 δt a frame, D_r = 1e-4)
+    d = np.concatenate([np.full(30, 0.2), np.zeros(400)])
+    assert replica_intermittency(AUTHORS, d, 0.05, 5.0, 1e-4, 500.0) == (1, 30 / 430)
+    assert replica_intermittency(OURS, d, 0.05, 5.0, 1e-4, 500.0) == (0, 0.0)
+    # the CPU short run's 200 frames at 10³ steps of Δt = 0.5: the authors' 2 (0 with full dwells), ours 1
+    assert max_jumps(AUTHORS, 200, 5.0, 1e-4, 500.0) == (2, 0) and max_jumps(OURS, 200, 5.0, 1e-4, 500.0) == (1, 1)

@@ -210,3 +210,70 @@ def hold_full_jumps(samples: int, hold: int) -> int:
     """The most jumps :func:`hold_debounce` leaves where every dwell, the first and the last too, lasts the
     hold: ⌊samples / hold⌋ − 1 (at least 0) — the jumps a run holds without a short end excursion."""
     return max(int(samples) // max(int(hold), 1) - 1, 0)
+
+
+# ------------------------------------------------------------------ a rule set applied to a replica, a point
+def replica_d_eff(rules: RuleSet, value: float, slope: float, v0: float) -> float:
+    """A replica's D_eff under ``rules``: clamped (:func:`clamp_d_eff`) under the authors', as fitted under ours."""
+    return float(clamp_d_eff([value], [slope], [v0])[0]) if rules.clamp else float(value)
+
+
+def replica_se(rules: RuleSet, psi6: np.ndarray) -> float:
+    """A replica's SE(|Ψ6|) under ``rules``: std (ddof 1)/√n under the authors' (:func:`run_se`), std
+    (ddof 0)/√n under ours (the pooled estimator of one series, ``phases.pool_psi6``)."""
+    x = np.asarray(psi6, dtype=np.float64).ravel()
+    x = x[np.isfinite(x)]
+    if rules.se == "per_run":
+        return run_se(x)
+    return float(x.std() / math.sqrt(x.size)) if x.size else float("nan")
+
+
+def point_se(rules: RuleSet, n, var, mean) -> tuple[float, float]:
+    """A point's SE(|Ψ6|) and its replica jackknife from its healthy replicas' sample counts, population
+    variances and means (what replicas.csv keeps): √(Σ SE_r²)/R under the authors' rules, the pooled
+    series' under ours.  Replicas with no sample are left out."""
+    from .phases import pool_psi6, psi6_sem_error
+
+    n = np.asarray(n, dtype=np.float64).ravel()
+    v = np.asarray(var, dtype=np.float64).ravel()
+    m = np.asarray(mean, dtype=np.float64).ravel()
+    keep = n > 0
+    if rules.se == "per_run":
+        se = [run_se_from_moments(int(k), float(x)) for k, x in zip(n[keep], v[keep], strict=True)]
+        return combined_se(se), combined_se_error(se)
+    return pool_psi6(n, m, v).sem, psi6_sem_error(n, m, v)
+
+
+def state_fraction(rules: RuleSet, setting: float | None) -> float:
+    """Method B's least fraction of a run's time in each state: ``setting`` where it is given (the config's
+    ``analysis.min_state_fraction``), else the rule set's (the authors': none, 0; ours: 0.1)."""
+    return rules.min_state_fraction if setting is None else float(setting)
+
+
+def replica_intermittency(
+    rules: RuleSet, defects: np.ndarray, threshold: float, min_duration: float, Dr: float, sample_dt: float
+) -> tuple[int, float]:
+    """(jumps, fraction of the frames liquid) of a replica's smoothed defect signal under ``rules``: the
+    authors' hold (:func:`hold_intermittency`) or our deletion of short runs (``phases.intermittency``).
+
+    threshold : the defect level [⟨|ΔN_nn|⟩]; min_duration : [1/D_r]; Dr : [1/δt]; sample_dt : [δt]"""
+    if rules.debounce == "hold":
+        r = hold_intermittency(defects, threshold, hold_frames(min_duration, Dr, sample_dt))
+        return r.n_jumps, r.fraction_liquid
+    from .phases import intermittency
+
+    r = intermittency(defects, sample_dt, Dr, threshold, min_duration)
+    return r.n_jumps, r.fraction_liquid
+
+
+def max_jumps(rules: RuleSet, samples: int, min_duration: float, Dr: float, sample_dt: float) -> tuple[int, int]:
+    """(the most jumps, the most with every dwell at least min_duration long) a replica of ``samples``
+    frames can hold under ``rules``'s smoothing.  Ours keeps dwells of ⌈min_duration/(D_r sample_dt)⌉
+    frames at least, so both are the dwells that fit, less one."""
+    if rules.debounce == "hold":
+        hold = hold_frames(min_duration, Dr, sample_dt)
+        return hold_max_jumps(samples, hold), hold_full_jumps(samples, hold)
+    from .phases import min_run_samples
+
+    dwells = int(samples) // max(min_run_samples(min_duration, Dr, sample_dt), 1)
+    return max(dwells - 1, 0), max(dwells - 1, 0)
