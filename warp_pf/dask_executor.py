@@ -15,11 +15,12 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from .batch import BatchResult, run_batch
+from .batch import run_batch
 from .config import Sweep
 from .identity import manifest, manifest_id
 from .params import ConfigError
-from .simulator import init_warp
+from .rows import BatchResult
+from .warp_runtime import init_warp
 
 
 def _device_for_worker(device: str) -> str:
