@@ -154,14 +154,19 @@ def _series(kind: str, T: int, rng) -> np.ndarray:
 
 
 def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_which_separate_its_phases():
-    """The defaults a sweep uses (no [analysis] table) are the library's; at the paper's sample count,
+    """The defaults a sweep uses (no [analysis] table) are the library's, under the default rule set (the
+    authors' scripts: no state-fraction rule for method B); at the paper's sample count,
     3 runs × 2e4 samples, the default standard-error threshold tells an intermittent point (|Ψ6|
     jumping by 0.4) from a fluctuating liquid; at the demo's 2 × 120 samples it cannot, and the
     demo's scaled threshold (ensembles/demo.toml, ×√250 rounded up to 1e-2) restores the split."""
     from warp_pf.config import resolve
 
+    from warp_pf.analysis.rules import AUTHORS, OURS
+
     default = resolve({"grid": {"d": [0.1], "Pe": [1.0]}}).thresholds
-    assert default == Thresholds()
+    assert default == Thresholds(min_state_fraction=AUTHORS.min_state_fraction)
+    ours = resolve({"grid": {"d": [0.1], "Pe": [1.0]}, "analysis": {"rule_set": "ours"}}).thresholds
+    assert ours == Thresholds() and ours.min_state_fraction == OURS.min_state_fraction
     rng = np.random.default_rng(11)
 
     def labels(runs, T, t):
@@ -178,14 +183,15 @@ def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_whic
 
 
 # ------------------------------------------------------------------ undecided, per-replica A, stationarity
-def _point(d_effs, psi6_series=None):
-    """The points.csv row of one point from its replicas' D_eff (and |Ψ6| series), as the sweep aggregates."""
+def _point(d_effs, psi6_series=None, rule_set="ours"):
+    """The points.csv row of one point from its replicas' D_eff (and |Ψ6| series), as the sweep aggregates
+    (rows without the decision columns: only the closeness to the thresholds is judged)."""
     import pandas as pd
 
     from warp_pf.config import resolve
     from warp_pf.labels import aggregate
 
-    cfg = resolve({"grid": {"d": [0.1], "Pe": [2.4]}})
+    cfg = resolve({"grid": {"d": [0.1], "Pe": [2.4]}, "analysis": {"rule_set": rule_set}})
     rows = []
     for r, de in enumerate(d_effs):
         s = np.full(200, 0.8) if psi6_series is None else psi6_series[r]
@@ -246,6 +252,11 @@ def test_undecided_where_the_psi6_standard_error_cannot_tell_sl_from_liquid():
     # the same spread of |Ψ6| at a D_eff far below its threshold: solid by every method, decided
     p = _point([1e-5, 2e-5, 3e-5], mixed)
     assert p["label_A"] == "solid" and not p["undecided"]
+    # the authors' SE, √(Σ SE_r²)/R, holds no spread between the replicas: the mixed point is a plain
+    # liquid there (each run's own SE is ≈ 2e-4), the loud one still SL
+    for series, label in ((quiet, "liquid"), (loud, "SL"), (mixed, "liquid")):
+        p = _point([1e-2, 1.1e-2, 0.9e-2], series, rule_set="authors")
+        assert p["label_A"] == label and not p["undecided"], (label, p["psi6_sem"], p["psi6_sem_se"])
 
 
 def test_undecided_says_which_comparison_and_which_labels_rest_on_it():
@@ -266,7 +277,13 @@ def test_a_replicas_own_method_a_threshold_is_scaled_for_its_share_of_the_sample
     from warp_pf.config import resolve
     from warp_pf.labels import replica_analysis
 
-    cfg = resolve({"grid": {"d": [0.1], "Pe": [2.4], "replicas": 3}, "protocol": {"production_steps": 200_000}})
+    cfg = resolve(
+        {
+            "grid": {"d": [0.1], "Pe": [2.4], "replicas": 3},
+            "protocol": {"production_steps": 200_000},
+            "analysis": {"rule_set": "ours"},  # the std of ddof 0 (the authors': ddof 1, × √(200/199))
+        }
+    )
     assert replica_psi6_threshold(cfg.thresholds, 3) == pytest.approx(5e-4 * math.sqrt(3))
     t = np.arange(200)
     psi6 = 0.8 + 8e-4 * math.sqrt(200) * np.where(t % 2, 1.0, -1.0)  # std 8e-4·√200: SE 8e-4 exactly

@@ -76,8 +76,11 @@ CONFIG_DOCS: dict[str, str] = {
     "analysis.defect_threshold": "method B: ⟨|ΔN_nn|⟩ binarised at this",
     "analysis.min_duration": "method B: excursions shorter than this × 1/D_r are removed",
     "analysis.min_jumps": "method B: a replica is intermittent with at least this many jumps",
-    "analysis.min_state_fraction": "method B: … and at least this fraction of its time in each state",
+    "analysis.min_state_fraction": "method B: … and at least this fraction of its time in each state (unset: the "
+    "rule set's, none for the authors', 0.1 for ours)",
     "analysis.figure": "draw the phase diagram at the end",
+    "analysis.rule_set": "whose rules turn the series into labels: the authors' analysis scripts (method B's 101-frame "
+    "hold, SE(|Ψ6|) per run, D_eff ≥ 0) or ours (docs/model.md §5, Rule sets); a change relabels from the kept series",
 }
 
 
@@ -105,7 +108,10 @@ def _allowed(spec: tuple) -> str:
     kind, _, lo, hi = spec
     if kind == "choice":
         return " / ".join(map(str, lo))
-    if kind in ("int", "float", "int_or_none", "int_or_list", "axis", "axis_table") and (lo, hi) != (None, None):
+    if kind in ("int", "float", "int_or_none", "float_or_none", "int_or_list", "axis", "axis_table") and (lo, hi) != (
+        None,
+        None,
+    ):
         return f"[{_bound(lo, '−∞')}, {_bound(hi, '∞')}]"
     if kind == "float":  # the model's and the numerics' own rules (ModelParams, Numerics) bound these
         return "number (docs/model.md §2, §4)"
@@ -149,13 +155,24 @@ COLUMN_DOCS: dict[str, dict[str, tuple[str, str]]] = {
         "status": ("", "ok, or why the replica was stopped: area_runaway, left_subdomain, non_finite"),
         "fail_step": ("steps", "the step it was stopped at (-1: never)"),
         "border_max": ("1", "largest |φ| seen on a cell's last evolving ring (stopped past numerics.border_tol)"),
-        "D_eff": ("1", "D̄_eff: slope of the MSD over the fit window / (4 D0), D0 = v0²/(2 D_r); NaN at Pe = 0"),
+        "D_eff": (
+            "1",
+            "D̄_eff: slope of the MSD over the fit window / (4 D0), D0 = v0²/(2 D_r); the authors' rules: 0 where "
+            "the slope is ≤ 0 or v0 = 0; ours: as fitted, NaN at Pe = 0",
+        ),
         "psi6_mean": ("1", "time average of |Ψ6|(t), the global hexatic order over the production"),
         "psi6_var": ("1", "variance of the |Ψ6|(t) samples"),
         "psi6_n": ("1", "samples of |Ψ6|(t)"),
-        "psi6_sem": ("1", "standard error of this replica's |Ψ6| (its own series, as the point's pooled one)"),
+        "psi6_sem": (
+            "1",
+            "standard error of this replica's |Ψ6|: its std / √psi6_n (ddof 1 under the authors' rules, 0 under ours)",
+        ),
         "defects_mean": ("1", "time average of ⟨|ΔN_nn|⟩(t) = ⟨|N_nn − 6|⟩ over the cells (Delaunay neighbours)"),
-        "n_jumps": ("1", "method B: jumps of the cleaned defect signal (binarised at analysis.defect_threshold)"),
+        "n_jumps": (
+            "1",
+            "method B: jumps of the smoothed defect signal (binarised at analysis.defect_threshold; the authors' "
+            "101-frame hold or our deletion of short runs)",
+        ),
         "fraction_liquid": ("1", "method B: fraction of the production the cleaned defect signal is liquid"),
         "intermittent": ("", "method B: ≥ min_jumps jumps and ≥ min_state_fraction of the time in each state"),
         "psi6_first": ("1", "mean |Ψ6| of the production's first half"),
@@ -163,9 +180,26 @@ COLUMN_DOCS: dict[str, dict[str, tuple[str, str]]] = {
         "defects_first": ("1", "mean ⟨|ΔN_nn|⟩ of the first half"),
         "defects_second": ("1", "mean ⟨|ΔN_nn|⟩ of the second half"),
         "stationary": ("", "false where the halves lie in different phases and differ by > 3 errors (a transient)"),
-        "label_dynamical": ("", "solid / liquid by D̄_eff and analysis.d_eff_threshold; undefined at Pe = 0"),
-        "label_A": ("", "method A for this replica alone: SL if liquid and psi6_sem > the threshold × √replicas"),
-        "label_B": ("", "method B for this replica alone: SL if liquid and intermittent"),
+        "msd_early": ("δx²", "mean MSD over the first third of the fit window's lags"),
+        "msd_late": ("δx²", "mean MSD over its last third"),
+        "msd_alpha": ("1", "the MSD's exponent over the fit window, ln(msd_late/msd_early)/ln(t_late/t_early)"),
+        "psi6_tau": ("samples", "integrated autocorrelation time of |Ψ6|(t) (Sokal's window)"),
+        "psi6_spans": ("1", "correlation times the |Ψ6| series spans, psi6_n/psi6_tau (20 needed to compare SE(|Ψ6|))"),
+        "label_dynamical": (
+            "",
+            "solid / liquid by D̄_eff and analysis.d_eff_threshold; undefined at Pe = 0 (ours); undecided where "
+            "the MSD over the window cannot decide it",
+        ),
+        "label_A": (
+            "",
+            "method A for this replica alone: SL if liquid and psi6_sem > the threshold × √n_ok; undecided where "
+            "the run cannot decide it",
+        ),
+        "label_B": ("", "method B for this replica alone: SL if liquid and intermittent; undecided likewise"),
+        "why_undecided": (
+            "",
+            "why a label of this replica is undecided, with the numbers ('' where every one is decided)",
+        ),
         "batch_wall_time": ("s", "wall time of the whole batch (the same on each of its rows: see batches.csv)"),
         "batch_site_updates_per_s": ("1/s", "the batch's cell-site updates per second (B·N·L²·steps / wall time)"),
     },
@@ -176,19 +210,46 @@ COLUMN_DOCS: dict[str, dict[str, tuple[str, str]]] = {
         "D_eff": ("1", "D̄_eff: mean of the healthy replicas' D_eff"),
         "D_eff_se": ("1", "standard error of D_eff: std of the replicas' / √n_ok"),
         "psi6_mean": ("1", "⟨|Ψ6|⟩ of the pooled series"),
-        "psi6_sem": ("1", "standard error of the pooled |Ψ6| series (docs/model.md §5): method A's number"),
+        "psi6_sem": (
+            "1",
+            "standard error of |Ψ6|, method A's number: √(Σ SE_r²)/n_ok (the authors' rules), of the pooled series "
+            "(ours)",
+        ),
         "psi6_sem_se": ("1", "its error: the jackknife over replicas"),
         "psi6_replica_spread": ("1", "std of the replicas' psi6_mean / √n_ok"),
+        "msd_alpha": (
+            "1",
+            "the exponent of the replicas' mean MSD over the fit window (from their msd_early, msd_late)",
+        ),
+        "psi6_tau": ("samples", "mean of the replicas' |Ψ6| correlation times"),
+        "psi6_spans": ("1", "correlation times the shortest replica's |Ψ6| series spans (20 needed for SE(|Ψ6|))"),
         "defects_mean": ("1", "⟨|ΔN_nn|⟩ of the pooled series"),
         "n_jumps": ("1", "method B: jumps summed over the replicas (informative)"),
         "fraction_liquid": ("1", "method B: fraction of the pooled time liquid (informative)"),
         "n_intermittent": ("1", "method B: healthy replicas that are intermittent"),
         "n_nonstationary": ("1", "healthy replicas flagged not stationary"),
-        "label_dynamical": ("", "solid / liquid by D̄_eff; undefined at Pe = 0; failed without a healthy replica"),
-        "label_A": ("", "method A: SL if liquid and psi6_sem > analysis.psi6_sem_threshold"),
-        "label_B": ("", "method B: SL if liquid and more than half the healthy replicas intermittent"),
+        "label_dynamical": (
+            "",
+            "solid / liquid by D̄_eff; undefined at Pe = 0 (ours); failed without a healthy replica; undecided "
+            "where the MSD over the fit window cannot decide it (msd_alpha)",
+        ),
+        "label_A": (
+            "",
+            "method A: SL if liquid and psi6_sem > analysis.psi6_sem_threshold; undecided where the run cannot "
+            "decide it (msd_alpha, psi6_spans)",
+        ),
+        "label_B": (
+            "",
+            "method B: SL if liquid and more than half the healthy replicas intermittent; undecided where the run "
+            "cannot decide it (msd_alpha, or a replica cannot hold the jumps)",
+        ),
         "label_structural": ("", "solid if ⟨|Ψ6|⟩ > 0.5, else liquid (the figures use it at Pe = 0)"),
-        "undecided": ("", "D̄_eff or SE(|Ψ6|) within two of its errors of its threshold: the labels are not decided"),
+        "undecided": (
+            "",
+            "some label is undecided, or kept though D̄_eff or SE(|Ψ6|) lies within two of its errors of its "
+            "threshold: why_undecided says which",
+        ),
+        "why_undecided": ("", "the reasons, '; ' between them, each naming the labels it concerns and its numbers"),
     },
     "batches.csv": {
         "shard": ("", "merges only: the shard the batch ran in"),

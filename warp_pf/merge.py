@@ -67,7 +67,7 @@ from .identity import BatchSpec, code_version
 from .params import ConfigError
 from .plan import point_order, read_plan, shard_assignment
 from .sweep import ResultsLock, Terminated, check_output_path, lock_holder
-from .tables import aggregate, finished_batch, sort_rows, write_tables
+from .tables import aggregate, finished_batch, in_point_context, sort_rows, write_tables
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_TERMINATED = 0, 1, 2, 3, 143
 #: what a merge writes into --out; a directory holding only these is an earlier merge's (complete, or
@@ -278,7 +278,7 @@ def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) ->
                 "tables_without_checksums": legacy,
             }
         )
-    rows = sort_rows(frames)
+    rows = in_point_context(sort_rows(frames), cfg)
     points = aggregate(rows, cfg)
     doc = {
         "config_hash": cfg.config_hash,

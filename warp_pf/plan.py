@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from . import config, resources
+from .analysis.rules import rule_set_words
 from .config import Sweep
 from .identity import PLAN_FORMAT, BatchSpec
 from .params import ConfigError
@@ -214,6 +215,8 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
         f"{pr.production_steps} steps, sample every {pr.sample_every} "
         f"({pr.production_steps // pr.sample_every} samples), checkpoint every {pr.checkpoint_every}"
         + (f", {cfg.protocol.field_count} field snapshots" if pr.fields_every else ""),
+        f"labels under {rule_set_words(cfg.analysis.rule_set)} (analysis.rule_set); what this run can decide:",
+        *(f"  {line}" for line in cfg.foresight.lines),
         f"{len(batches)} batch(es):",
     ]
     device = cfg.run.device

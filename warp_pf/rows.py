@@ -46,9 +46,15 @@ ANALYSIS_COLUMNS = (
     "defects_first",
     "defects_second",
     "stationary",
+    "msd_early",
+    "msd_late",
+    "msd_alpha",
+    "psi6_tau",
+    "psi6_spans",
     "label_dynamical",
     "label_A",
     "label_B",
+    "why_undecided",
 )
 REPLICA_COLUMNS = [*SIMULATION_COLUMNS, *ANALYSIS_COLUMNS, *TIMING_COLUMNS]
 FULL_SERIES = ("position", "theta", "area")  # per cell and sample: kept with run.keep = "full" only
@@ -72,6 +78,9 @@ POINT_COLUMNS = [
     "psi6_sem",
     "psi6_sem_se",
     "psi6_replica_spread",
+    "msd_alpha",
+    "psi6_tau",
+    "psi6_spans",
     "defects_mean",
     "n_jumps",
     "fraction_liquid",
@@ -82,6 +91,7 @@ POINT_COLUMNS = [
     "label_B",
     "label_structural",
     "undecided",
+    "why_undecided",
 ]
 #: replicas.csv names the timing of the batch a replica ran in, repeated on each of its rows, as such
 CSV_TIMING = {"wall_time": "batch_wall_time", "site_updates_per_s": "batch_site_updates_per_s"}

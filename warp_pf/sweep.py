@@ -44,6 +44,7 @@ import pandas as pd
 
 from . import config as C
 from ._version import add_version
+from .analysis.rules import rule_set_words
 from .batch import STOP_RESERVE
 from .config import Sweep
 from .cost_model import rate_model, shard_table, shards_for, time_estimate
@@ -460,6 +461,19 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
     return report(cfg, out, batches, results, points)
 
 
+def undecided_lines(points: pd.DataFrame, cfg: Sweep) -> str:
+    """The summary's account of the labels: the rule set, then each undecided point with its reasons."""
+    lines = [f"labels under {rule_set_words(cfg.analysis.rule_set)} (analysis.rule_set; docs/model.md §5)"]
+    und = points[points["undecided"].astype(bool)] if "undecided" in points else points.iloc[:0]
+    for _, r in und.iterrows():
+        why = str(r["why_undecided"]).split("; ")
+        lines.append(f"undecided: N={r['N']} d={r['d']:g} Pe={r['Pe']:g}:")
+        lines += [f"  - {w}" for w in why]
+    if not len(und):
+        lines.append("every label decided (why_undecided in points.csv is empty)")
+    return "\n".join(lines)
+
+
 def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchResult], points: pd.DataFrame) -> int:
     """Print the summary; the exit code says whether everything asked for was computed."""
     rows = pd.read_csv(out / "replicas.csv")
@@ -468,9 +482,10 @@ def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchR
             f"replica N={r['N']} d={r['d']:g} Pe={r['Pe']:g} #{r['replica']}: {r['status']} at step {r['fail_step']}",
             file=sys.stderr,
         )
-    cols = ["N", "d", "Pe", "L", "D_eff", "psi6_mean", "psi6_sem", "label_dynamical", "label_A", "label_B"]
+    cols = ["N", "d", "Pe", "L", "D_eff", "psi6_mean", "psi6_sem", "msd_alpha", "label_dynamical", "label_A", "label_B"]
     if len(points):
         print(points[cols].to_string(index=False))
+        print(undecided_lines(points, cfg))
     print(
         f"results in {out}/ (points.csv, replicas.csv, batches.csv, trajectories/"
         + (", figures/)" if cfg.analysis.figure else ")")

@@ -24,7 +24,7 @@ from .config import Sweep
 from .files import atomic_write_csv
 from .finished import finished_rows, read_msd_prefix, read_series
 from .identity import BatchSpec, manifest
-from .labels import aggregate, relabel_rows
+from .labels import aggregate, in_point_context, relabel_rows
 from .results import ResultsDir
 from .rows import BATCH_COLUMNS, CSV_TIMING, REPLICA_COLUMNS
 
@@ -119,7 +119,7 @@ def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] 
 
     Batches that could not be relabelled are reported in ``problems``."""
     out = Path(out)
-    rows = collect(cfg, out, batches, problems)
+    rows = in_point_context(collect(cfg, out, batches, problems), cfg)
     points = aggregate(rows, cfg)
     write_tables(out, rows, points)
     return points
@@ -159,5 +159,5 @@ def short_run(cfg: Sweep, out: Path, batches: list[BatchSpec]) -> tuple[pd.DataF
             raise ValueError(f"batch {b.id} cannot be read as a short run: {problem}")
         psi6, defects, _ = read_series(p)
         frames.append(relabel_rows(short, rows, psi6[:S], defects[:S], read_msd_prefix(p)))
-    replicas = sort_rows(frames)
+    replicas = in_point_context(sort_rows(frames), short)
     return replicas, aggregate(replicas, short), short

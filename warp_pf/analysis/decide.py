@@ -155,7 +155,7 @@ def decide_d_eff(
         return Decision(
             False,
             f"MSD sub-diffusive {where} ({shown} < {band[0]:g}): D̄_eff above its threshold there may be "
-            "cells not yet settled in their cages; the run is too short to tell",
+            "cells not yet settled in their cages — the run is too short to tell",
         )
     # super-diffusive
     if label == "liquid" and a >= persistence_drt:
@@ -164,13 +164,13 @@ def decide_d_eff(
         return Decision(
             False,
             f"MSD not asymptotic {where} ({shown} > {band[1]:g}): the window starts before the persistence "
-            f"time (D_r t = {persistence_drt:g}), where caged and free cells both move ballistically; the run "
+            f"time (D_r t = {persistence_drt:g}), where caged and free cells both move ballistically — the run "
             "is too short",
         )
     return Decision(
         False,
         f"MSD super-diffusive {where} ({shown} > {band[1]:g}): D̄_eff below its threshold there may still "
-        "rise; the run is too short",
+        "rise — the run is too short",
     )
 
 
@@ -245,8 +245,8 @@ def decide_psi6_sem(
     return Decision(
         False,
         f"|Ψ6|(t) spans {_g(samples.spans)} correlation times ({samples.length} samples a series, τ_int ≈ "
-        f"{_g(samples.tau)} samples{unit}, measured; {minimum:g} needed): SE(|Ψ6|) cannot be compared with "
-        "its threshold; the run is too short",
+        f"{_g(samples.tau)} samples{unit}, measured, {minimum:g} needed): SE(|Ψ6|) cannot be compared with "
+        "its threshold — the run is too short",
     )
 
 
@@ -267,8 +267,8 @@ def decide_method_b(label: str, max_jumps: int, min_jumps: int) -> Decision:
         return DECIDED
     return Decision(
         False,
-        f"method B cannot return SL in this run: a replica's smoothed defect signal holds at most {max_jumps} "
-        f"jump(s), {min_jumps} needed; the run is too short",
+        f"cannot return SL in this run: a replica's smoothed defect signal holds at most {max_jumps} "
+        f"jump(s), {min_jumps} needed — the run is too short",
     )
 
 
@@ -359,10 +359,13 @@ def foresee(
             f"|Ψ6| series will span ≈ {_g(spans)} correlation times (< {minimum:g}): method A's SL-or-liquid will "
             f"likely be undecided (run D_r t ≥ {_g(minimum * tau_drt)} of production)"
         )
-    rule = "the authors' hold" if rule_set == "authors" else "our deletion of short runs"
+    if rule_set == "authors":
+        how = f"the authors' hold: a new state stands once it lasts {method_b_frames} samples"
+    else:
+        how = f"our smoothing: runs shorter than {method_b_frames} samples deleted"
     lines.append(
-        f"method B ({rule}): dwells of ≥ {method_b_frames} samples; a replica holds at most "
-        f"{method_b_max_jumps} jump(s), {method_b_full_jumps} with every dwell that long; SL needs {min_jumps}"
+        f"method B ({how}): a replica holds at most {method_b_max_jumps} jump(s), {method_b_full_jumps} with every "
+        f"dwell that long; SL needs {min_jumps}"
     )
     if method_b_max_jumps < min_jumps:
         warn.append(f"method B cannot return SL in this run: a replica holds at most {method_b_max_jumps} jump(s)")

@@ -277,3 +277,8 @@ def max_jumps(rules: RuleSet, samples: int, min_duration: float, Dr: float, samp
 
     dwells = int(samples) // max(min_run_samples(min_duration, Dr, sample_dt), 1)
     return max(dwells - 1, 0), max(dwells - 1, 0)
+
+
+def rule_set_words(name: str) -> str:
+    """How a summary names the rule set: "the authors' rules" or "our rules"."""
+    return "the authors' rules" if name == "authors" else "our rules"

@@ -8,6 +8,7 @@ schema is docs/configuration.md (:func:`warp_pf.describe.config_markdown`).
 
 from __future__ import annotations
 
+from ..analysis.rules import DEFAULT_RULES, RULE_SETS
 from ..geometry import BOX_SIDE
 from ..params import ADVECTIONS, H_SUMS, INTEGRATORS, L_RANGE, LAPLACIANS, PRECISIONS, ModelParams, Numerics
 
@@ -23,8 +24,11 @@ MAX_CONFIG_BYTES = 1 << 20  # a grid.toml is a few hundred bytes
 
 #: version of the rules that turn kept series into the analysis columns; raised whenever a rule changes,
 #: so that tables computed under the old ones are relabelled.  2: a replica's own method-A threshold is
-#: scaled by √replicas, and replicas carry the stationarity columns (half means, ``stationary``).
-ANALYSIS_RULES = 2
+#: scaled by √replicas, and replicas carry the stationarity columns (half means, ``stationary``).  3: two
+#: rule sets (``analysis.rule_set``: the authors' scripts by default, ours), a label the run cannot decide
+#: reads 'undecided' with ``why_undecided`` (the MSD's exponent over the fit window, the correlation times
+#: |Ψ6| spans, method B's reach), and a replica's own method-A threshold is scaled by √n_ok.
+ANALYSIS_RULES = 3
 
 _MODEL, _NUMERICS = ModelParams(), Numerics()
 
@@ -93,7 +97,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "defect_threshold": ("float", 0.05, 0.0, 6.0),
         "min_duration": ("float", 5.0, 0.0, None),
         "min_jumps": ("int", 2, 1, 1 << 20),
-        "min_state_fraction": ("float", 0.1, 0.0, 0.5),
+        "min_state_fraction": ("float_or_none", None, 0.0, 0.5),  # None: the rule set's (authors' 0, ours 0.1)
+        "rule_set": ("choice", DEFAULT_RULES, RULE_SETS, None),
         "figure": ("bool", True, None, None),
     },
 }

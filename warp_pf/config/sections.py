@@ -171,5 +171,6 @@ class Analysis:
     defect_threshold: float
     min_duration: float
     min_jumps: int
-    min_state_fraction: float
+    min_state_fraction: float | None  # None: the rule set's (warp_pf.analysis.rules.state_fraction)
     figure: bool
+    rule_set: str

@@ -14,7 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from ..analysis.decide import Foresight, foresee
 from ..analysis.phases import Thresholds, min_run_samples
+from ..analysis.rules import RuleSet, max_jumps, rule_set, state_fraction
 from ..params import ConfigError, ModelParams, Numerics
 from .schema import ANALYSIS_RULES, NOT_HASHED, RUN_ONLY, SCHEMA, SIMULATION_SECTIONS
 from .sections import Analysis, Grid, Protocol, Run, System, model_from, numerics_from, subdomain_side
@@ -146,7 +148,14 @@ class Sweep:
         return int(i), int(k)
 
     @property
+    def rules(self) -> RuleSet:
+        """The rule set of ``analysis.rule_set`` (:mod:`warp_pf.analysis.rules`)."""
+        return rule_set(self.analysis.rule_set)
+
+    @property
     def thresholds(self) -> Thresholds:
+        """The labels' thresholds; method B's state fraction is ``analysis.min_state_fraction`` where it is
+        set, else the rule set's (the authors': none; ours: 0.1)."""
         an = self.analysis
         return Thresholds(
             d_eff=an.d_eff_threshold,
@@ -154,7 +163,7 @@ class Sweep:
             defects=an.defect_threshold,
             min_duration=an.min_duration,
             min_jumps=an.min_jumps,
-            min_state_fraction=an.min_state_fraction,
+            min_state_fraction=state_fraction(self.rules, an.min_state_fraction),
         )
 
     # -------------------------------------------------------------- time in units of 1/D_r
@@ -198,10 +207,41 @@ class Sweep:
         return self.protocol.samples // max(self.min_duration_samples, 1)
 
     @property
+    def method_b_jumps(self) -> tuple[int, int]:
+        """(the most jumps, the most with every dwell at least ``min_duration``/D_r long) one replica's
+        smoothed defect signal can hold under the rule set (:func:`warp_pf.analysis.rules.max_jumps`: ours
+        removes shorter dwells before counting; the authors' hold lets a short first or last one stand)."""
+        dt = self.protocol.sample_every * self.numerics.dt
+        return max_jumps(self.rules, self.protocol.samples, self.analysis.min_duration, self.model.Dr, dt)
+
+    @property
     def method_b_reachable(self) -> bool:
-        """Whether a replica can be intermittent at all: ``min_jumps`` jumps need ``min_jumps + 1`` dwells
-        of at least ``min_duration``/D_r each (shorter ones are removed before the jumps are counted)."""
-        return self.method_b_dwells >= self.analysis.min_jumps + 1
+        """Whether a replica can be intermittent at all: ``min_jumps`` jumps must fit in its smoothed
+        signal (:attr:`method_b_jumps`; under ours they need ``min_jumps + 1`` dwells of ``min_duration``/D_r)."""
+        return self.method_b_jumps[0] >= self.analysis.min_jumps
+
+    @property
+    def foresight(self) -> Foresight:
+        """What a run of this config can decide, from the config alone (the dry run's lines,
+        :func:`warp_pf.analysis.decide.foresee`): the fit window against 1/D_r, the correlation times |Ψ6|
+        will likely span (τ_int ≈ 1/D_r), the jumps method B can hold."""
+        jumps, full = self.method_b_jumps
+        frames = (
+            1 + int(round(self.analysis.min_duration / self.drt(self.protocol.sample_every)))
+            if self.rules.debounce == "hold"
+            else self.min_duration_samples
+        )
+        return foresee(
+            self.deff_window_drt,
+            self.production_drt,
+            self.protocol.samples,
+            self.grid.replicas,
+            frames,
+            jumps,
+            full,
+            self.analysis.min_jumps,
+            self.analysis.rule_set,
+        )
 
     @property
     def analysis_key(self) -> dict:

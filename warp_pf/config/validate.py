@@ -124,6 +124,8 @@ def _check_value(key: str, spec: tuple, v: Any):
         return _num(key, v, kind, lo, hi)
     if kind == "int_or_none":
         return None if v is None else _num(key, v, "int", lo, hi)
+    if kind == "float_or_none":
+        return None if v is None else _num(key, v, "float", lo, hi)
     if kind == "int_or_list":
         if isinstance(v, list):
             if not v:
