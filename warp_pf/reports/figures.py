@@ -22,6 +22,7 @@ only where they draw.
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -44,10 +45,11 @@ LABEL_STYLE = {
     "SL": dict(marker="^", color="#E69F00", label="SL (intermittent)"),
     "undefined": dict(marker="x", color="#999999", label="Pe = 0 (D_eff undefined)"),
     "failed": dict(marker="X", color="#000000", label="failed"),
+    "undecided": dict(marker="D", color="#BBBBBB", label="undecided: the run cannot decide"),
 }
 #: a ring around the marker of a point whose label its data cannot decide (phases.undecided)
 UNDECIDED_STYLE = dict(
-    s=150, facecolors="none", edgecolors="black", linewidths=1.1, linestyles="--", label="undecided (±2 s.e.)"
+    s=150, facecolors="none", edgecolors="black", linewidths=1.1, linestyles="--", label="undecided (note below)"
 )
 #: heat maps: cividis (designed for colour-vision deficiency) for ⟨|Ψ6|⟩, viridis for the standard error
 PSI_CMAP, SEM_CMAP = "cividis", "viridis"
@@ -164,12 +166,19 @@ STRUCTURE_EDGE = dict(edgecolor="black", linewidth=1.6)
 
 
 def undecided_for(points: pd.DataFrame, label_col: str, sweep: Sweep | None = None) -> np.ndarray:
-    """(P,) whether each point's ``label_col`` label is undecided (:func:`warp_pf.analysis.phases.undecided`).
+    """(P,) whether each point's ``label_col`` label is undecided: the label reads 'undecided' (the run
+    cannot decide it), or its numbers lie within two errors of their thresholds
+    (:func:`warp_pf.analysis.phases.undecided`).
 
-    From the errors in points.csv (``D_eff_se``, ``psi6_sem_se``) under the thresholds of ``sweep``,
-    per method (method A also rests on SE(|Ψ6|)); from the ``undecided`` column where a table has only
-    that; all False for a table from before either.
+    The latter from the errors in points.csv (``D_eff_se``, ``psi6_sem_se``) under the thresholds of
+    ``sweep``, per method (method A also rests on SE(|Ψ6|)); from the ``undecided`` column where a table
+    has only that; all False for a table from before either.
     """
+    said = (points[label_col].astype(str) == "undecided").to_numpy() if label_col in points else False
+    return said | _close_to_thresholds(points, label_col, sweep)
+
+
+def _close_to_thresholds(points: pd.DataFrame, label_col: str, sweep: Sweep | None) -> np.ndarray:
     if {"D_eff_se", "psi6_sem_se"} <= set(points.columns):
         th = label_thresholds(sweep)
         t = Thresholds(d_eff=th["d_eff_threshold"], psi6_sem=th["psi6_sem_threshold"])
@@ -200,7 +209,27 @@ def display_labels(points: pd.DataFrame, label_col: str = "label_A", sweep: Swee
     out["label"] = np.where(undefined, struct, lab)
     out["by_structure"] = undefined & (struct != "undefined")
     out["undecided"] = undecided_for(points, label_col, sweep)
+    if "why_undecided" in points:
+        out["why_undecided"] = points["why_undecided"].fillna("").astype(str).to_numpy()
     return out
+
+
+def undecided_note(points: pd.DataFrame, most: int = 6) -> str | None:
+    """A figure's footnote: each undecided point with the head of each reason (``why_undecided`` up to its
+    explanation), at most ``most`` points; None where none is undecided or the table has no reasons."""
+    if "why_undecided" not in points:
+        return None
+    und = points[points["why_undecided"].fillna("").astype(str) != ""]
+    if und.empty:
+        return None
+    lines = []
+    for _, r in und.head(most).iterrows():
+        heads = [": ".join(w.split(": ")[:2]) for w in str(r["why_undecided"]).split("; ")]
+        text = f"N = {r['N']}, (d, Pe) = ({r['d']:g}, {r['Pe']:g}): " + "; ".join(heads)
+        lines += textwrap.wrap(text, 110, subsequent_indent="    ")
+    if len(und) > most:
+        lines.append(f"… and {len(und) - most} more undecided point(s): why_undecided in points.csv")
+    return "\n".join(lines)
 
 
 def _label_markers(ax, lab: pd.DataFrame) -> None:
@@ -229,15 +258,15 @@ def method_b_note(sweep: Sweep | None) -> str | None:
         return None
     an = sweep.analysis
     return (
-        f"cannot return SL here: {sweep.protocol.samples} samples hold {sweep.method_b_dwells} dwells of "
-        f"{an.min_duration:g}/D_r, {an.min_jumps + 1} needed"
+        f"cannot return SL here: {sweep.protocol.samples} samples hold at most {sweep.method_b_jumps[0]} jump(s) "
+        f"of dwells of {an.min_duration:g}/D_r, {an.min_jumps} needed"
     )
 
 
-def _note(fig, sweep: Sweep | None) -> None:
-    note = threshold_note(sweep)
-    if note:
-        fig.text(0.5, -0.01, note, ha="center", va="top", fontsize=8, color="#CC79A7")
+def _note(fig, sweep: Sweep | None, points: pd.DataFrame | None = None) -> None:
+    notes = [n for n in (threshold_note(sweep), None if points is None else undecided_note(points)) if n]
+    if notes:
+        fig.text(0.5, -0.01, "\n".join(notes), ha="center", va="top", fontsize=7, color="#CC79A7")
 
 
 #: how the method-A thresholds are drawn on the standard-error panel (white with a black outline
@@ -336,7 +365,7 @@ def draw_phase_diagram(
         ax2.set_title(f"N = {N}: fluctuations of " + r"$|\Psi_6|$", fontsize=10)
         if not lines:
             ax2.set_xlabel("deformability d = ε/α   (thresholds: on the colour bar)")
-    _note(fig, sweep)
+    _note(fig, sweep, points)
     figdir.mkdir(parents=True, exist_ok=True)
     shown.to_csv(figdir / "phase_diagram_labels.csv", index=False)
     return save_figure(fig, figdir, "phase_diagram")
@@ -370,5 +399,5 @@ def draw_sl_methods(points: pd.DataFrame, figdir: str | Path, sweep: Sweep | Non
             ax.set_xlabel("deformability d")
             ax.set_ylabel("Pe")
         fig.colorbar(m, ax=axes[r, -1], label=r"$\langle|\Psi_6|\rangle$")
-    _note(fig, sweep)
+    _note(fig, sweep, points)
     return save_figure(fig, figdir, "phase_diagram_sl")
