@@ -184,10 +184,20 @@ def test_undecided_points_are_ringed_per_method_and_a_too_short_run_says_method_
         "protocol": {"production_steps": 200_000, "sample_every": 1000},
         "numerics": {"dt": 0.5},
         "model": {"Dr": 1e-4},
-        "analysis": {"min_duration": 5.0, "min_jumps": 2},
+        "analysis": {"min_duration": 5.0, "min_jumps": 2, "rule_set": "ours"},
     }
     assert (
-        figures.method_b_note(_sweep(**short)) == "cannot return SL here: 200 samples hold 2 dwells of 5/D_r, 3 needed"
+        figures.method_b_note(_sweep(**short))
+        == "cannot return SL here: 200 samples hold at most 1 jump(s) of dwells of 5/D_r, 2 needed"
     )
+    # the authors' hold lets a short first or last dwell stand: 200 samples can hold 2 jumps
+    assert figures.method_b_note(_sweep(**{**short, "analysis": {**short["analysis"], "rule_set": "authors"}})) is None
     short["protocol"]["production_steps"] = 500_000  # the long CPU run: 5 dwells
     assert figures.method_b_note(_sweep(**short)) is None and figures.method_b_note(None) is None
+    # a label the run cannot decide is drawn as such, and ringed whatever its errors
+    pts["label_A"] = ["solid", "undecided", "SL"]
+    pts["why_undecided"] = ["", "method A: |Ψ6|(t) spans 7.5 correlation times (80 samples): more", ""]
+    a = figures.display_labels(pts, "label_A")
+    assert a["undecided"].tolist() == [True, True, True]
+    note = figures.undecided_note(pts)
+    assert note.splitlines()[0].startswith("N = ") and "method A: |Ψ6|(t) spans 7.5" in note and "more" not in note

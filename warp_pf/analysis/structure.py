@@ -14,6 +14,7 @@ import contourpy
 import numpy as np
 
 from .neighbors import BondOrder, minimum_image
+from .shape import smoothed_shape
 from .stats import class_ks
 
 
@@ -269,8 +270,10 @@ def snapshot_centres(t: dict, b: int) -> np.ndarray:
 STRUCTURE_COLUMNS = ("n_nn", "d_nn", "chi", "area", "q", "ecc")
 
 
-def replica_structure(t: dict, b: int) -> dict:
-    """Per-frame, per-cell observables of replica ``b`` of one H5MD batch at its field snapshots."""
+def replica_structure(t: dict, b: int, smoothed: bool = False) -> dict:
+    """Per-frame, per-cell observables of replica ``b`` of one H5MD batch at its field snapshots; with
+    ``smoothed`` also ``asph_smoothed``, the asphericity of the authors' smoothed contour
+    (:func:`warp_pf.analysis.shape.smoothed_shape`, ≈ 7 ms a cell)."""
 
     box = tuple(t["box"])
     fs = t["fields"]
@@ -285,4 +288,13 @@ def replica_structure(t: dict, b: int) -> dict:
         "area": np.array([[sh.area if sh.closed else np.nan for sh in row] for row in shapes]),
         "q": np.array([[sh.shape_index for sh in row] for row in shapes]),
         "ecc": np.array([[eccentricity(fs["value"][k, b, n]) for n in range(N)] for k in range(F)]),
+        **(
+            {
+                "asph_smoothed": np.array(
+                    [[smoothed_shape(fs["value"][k, b, n]).asphericity for n in range(N)] for k in range(F)]
+                )
+            }
+            if smoothed
+            else {}
+        ),
     }

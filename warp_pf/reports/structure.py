@@ -39,14 +39,24 @@ NO_SNAPSHOTS = (
 )
 
 
-def structure_table(results, runs: int | None = None, permutations: int = 999, boot: int = 500, seed: int = 0):
+def structure_table(
+    results,
+    runs: int | None = None,
+    permutations: int = 999,
+    boot: int = 500,
+    seed: int = 0,
+    smoothed: bool = False,
+):
     """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of SM Table S2.
 
     Replicas with status 'ok' are pooled by stacking their frames (frames are selected
     per run, so a defect in one replica never admits a defect-free frame of another);
     ``runs`` keeps only the first ``runs`` healthy replicas by replica index (the SM's KS
     table pools two runs).  Class means and the KS tests use the frames in which defects
-    exist; shape index and eccentricity average all frames.  The KS tests are run at every
+    exist; shape index, asphericity (q²/(4π) = P²/(4πA) of the same contour, the authors' statistic) and
+    eccentricity average all frames and cells; ``smoothed`` adds ``asphericity_smoothed``, on the authors'
+    smoothed contour (:func:`warp_pf.analysis.shape.smoothed_shape`; from kept fields only, NaN where a run
+    kept only the per-cell rows).  The KS tests are run at every
     point, whatever its label; the labels (method A and, if present, B, from points.csv) stand
     beside them ('unknown' without points.csv), so a point the paper calls liquid but we label
     solid still gets its D and p.  Per comparison of :data:`KS_PAIRS`: ``ks_chi_<pair>_D``, its
@@ -88,14 +98,14 @@ def structure_table(results, runs: int | None = None, permutations: int = 999, b
         t = Trajectory(f).read()
         for key, rep, b in todo:
             if "fields" in t:
-                measured[(key, rep)] = replica_structure(t, b)
+                measured[(key, rep)] = replica_structure(t, b, smoothed)
             else:
                 measured[(key, rep)] = {k: np.asarray(t["structure"][k][:, b]) for k in STRUCTURE_COLUMNS}
         del t
     rows = []
     for key in sorted(chosen):
         reps = [measured[(key, rep)] for rep, _, _ in chosen[key]]
-        cat = {k: np.concatenate([r[k] for r in reps]) for k in reps[0]}
+        cat = {k: np.concatenate([r[k] for r in reps]) for k in reps[0] if all(k in r for r in reps)}
         group = np.concatenate([np.full(len(r["n_nn"]), k) for k, r in enumerate(reps)])
         lab = labels.get(key, {})
         keep = defect_frames(cat["n_nn"])
@@ -109,6 +119,16 @@ def structure_table(results, runs: int | None = None, permutations: int = 999, b
             "frames": int(keep.size),
             "defect_frames": int(keep.sum()),
             "shape_index": float(np.nanmean(cat["q"])) if np.isfinite(cat["q"]).any() else np.nan,
+            "asphericity": float(np.nanmean(cat["q"] ** 2 / (4 * np.pi))) if np.isfinite(cat["q"]).any() else np.nan,
+            **(
+                {
+                    "asphericity_smoothed": float(np.nanmean(cat["asph_smoothed"]))
+                    if "asph_smoothed" in cat and np.isfinite(cat["asph_smoothed"]).any()
+                    else np.nan
+                }
+                if smoothed
+                else {}
+            ),
             "eccentricity": float(np.nanmean(cat["ecc"])) if np.isfinite(cat["ecc"]).any() else np.nan,
         }
         for name in ("chi", "area", "d_nn"):
@@ -147,6 +167,11 @@ def main(argv=None) -> int:
         help="permutations of the KS tests' null (p-values down to 1/(PERMUTATIONS + 1); default 999)",
     )
     p.add_argument("--boot", type=int, default=500, help="bootstrap resamples of the KS distances' intervals")
+    p.add_argument(
+        "--smoothed-shape",
+        action="store_true",
+        help="also the asphericity of the authors' smoothed contour (kept fields only; ≈ 7 ms a cell and snapshot)",
+    )
     a = p.parse_args(argv)
     if a.runs is not None and a.runs < 1:
         print("error: --runs must be at least 1", file=sys.stderr)
@@ -154,7 +179,7 @@ def main(argv=None) -> int:
     if a.permutations < 0 or a.boot < 0:
         print("error: --permutations and --boot must be at least 0", file=sys.stderr)
         return 2
-    df = structure_table(a.results, a.runs, a.permutations, a.boot)
+    df = structure_table(a.results, a.runs, a.permutations, a.boot, smoothed=a.smoothed_shape)
     if df.empty:
         print("error: " + NO_SNAPSHOTS.format(results=a.results), file=sys.stderr)
         return 2
