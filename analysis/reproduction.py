@@ -31,16 +31,25 @@ import pandas as pd
 
 from warp_pf._version import add_version
 from warp_pf.analysis.fss import fit_fss, liquid_level, toy_psi6
-from warp_pf.analysis.phases import bimodality_coefficient, replica_psi6_threshold, undecided
+from warp_pf.analysis.phases import (
+    bimodality_coefficient,
+    dynamical_label,
+    label_method_a,
+    label_point_b,
+    replica_psi6_threshold,
+    undecided,
+)
+from warp_pf.analysis.rules import RULE_SETS, rule_set_words
 from warp_pf.analysis.structure import KS_PAIRS
 from warp_pf.config import Sweep, load_toml, reload, resolve
+from warp_pf.labels import aggregate
 from warp_pf.merge import merge
 from warp_pf.params import ConfigError
 from warp_pf.plan import stored_plan
 from warp_pf.reports.figures import draw_phase_diagram
 from warp_pf.reports.structure import structure_table
 from warp_pf.results import ResultsDir, Trajectory, healthy
-from warp_pf.tables import short_run
+from warp_pf.tables import collect, in_point_context, short_run
 
 ENSEMBLES = Path(__file__).resolve().parents[1] / "ensembles"
 N36_SHARDS = 6  # the N = 36 diagram runs as 6 shards of ≤ 6 GPU-minutes each at the H100's measured rates
@@ -122,8 +131,14 @@ class Piece:
         return reload(self.cfg)
 
 
-def load_piece(name: str, dirs: list[Path]) -> Piece | None:
-    """Merge the finished shard directories ``dirs`` (partial); None when there are none."""
+#: the labels of the report: the default rule set, method B's state fraction the rule set's (a config.json from
+#: before the rule sets stored the old default 0.1, which was our rule set's)
+def rule_overrides(rule_set: str = RULE_SETS[0]) -> list[tuple[str, object]]:
+    return [("analysis.rule_set", rule_set), ("analysis.min_state_fraction", None)]
+
+
+def load_piece(name: str, dirs: list[Path], rule_set: str = RULE_SETS[0]) -> Piece | None:
+    """Merge the finished shard directories ``dirs`` (partial) under ``rule_set``; None when there are none."""
 
     dirs = [d for d in dirs if (d / "config.json").exists()]
     if not dirs:
@@ -131,7 +146,7 @@ def load_piece(name: str, dirs: list[Path]) -> Piece | None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "merged"
         try:
-            merge(dirs, out, [("analysis.figure", False)], partial=True, log=lambda m: None)
+            merge(dirs, out, [("analysis.figure", False), *rule_overrides(rule_set)], partial=True, log=lambda m: None)
         except ConfigError as e:
             if "no finished shard" in str(e):
                 return None
@@ -205,20 +220,29 @@ def time_lines(sw: Sweep) -> list[str]:
     """What the run's length allows the labels: the fit window, method B's smoothing and how many dwells fit."""
     an = sw.analysis
     a, b = sw.deff_window_drt
-    run, dwells = sw.min_duration_samples, sw.method_b_dwells
-    need = an.min_jumps + 1
-    jumps = max(dwells - 1, 0)
-    verdict = (
-        f"method B **cannot return SL in this run** (its {an.min_jumps} jumps need {need} dwells)"
-        if not sw.method_b_reachable
-        else f"enough for method B's {an.min_jumps} jumps ({need} dwells)"
+    run = sw.min_duration_samples
+    jumps, full = sw.method_b_jumps
+    if not sw.method_b_reachable:
+        verdict = f"method B **cannot return SL in this run** (it needs {an.min_jumps} jumps)"
+    elif full < an.min_jumps:
+        verdict = (
+            f"method B can return SL only through a short first or last excursion (with every dwell "
+            f"{an.min_duration:g}/D_r long: {full} jump{'s' if full != 1 else ''})"
+        )
+    else:
+        verdict = f"enough for method B's {an.min_jumps} jumps"
+    smoothing = (
+        f"method B (the authors' hold) accepts a change of state once the new state has lasted {an.min_duration:g}/D_r "
+        f"≈ {run} samples, the look-ahead cut at the ends"
+        if sw.rules.debounce == "hold"
+        else f"method B removes excursions shorter than {an.min_duration:g}/D_r = {run} samples"
     )
     return [
         f"Time, from the config (steps · Δt · D_r): production D_r t = {_t(sw.production_drt)}, "
         f"{sw.protocol.samples} samples a replica, {_t(sw.samples_per_drt)} per 1/D_r; the D̄_eff fit "
         f"window is D_r t ∈ [{_t(a)}, {_t(b)}] ({an.deff_window[0]:g} to {an.deff_window[1]:g} of the longest lag); "
-        f"method B removes excursions shorter than {an.min_duration:g}/D_r = {run} samples, so a replica "
-        f"holds at most {dwells} such dwells and {jumps} jump{'s' if jumps != 1 else ''}: {verdict}."
+        f"{smoothing}, so a replica holds at most {jumps} jump{'s' if jumps != 1 else ''}: {verdict}. "
+        f"Labels under {rule_set_words(an.rule_set)} (docs/model.md §5)."
     ]
 
 
@@ -267,7 +291,7 @@ def verdicts(p: pd.Series, sw: Sweep, want: str | None) -> dict[str, str]:
             out[m] = "not comparable"
         elif m == "B" and not sw.method_b_reachable:
             out[m] = "cannot reach SL"
-        elif u.method(col):
+        elif u.method(col) or p[col] == "undecided":
             out[m] = "undecided"
         else:
             out[m] = "yes" if p[col] == want else "no"
@@ -298,11 +322,9 @@ def named_table(piece: Piece, only_run: bool = False) -> tuple[list[str], dict[s
         if not sw.method_b_reachable:
             labels[2] = "(cannot reach SL)"
         ours = " / ".join(labels)
-        u = _undecided(p, sw)
-        if u.any:
-            which = [w for w, f in (("D̄_eff", u.d_eff), ("SE(\\|Ψ6\\|)", u.psi6_sem)) if f]
-            whose = "its threshold" if len(which) == 1 else "their thresholds"
-            ours += f" — **undecided** ({' and '.join(which)} within 2 s.e. of {whose})"
+        reasons = reason_heads(p.get("why_undecided"))
+        if reasons:
+            ours += f" — **undecided**: {reasons}"
         if want == "SL":
             bc = _bimodality(piece, d, pe)
             ours += f"; bimodality coeff. {bc:.2f} ({'>' if bc > 5 / 9 else '≤'} 5/9)"
@@ -332,14 +354,28 @@ def tally_line(tally: dict[str, int]) -> str:
 def thresholds_line(sw: Sweep) -> str:
     an, th = sw.analysis, sw.thresholds
     R = sw.grid.replicas
-    return (
-        f"Thresholds: D̄_eff > {an.d_eff_threshold:g}, SE(\\|Ψ6\\|) > {an.psi6_sem_threshold:.2g}"
-        + (" (scaled for the run's samples: 1/√samples)" if an.psi6_sem_threshold != 5e-4 else "")
-        + f", a replica's own × √{R} = {replica_psi6_threshold(th, R):.2g}; method B: ≥ {an.min_jumps} jumps, "
-        f"≥ {an.min_state_fraction:g} of the time in each state, excursions shorter than {an.min_duration:g}/D_r "
-        "removed. ± are standard errors over the replicas (SE(\\|Ψ6\\|): their jackknife); undecided: within two "
-        "of them of a threshold (docs/model.md §5)."
+    fraction = (
+        f"≥ {th.min_state_fraction:g} of the time in each state"
+        if th.min_state_fraction
+        else "no rule on the time in each state"
     )
+    return (
+        f"Thresholds ({rule_set_words(an.rule_set)}): D̄_eff > {an.d_eff_threshold:g}, SE(\\|Ψ6\\|) > "
+        f"{an.psi6_sem_threshold:.2g}"
+        + (" (scaled for the run's samples: 1/√samples)" if an.psi6_sem_threshold != 5e-4 else "")
+        + f", a replica's own × √n_ok = √{R}: {replica_psi6_threshold(th, R):.2g}; method B: ≥ {an.min_jumps} jumps, "
+        f"{fraction}, excursions shorter than {an.min_duration:g}/D_r smoothed away. ± are standard errors over the "
+        "replicas (SE(\\|Ψ6\\|): their jackknife). **undecided** with the heads of its reasons: the run cannot "
+        "decide the label (it reads 'undecided'), or its numbers lie within two of those errors of a threshold "
+        "(the label is kept); why_undecided in points.csv has them in full (docs/model.md §5)."
+    )
+
+
+def reason_heads(why) -> str:
+    """The heads of the reasons of a ``why_undecided`` cell (each up to its explanation), '' for none."""
+    if not isinstance(why, str) or not why:
+        return ""
+    return "; ".join(": ".join(w.split(": ")[:2]) for w in why.split("; "))
 
 
 def _bimodality(piece: Piece, d: float, pe: float) -> float:
@@ -398,12 +434,13 @@ def replica_lines(piece: Piece, points: list[tuple[float, float]]) -> list[str]:
             edges = np.flatnonzero(np.diff(liquid))
             longest = int((edges[1::2] - edges[::2]).max()) if edges.size else 0
             b = str(r["label_B"]) if sw.method_b_reachable else "(cannot reach SL)"
+            heads = reason_heads(r.get("why_undecided"))
             rows.append(
                 f"| ({_v(d)}, {_v(pe)}) | {int(r['replica'])} | {r['D_eff']:.1e} | {r['psi6_first']:.2f} → "
                 f"{r['psi6_second']:.2f} | {r['defects_first']:.3f} → {r['defects_second']:.3f} | "
                 f"{'yes' if bool(r['stationary']) else '**no**'} | {low:.3f} | {longest / per_unit:.1f}/D_r "
                 f"(kept from {an.min_duration:g}/D_r) | {int(r['n_jumps'])} | "
-                f"{r['label_dynamical']} / {r['label_A']} / {b} |"
+                f"{r['label_dynamical']} / {r['label_A']} / {b}" + (f" ({heads})" if heads else "") + " |"
             )
     return rows
 
@@ -594,6 +631,128 @@ def fss_liquid_lines(pieces: list[Piece], ensembles: Path, d: float = 0.1) -> li
     return lines if found else [f"No liquid samples at d = {d:g} yet."]
 
 
+# ---------------------------------------------------------------------------- the two rule sets
+def results_dirs(data: Path) -> list[Path]:
+    """Every committed RESULTS_DIR under ``data`` (a directory with config.json and plan.json), sorted."""
+    return sorted(p.parent for p in Path(data).rglob("plan.json") if (p.parent / "config.json").exists())
+
+
+def relabelled(results: Path, rule_set: str) -> tuple[Sweep, pd.DataFrame, pd.DataFrame]:
+    """(sweep, replicas, points) of a RESULTS_DIR relabelled in memory under ``rule_set``."""
+    stored = json.loads((results / "config.json").read_text())
+    sw = reload(stored, [*rule_overrides(rule_set), ("analysis.figure", False)])
+    batches = stored_plan(results / "plan.json", sw) or []
+    rows = in_point_context(collect(sw, results, batches), sw)
+    return sw, rows, aggregate(rows, sw)
+
+
+def compared(p: pd.Series, sw: Sweep) -> tuple[str, str, str]:
+    """The labels a point's numbers give by the thresholds alone, before asking whether the run can decide
+    them (what the tables said before analysis rules version 3, under our rule set)."""
+    th = sw.thresholds
+    D = float(p["D_eff"])
+    return (
+        dynamical_label(D, th),
+        label_method_a(D, float(p["psi6_sem"]), th),
+        label_point_b(D, int(p["n_intermittent"]), int(p["n_ok"]), th),
+    )
+
+
+def rule_set_lines(data: Path) -> list[str]:
+    """Every committed RESULTS_DIR relabelled under both rule sets: per point the labels as the thresholds
+    alone give them (ours: what the tables said before), and as the run can decide them, each under both
+    sets; the numbers that differ between the sets and why a label changes."""
+    dirs = results_dirs(data)
+    if not dirs:
+        return ["No committed runs."]
+    lines = [
+        "Every committed run (`docs/data/*`), relabelled from its kept series under both rule sets "
+        "(`python -m analysis.relabel DIR --rule-set …`; the committed tables are the authors', the default). "
+        "*Compared*: the labels the thresholds alone give (under ours, what the tables said before the rule sets "
+        "and the undecided labels); *decided*: the labels as the run can decide them (docs/model.md §5). "
+        "Labels dynamical / A / B.",
+        "",
+        "| run | (d, Pe) | N × replicas × samples | ours, compared | ours, decided | authors', compared | "
+        "authors', decided (default) | D̄_eff ours → authors' | SE(\\|Ψ6\\|) ours → authors' | "
+        "jumps a replica ours → authors' |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    changes, between, clamped, jumped, se_ratio, sl_b = [], [], [], [], [], False
+    for d in dirs:
+        name = str(d.relative_to(data))
+        (so, ro, po), (sa, ra, pa) = relabelled(d, "ours"), relabelled(d, "authors")
+        for (_, o), (_, a) in zip(po.iterrows(), pa.iterrows(), strict=True):
+            reps = ro[np.isclose(ro["d"], o["d"]) & np.isclose(ro["Pe"], o["Pe"]) & (ro["status"] == "ok")]
+            repa = ra[np.isclose(ra["d"], a["d"]) & np.isclose(ra["Pe"], a["Pe"]) & (ra["status"] == "ok")]
+            co, ca = compared(o, so), compared(a, sa)
+            do = tuple(str(o[c]) for _, c in LABEL_COLS)
+            da = tuple(str(a[c]) for _, c in LABEL_COLS)
+            samples = int(reps["psi6_n"].iloc[0]) if len(reps) else 0
+            lines.append(
+                f"| {name} | ({_v(o['d'])}, {_v(o['Pe'])}) | {int(o['N'])} × {int(o['n_ok'])} × {samples} | "
+                f"{' / '.join(co)} | {' / '.join(do)} | {' / '.join(ca)} | {' / '.join(da)} | "
+                f"{o['D_eff']:.2e} → {a['D_eff']:.2e} | {o['psi6_sem']:.2e} → {a['psi6_sem']:.2e} | "
+                f"{reps['n_jumps'].astype(int).tolist()} → {repa['n_jumps'].astype(int).tolist()} |"
+            )
+            where = f"{name} ({_v(o['d'])}, {_v(o['Pe'])})"
+            for (m, _), x, y in zip(LABEL_COLS, co, ca, strict=True):
+                if x != y:
+                    why = {
+                        "dyn.": f"D̄_eff {o['D_eff']:.2e} → {a['D_eff']:.2e} (the authors' clamp of negative slopes)",
+                        "A": f"SE(\\|Ψ6\\|) {o['psi6_sem']:.2e} → {a['psi6_sem']:.2e} (√(Σ SE_r²)/R holds no spread "
+                        "between the replicas' means)",
+                        "B": f"jumps {reps['n_jumps'].astype(int).tolist()} → {repa['n_jumps'].astype(int).tolist()} "
+                        "(the authors' hold lets a short first or last excursion stand; no time-fraction rule)",
+                    }[m]
+                    between.append(f"- {where}, {m}: {x} (ours) → {y} (authors'), by the thresholds alone: {why}.")
+            if abs(a["D_eff"] - o["D_eff"]) > 1e-12 * max(abs(o["D_eff"]), 1e-30):
+                clamped.append(f"{where}: {o['D_eff']:.2e} → {a['D_eff']:.2e}")
+            if o["psi6_sem"] > 0 and np.isfinite(a["psi6_sem"]):
+                se_ratio.append((float(a["psi6_sem"] / o["psi6_sem"]), where, o["psi6_sem"], a["psi6_sem"]))
+            sl_b |= ca[2] == "SL"
+            if reps["n_jumps"].astype(int).tolist() != repa["n_jumps"].astype(int).tolist():
+                jumped.append(
+                    f"{where}: {reps['n_jumps'].astype(int).tolist()} → {repa['n_jumps'].astype(int).tolist()}"
+                )
+            for rule, c, dd, p in (("ours", co, do, o), ("the authors'", ca, da, a)):
+                if c != dd:
+                    heads = [
+                        h
+                        for h in reason_heads(p["why_undecided"]).split("; ")
+                        if h and not h.split(":")[0].endswith("(kept)")
+                    ]
+                    changes.append(f"- {where}, under {rule}: {' / '.join(c)} → {' / '.join(dd)}: {'; '.join(heads)}.")
+    lines += [""]
+    if between:
+        lines += ["Labels the two rule sets give differently by the thresholds alone:", "", *between, ""]
+    else:
+        lines += [
+            "By the thresholds alone the two rule sets give every committed point the same labels. The numbers "
+            "differ: D̄_eff where the authors' clamp sets a replica's negative slope to 0 ("
+            + ("; ".join(clamped) if clamped else "nowhere")
+            + "); method B's jumps a replica where the authors' hold lets a short first or last excursion stand ("
+            + ("; ".join(jumped) if jumped else "nowhere")
+            + ("), enough for SL at some point" if sl_b else "), never enough for SL here")
+            + "; SE(\\|Ψ6\\|) (ddof 1, and no spread between the replicas' means) by a factor "
+            + (
+                f"{min(r[0] for r in se_ratio):.2f}–{max(r[0] for r in se_ratio):.2f}, the most at "
+                f"{min(se_ratio)[1]}: {min(se_ratio)[2]:.1e} → {min(se_ratio)[3]:.1e}"
+                if se_ratio
+                else "—"
+            )
+            + ".",
+            "",
+        ]
+    lines += [
+        "Labels the run cannot decide (compared → decided), with the reasons that make them so:"
+        if changes
+        else "Every label decided.",
+        "",
+        *changes,
+    ]
+    return lines
+
+
 def psi6_pdf_figure(piece: Piece, d: float, figdir: Path) -> Path | None:
     """|Ψ6| PDFs of the points at deformability d (Fig. 3d)."""
     import matplotlib
@@ -736,6 +895,8 @@ def report(data: Path, figdir: Path, ensembles: Path = ENSEMBLES) -> str:
         ]
     else:
         L += ks_lines(n100)
+    L += ["", "## The two rule sets on the committed runs (docs/model.md §5, Rule sets)", ""]
+    L += rule_set_lines(data)
     L += ["", "## The liquid level of the FSS toy (docs/model.md §5, Finite-size scaling)", ""]
     L += fss_liquid_lines([p for p in (n100, n36, cpu, cpu_sl) if p is not None], ensembles)
     checked = False
