@@ -159,9 +159,8 @@ def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_whic
     3 runs × 2e4 samples, the default standard-error threshold tells an intermittent point (|Ψ6|
     jumping by 0.4) from a fluctuating liquid; at the demo's 2 × 120 samples it cannot, and the
     demo's scaled threshold (ensembles/demo.toml, ×√250 rounded up to 1e-2) restores the split."""
-    from warp_pf.config import resolve
-
     from warp_pf.analysis.rules import AUTHORS, OURS
+    from warp_pf.config import resolve
 
     default = resolve({"grid": {"d": [0.1], "Pe": [1.0]}}).thresholds
     assert default == Thresholds(min_state_fraction=AUTHORS.min_state_fraction)
@@ -352,3 +351,115 @@ def test_a_stationary_replica_sitting_on_the_level_is_rarely_flagged():
     rng = np.random.default_rng(3)
     flagged = sum(not stationarity(0.5 + 0.1 * _ar1(rng, 200, 0.8), np.zeros(200)).stationary for _ in range(100))
     assert flagged <= 10
+
+
+# ------------------------------------------------------------------ the rule sets and the run's own undecided labels
+def _short_cfg(rule_set="authors", production=8000, sample_every=100, replicas=2):
+    """The acceptance case's config: N = 16 at (0.1, 2.0), 8000 production steps sampled every 100."""
+    from warp_pf.config import resolve
+
+    return resolve(
+        {
+            "system": {"n": 4},
+            "grid": {"points": [[0.1, 2.0]], "replicas": replicas},
+            "protocol": {"production_steps": production, "sample_every": sample_every},
+            "analysis": {"rule_set": rule_set},
+        }
+    )
+
+
+def _ballistic_then_caged(lags_drt, cage):
+    """A crystal's MSD before 1/D_r: ballistic, turning over into a cage of ``cage`` δx² at D_r t ≈ 0.25."""
+    return cage * (1.0 - np.exp(-((lags_drt / 0.25) ** 2)))
+
+
+@pytest.mark.parametrize("rule_set", ["authors", "ours"])
+def test_a_crystal_read_before_the_persistence_time_is_undecided_not_liquid(rule_set):
+    """The acceptance case on constructed series: N = 16, D_r t = 0.4 of production.  The window D_r t ∈
+    [0.1, 0.3] sees a crystal's sub-cage motion (its MSD still rising, D̄_eff far above 5e-4, α ≈ 1.5), and
+    |Ψ6| steady at 0.9 over 80 samples: every label is undecided, with its reasons, under either set."""
+    from warp_pf.labels import aggregate, in_point_context, replica_analysis
+
+    cfg = _short_cfg(rule_set)
+    lags = cfg.lag_times
+    v0 = 2.0 * cfg.model.Dr * cfg.model.R
+    msd = _ballistic_then_caged(lags * cfg.model.Dr, 1.0)
+    rng = np.random.default_rng(2)
+    rows = []
+    for r in range(2):
+        psi6 = 0.9 + 0.01 * _ar1(rng, 80, 0.95)  # τ_int = 39 samples: the series spans 2 of them
+        row = replica_analysis(cfg, "ok", v0, psi6, np.zeros(80), msd, lags)
+        assert row["D_eff"] > 4 * 5e-4 and row["msd_alpha"] > 1.1
+        assert row["label_dynamical"] == row["label_A"] == row["label_B"] == "undecided"
+        assert "before the persistence time" in row["why_undecided"]
+        rows.append(
+            dict(N=16, d=0.1, Pe=2.0, L=41, alpha=1.0, K=2.0, v0=v0, replica=r, status="ok", wall_time=1.0)
+            | dict(site_updates_per_s=1.0)
+            | row
+        )
+    import pandas as pd
+
+    reps = in_point_context(pd.DataFrame(rows), cfg)
+    p = aggregate(reps, cfg).iloc[0]
+    assert (p["label_dynamical"], p["label_A"], p["label_B"]) == ("undecided",) * 3 and p["undecided"]
+    why = p["why_undecided"].split("; ")
+    assert why[0].startswith("all labels: MSD not asymptotic over D_r t [0.099, 0.3]")
+    assert any(w.startswith("method A: |Ψ6|(t) spans") for w in why)
+    assert any(w.startswith("method B: cannot return SL") for w in why)
+    # the same replicas over a run long enough (D_r t = 40): a diffusive window decides them liquid
+    long = _short_cfg(rule_set, production=800_000, sample_every=1000)
+    lags = long.lag_times
+    msd = 4 * 5e-3 * v0**2 / (2 * long.model.Dr) * lags  # D̄_eff = 5e-3, α = 1
+    psi6 = 0.4 + 0.05 * rng.normal(size=800)
+    row = replica_analysis(long, "ok", v0, psi6, np.zeros(800), msd, lags)
+    assert row["label_dynamical"] == "liquid" and row["why_undecided"] == ""
+
+
+def test_the_rule_sets_differ_where_their_sources_do():
+    """A replica whose MSD falls over the window (slope < 0) and whose defect signal has a 30-frame liquid
+    start: the authors' rules clamp its D_eff to 0 and count the start as a jump; ours keep the negative
+    D_eff and absorb the start."""
+    from warp_pf.labels import replica_analysis
+
+    out = {}
+    for rule_set in ("authors", "ours"):
+        cfg = _short_cfg(rule_set, production=200_000, sample_every=1000, replicas=3)
+        lags = cfg.lag_times
+        v0 = 2.4 * cfg.model.Dr * cfg.model.R
+        msd = 8.0 - 1e-5 * lags  # a solid's noisy plateau that happens to fall
+        defects = np.r_[np.full(30, 0.11), np.zeros(170)]
+        out[rule_set] = replica_analysis(cfg, "ok", v0, np.full(200, 0.85), defects, msd, lags)
+    a, o = out["authors"], out["ours"]
+    assert a["D_eff"] == 0.0 and o["D_eff"] < 0
+    assert (a["n_jumps"], o["n_jumps"]) == (1, 0)
+    assert a["label_dynamical"] == o["label_dynamical"] == "solid" and a["why_undecided"] == o["why_undecided"] == ""
+
+
+def test_a_replicas_own_threshold_counts_the_replicas_that_finished():
+    """Three replicas planned, one failed: the two healthy ones hold half the point's samples each, so a
+    replica's method-A threshold is 5e-4 · √2 (not · √3): SE 8e-4 > 7.1e-4 is SL for a replica of this
+    point, though it would not be with all three."""
+    import pandas as pd
+
+    from warp_pf.config import resolve
+    from warp_pf.labels import in_point_context, replica_analysis
+
+    cfg = resolve(
+        {
+            "grid": {"d": [0.1], "Pe": [2.4], "replicas": 3},
+            "protocol": {"production_steps": 200_000},
+            "analysis": {"rule_set": "ours"},
+        }
+    )
+    t = np.arange(200)
+    psi6 = 0.8 + 8e-4 * math.sqrt(200) * np.where(t % 2, 1.0, -1.0)  # SE 8e-4, no correlation
+    lags, v0 = cfg.lag_times, 2.4 * cfg.model.Dr * cfg.model.R
+    msd = 4 * 1e-2 * v0**2 / (2 * cfg.model.Dr) * lags
+    rows = []
+    for r, status in enumerate(("ok", "ok", "left_subdomain")):
+        row = replica_analysis(cfg, status, v0, psi6, np.zeros(200), msd, lags)
+        rows.append(dict(N=36, d=0.1, Pe=2.4, v0=v0, replica=r, status=status) | row)
+    before = pd.DataFrame(rows)
+    assert (before["label_A"][:2] == "liquid").all()  # × √3 (grid.replicas): 8.7e-4
+    after = in_point_context(before, cfg)
+    assert (after["label_A"][:2] == "SL").all() and after["label_A"][2] == "left_subdomain"
