@@ -155,9 +155,13 @@ def test_every_time_in_the_report_is_computed_from_the_config(tmp_path):
         # printed to 3 significant digits: half a unit of the third, at most 5e-3 relative
         a, b = re.search(r"fit window is D_r t ∈ \[([0-9.e-]+), ([0-9.e-]+)\]", part).groups()
         assert float(a) == pytest.approx(0.00475, rel=5e-3) and float(b) == pytest.approx(0.01425, rel=5e-3)
-    assert "shorter than 0.005/D_r = 5 samples, so a replica holds at most 4 such dwells and 3 jumps: enough" in short
-    assert "shorter than 0.01/D_r = 10 samples, so a replica holds at most 2 such dwells and 1 jump: method B" in long
-    assert "**cannot return SL in this run**" in long and "cannot return SL" not in short
+    # the report labels under the default rule set, the authors': a change stands once it has lasted
+    # min_duration (the frame of the change and 5, resp. 10 more), the look-ahead cut at the ends
+    assert "lasted 0.005/D_r ≈ 5 samples, the look-ahead cut at the ends, so a replica holds at most 4 jumps" in short
+    assert "enough for method B's 2 jumps" in short
+    assert "lasted 0.01/D_r ≈ 10 samples, the look-ahead cut at the ends, so a replica holds at most 2 jumps" in long
+    assert "only through a short first or last excursion (with every dwell 0.01/D_r long: 0 jumps)" in long
+    assert "cannot return SL" not in short
     assert "N = 9, 2 replicas, D_r t = 50 of production (1e6 steps × Δt 0.25 × D_r 0.0002" in text
 
 
@@ -175,9 +179,16 @@ def test_like_with_like_and_undecided_count_as_neither_agreement_nor_disagreemen
     near["D_eff_se"] = 1.2e-4
     assert verdicts(near, sw, "solid") == dict.fromkeys(("dyn.", "A", "B"), "undecided")
     assert verdicts(solid, sw, None) == dict.fromkeys(("dyn.", "A", "B"), "not comparable")
-    # an SL is A's and B's to find; in a run too short for B, B compares nothing
-    short = resolve({"grid": {"d": [0.1], "Pe": [1.6]}, "protocol": {"production_steps": 200_000}})
-    assert verdicts(solid, short, "SL") == {"A": "no", "B": "cannot reach SL"}
+    # an SL is A's and B's to find; in a run too short for B, B compares nothing: 200 samples hold one jump
+    # under our smoothing, two under the authors' hold (a short first or last excursion stands)
+    short = {"grid": {"d": [0.1], "Pe": [1.6]}, "protocol": {"production_steps": 200_000}}
+    ours = resolve({**short, "analysis": {"rule_set": "ours"}})
+    assert verdicts(solid, ours, "SL") == {"A": "no", "B": "cannot reach SL"}
+    assert verdicts(solid, resolve(short), "SL") == {"A": "no", "B": "no"}
+    # a label the run cannot decide counts as neither, whatever its errors
+    told = solid.copy()
+    told["label_A"] = "undecided"
+    assert verdicts(told, sw, "solid") == {"dyn.": "yes", "A": "undecided", "B": "yes"}
     # the paper's labels are for N = 100; at N = 36 the SM's text carries d > 1, and a solid at d < 1
     assert paper_at(100, 0.1, "SL")[0] == "SL" and paper_at(36, 2.0, "liquid")[0] == "liquid"
     assert paper_at(36, 0.1, "solid")[0] == "solid"
@@ -221,5 +232,9 @@ def test_the_times_the_ensembles_comments_quote_are_their_configs():
     short, long = sweeps["cpu_short_n36.toml"], sweeps["cpu_long_n36_sl.toml"]
     assert short.production_drt == pytest.approx(10) and long.production_drt == pytest.approx(25)
     assert short.min_duration_samples == long.min_duration_samples == 100
-    assert (short.method_b_dwells, short.method_b_reachable) == (2, False)
-    assert (long.method_b_dwells, long.method_b_reachable) == (5, True)
+    # under the authors' hold (the default) a short first or last dwell stands: 200 samples hold 2 jumps,
+    # none with every dwell 101 frames long; under our smoothing 2 dwells of 100, one jump
+    assert (short.method_b_dwells, short.method_b_jumps, short.method_b_reachable) == (2, (2, 0), True)
+    assert (long.method_b_dwells, long.method_b_jumps, long.method_b_reachable) == (5, (5, 3), True)
+    ours = [sw.with_overrides([("analysis.rule_set", "ours")]) for sw in (short, long)]
+    assert [(sw.method_b_jumps, sw.method_b_reachable) for sw in ours] == [((1, 1), False), ((4, 4), True)]
