@@ -1,8 +1,10 @@
 """Observables of the paper (docs/model.md §5) as small functions and freud-style objects on NumPy arrays.
 
 Modules: ``msd`` (rest-frame MSD, D̄_eff), ``neighbors`` (periodic Delaunay, Ψ6, ΔN_nn),
-``phases`` (|Ψ6| standard errors, intermittency, labels), ``structure`` (S(q), shape
-index, eccentricity, overlap χ, KS tests), ``stats`` (correlation times, half means, the
+``phases`` (|Ψ6| standard errors, intermittency, labels), ``rules`` (the two rule sets: the
+authors' analysis scripts and ours), ``decide`` (whether a run can decide a label, and why not),
+``structure`` (S(q), shape index, eccentricity, overlap χ, KS tests), ``shape`` (asphericity, the
+authors' smoothed contour), ``stats`` (correlation times, half means, the
 replica jackknife, KS tests with a permutation null), ``fss`` (finite-size scaling),
 ``hexatic`` (g6, C_G, χ6, U6, defect clusters and their percolation, docs/hexatic.md).
 Each takes arrays (positions [δx], fields, series) and returns plain results: no file I/O, no
