@@ -207,7 +207,9 @@ def in_point_context(rows: pd.DataFrame, cfg: Sweep) -> pd.DataFrame:
         for i, r in ok.iterrows():
             n = int(r["psi6_n"])
             tau = float(r["psi6_tau"])
-            samples = Samples(n, n, tau, n / tau if tau > 0 else 0.0, n / tau if tau > 0 else 0.0)
+            if not np.isfinite(tau):  # a batch that kept another version's columns (it could not be relabelled)
+                continue
+            samples = Samples(n, n, tau, n / tau, n / tau)
             lab = decided_labels(
                 cfg,
                 float(r["D_eff"]),
