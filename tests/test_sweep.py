@@ -78,9 +78,15 @@ REPLICA_COLUMNS = [
     "defects_first",
     "defects_second",
     "stationary",
+    "msd_early",
+    "msd_late",
+    "msd_alpha",
+    "psi6_tau",
+    "psi6_spans",
     "label_dynamical",
     "label_A",
     "label_B",
+    "why_undecided",
     "batch_wall_time",
     "batch_site_updates_per_s",
 ]
@@ -100,6 +106,9 @@ POINT_COLUMNS = [
     "psi6_sem",
     "psi6_sem_se",
     "psi6_replica_spread",
+    "msd_alpha",
+    "psi6_tau",
+    "psi6_spans",
     "defects_mean",
     "n_jumps",
     "fraction_liquid",
@@ -110,6 +119,7 @@ POINT_COLUMNS = [
     "label_B",
     "label_structural",
     "undecided",
+    "why_undecided",
 ]
 
 

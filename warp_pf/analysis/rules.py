@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .phases import intermittency, min_run_samples, pool_psi6, psi6_sem_error
 from .stats import jackknife_se
 
 #: the rule sets by name; the first is the default of ``analysis.rules``
@@ -232,8 +233,6 @@ def point_se(rules: RuleSet, n, var, mean) -> tuple[float, float]:
     """A point's SE(|Ψ6|) and its replica jackknife from its healthy replicas' sample counts, population
     variances and means (what replicas.csv keeps): √(Σ SE_r²)/R under the authors' rules, the pooled
     series' under ours.  Replicas with no sample are left out."""
-    from .phases import pool_psi6, psi6_sem_error
-
     n = np.asarray(n, dtype=np.float64).ravel()
     v = np.asarray(var, dtype=np.float64).ravel()
     m = np.asarray(mean, dtype=np.float64).ravel()
@@ -260,8 +259,6 @@ def replica_intermittency(
     if rules.debounce == "hold":
         r = hold_intermittency(defects, threshold, hold_frames(min_duration, Dr, sample_dt))
         return r.n_jumps, r.fraction_liquid
-    from .phases import intermittency
-
     r = intermittency(defects, sample_dt, Dr, threshold, min_duration)
     return r.n_jumps, r.fraction_liquid
 
@@ -273,8 +270,6 @@ def max_jumps(rules: RuleSet, samples: int, min_duration: float, Dr: float, samp
     if rules.debounce == "hold":
         hold = hold_frames(min_duration, Dr, sample_dt)
         return hold_max_jumps(samples, hold), hold_full_jumps(samples, hold)
-    from .phases import min_run_samples
-
     dwells = int(samples) // max(min_run_samples(min_duration, Dr, sample_dt), 1)
     return max(dwells - 1, 0), max(dwells - 1, 0)
 
