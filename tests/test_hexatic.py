@@ -47,10 +47,17 @@ def test_a_perfect_lattice_has_g6_and_cg_one_at_every_distance_and_no_defects(me
     assert np.allclose(np.abs(bo.psi6_local), 1.0, atol=1e-6)
     cor = Correlations(box, method=method).compute(p, bo.psi6_local[0])
     full = cor.pair_counts > 0
-    assert full.sum() > 20 and cor.r_max == pytest.approx(min(box) / 2, abs=cor.r_edges[1])
+    # the grid's fine bins are exact pair sums up to 4.5 a (11 shells) and NaN beyond: only its windows are read
+    assert full.sum() > (20 if method == "pairs" else 10) and cor.r_max == pytest.approx(
+        min(box) / 2, abs=cor.r_edges[1]
+    )
     assert np.allclose(cor.g6[full], 1.0, atol=2e-6)
     assert np.allclose(cor.C_G[full], 1.0, atol=1e-9)  # G·(R_j − R_k) ∈ 2πℤ for every pair
     assert np.all(np.isnan(cor.g6[~full]))
+    if method == "grid":
+        assert np.all(np.isnan(cor.g[cor.r > 4.5 * A])) and np.all(np.isfinite(cor.g[cor.r < 4.5 * A]))
+    co = cor.coarse()
+    assert np.allclose(co["g6"], 1.0, atol=2e-6) and np.allclose(co["C_G"], 1.0, atol=1e-9)
     # the peaks are reciprocal vectors of the lattice: G·a ∈ 2πℤ for both primitive vectors
     a1, a2 = p[1] - p[0], p[20] - p[0]
     for G in cor.G[0]:

@@ -205,7 +205,14 @@ class Correlations:
       first-shell peaks ``G`` of each frame (:func:`bragg_peaks`): 1 for a perfect lattice;
     * ``G`` (T, 3, 2) the peaks used, ``S_G`` (T, 3) their S(G).
 
-    Frames are pooled pair by pair (the sums over all frames over the counts over all frames).
+    Frames are pooled pair by pair (the sums over all frames over the counts over all frames); each frame's
+    own sums are kept, so :meth:`coarse` can pool any weighting of the frames (a bootstrap resample).
+
+    The grid estimator rounds separations to its cells, which moves pairs between neighbouring fine bins
+    of a crystal's shells (by up to 0.25 in g(r) against exact pairs); its windows of one spacing are
+    accurate.  So below ``exact_range`` the fine bins are summed over exact pair distances by either
+    method, and beyond it ``method="grid"`` leaves the fine ``g``, ``g6``, ``C_G`` and ``pair_counts`` NaN
+    (their sums still feed the windows of :meth:`coarse`).
 
     Parameters
     ----------
@@ -217,6 +224,8 @@ class Correlations:
         ``"auto"``: pairs up to 3000 points, grid beyond
     grid : grid cell [δx] for ``method="grid"`` (default a/16: 1 δx at the paper's spacing 16)
     translational : also compute C_G (needs the S(q) peak search)
+    exact_range : distance [δx] below which the fine bins are exact pair sums whatever the method (default
+        4.5 a: a window edge, where a liquid's g6 has long reached the noise; O(N × 73) pairs)
     """
 
     box: tuple
@@ -225,6 +234,7 @@ class Correlations:
     method: str = "auto"
     grid: float | None = None
     translational: bool = True
+    exact_range: float | None = None
     r: np.ndarray = field(init=False, repr=False)
 
     def compute(self, points: np.ndarray, psi6_local: np.ndarray | None = None) -> Correlations:
@@ -249,9 +259,12 @@ class Correlations:
         if method not in ("pairs", "grid"):
             raise ValueError(f"method = {self.method!r}: allowed 'auto', 'pairs', 'grid'")
         h = a / 16.0 if self.grid is None else float(self.grid)
-        cnt = np.zeros(nb)
-        s6 = np.zeros(nb)
-        sG = np.zeros(nb)
+        # fine bins below this edge index are exact pair sums (a bin edge, so no bin is split)
+        r_exact = 4.5 * a if self.exact_range is None else float(self.exact_range)
+        n_exact = nb if method == "pairs" else min(nb, int(np.floor(r_exact / dr + 1e-9)))
+        cnt = np.zeros((T, nb))
+        s6 = np.zeros((T, nb))
+        sG = np.zeros((T, nb))
         Gs, SG = [], []
         for t in range(T):
             p = _wrapped(P[t], L)
@@ -265,17 +278,30 @@ class Correlations:
                 c, s = _pair_sums_tree(p, L, weights, edges)
             else:
                 c, s = _pair_sums_grid(p, L, weights, edges, h)
-            cnt += c
-            s6 += s[0]
+                if n_exact > 0:
+                    ce, se = _pair_sums_tree(p, L, weights, edges[: n_exact + 1])
+                    c[:n_exact] = ce
+                    for sk, sek in zip(s, se, strict=True):
+                        sk[:n_exact] = sek
+            cnt[t] = c
+            s6[t] = s[0]
             if self.translational:
-                sG += sum(s[1:]) / len(pk.G)
-        self._sums = (cnt, s6, sG if self.translational else None)
-        self.g6, self.C_G = self._ratios(cnt, s6, sG if self.translational else None)
+                sG[t] = sum(s[1:]) / len(pk.G)
+        #: per-frame sums (T, B): pair counts, Σ Re ψ6ψ6*, Σ Re e^{iG·Δr} (None without C_G)
+        self.frame_sums = (cnt, s6, sG if self.translational else None)
+        tot = (cnt.sum(axis=0), s6.sum(axis=0), sG.sum(axis=0) if self.translational else None)
+        self._sums = tot
+        self.g6, self.C_G = self._ratios(*tot)
         self.r_edges = edges
         self.r = 0.5 * (edges[1:] + edges[:-1])
-        self.pair_counts = cnt / T
+        self.pair_counts = tot[0] / T
         rho = N / (L[0] * L[1])
         self.g = self.pair_counts / (N * rho * np.pi * (edges[1:] ** 2 - edges[:-1] ** 2))
+        self.n_exact = n_exact
+        if n_exact < nb:  # the grid's fine bins: not to be read (their windows are fine)
+            for arr in (self.g6, self.C_G, self.pair_counts, self.g):
+                if arr is not None:
+                    arr[n_exact:] = np.nan
         self.G = np.array(Gs) if Gs else None
         self.S_G = np.array(SG) if SG else None
         self.spacing = a
@@ -292,18 +318,42 @@ class Correlations:
             cg = None if sG is None else np.where(cnt > 0, sG / cnt, np.nan)
         return g6, cg
 
-    def coarse(self, width: float | None = None, start: float | None = None) -> dict:
+    def pooled(self, frame_weights: np.ndarray | None = None) -> tuple:
+        """(counts, Σ g6 terms, Σ C_G terms) over the frames with weights ``frame_weights`` (T,) (default 1 each):
+        a bootstrap resample is a weighting by how often each frame was drawn."""
+        if frame_weights is None:
+            return self._sums
+        w = np.asarray(frame_weights, float)
+        cnt, s6, sG = self.frame_sums
+        return (w @ cnt, w @ s6, None if sG is None else w @ sG)
+
+    def fine(self, frame_weights: np.ndarray | None = None, exact_only: bool = True) -> dict:
+        """The fine bins pooled with ``frame_weights``: r, g6, C_G (or None), pair counts per frame; beyond the
+        exact range NaN unless ``exact_only`` is False."""
+        cnt, s6, sG = self.pooled(frame_weights)
+        g6, cg = self._ratios(cnt, s6, sG)
+        if exact_only and self.n_exact < len(cnt):
+            g6 = g6.copy()
+            g6[self.n_exact :] = np.nan
+            if cg is not None:
+                cg = cg.copy()
+                cg[self.n_exact :] = np.nan
+        nw = self.frames if frame_weights is None else float(np.sum(frame_weights))
+        return {"r": self.r, "g6": g6, "C_G": cg, "pair_counts": cnt / max(nw, 1e-300)}
+
+    def coarse(self, width: float | None = None, start: float | None = None, frame_weights=None) -> dict:
         """g6 and C_G re-binned, pair by pair, into windows of ``width`` [δx] (default one spacing a)
         starting at ``start`` (default a/2); a window that r_max would cut is left out.
 
         Binned by the pairs' actual distances, the correlations of a crystal ripple with the shells of
         g(r): a pair displaced into the gap between two shells is a pair whose separation moved, and its
         G·Δr with it.  Windows of one spacing average over the shells; the decay fits use them.
-        Returns r (window centres, pair-weighted mean r), g6, C_G (or None) and pair counts (per frame)."""
+        Returns r (window centres, pair-weighted mean r), g6, C_G (or None) and pair counts (per frame);
+        ``frame_weights`` (T,) pools the frames with those weights (:meth:`pooled`)."""
         a = self.spacing
         w = a if width is None else float(width)
         r0 = a / 2 if start is None else float(start)
-        cnt, s6, sG = self._sums
+        cnt, s6, sG = self.pooled(frame_weights)
         k = np.floor((self.r - r0) / w).astype(int)
         # whole windows only: a last window cut by r_max would average fewer shells than the others
         ok = (k >= 0) & (r0 + (k + 1) * w <= self.r_edges[-1] + 1e-9)
@@ -316,7 +366,8 @@ class Correlations:
         g6, cg = self._ratios(c, s6c, sGc)
         with np.errstate(invalid="ignore", divide="ignore"):
             r = np.where(c > 0, rm / c, r0 + (np.arange(nb) + 0.5) * w)
-        return {"r": r, "g6": g6, "C_G": cg, "pair_counts": c / self.frames}
+        nw = self.frames if frame_weights is None else float(np.sum(frame_weights))
+        return {"r": r, "g6": g6, "C_G": cg, "pair_counts": c / max(nw, 1e-300)}
 
 
 # ---------------------------------------------------------------------- decay of a correlation
