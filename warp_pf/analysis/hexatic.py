@@ -442,7 +442,8 @@ def fit_decay(
         rr, cc = rr[: below[0]], cc[: below[0]]
     if len(rr) < 3:
         if not floor_reached:  # too few windows to tell anything (a box of two or three spacings)
-            return DecayFit("undetermined", nan, nan, float(np.mean(cc)), nan, nan, lo, hi, len(rr), False)
+            plateau = float(np.mean(cc)) if len(cc) else nan
+            return DecayFit("undetermined", nan, nan, plateau, nan, nan, lo, hi, len(rr), False)
         xi = nan
         if len(rr) == 2:
             xi = float((rr[1] - rr[0]) / np.log(cc[0] / cc[1])) if cc[0] > cc[1] else nan
