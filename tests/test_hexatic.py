@@ -25,6 +25,7 @@ from warp_pf.analysis.hexatic import (
     order_statistics,
     size_exponent,
 )
+from warp_pf.analysis.hexatic_phase import decay_estimate, frame_blocks
 from warp_pf.analysis.neighbors import BondOrder
 
 A = 16.0  # lattice spacing [δx]
@@ -121,17 +122,18 @@ def test_a_spin_wave_bond_angle_field_gives_an_algebraic_g6():
     p, box = HC.lattice(30)
     power, c = HC.angle_amplitude(box, eta6=0.2)
     rng = np.random.default_rng(7)
-    curves = []
-    for _ in range(4):
-        th = HC.angle_field(p, box, power, c, rng)
-        co = Correlations(box, translational=False).compute(p, np.exp(6j * th)).coarse()
-        curves.append(co["g6"])
+    psis = [np.exp(6j * HC.angle_field(p, box, power, c, rng)) for _ in range(4)]
+    # four realizations as four frames, pooled pair by pair (equal pair counts: the mean of their curves)
+    cor = Correlations(box, translational=False).compute(np.repeat(p[None], 4, axis=0), np.array(psis))
+    co = cor.coarse()
     d, e = HC.angle_field_expected_g6(p, box, power, c)
     exact = fit_decay(co["r"], _binned_expectation(d, e, co["r"]))
-    fit = fit_decay(co["r"], np.mean(curves, axis=0))
+    est = decay_estimate(cor, "g6", frame_blocks(np.arange(4), 1))
+    fit = est.fit
     assert fit.kind == exact.kind == "algebraic"
     assert fit.eta == pytest.approx(exact.eta, abs=0.03)  # four realizations scatter by ≈ 0.01
-    assert 0.7 * 0.2 < exact.eta < 0.2 and fit.eta <= ETA6_MAX  # the box bends the log as above
+    assert abs(fit.eta - exact.eta) < 3 * est.eta.err  # and the bootstrap over them says so
+    assert 0.7 * 0.2 < exact.eta < 0.2 and est.eta.hi <= ETA6_MAX  # the box bends the log as above
 
 
 def test_an_ornstein_zernike_order_parameter_field_gives_an_exponential_g6():
@@ -140,17 +142,18 @@ def test_an_ornstein_zernike_order_parameter_field_gives_an_exponential_g6():
     xi = 1.5 * A
     d, e = HC.oz_expected(p, box, xi)
     rng = np.random.default_rng(7)
-    curves = []
-    for _ in range(8):
-        co = Correlations(box, translational=False).compute(p, HC.oz_field(p, box, xi, rng)).coarse()
-        curves.append(co["g6"])
+    psis = [HC.oz_field(p, box, xi, rng) for _ in range(8)]
+    cor = Correlations(box, translational=False).compute(np.repeat(p[None], 8, axis=0), np.array(psis))
+    co = cor.coarse()
     exact = fit_decay(co["r"], _binned_expectation(d, e, co["r"]))
     assert exact.kind == "exponential" and exact.xi == pytest.approx(xi, rel=0.1)
-    fit = fit_decay(co["r"], np.mean(curves, axis=0))
-    assert fit.kind == "exponential"
+    est = decay_estimate(cor, "g6", frame_blocks(np.arange(8), 1))
+    fit = est.fit
+    assert fit.kind == "exponential" and est.xi_source == "windows"
     assert fit.rss_algebraic > 4 * fit.rss_exponential
     # eight realizations of a field with (L/ξ)² ≈ 350 independent patches: ξ scatters by ≈ 15 %
     assert 0.6 * xi < fit.xi < 1.45 * xi
+    assert abs(est.xi.value - exact.xi) < 3 * est.xi.err
 
 
 def test_a_soft_disk_liquid_has_short_range_bond_order():
@@ -195,12 +198,20 @@ def test_the_grid_method_agrees_with_exact_pair_distances():
     p, box = HC.lattice(20)
     q = p + HC.phonon_displacements(p, box, 0.25, G0, np.random.default_rng(2))
     bo = BondOrder(box, workers=1).compute(q[None])
-    exact = Correlations(box, method="pairs").compute(q, bo.psi6_local[0]).coarse()
-    grid = Correlations(box, method="grid").compute(q, bo.psi6_local[0]).coarse()
+    ce = Correlations(box, method="pairs").compute(q, bo.psi6_local[0])
+    cg = Correlations(box, method="grid").compute(q, bo.psi6_local[0])
+    exact, grid = ce.coarse(), cg.coarse()
     # separations rounded to 1 δx cells move a few pairs across the window edges, in windows of 16 δx
     assert np.allclose(grid["pair_counts"], exact["pair_counts"], rtol=0.03)
     assert np.allclose(grid["g6"], exact["g6"], atol=0.01)
     assert np.allclose(grid["C_G"], exact["C_G"], atol=0.01)
+    # the fine bins: exact pair sums below 4.5 a in both (the grid's rounding put them off by up to 0.25 in g
+    # at a crystal's shells), NaN beyond in the grid's, so nothing inaccurate is saved or drawn
+    short = ce.r < 4.5 * A
+    for k in ("g", "g6", "C_G", "pair_counts"):
+        a, b = getattr(ce, k), getattr(cg, k)
+        assert np.allclose(a[short], b[short], rtol=0, atol=1e-9, equal_nan=True), k
+        assert np.all(np.isnan(b[~short])) and np.isfinite(a[~short]).any()
 
 
 def test_bragg_peaks_follow_a_rotated_crystal():
@@ -302,7 +313,10 @@ def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
     assert len(t) == 2 and (t["N"] == 9).all() and (t["snapshots"] == 4).all()
     assert np.all((t["defect_fraction"] >= 0) & (t["defect_fraction"] <= 1))
     # N = 9 in a 48 × 41 box: r_max = 20.5, less than one window of a spacing: nothing to fit
-    assert (t["phase_kthny"] == "undetermined").all() and np.isfinite(t["chi6"]).all()
+    assert (t["phase"] == "undetermined").all() and (t["phase_kthny"] == "undetermined").all()
+    assert np.isfinite(t["chi6"]).all() and {"eta6_err", "etaG_lo", "xi6_source", "free_dislocations_per_frame"} <= set(
+        t
+    )
     figs = {f.name for f in (tmp_path / "full" / "figures").iterdir()}
     assert {"hexatic_correlations.png", "cluster_sizes.png", "chi6.png"} <= figs
     assert any(f.startswith("defect_clusters_N9_d0.1_Pe3") for f in figs)
@@ -311,20 +325,6 @@ def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
     assert "no positions kept" in out
     ts = pd.read_csv(tmp_path / "series" / "hexatic.csv")
     assert (ts["snapshots"] == 0).all() and np.allclose(ts["chi6"], t["chi6"])
-
-
-def test_a_hexatic_or_liquid_reading_without_any_defect_is_flagged():
-    # a hexatic has free dislocations and a liquid more: where no frame has a defect, a decaying C_G is the
-    # elastic decay of an intact lattice (a crystal not relaxed, or past its stability bound, before melting)
-    from warp_pf.analysis.hexatic_report import phase_note
-
-    p, box = HC.lattice(20)
-    intact = DefectClusters(box).compute(p)
-    q, box2, _ = HC.dislocation_pair(20, separation=6)
-    pair = DefectClusters(box2).compute(q)
-    assert "elastic" in phase_note("hexatic", [intact, intact]) and "elastic" in phase_note("liquid", [intact])
-    assert phase_note("hexatic", [intact, pair]) == ""  # one frame with dislocations: the label stands
-    assert phase_note("solid", [intact]) == ""
 
 
 def test_size_dependence_takes_the_largest_chi6_over_pe_at_each_n():
