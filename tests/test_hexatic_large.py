@@ -59,6 +59,7 @@ def test_ten_thousand_cells_run_and_are_analysed(tmp_path, capsys):
     assert row["N"] == 10_000 and row["snapshots"] == 1 and row["r_max"] > 690
     # a crystal: long-range bond order, algebraic or flat C_G, no defect, nothing wraps
     assert row["g6_kind"] == "constant" and row["CG_kind"] in ("constant", "algebraic")
-    assert row["phase_kthny"] == "solid" and row["defect_fraction"] == 0.0 and row["percolation_probability"] == 0
+    assert row["phase"] == row["phase_kthny"] == "solid" and row["defect_fraction"] == 0.0
+    assert row["percolation_probability"] == 0 and row["ordered_fraction"] == 1.0
     assert np.isfinite(row["chi6"]) and row["chi6"] >= 0
     assert (res / "figures" / "defect_clusters_N10000_d0.1_Pe2.png").is_file()

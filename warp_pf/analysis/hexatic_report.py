@@ -32,7 +32,8 @@ import numpy as np
 import pandas as pd
 
 from .._version import add_version
-from .hexatic import Correlations, DefectClusters, fit_decay, kthny_phase, mean_spacing, order_statistics, size_exponent
+from .hexatic import DefectClusters, mean_spacing, order_statistics, size_exponent
+from .hexatic_phase import StructuralPhase
 from .movie import nn_colour
 from .neighbors import _padded, minimum_image, periodic_delaunay_bonds_many
 from .neighbors import bond_order as _bond_order
@@ -121,16 +122,6 @@ def snapshot_indices(n_samples: int, k: int) -> np.ndarray:
     return np.unique(n_samples - 1 - np.floor(np.arange(k) * n_samples / k).astype(int))
 
 
-def phase_note(phase: str, clusters: list[DefectClusters]) -> str:
-    """A warning where the decays' label cannot be an equilibrium phase: a hexatic or a liquid has free
-    dislocations, so without a single defect in any frame the decay of C_G is elastic (long-wavelength
-    displacements of an intact lattice), the state a crystal past its stability bound, or one not yet
-    relaxed, is in before it melts."""
-    if phase in ("hexatic", "liquid") and not any(c.defect.any() for c in clusters):
-        return "no defect in any frame: the positional decay is elastic, not a hexatic's or a liquid's"
-    return ""
-
-
 def _last(y: np.ndarray) -> float:
     """The value at the largest distance with pairs (NaN if none)."""
     y = y[np.isfinite(y)]
@@ -170,28 +161,22 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
     bonds = periodic_delaunay_bonds_many(P, box)
     bos = [_bond_order(p, box, b) for p, b in zip(P, bonds, strict=True)]
     psi_loc = np.stack([b.psi6_local for b in bos])
-    cor = Correlations(box).compute(P, psi_loc)
+    # frames of one replica are a time series: the bootstrap resamples blocks of them (docs/hexatic.md §3)
+    groups = np.concatenate([np.full(len(f), i) for i, f in enumerate(frames)])
+    sp = StructuralPhase(box).compute(P, psi_loc, np.stack([b.n_nn for b in bos]), bonds, groups)
+    cor = sp.correlations_
     co = cor.coarse()
-    f6 = fit_decay(co["r"], co["g6"])
-    fg = fit_decay(co["r"], co["C_G"])
-    cls = [DefectClusters(box).compute(p, b.n_nn, bd) for p, b, bd in zip(P, bos, bonds, strict=True)]
+    cls = sp.clusters
     smax = max(len(c.size_counts) for c in cls)
     ns = np.zeros(smax)
     for c in cls:
         ns[: len(c.size_counts)] += c.size_counts
+    row["snapshots"] = len(P)
+    row.update(sp.row())
     row.update(
         {
-            "snapshots": len(P),
-            "g6_kind": f6.kind,
-            "eta6": f6.eta,
-            "xi6": f6.xi,
             "g6_far": _last(co["g6"]),
-            "CG_kind": fg.kind,
-            "etaG": fg.eta,
-            "xiG": fg.xi,
             "CG_far": _last(co["C_G"]),
-            "phase_kthny": kthny_phase(f6, fg),
-            "phase_note": phase_note(kthny_phase(f6, fg), cls),
             "defect_fraction": float(np.mean([c.defect.mean() for c in cls])),
             "largest_cluster_fraction": float(np.mean([c.largest / N for c in cls])),
             "mean_cluster_size": float(np.mean([c.mean_cluster_size() for c in cls])),
@@ -208,7 +193,7 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
         "g6_coarse": co["g6"],
         "C_G_coarse": co["C_G"],
         "cluster_size_counts": ns,
-        "fits": (f6, fg),
+        "fits": (sp.g6, sp.C_G),
         "last": (P[-1], bos[-1].n_nn, bonds[-1], cls[-1], bos[-1].psi6_local),
         "box": box,
         "spacing": cor.spacing,
@@ -381,9 +366,10 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
         for c, key in zip(colours, keys, strict=False):
             cv = curves[key]
             a = cv["spacing"]
-            f6, fg = cv["fits"]
+            e6, eg = cv["fits"]
             lab = f"N={key[0]}, d={key[1]:g}, Pe={key[2]:g}"
-            for axi, name, fit in ((ax[0], "g6", f6), (ax[1], "C_G", fg)):
+            for axi, name, est in ((ax[0], "g6", e6), (ax[1], "C_G", eg)):
+                fit = est.fit
                 r, y = cv["r"] / a, cv[name]
                 ok = np.isfinite(y) & (y > 0)
                 axi.loglog(r[ok], y[ok], ".", ms=2, color=c, alpha=0.35)
@@ -397,10 +383,10 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
                     color=c,
                     label=f"{lab}: {fit.kind}"
                     + (
-                        f", η = {fit.eta:.2f}"
+                        f", η = {fit.eta:.2f} ± {est.eta.err:.2f}"
                         if fit.kind == "algebraic"
-                        else f", ξ = {fit.xi / a:.2g} a"
-                        if fit.kind == "exponential" and np.isfinite(fit.xi)
+                        else f", ξ {'≤' if est.xi_source == 'bound' else '='} {est.xi.value / a:.2g} a"
+                        if fit.kind == "exponential" and np.isfinite(est.xi.value)
                         else ""
                     ),
                 )
@@ -462,7 +448,7 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
             fig.colorbar(mesh, ax=ax[1], shrink=0.7, label="local bond angle arg(ψ6)/6 [°]")
             fig.suptitle(
                 f"N = {key[0]}, d = {key[1]:g}, Pe = {key[2]:g}, last sample; "
-                f"KTHNY from g6/C_G: {row['phase_kthny'].iloc[0]}" + (f"\n{note}" if note else ""),
+                f"structural phase: {row['phase'].iloc[0]}" + (f"\n{note}" if note else ""),
                 fontsize=8,
             )
             handles = [
