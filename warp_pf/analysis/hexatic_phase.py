@@ -283,6 +283,11 @@ def structural_phase(
                 f"η_G = {fg.eta:.2f} > 1/3 with no defect in any frame: the positional decay is elastic, "
                 "a crystal whose long-wavelength displacements grew, not a hexatic"
             )
+        elif bound_per_frame == 0 and free_per_frame == 0:
+            notes.append(
+                f"η_G = {fg.eta:.2f} > 1/3 but no dislocation: the defects are neutral clusters only (5–7–5–7 "
+                "quartets, no net Burgers vector): a soft crystal, not a hexatic"
+            )
         else:
             notes.append(
                 f"η_G = {fg.eta:.2f} > 1/3 but dislocations bound in pairs only ({bound_per_frame:.2g} bound, "
