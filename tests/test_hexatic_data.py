@@ -5,18 +5,22 @@
   trajectory does not depend on its batch or on what the run keeps; |Ψ6| agrees to its last bits, 4e-16,
   where another trajectory would differ by > 1e-4);
 * in docs/data/cpu_n900_first_look the positions give back the runner's |Ψ6|(t) and ⟨|ΔN_nn|⟩(t), and the
-  committed defect_clusters.csv is what ``--cluster-series`` computes from them.
+  committed defect_clusters.csv is what ``--cluster-series`` computes from them;
+* both committed hexatic.csv are what the report computes now (the structural phase, its exponents and
+  their bootstrap errors, seeded): a change of the rule shows here until the reports are regenerated
+  (the commands are in docs/hexatic.md §8).
 """
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pandas as pd
 
-from warp_pf.analysis.hexatic_report import cluster_series
+from warp_pf.analysis.hexatic_report import analyse, cluster_series
 from warp_pf.analysis.neighbors import BondOrder
 
 DATA = Path(__file__).resolve().parents[1] / "docs" / "data"
@@ -59,3 +63,14 @@ def test_the_n900_positions_give_back_the_runners_observables_and_the_committed_
     # each defect has |ΔN_nn| ≥ 1: the defect fraction never exceeds ⟨|ΔN_nn|⟩, and both vanish together
     frac = again["defect_fraction"].to_numpy()
     assert np.all(frac <= dnn + 1e-12) and np.array_equal(frac == 0, dnn == 0)
+
+
+def test_the_committed_hexatic_reports_are_what_the_report_computes():
+    for name in ("cpu_n36_positions", "cpu_n900_first_look"):
+        res = DATA / name
+        table, _ = analyse([res], snapshots=20, say=lambda *_: None)
+        # through CSV, as committed (an empty note reads back as NaN)
+        again = pd.read_csv(io.StringIO(table.to_csv(index=False))).drop(columns="analysis_s")
+        committed = pd.read_csv(res / "hexatic.csv").drop(columns="analysis_s")
+        pd.testing.assert_frame_equal(again, committed, check_dtype=False, rtol=1e-9)
+    assert committed["phase"].iloc[0] == "solid" and committed["phase_kthny"].iloc[0] == "hexatic"
