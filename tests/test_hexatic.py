@@ -290,7 +290,7 @@ def test_order_statistics_of_ordered_liquid_and_coexisting_series():
 
 
 def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
-    from warp_pf.analysis.hexatic import main
+    from warp_pf.reports.hexatic import main
 
     full, series = tiny_results("full"), tiny_results("series")
     assert main([str(full), "--out", str(tmp_path / "full"), "--figures", "--snapshots", "4", "--cluster-series"]) == 0
@@ -330,7 +330,7 @@ def test_the_sweep_reader_and_figures(tiny_results, tmp_path, capsys):
 def test_size_dependence_takes_the_largest_chi6_over_pe_at_each_n():
     import pandas as pd
 
-    from warp_pf.analysis.hexatic_report import size_dependence
+    from warp_pf.analysis.hexatic import size_dependence
 
     rows = []
     for N in (100, 400, 900):
