@@ -74,7 +74,7 @@ from .identity import BatchSpec, code_version
 from .merge_output import Merged, OutPaths, check_out_contents, recover, write_merge
 from .params import ConfigError
 from .plan import point_order, read_plan, shard_assignment
-from .tables import aggregate, finished_batch, sort_rows
+from .tables import aggregate, finished_batch, in_point_context, sort_rows
 
 
 def _count(n: int, what: str) -> str:
@@ -265,7 +265,7 @@ def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) ->
                 "tables_without_checksums": legacy,
             }
         )
-    rows = sort_rows(frames)
+    rows = in_point_context(sort_rows(frames), cfg)
     points = aggregate(rows, cfg)
     doc = {
         "config_hash": cfg.config_hash,

@@ -111,9 +111,10 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
         for c, key in zip(colours, keys, strict=False):
             cv = curves[key]
             a = cv["spacing"]
-            f6, fg = cv["fits"]
+            e6, eg = cv["fits"]
             lab = f"N={key[0]}, d={key[1]:g}, Pe={key[2]:g}"
-            for axi, name, fit in ((ax[0], "g6", f6), (ax[1], "C_G", fg)):
+            for axi, name, est in ((ax[0], "g6", e6), (ax[1], "C_G", eg)):
+                fit = est.fit
                 r, y = cv["r"] / a, cv[name]
                 ok = np.isfinite(y) & (y > 0)
                 axi.loglog(r[ok], y[ok], ".", ms=2, color=c, alpha=0.35)
@@ -127,10 +128,10 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
                     color=c,
                     label=f"{lab}: {fit.kind}"
                     + (
-                        f", η = {fit.eta:.2f}"
+                        f", η = {fit.eta:.2f} ± {est.eta.err:.2f}"
                         if fit.kind == "algebraic"
-                        else f", ξ = {fit.xi / a:.2g} a"
-                        if fit.kind == "exponential" and np.isfinite(fit.xi)
+                        else f", ξ {'≤' if est.xi_source == 'bound' else '='} {est.xi.value / a:.2g} a"
+                        if fit.kind == "exponential" and np.isfinite(est.xi.value)
                         else ""
                     ),
                 )
@@ -192,7 +193,7 @@ def draw_figures(table: pd.DataFrame, curves: dict, figdir: Path, note: str = ""
             fig.colorbar(mesh, ax=ax[1], shrink=0.7, label="local bond angle arg(ψ6)/6 [°]")
             fig.suptitle(
                 f"N = {key[0]}, d = {key[1]:g}, Pe = {key[2]:g}, last sample; "
-                f"KTHNY from g6/C_G: {row['phase_kthny'].iloc[0]}" + (f"\n{note}" if note else ""),
+                f"structural phase: {row['phase'].iloc[0]}" + (f"\n{note}" if note else ""),
                 fontsize=8,
             )
             handles = [
