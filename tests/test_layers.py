@@ -183,6 +183,6 @@ def test_the_command_lines_shared_parts_import_no_numpy():
     code = f"import sys, warp_pf.cli; print([m for m in {heavy!r} if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
     assert out.strip() == "[]", out
-    for cmd in ("sweep", "merge"):  # and the handler comes before the first heavy import of each
+    for cmd in ("sweep", "merge"):  # and each installs the handler before its other imports
         text = (PKG / f"{cmd}.py").read_text()
-        assert text.index("exit_early_on_sigterm(") < text.index("import numpy" if cmd == "sweep" else "import pandas")
+        assert text.index("exit_early_on_sigterm(") < text.index("\nimport argparse"), cmd

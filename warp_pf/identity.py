@@ -28,12 +28,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import platform
 import subprocess
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from ._version import __version__
 from .config import Sweep
@@ -105,6 +107,25 @@ def provenance() -> dict:
     except (OSError, subprocess.SubprocessError):
         pass
     return out
+
+
+def run_versions(device: str) -> dict:
+    """What a run records in versions.json: :func:`provenance`, NumPy, pandas, Python, the device and host."""
+    import warp as wp
+
+    try:
+        name = wp.get_device(device).name
+    except (RuntimeError, ValueError):  # a SLURM login node plans for GPUs it does not have
+        name = None
+    return {
+        **provenance(),
+        "numpy": np.__version__,
+        "pandas": pd.__version__,
+        "python": platform.python_version(),
+        "device": device,
+        "device_name": name,
+        "host": platform.node(),
+    }
 
 
 def manifest(cfg: Sweep, spec: BatchSpec) -> dict:

@@ -20,7 +20,7 @@ from .config import Sweep
 from .identity import BatchSpec
 from .params import ConfigError
 from .paths import existing_ancestor
-from .warp_runtime import init_warp
+from .warp_runtime import init_warp, resolve_device
 
 BASELINE_HOST_BYTES = 512 << 20  # Python, Warp, NumPy, h5py, pandas of one process
 
@@ -267,6 +267,25 @@ class Resources:
     disk_path: str
     disk_need: int
     processes: int = 1  # CPU worker processes running the batches at once (cpu_processes)
+
+
+def run_device(cfg: Sweep) -> str:
+    """The device the sweep runs on, checked to exist here."""
+
+    want = cfg.run.device
+    try:
+        device = resolve_device("cuda:0" if want == "cuda" else want)
+    except ConfigError as e:
+        raise ConfigError(f"run.{e}" if str(e).startswith("device") else str(e)) from None
+    if device.startswith("cuda"):
+        import warp as wp
+
+        count = wp.get_cuda_device_count()
+        if int(device.split(":")[1]) >= count:
+            raise ConfigError(
+                f"run.device = {want!r}: this machine has {count} CUDA device(s), cuda:0 … cuda:{count - 1}"
+            )
+    return device
 
 
 def check_resources(

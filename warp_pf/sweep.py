@@ -38,11 +38,9 @@ if __name__ == "__main__":  # python -m warp_pf.sweep: SIGTERM during the import
 # (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
 
 import argparse
-import platform
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ._version import add_version
@@ -54,56 +52,18 @@ from .describe import columns_markdown, config_markdown
 from .executors import make_executor
 from .files import atomic_write_json
 from .finished import read_table
-from .identity import BatchSpec, manifest, provenance
+from .identity import BatchSpec, manifest, run_versions
 from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
 from .reports.figures import draw_phase_diagram
-from .resources import check_resources
+from .resources import check_resources, run_device
 from .results import ResultsDir
 from .resumable import check_contents, check_results_dir, prepare_results_dir, scan_results
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
-from .warp_runtime import resolve_device
 
 
 # ---------------------------------------------------------------------- driver
-def run_device(cfg: Sweep) -> str:
-    """The device the sweep runs on, checked to exist here."""
-
-    want = cfg.run.device
-    try:
-        device = resolve_device("cuda:0" if want == "cuda" else want)
-    except ConfigError as e:
-        raise ConfigError(f"run.{e}" if str(e).startswith("device") else str(e)) from None
-    if device.startswith("cuda"):
-        import warp as wp
-
-        count = wp.get_cuda_device_count()
-        if int(device.split(":")[1]) >= count:
-            raise ConfigError(
-                f"run.device = {want!r}: this machine has {count} CUDA device(s), cuda:0 … cuda:{count - 1}"
-            )
-    return device
-
-
-def versions(device: str) -> dict:
-    import warp as wp
-
-    try:
-        name = wp.get_device(device).name
-    except (RuntimeError, ValueError):  # a SLURM login node plans for GPUs it does not have
-        name = None
-    return {
-        **provenance(),
-        "numpy": np.__version__,
-        "pandas": pd.__version__,
-        "python": platform.python_version(),
-        "device": device,
-        "device_name": name,
-        "host": platform.node(),
-    }
-
-
 def run_sweep(
     cfg: Sweep,
     device: str,
@@ -170,7 +130,7 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         return EXIT_REFUSED
     try:
         atomic_write_json(out / "config.json", cfg.raw)
-        atomic_write_json(out / "versions.json", versions(device))
+        atomic_write_json(out / "versions.json", run_versions(device))
         atomic_write_json(out / "plan.json", plan_document(cfg, batches))
         print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)
         results = executor.run(cfg, batches, out, device, deadline)
