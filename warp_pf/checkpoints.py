@@ -6,10 +6,10 @@ older one, or to the start of the batch).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from .files import atomic_save_npz, atomic_write_json, sha256_file
+from .paths import load_json
 from .results import BatchFiles
 from .simulator import Simulator
 
@@ -43,7 +43,7 @@ class Checkpoints:
             if not self.meta(slot).exists() and not self.npz(slot).exists():
                 continue
             try:
-                meta = json.loads(self.meta(slot).read_text())
+                meta = load_json(self.meta(slot), 64 << 20)
                 ok = meta["manifest_id"] == self.mid and isinstance(meta["segments"], list)
                 int(meta["step"])
             except (OSError, ValueError, KeyError, TypeError):

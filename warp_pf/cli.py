@@ -24,7 +24,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .errors import ConfigError
-from .paths import existing_ancestor
+from .paths import existing_ancestor, is_link_loop
 
 #: 0 done; 1 an I/O error (rerun to resume); 2 refused before anything was written; 3 ran to the end, but
 #: something asked for is missing or needs attention (listed); 4 stopped on time (--stop-after); 130 Ctrl-C;
@@ -151,10 +151,12 @@ def lock_holder(out: Path) -> str | None:
 
 # ---------------------------------------------------------------------- output directory
 def check_output_path(out: Path, contents: Callable[[Path], None] | None = None) -> None:
-    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing): a file, a path below a file, a
-    directory this user cannot write in.  ``contents(out)``, for a directory that exists, refuses what it holds
-    before anything is written there (the sweep's rule, :func:`warp_pf.resumable.check_contents`; a merge checks
-    its --out under its lock instead)."""
+    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing): a loop of symbolic links, a file, a
+    path below a file, a directory this user cannot write in.  ``contents(out)``, for a directory that exists,
+    refuses what it holds before anything is written there (the sweep's rule,
+    :func:`warp_pf.resumable.check_contents`; a merge checks its --out under its lock instead)."""
+    if is_link_loop(out):  # before anything resolves it (Path.resolve raises on a loop)
+        raise ConfigError(f"run.output = {str(out)!r} is a loop of symbolic links, not a directory")
     if out.exists() and not out.is_dir():
         raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
     anc = existing_ancestor(out)

@@ -8,10 +8,12 @@ verified on load.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import json
 import os
+import shutil
 import tempfile
 import threading
 import zipfile
@@ -20,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from .paths import FileRefused, check_regular
 
 _umask_lock = threading.Lock()
 
@@ -46,10 +50,29 @@ def temporary(path: Path, suffix: str):
         os.fchmod(fd, file_mode())  # mkstemp creates 0600; results are meant to be shared like any file
         yield fd, tmp
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
+            raise DiskFull(e.errno, path) from None
         raise
+
+
+class DiskFull(OSError):
+    """A write that found no space (ENOSPC, EDQUOT): names the file it was writing and the space left where
+    it goes; the partial file is already removed."""
+
+    def __init__(self, err: int, path: Path):
+        try:
+            free = f"{shutil.disk_usage(path.parent).free / 2**20:.1f} MiB free"
+        except OSError:
+            free = "free space unknown"
+        why = "no space left on the device" if err == errno.ENOSPC else "the disk quota is exceeded"
+        super().__init__(err, f"{why} writing {path} ({free} in {path.parent}; the partial file is removed)")
+        self.filename = None  # the message names it already
+
+    def __str__(self) -> str:
+        return self.strerror
 
 
 @contextmanager
@@ -74,7 +97,12 @@ def atomic_write_json(path: str | os.PathLike, obj, indent: int | None = 1) -> N
     Floats are written with Python's shortest round-trip repr, so reading the file back
     gives the same bits (NaN and ±inf as the JSON extensions ``NaN``/``Infinity``).
     """
-    atomic_write_bytes(path, (json.dumps(obj, indent=indent, sort_keys=True, default=jsonable) + "\n").encode())
+    atomic_write_bytes(path, json_bytes(obj, indent))
+
+
+def json_bytes(obj, indent: int | None = 1) -> bytes:
+    """What :func:`atomic_write_json` writes for ``obj``."""
+    return (json.dumps(obj, indent=indent, sort_keys=True, default=jsonable) + "\n").encode()
 
 
 #: columns computed from the config's decimal inputs (d, Pe and the model's constants): known to 15
@@ -85,11 +113,25 @@ PARAMETER_COLUMNS = ("d", "Pe", "alpha", "K", "v0")
 def atomic_write_csv(path: str | os.PathLike, df: pd.DataFrame) -> None:
     """A table with every measured float at full precision (shortest repr that reads back to the same
     bits) and the :data:`PARAMETER_COLUMNS` at the 15 digits of the inputs they come from."""
+    atomic_write_bytes(path, csv_bytes(df))
+
+
+def csv_bytes(df: pd.DataFrame) -> bytes:
+    """What :func:`atomic_write_csv` writes for ``df`` (so a table can be compared with the file it should be)."""
     df = df.copy()
     for c in PARAMETER_COLUMNS:
         if c in df and pd.api.types.is_float_dtype(df[c]):
             df[c] = [float(f"{x:.15g}") for x in df[c]]
-    atomic_write_bytes(path, df.to_csv(index=False).encode())
+    return df.to_csv(index=False).encode()
+
+
+def sync_dir(path: str | os.PathLike) -> None:
+    """Make the renames in a directory durable (a crash after they return keeps them)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 24) -> str:
@@ -132,7 +174,10 @@ def load_verified_npz(path: str | os.PathLike, sha256: str) -> dict:
     """All arrays of an ``.npz`` whose SHA-256 must be ``sha256``; raises ``ValueError`` if the file
     is missing, changed or unreadable."""
     try:
+        check_regular(path)  # a FIFO would block the read, a device never end
         data = Path(path).read_bytes()
+    except FileRefused as e:
+        raise ValueError(f"{Path(path).name} {e}") from None
     except OSError as e:
         raise ValueError(f"{Path(path).name}: cannot be read ({e.strerror or e})") from None
     if hashlib.sha256(data).hexdigest() != sha256:

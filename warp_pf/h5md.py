@@ -37,6 +37,7 @@ import numpy as np
 
 from ._version import __version__
 from .files import jsonable, temporary
+from .paths import FileRefused, check_regular, parse_json
 
 #: the H5MD ``unit`` attribute of each dataset (lattice units: δx the grid spacing, δt the time unit of
 #: Δt = 0.5 δt; "1" dimensionless); readers get it as ``f[path].attrs["unit"]``
@@ -85,6 +86,73 @@ def _label_units(f: h5py.File) -> None:
             f[path].attrs["unit"] = unit
 
 
+class ErrorHoldingFile:
+    """A file for h5py's file-object driver that never fails a write: the first ``OSError`` (a full disk, a
+    quota, an I/O error) is held in :attr:`error`, and what HDF5 writes after it is kept in memory, so the library
+    finishes and closes the file normally.  HDF5 does not survive a failed write (after ENOSPC its close fails
+    and the process segfaults when it exits), so the writer raises the held error once the file is closed, and
+    the partial file is removed (:func:`write_h5md`)."""
+
+    def __init__(self, fd: int):
+        self.fd, self.pos, self.size = fd, 0, 0
+        self.error: OSError | None = None
+        self._held: list[tuple[int, bytes]] = []  # (offset, bytes) written after the error, in order
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        base = {os.SEEK_SET: 0, os.SEEK_CUR: self.pos, os.SEEK_END: self.size}[whence]
+        self.pos = base + offset
+        return self.pos
+
+    def tell(self) -> int:
+        return self.pos
+
+    def write(self, data) -> int:
+        data = bytes(data)
+        if self.error is None:
+            try:
+                view, at = memoryview(data), self.pos
+                while view:  # pwrite may write part of it
+                    n = os.pwrite(self.fd, view, at)
+                    view, at = view[n:], at + n
+            except OSError as e:
+                self.error = e
+        if self.error is not None:
+            self._held.append((self.pos, data))
+        self.pos += len(data)
+        self.size = max(self.size, self.pos)
+        return len(data)
+
+    def readinto(self, buf) -> int:
+        n = len(buf)
+        got = bytearray(os.pread(self.fd, n, self.pos))
+        got.extend(bytes(n - len(got)))  # past the end of the file: zeros, as HDF5's own driver reads
+        for at, data in self._held:  # what could not be written, over what is on disk
+            lo, hi = max(at, self.pos), min(at + len(data), self.pos + n)
+            if lo < hi:
+                got[lo - self.pos : hi - self.pos] = data[lo - at : hi - at]
+        buf[:] = got
+        self.pos += n
+        return n
+
+    def read(self, n: int) -> bytes:
+        buf = bytearray(n)
+        self.readinto(buf)
+        return bytes(buf)
+
+    def truncate(self, size: int | None = None) -> int:
+        size = self.pos if size is None else size
+        if self.error is None:
+            try:
+                os.ftruncate(self.fd, size)
+            except OSError as e:
+                self.error = e
+        self.size = size
+        return size
+
+    def flush(self) -> None:
+        pass
+
+
 def write_h5md(
     path: str | os.PathLike,
     box: tuple[int, int],
@@ -108,55 +176,63 @@ def write_h5md(
     """
     path = Path(path)
     with temporary(path, ".h5.tmp") as (fd, tmp):
-        os.close(fd)
-        with h5py.File(tmp, "w") as f:
-            if manifest is not None:
-                f.attrs["warp_pf_manifest"] = json.dumps(manifest, sort_keys=True, default=jsonable)
-            h = f.create_group("h5md")
-            h.attrs["version"] = np.array([1, 1])
-            h.create_group("creator").attrs.update({"name": "warp_pf", "version": __version__})
-            h.create_group("author").attrs["name"] = os.environ.get("USER", "warp_pf user")
-            cells = f.create_group("particles/cells")
-            b = cells.create_group("box")
-            b.attrs["dimension"] = 2
-            b.attrs["boundary"] = np.array([b"periodic", b"periodic"])
-            b.create_dataset("edges", data=np.asarray(box, dtype=np.float64))
-            st, t = samples["step"], samples["time"]
-            if "position" in samples:  # run.keep = "series" keeps the observables only
-                _series(cells, "position", st, t, samples["position"])
-                _series(cells, "theta", st, t, np.asarray(samples["theta"]).astype(np.float32))
-                _series(cells, "area", st, t, np.asarray(samples["area"]).astype(np.float32))
-            obs = f.create_group("observables")
-            for name, val in observables.items():
-                _series(obs, name, st, t, np.asarray(val))
-            for name, curves in (("msd", msd), ("msd_prefix", msd_prefix)):
-                if curves is None:
-                    continue
-                m = obs.create_group(name)
-                m.create_dataset("lag_time", data=np.asarray(curves[0], dtype=np.float64), fletcher32=True)
-                m.create_dataset(
-                    "value", data=np.asarray(curves[1], np.float64), compression="gzip", shuffle=True, fletcher32=True
-                )
-            par = f.create_group("parameters")
-            for k, v in parameters.items():
-                v = np.asarray(v)
-                par.create_dataset(k, data=v.astype("S") if v.dtype.kind == "U" else v)
-            par.attrs["config"] = json.dumps(config, default=jsonable)
-            if fields is not None:
-                _write_fields(f, fields)
-            if structure is not None and len(structure["step"]):
-                sg = f.create_group("structure")
-                for k, v in structure.items():
-                    v = np.asarray(v)
-                    opts = {"compression": "gzip", "shuffle": True} if v.ndim > 1 else {}
-                    sg.create_dataset(k, data=v, fletcher32=True, **opts)
-            _label_units(f)
-            f.flush()
-        fd2 = os.open(tmp, os.O_RDONLY)
+        out = ErrorHoldingFile(fd)
         try:
-            os.fsync(fd2)
+            _write_file(
+                out, box, samples, parameters, observables, config, fields, manifest, msd, structure, msd_prefix
+            )
+            if out.error is not None:  # HDF5 closed the file cleanly; the partial one goes (temporary)
+                raise out.error
+            os.fsync(fd)
         finally:
-            os.close(fd2)
+            os.close(fd)
+
+
+def _write_file(out, box, samples, parameters, observables, config, fields, manifest, msd, structure, msd_prefix):
+    """The trajectory's groups and datasets written through ``out`` (h5py's file-object driver)."""
+    with h5py.File(out, "w") as f:
+        if manifest is not None:
+            f.attrs["warp_pf_manifest"] = json.dumps(manifest, sort_keys=True, default=jsonable)
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1])
+        h.create_group("creator").attrs.update({"name": "warp_pf", "version": __version__})
+        h.create_group("author").attrs["name"] = os.environ.get("USER", "warp_pf user")
+        cells = f.create_group("particles/cells")
+        b = cells.create_group("box")
+        b.attrs["dimension"] = 2
+        b.attrs["boundary"] = np.array([b"periodic", b"periodic"])
+        b.create_dataset("edges", data=np.asarray(box, dtype=np.float64))
+        st, t = samples["step"], samples["time"]
+        if "position" in samples:  # run.keep = "series" keeps the observables only
+            _series(cells, "position", st, t, samples["position"])
+            _series(cells, "theta", st, t, np.asarray(samples["theta"]).astype(np.float32))
+            _series(cells, "area", st, t, np.asarray(samples["area"]).astype(np.float32))
+        obs = f.create_group("observables")
+        for name, val in observables.items():
+            _series(obs, name, st, t, np.asarray(val))
+        for name, curves in (("msd", msd), ("msd_prefix", msd_prefix)):
+            if curves is None:
+                continue
+            m = obs.create_group(name)
+            m.create_dataset("lag_time", data=np.asarray(curves[0], dtype=np.float64), fletcher32=True)
+            m.create_dataset(
+                "value", data=np.asarray(curves[1], np.float64), compression="gzip", shuffle=True, fletcher32=True
+            )
+        par = f.create_group("parameters")
+        for k, v in parameters.items():
+            v = np.asarray(v)
+            par.create_dataset(k, data=v.astype("S") if v.dtype.kind == "U" else v)
+        par.attrs["config"] = json.dumps(config, default=jsonable)
+        if fields is not None:
+            _write_fields(f, fields)
+        if structure is not None and len(structure["step"]):
+            sg = f.create_group("structure")
+            for k, v in structure.items():
+                v = np.asarray(v)
+                opts = {"compression": "gzip", "shuffle": True} if v.ndim > 1 else {}
+                sg.create_dataset(k, data=v, fletcher32=True, **opts)
+        _label_units(f)
+        f.flush()
 
 
 def _write_fields(f: h5py.File, blocks) -> None:
@@ -190,14 +266,27 @@ def _write_fields(f: h5py.File, blocks) -> None:
         n += k
 
 
+def open_h5(path: str | os.PathLike) -> h5py.File:
+    """``h5py.File(path, "r")`` of a regular file only: a FIFO would block HDF5's open, a device never end, a loop of
+    symbolic links is no file (``ValueError`` naming the file, before anything is opened)."""
+    try:
+        check_regular(path)
+    except FileRefused as e:
+        raise ValueError(f"{Path(path).name} {e}") from None
+    return h5py.File(path, "r")
+
+
 def h5md_manifest(path: str | os.PathLike) -> dict:
     """The manifest a trajectory was written with; raises ``ValueError`` if the file cannot be opened
     or has none (not written by this version, truncated, or not an HDF5 file)."""
     try:
-        with h5py.File(path, "r") as f:
+        with open_h5(path) as f:
             if "warp_pf_manifest" not in f.attrs:
                 raise ValueError(f"{Path(path).name}: no manifest (written by an older warp_pf?)")
-            man = json.loads(f.attrs["warp_pf_manifest"])
+            try:
+                man = parse_json(f.attrs["warp_pf_manifest"])
+            except FileRefused as e:
+                raise ValueError(f"{Path(path).name}: its manifest {e}") from None
             shape = f["observables/psi6/value"].shape
             if "observables/msd/value" not in f:
                 raise ValueError(f"{Path(path).name}: no MSD curves (observables/msd)")
@@ -220,7 +309,7 @@ def kept_series(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Every dataset under :data:`KEPT_GROUPS`, by its path in the file; ``ValueError`` if unreadable."""
     out: dict[str, np.ndarray] = {}
     try:
-        with h5py.File(path, "r") as f:
+        with open_h5(path) as f:
 
             def keep(name: str, obj) -> None:
                 if isinstance(obj, h5py.Dataset):
@@ -237,7 +326,7 @@ def kept_series(path: str | os.PathLike) -> dict[str, np.ndarray]:
 def read_h5md(path: str | os.PathLike) -> dict:
     """Read a batch file back into plain NumPy arrays."""
     out: dict = {}
-    with h5py.File(path, "r") as f:
+    with open_h5(path) as f:
         c = f["particles/cells"]
         out["box"] = c["box/edges"][()]
         for k in ("position", "theta", "area"):

@@ -29,6 +29,7 @@ from ..params import (
     check_subdomain,
     range_error,
 )
+from ..paths import MAX_NESTING, nesting_depth
 from .schema import MAX_AXIS_VALUES, MAX_CONFIG_BYTES, MAX_TASKS, SCHEMA
 from .sections import Grid, Protocol, System, model_from, numerics_from, subdomain_side
 
@@ -52,7 +53,7 @@ def _num(key, v, kind, lo, hi):
         if not math.isfinite(v):
             raise ConfigError(f"{key} = {v!r}: must be finite")
     if (lo is not None and v < lo) or (hi is not None and v > hi):
-        raise range_error(key, repr(v), lo, hi, infinite_open=False)
+        raise range_error(key, repr(v), lo, hi)
     return v
 
 
@@ -86,7 +87,7 @@ def expand_axis(key: str, v: Any, lo, hi) -> list[float]:
         vals = [_num(key, v, "float", None, None)]
     for x in vals:
         if (lo is not None and x < lo) or (hi is not None and x > hi):
-            raise range_error(key, repr(x), lo, hi, infinite_open=False)
+            raise range_error(key, repr(x), lo, hi)
     if len(set(vals)) != len(vals):
         raise ConfigError(f"{key}: repeated values {_repeated(vals)}")
     return vals
@@ -206,6 +207,10 @@ def parse_override(s: str) -> tuple[str, Any]:
         val = tomllib.loads(f"x = {v.strip()}")["x"]
     except tomllib.TOMLDecodeError:
         val = v.strip()
+    except RecursionError:  # the parser recurses per level: refused before Python's limit is a traceback
+        val = None
+    if val is None or k.count(".") >= MAX_NESTING or nesting_depth(val) > MAX_NESTING:
+        raise ConfigError(f"--set {s[:60]!r}{'…' if len(s) > 60 else ''}: nested deeper than {MAX_NESTING} levels")
     return k, val
 
 
@@ -238,9 +243,14 @@ def load_toml(path: str | Path) -> dict:
         ) from None
     text = text.removeprefix("\ufeff")  # a byte-order mark some editors add is not TOML, but harmless
     try:
-        return tomllib.loads(text)
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: TOML syntax error: {e}") from None
+    except RecursionError:  # the parser recurses per level of arrays and inline tables
+        doc = None
+    if doc is None or nesting_depth(doc) > MAX_NESTING:
+        raise ConfigError(f"{p}: arrays or tables nested deeper than {MAX_NESTING} levels")
+    return doc
 
 
 def _apply_override(raw: dict, k: str, v: Any) -> None:
