@@ -24,7 +24,6 @@ paths).  Nothing here imports the sweep's CLI or executors.
 
 from __future__ import annotations
 
-import json
 import shutil
 import sys
 import time
@@ -39,9 +38,18 @@ from .files import atomic_save_npz, atomic_write_json
 from .finished import finished_rows
 from .geometry import Box, triangular_lattice
 from .h5md import kept_series, write_h5md
-from .identity import BatchSpec, manifest, manifest_difference, manifest_id, provenance, table_checksums
+from .identity import (
+    TABLE_FORMAT,
+    BatchSpec,
+    manifest,
+    manifest_difference,
+    manifest_id,
+    provenance,
+    table_checksums,
+)
 from .labels import replica_analysis
 from .params import ALPHA, KAPPA, V0, param_table
+from .paths import load_json
 from .results import BatchFiles, ResultsDir
 from .rows import BatchResult
 from .segments import BatchDamaged, field_blocks, gather, merge_parts
@@ -79,7 +87,7 @@ def _prepare_dir(p: BatchFiles, man: dict, say) -> None:
     mpath = p.manifest
     if bdir.exists():
         try:
-            found = json.loads(mpath.read_text())
+            found = load_json(mpath, 64 << 20)
             diff = manifest_difference(found, man)
         except FileNotFoundError:
             diff = "no manifest (partly written)"
@@ -308,7 +316,14 @@ def _run(
     sums = table_checksums(rows, kept_series(p.trajectory))
     atomic_write_json(
         p.table,
-        {"manifest": man, "provenance": provenance(), "analysis": cfg.analysis_key, "checksums": sums, "rows": rows},
+        {
+            "format": TABLE_FORMAT,
+            "manifest": man,
+            "provenance": provenance(),
+            "analysis": cfg.analysis_key,
+            "checksums": sums,
+            "rows": rows,
+        },
         indent=None,
     )
     _remove_batch_dir(p)

@@ -40,6 +40,10 @@ from .config import Sweep
 from .files import jsonable
 
 PLAN_FORMAT = 2  # of manifests and plan.json: a change makes every older file another batch's
+#: of ``tables/batch_XXX.json`` (its top-level ``format``, beside the manifest so checkpoints keep theirs): 3 always
+#: records ``checksums``; a table without ``format`` is older: with checksums (issue 27's), or without them and
+#: without a record of its analysis rules (the tables before both, the committed reproduction data)
+TABLE_FORMAT = 3
 
 
 @dataclass
@@ -154,6 +158,13 @@ class TableInvalid(ValueError):
     file's name (``"batch_000.json " + str(e)``)."""
 
 
+class RowsNotDerived(TableInvalid):
+    """A table whose rows match their checksums, and whose trajectory's series match theirs, but whose rows are
+    not what those series give: the table or its series were rewritten together with their checksums (or
+    computed by other code).  A sweep refuses to resume over it and a merge to merge it (exit 2), where a
+    damaged table is simply recomputed."""
+
+
 def rows_digest(rows) -> str:
     """SHA-256 of a table's rows as canonical JSON (sorted keys, no spaces, shortest round-trip floats,
     NaN as ``NaN``): the same for the rows as the batch wrote them and as ``json.loads`` reads them back."""
@@ -216,6 +227,21 @@ def check_table(doc, man: dict) -> None:
     if diff:
         raise TableInvalid(f"belongs to another batch ({diff})")
     check_rows(doc["rows"], man)
+    fmt = doc.get("format")
+    if fmt is not None and (type(fmt) is not int or fmt != TABLE_FORMAT):
+        raise TableInvalid(f"is of table format {fmt!r}, which this warp_pf does not read (it reads {TABLE_FORMAT})")
+    if "checksums" not in doc:
+        if fmt is not None:  # stripping the checksums does not make a current table an older one
+            raise TableInvalid(
+                f"is of the current table format ({TABLE_FORMAT}), which always records checksums, and has none: "
+                "stripped or damaged"
+            )
+        analysis = doc.get("analysis")
+        if isinstance(analysis, dict) and "rules" in analysis:
+            raise TableInvalid(
+                "records its analysis rules, as only tables with checksums do, and has no checksums: stripped or "
+                "damaged"
+            )
     if "checksums" in doc:
         sums = doc["checksums"]
         if not (isinstance(sums, dict) and isinstance(sums.get("series"), str) and isinstance(sums.get("rows"), str)):
