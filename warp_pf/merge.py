@@ -70,9 +70,11 @@ import pandas as pd
 
 from ._version import add_version
 from .config import Sweep, parse_override, reload, simulation_key
-from .identity import BatchSpec, code_version
+from .finished import analysis_changes, changes_text, checked_lines
+from .identity import BatchSpec, RowsNotDerived, code_version
 from .merge_output import Merged, OutPaths, check_out_contents, recover, write_merge
 from .params import ConfigError
+from .paths import FileRefused, is_link_loop, load_json
 from .plan import point_order, read_plan, shard_assignment
 from .tables import aggregate, finished_batch, sort_rows
 
@@ -112,10 +114,12 @@ def open_shard(path: Path) -> Shard:
     if holder:
         raise _refuse(path, f"is in use by a sweep ({holder}); wait for it to finish")
     try:
-        stored = json.loads((path / "config.json").read_text())
+        stored = load_json(path / "config.json")
         cfg = reload(stored)
     except FileNotFoundError:
         raise _refuse(path, "config.json is missing (not a warp_pf RESULTS_DIR)") from None
+    except FileRefused as e:  # a FIFO, a device, a symbolic link loop, too large or too deep, not JSON
+        raise _refuse(path, f"config.json {e}") from None
     except ConfigError as e:
         raise _refuse(path, f"config.json is not a valid config ({e})") from None
     except (OSError, ValueError, TypeError, AttributeError) as e:
@@ -125,8 +129,8 @@ def open_shard(path: Path) -> Shard:
         hint = "an unstarted run, or a damaged one" if why == "is missing" else "damaged, or edited"
         raise _refuse(path, f"plan.json {why} ({hint}: rerun its sweep command, which packs its batches again)")
     try:
-        versions = json.loads((path / "versions.json").read_text())
-    except (OSError, ValueError):
+        versions = load_json(path / "versions.json", 1 << 20)
+    except (OSError, ValueError):  # provenance only: recorded, never compared
         versions = {}
     return Shard(path, cfg, batches, versions)
 
@@ -157,9 +161,13 @@ def check_shards(shards: list[Shard]) -> None:
             )
         for b in s.batches:
             try:
-                doc = json.loads((s.path / "tables" / f"batch_{b.id:03d}.json").read_text())
+                doc = load_json(s.path / "tables" / f"batch_{b.id:03d}.json")
                 man = doc["manifest"]
                 ver = man.get("code_version")
+            except FileRefused as e:
+                raise _refuse(
+                    s.path, f"tables/batch_{b.id:03d}.json {e} (rerun its sweep command to recompute it)"
+                ) from None
             except (OSError, ValueError, KeyError, TypeError, AttributeError):
                 raise _refuse(
                     s.path, f"tables/batch_{b.id:03d}.json is unreadable (rerun its sweep command to recompute it)"
@@ -168,6 +176,12 @@ def check_shards(shards: list[Shard]) -> None:
                 v, v_from = ver, s.path
             elif ver != v:
                 raise _refuse(s.path, f"code_version {ver!r} differs from {v_from}'s {v!r}")
+            elif ver != code_version():  # the tables' manifests name the code that computed them
+                raise _refuse(
+                    s.path,
+                    f"computed by warp_pf {ver!r}, and this is warp_pf {code_version()!r}: merge with the warp_pf "
+                    "that computed the shards (or rerun them with this one)",
+                )
             if man.get("config_hash") != h or man.get("shard", "") != s.cfg.run.shard:
                 raise _refuse(s.path, f"tables/batch_{b.id:03d}.json belongs to another run (its manifest differs)")
         if s.name in seen:
@@ -235,7 +249,7 @@ def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) ->
     sources = []
     for s in shards:
         own = s.cfg.with_overrides(analysis)  # the shard's run (its manifests), the merge's labels
-        legacy = []
+        legacy, checked, relabelled = [], {}, {}
         for b in s.batches:
             try:
                 fb = finished_batch(own, s.path, b)
@@ -243,19 +257,26 @@ def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) ->
                 raise _refuse(
                     s.path, f"unfinished: batch {b.id} has no results (resume it: rerun its sweep command)"
                 ) from None
+            except RowsNotDerived as e:  # checksums made again over other rows: its sweep refuses it too
+                raise _refuse(
+                    s.path, f"tables/{e}; delete that table and rerun its sweep command to recompute the batch"
+                ) from None
             except ValueError as e:  # the table cannot be trusted: nothing is merged
                 raise _refuse(s.path, f"tables/{e}; rerun its sweep command, which recomputes that batch") from None
             if fb.rows.attrs.get("checksums") is None:
                 legacy.append(b.id)
+            checked.setdefault(fb.checked, []).append(b.id)
+            if fb.relabelled is not None:
+                relabelled.setdefault(json.dumps(analysis_changes(fb.relabelled, cfg.analysis_key)), []).append(b.id)
             if fb.problem:
                 hint = "rerun its sweep command: it rebuilds the trajectory from the batch's segments where it can"
                 problems.append(f"{s.path}: {fb.problem} ({hint}, else says what to delete)")
             frames.append(fb.rows.assign(shard=s.cfg.run.shard))  # where it ran, beside its batch
-        if legacy:
-            notes.append(
-                f"note: {s.path}: the tables of batches {legacy} were written before tables carried checksums; "
-                "their rows were checked against their trajectories"
-            )
+        notes += [f"checked: {s.path} ({s.name}): {line}" for line in checked_lines(checked)]
+        notes += [
+            f"relabelled: {s.path} ({s.name}): batches {ids} from their kept series ({changes_text(json.loads(c))})"
+            for c, ids in relabelled.items()
+        ]
         sources.append(
             {
                 "path": str(s.path),
@@ -263,6 +284,8 @@ def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) ->
                 "points": len(s.points()),
                 "versions": s.versions,
                 "tables_without_checksums": legacy,
+                "checked": checked,
+                "relabelled": [{"batches": ids, "changes": json.loads(c)} for c, ids in relabelled.items()],
             }
         )
     rows = sort_rows(frames)
@@ -320,7 +343,7 @@ def merge(dirs: list[Path], out: Path, overrides=(), partial: bool = False, log=
             recover(paths)
             raise
     for note in m.notes:
-        if note.startswith("note:"):
+        if note.startswith(("note:", "checked:", "relabelled:")):
             log(note)
         else:
             print(note, file=sys.stderr)
@@ -347,11 +370,13 @@ def check_out(out_arg: str, dirs: list[str]) -> Path:
     if not Path(os.path.abspath(out)).name:
         raise ConfigError(f"--out {out}: the file system's root; choose a directory below it")
     try:
-        check_output_path(out)  # a file, under a file, not writable
+        check_output_path(out)  # a loop, a file, under a file, not writable
     except ConfigError as e:
         raise ConfigError(str(e).replace("run.output", "--out")) from None
     here = out.resolve()
     for d in dirs:
+        if is_link_loop(d):
+            raise ConfigError(f"{d}: is a loop of symbolic links, not a directory")
         shard = Path(d).resolve()
         if here == shard or shard in here.parents:
             raise ConfigError(f"--out {out}: is inside the shard {d}; choose a directory outside the shards")

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import ctypes
 import errno
-import json
 import os
 import shutil
 from dataclasses import dataclass
@@ -24,8 +23,10 @@ import pandas as pd
 from .config import Sweep
 from .files import atomic_write_json
 from .params import ConfigError
+from .paths import load_json
+from .published import write_plain
 from .results import first_foreign
-from .tables import write_tables
+from .tables import seal_about, table_bytes
 
 
 @dataclass
@@ -92,8 +93,8 @@ def merged_files(out: Path) -> set[str] | None:
     """The files an earlier merge at ``out`` wrote, as its ``merge.json`` lists them (relative paths, merge.json
     included); None when there is no merge.json or it lists none (a merge of a warp_pf before the list)."""
     try:
-        doc = json.loads((out / "merge.json").read_text())
-    except (OSError, ValueError, RecursionError):
+        doc = load_json(out / "merge.json", 64 << 20)
+    except (OSError, ValueError):
         return None
     files = doc.get("files") if isinstance(doc, dict) else None
     if not isinstance(files, list) or not all(isinstance(f, str) for f in files) or "merge.json" not in files:
@@ -149,8 +150,7 @@ def write_merge(paths: OutPaths, m: Merged) -> None:
     """Build the merge beside --out and swap it into place (see the module doc)."""
     build = paths.building
     build.mkdir()
-    atomic_write_json(build / "config.json", m.cfg.raw)
-    write_tables(build, m.rows, m.points)
+    write_plain(build, table_bytes(m.cfg, m.rows, m.points), seal_about(m.cfg))  # config.json, the tables, their seal
     if m.cfg.analysis.figure and len(m.points):
         # the figure module switches matplotlib's backend: imported here, where the merge draws, not on import
         from .reports.figures import draw_phase_diagram

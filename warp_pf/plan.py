@@ -10,7 +10,6 @@ chose is stored in ``plan.json`` (:func:`plan_document`), and a resume reuses it
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from . import config, resources
 from .config import Sweep
 from .identity import PLAN_FORMAT, BatchSpec
 from .params import ConfigError
+from .paths import FileRefused, load_json
 from .resources import Resources, batch_cost, fmt_bytes, itemsize, state_bytes
 
 
@@ -144,6 +144,33 @@ def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
     return batches
 
 
+def packing_problem(cfg: Sweep, batches: list[BatchSpec]) -> str:
+    """Why ``batches`` are not a packing :func:`plan` makes of this config's tasks ('' if they are one): each (n, L)
+    group's tasks in their order, cut into its batches as evenly as :func:`plan` cuts them, the groups one after
+    another.  How many batches a group has depends on the device that planned it (its memory, its processes), so
+    any count is allowed; which replicas go together is not."""
+    groups: dict[tuple[int, int], list] = {}
+    for n, L, d, pe, r in shard_tasks(cfg):
+        groups.setdefault((n, L), []).append((d, pe, r))
+    count: dict[tuple[int, int], int] = {}
+    for b in batches:
+        count[(b.n, b.L)] = count.get((b.n, b.L), 0) + 1
+    expected = []
+    for key, tasks in groups.items():
+        nb = count.get(key, 0)
+        size = math.ceil(len(tasks) / nb) if nb else 0
+        if not nb or math.ceil(len(tasks) / size) != nb:
+            where = f"the {len(tasks)} replicas of N = {key[0] ** 2}, L = {key[1]}"
+            return f"cuts {where} into {nb} batch(es), which no packing of this config does (re-packed by hand?)"
+        expected += [(key, tasks[k * size : (k + 1) * size]) for k in range(nb)]
+    for b, (key, tasks) in zip(batches, expected, strict=True):
+        if (b.n, b.L) != key or list(zip(b.d, b.Pe, b.replica, strict=True)) != tasks:
+            return (
+                f"packs batch {b.id} with other replicas than a packing of this config puts there (re-packed by hand?)"
+            )
+    return ""
+
+
 def plan_document(cfg: Sweep, batches: list[BatchSpec]) -> dict:
     return {"format": PLAN_FORMAT, "config_hash": cfg.config_hash, "batches": [b.to_dict() for b in batches]}
 
@@ -161,11 +188,13 @@ def read_plan(path: Path, cfg: Sweep) -> tuple[list[BatchSpec] | None, str]:
     of its N and every replica the seed its task hashes to (``config.task_seed``): a plan is what every
     batch's manifest, and so every check of its files, is made from."""
     try:
-        doc = json.loads(path.read_text())
+        doc = load_json(path)
     except FileNotFoundError:
         return None, "is missing"
-    except (OSError, ValueError) as e:
-        return None, f"is unreadable ({type(e).__name__})"
+    except FileRefused as e:  # a FIFO, a device, a symbolic link loop, too large or too deep, not JSON
+        return None, str(e)
+    except OSError as e:
+        return None, f"is unreadable ({e.strerror or type(e).__name__})"
     try:
         if not isinstance(doc, dict) or doc.get("format") != PLAN_FORMAT:
             return None, f"is of another format ({doc.get('format') if isinstance(doc, dict) else '?'!r})"
@@ -181,6 +210,9 @@ def read_plan(path: Path, cfg: Sweep) -> tuple[list[BatchSpec] | None, str]:
         return None, "does not number its batches 0, 1, …"
     if any(not (len(b.d) == len(b.Pe) == len(b.replica) == len(b.seed)) for b in batches) or want != have:
         return None, "does not hold this config's tasks"
+    why = packing_problem(cfg, batches)
+    if why:
+        return None, why
     for b in batches:
         if b.box != cfg.box(b.n):
             return None, f"gives batch {b.id} the box {b.box[0]}×{b.box[1]}, not its N's"

@@ -28,8 +28,9 @@ import numpy as np
 import pandas as pd
 
 from .config import Sweep, reload
-from .h5md import read_h5md
+from .h5md import open_h5, read_h5md
 from .params import ConfigError
+from .paths import load_json
 
 #: every path warp_pf writes into a RESULTS_DIR (relative, a directory with a trailing "/"): the sweep's files
 #: and those its analysis tools add there (figures, hexatic/structure tables, movies).  Anything else in a
@@ -45,6 +46,8 @@ RESULTS_DIR_PATHS = re.compile(
     rf"|tables/(batch_\d+\.json|replicas_batch_\d+\.csv|{_TMP})|trajectories/(batch_\d+\.h5|{_TMP})"
     rf"|batches/batch_\d+/(manifest\.json|ckpt_[01]\.(npz|json)|seg_\d+\.npz|{_TMP})?"
     rf"|figures/({_FIGURES}|{_TMP})|movies/movie_[^/]*"
+    # the published set (warp_pf.published): its seal, the pointer and the generations it switches between
+    rf"|seal\.json|\.published|\.published(-\d+)?/((config|seal)\.json|(points|replicas|batches)\.csv|{_TMP})?"
 )
 
 
@@ -67,7 +70,7 @@ def first_foreign(out: Path, own) -> str | None:
 def _is_config(path: Path) -> bool:
     """Whether ``path`` is a config.json a sweep wrote (a warp_pf config that validates)."""
     try:
-        reload(json.loads(path.read_text()))
+        reload(load_json(path, 64 << 20))
     except (OSError, ValueError, TypeError, AttributeError, KeyError, RecursionError, ConfigError):
         return False
     return True
@@ -157,6 +160,10 @@ class ResultsDir:
         return self.path / "batches.csv"
 
     @property
+    def seal(self) -> Path:
+        return self.path / "seal.json"
+
+    @property
     def structure_csv(self) -> Path:
         return self.path / "structure.csv"
 
@@ -208,7 +215,7 @@ class ResultsDir:
     def read_config(self) -> dict | None:
         """config.json as stored (None when absent or unreadable)."""
         try:
-            return json.loads(self.config.read_text())
+            return load_json(self.config, 64 << 20)
         except (OSError, ValueError):
             return None
 
@@ -238,7 +245,7 @@ class Trajectory:
         self.path = Path(path)
 
     def _open(self) -> h5py.File:
-        return h5py.File(self.path, "r")
+        return open_h5(self.path)  # a regular file only (a FIFO would block HDF5's open)
 
     def read(self) -> dict:
         """The whole file as plain NumPy arrays (:func:`warp_pf.h5md.read_h5md`)."""

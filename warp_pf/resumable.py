@@ -9,16 +9,18 @@ without writing (:func:`check_results_dir`).
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
 
 from .cli import ResultsLock, lock_holder
 from .config import SCHEMA, Sweep, physics_key
+from .finished import finished_rows
 from .h5md import h5md_manifest
-from .identity import code_version
+from .identity import BatchSpec, RowsNotDerived, code_version, manifest
 from .params import ConfigError
+from .paths import FileRefused, load_json
+from .published import tidy
 from .results import RESULTS_DIR_PATHS, ResultsDir, first_foreign
 
 
@@ -51,7 +53,7 @@ def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
     rd = ResultsDir(out)
     for f in rd.table_files():
         try:
-            man = json.loads(f.read_text())["manifest"]
+            man = load_json(f)["manifest"]
         except (OSError, ValueError, KeyError, TypeError):
             continue
         if check(rel(f), man):
@@ -60,7 +62,7 @@ def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
         foreign.append(f"{rel(f)} (written by an older warp_pf, without a manifest)")
     for f in rd.running_manifests():
         try:
-            check(rel(f.parent), json.loads(f.read_text()))
+            check(rel(f.parent), load_json(f, 64 << 20))
         except (OSError, ValueError):
             continue
     for f in rd.trajectory_files():
@@ -78,12 +80,12 @@ def results_dir_problems(out: Path, cfg: Sweep) -> list[str]:
     stored = out / "config.json"
     if stored.exists():
         try:
-            old = json.loads(stored.read_text())
+            old = load_json(stored, 64 << 20)
             a, b = physics_key(old), cfg.physics_key
         except (OSError, ValueError, TypeError, AttributeError, KeyError) as e:
+            why = str(e) if isinstance(e, FileRefused) else type(e).__name__
             problems.append(
-                f"an unreadable config.json ({type(e).__name__}); delete it to have the batches' manifests "
-                "checked instead"
+                f"an unreadable config.json ({why}); delete it to have the batches' manifests checked instead"
             )
         else:
             diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
@@ -167,4 +169,27 @@ def prepare_results_dir(out: Path, cfg: Sweep, new_run: bool, lock: ResultsLock,
         return new
     for tmp in ResultsDir(out).temporary_files():
         tmp.unlink(missing_ok=True)  # writes a kill interrupted
+    tidy(out)  # and the generations of the published set a kill left unswitched (warp_pf.published)
     return lock
+
+
+def check_finished_rows(cfg: Sweep, out: Path, batches: list[BatchSpec], finished: set[int]) -> None:
+    """Refuse (ConfigError, under the lock and before anything is written) to resume over a finished batch whose
+    rows match their checksums, and its series theirs, but are not what those series give
+    (:class:`~warp_pf.identity.RowsNotDerived`): the table or its series were rewritten with their checksums made
+    again, or another code computed them, and recomputing the batch would erase the evidence.  A damaged table is
+    the batch's to recompute (:func:`warp_pf.batch.run_batch`), as before."""
+    rd = ResultsDir(out)
+    for b in batches:
+        if b.id not in finished:
+            continue
+        try:
+            finished_rows(cfg, rd.batch(b.id), manifest(cfg, b))
+        except RowsNotDerived as e:
+            raise ConfigError(
+                f"{out}: tables/{e}: the table or its series were rewritten with their checksums made again (or "
+                f"computed by other code), so the sweep does not recompute over it; look at it, then delete "
+                f"tables/batch_{b.id:03d}.json to recompute the batch"
+            ) from None
+        except (ValueError, FileNotFoundError):
+            continue

@@ -59,7 +59,7 @@ from .plan import check_shard, describe_plan, plan, plan_document, read_plan, st
 from .reports.figures import draw_phase_diagram
 from .resources import check_resources
 from .results import ResultsDir
-from .resumable import check_contents, check_results_dir, prepare_results_dir, scan_results
+from .resumable import check_contents, check_finished_rows, check_results_dir, prepare_results_dir, scan_results
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
 from .warp_runtime import resolve_device
@@ -162,13 +162,15 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
             print("using the plan stored in RESULTS_DIR (the packing of its first run)", file=sys.stderr)
             batches = stored
         _, finished = scan_results(out, cfg)
+        check_finished_rows(cfg, out, batches, finished)
         res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
     except ConfigError as e:
         lock.release()
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     try:
-        atomic_write_json(out / "config.json", cfg.raw)
+        if not (out / "config.json").exists():  # else it is the published set's, replaced with it (finish)
+            atomic_write_json(out / "config.json", cfg.raw)
         atomic_write_json(out / "versions.json", versions(device))
         atomic_write_json(out / "plan.json", plan_document(cfg, batches))
         print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)

@@ -21,10 +21,11 @@ import numpy as np
 import pandas as pd
 
 from .config import Sweep
-from .files import atomic_write_csv
+from .files import csv_bytes, json_bytes
 from .finished import finished_rows, read_msd_prefix, read_series
-from .identity import BatchSpec, manifest
+from .identity import BatchSpec, code_version, manifest
 from .labels import aggregate, relabel_rows
+from .published import publish
 from .results import ResultsDir
 from .rows import BATCH_COLUMNS, CSV_TIMING, REPLICA_COLUMNS
 
@@ -40,6 +41,8 @@ class FinishedBatch:
     rows: pd.DataFrame
     problem: str | None = None
     stale: bool = False
+    checked: str = ""  # what its rows were checked against (warp_pf.finished.DERIVED, …)
+    relabelled: dict | None = None  # the [analysis] record its table had, where the rows were relabelled from it
 
 
 def finished_batch(cfg: Sweep, out: Path, b: BatchSpec, man: dict | None = None) -> FinishedBatch:
@@ -50,16 +53,18 @@ def finished_batch(cfg: Sweep, out: Path, b: BatchSpec, man: dict | None = None)
     p = ResultsDir(out).batch(b.id)
     man = man if man is not None else manifest(cfg, b)
     rows, problem = finished_rows(cfg, p, man)
-    if rows.attrs.get("analysis") == cfg.analysis_key:
-        return FinishedBatch(rows, problem)
+    checked, stored = rows.attrs.get("checked", ""), rows.attrs.get("analysis")
+    if stored == cfg.analysis_key:
+        return FinishedBatch(rows, problem, checked=checked)
     if problem:
         return FinishedBatch(
             rows,
             f"batch {b.id} was analysed with other [analysis] settings and {problem}: its rows keep those labels",
             stale=True,
+            checked=checked,
         )
     psi6, defects, msd = read_series(p)  # just checked against the digest its table recorded
-    return FinishedBatch(relabel_rows(cfg, rows, psi6, defects, msd))
+    return FinishedBatch(relabel_rows(cfg, rows, psi6, defects, msd), checked=checked, relabelled=stored)
 
 
 def collect(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
@@ -105,23 +110,38 @@ def batch_table(rows: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(out, columns=keys[:-1] + BATCH_COLUMNS)
 
 
-def write_tables(out: Path, rows: pd.DataFrame, points: pd.DataFrame) -> None:
-    """``replicas.csv`` (its batch's timing named as such), ``points.csv`` and ``batches.csv``, atomically."""
-    rd = ResultsDir(out)
-    atomic_write_csv(rd.replicas_csv, rows.rename(columns=CSV_TIMING))
-    atomic_write_csv(rd.points_csv, points)
-    atomic_write_csv(rd.batches_csv, batch_table(rows))
+def table_bytes(cfg: Sweep, rows: pd.DataFrame, points: pd.DataFrame) -> dict[str, bytes]:
+    """The published set's files as they are written (:mod:`warp_pf.published`): ``config.json`` (the config the
+    labels are computed under), ``replicas.csv`` (its batch's timing named as such), ``points.csv`` and
+    ``batches.csv``."""
+    return {
+        "config.json": json_bytes(cfg.raw),
+        "replicas.csv": csv_bytes(rows.rename(columns=CSV_TIMING)),
+        "points.csv": csv_bytes(points),
+        "batches.csv": csv_bytes(batch_table(rows)),
+    }
+
+
+def seal_about(cfg: Sweep) -> dict:
+    """What a set's seal records beside its files: what computed them."""
+    return {
+        "config_hash": cfg.config_hash,
+        "shard": cfg.run.shard,
+        "analysis": cfg.analysis_key,
+        "code_version": code_version(),
+    }
 
 
 def finish(cfg: Sweep, out: Path, batches: list[BatchSpec], problems: list[str] | None = None) -> pd.DataFrame:
-    """Write ``replicas.csv``, ``points.csv`` and ``batches.csv``; returns the points (the sweep draws the
-    phase diagram from them, :func:`warp_pf.reports.figures.draw_phase_diagram`).
+    """Publish ``config.json``, ``replicas.csv``, ``points.csv`` and ``batches.csv`` as one sealed set
+    (:func:`warp_pf.published.publish`); returns the points (the sweep draws the phase diagram from them,
+    :func:`warp_pf.reports.figures.draw_phase_diagram`).
 
     Batches that could not be relabelled are reported in ``problems``."""
     out = Path(out)
     rows = collect(cfg, out, batches, problems)
     points = aggregate(rows, cfg)
-    write_tables(out, rows, points)
+    publish(out, table_bytes(cfg, rows, points), seal_about(cfg))  # one switch: the old set or this one
     return points
 
 
