@@ -106,7 +106,8 @@ def _allowed(spec: tuple) -> str:
     if kind == "choice":
         return " / ".join(map(str, lo))
     if kind in ("int", "float", "int_or_none", "int_or_list", "axis", "axis_table") and (lo, hi) != (None, None):
-        return f"[{_bound(lo, '−∞')}, {_bound(hi, '∞')}]"
+        # an open end is written open: every number is refused when it is not finite (no value is ∞)
+        return f"{'(' if lo is None else '['}{_bound(lo, '−∞')}, {_bound(hi, '∞')}{')' if hi is None else ']'}"
     if kind == "float":  # the model's and the numerics' own rules (ModelParams, Numerics) bound these
         return "number (docs/model.md §2, §4)"
     return {"bool": "true / false", "pair": "[a, b]", "path": "a path", "device": "auto, cpu, cuda, cuda:N",

@@ -43,15 +43,13 @@ def check_range(name: str, value, lo=None, hi=None, *, lo_open=False, hi_open=Fa
         raise range_error(name, f"{v:g}", lo, hi, lo_open=lo_open, hi_open=hi_open)
 
 
-def range_error(
-    name: str, shown: str, lo=None, hi=None, *, lo_open=False, hi_open=False, infinite_open=True
-) -> ConfigError:
+def range_error(name: str, shown: str, lo=None, hi=None, *, lo_open=False, hi_open=False) -> ConfigError:
     """The one message of a value outside its range, for the model's and numerics' checks
     (:func:`check_range`) and the schema's (:mod:`warp_pf.config.validate`):
-    ``name = shown is out of range; allowed [lo, hi]``.  A missing bound is ±inf, bracketed open unless
-    ``infinite_open`` is False (the schema's messages have always closed it: ``[-inf, 1000]``)."""
-    lb = "(" if lo_open or (lo is None and infinite_open) else "["
-    rb = ")" if hi_open or (hi is None and infinite_open) else "]"
+    ``name = shown is out of range; allowed [lo, hi]``.  A missing bound is ±inf, bracketed open (an infinite
+    value is refused as not finite: ``[0, inf)``)."""
+    lb = "(" if lo_open or lo is None else "["
+    rb = ")" if hi_open or hi is None else "]"
     lo_s = "-inf" if lo is None else f"{lo:g}"
     hi_s = "inf" if hi is None else f"{hi:g}"
     return ConfigError(f"{name} = {shown} is out of range; allowed {lb}{lo_s}, {hi_s}{rb}")
