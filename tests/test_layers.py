@@ -25,14 +25,25 @@ LAYERS = [
     ("observables", {"analysis", "analysis.*"}),
     ("engine", {"warp_runtime", "kernels", "simulator", "h5md"}),
     ("config", {"config", "config.*"}),
-    ("identity and results", {"identity", "results"}),
+    ("identity and results", {"identity", "published", "results"}),
     ("planning", {"resources", "plan", "cost_model"}),
     ("a batch", {"rows", "labels", "checkpoints", "segments", "finished", "batch", "tables"}),
     ("executors", {"executors", "dask_executor"}),
     ("reports", {"reports", "reports.*"}),
     (
         "command lines and the package's face",
-        {"cli", "resumable", "sweep", "merge_output", "merge", "describe", "bench", "kernel_stats", "warp_pf"},
+        {
+            "cli",
+            "resumable",
+            "sweep",
+            "merge_output",
+            "merge",
+            "verify",
+            "describe",
+            "bench",
+            "kernel_stats",
+            "warp_pf",
+        },
     ),
 ]
 MAX_LINES = 450
@@ -183,6 +194,6 @@ def test_the_command_lines_shared_parts_import_no_numpy():
     code = f"import sys, warp_pf.cli; print([m for m in {heavy!r} if m in sys.modules])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True).stdout
     assert out.strip() == "[]", out
-    for cmd in ("sweep", "merge"):  # and the handler comes before the first heavy import of each
+    for cmd in ("sweep", "merge", "verify"):  # and each installs the handler before its other imports
         text = (PKG / f"{cmd}.py").read_text()
-        assert text.index("exit_early_on_sigterm(") < text.index("import numpy" if cmd == "sweep" else "import pandas")
+        assert text.index("exit_early_on_sigterm(") < text.index("\nimport argparse"), cmd

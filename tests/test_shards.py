@@ -693,26 +693,37 @@ def test_merge_reports_a_damaged_trajectory_as_the_sweep_does(whole, shards3, tm
         assert re.search(r"incomplete: trajectory batch_000\.h5: its kept series differ", capsys.readouterr().err)
 
 
+def as_older_table(doc: dict) -> None:
+    """A table as the warp_pf before checksums and analysis rules wrote it (no format, checksums or rules)."""
+    doc.pop("checksums"), doc.pop("format"), doc["analysis"].pop("rules")
+
+
 def test_tables_written_before_checksums_are_checked_against_their_trajectories(whole, shards3, tmp_path, capsys):
-    """An older warp_pf's RESULTS_DIR (no checksums in its tables) still merges, its rows checked against the
-    parameters and series of its trajectories; one edited is refused.  The committed reproduction data are
-    such directories."""
+    """An older warp_pf's RESULTS_DIR (no checksums in its tables, no record of its analysis rules) still merges,
+    its rows' parameters checked against its trajectories and its labels recomputed from their series under this
+    code's rules; a parameter edited is refused, an analysis number edited is not used.  The committed
+    reproduction data are such directories."""
     s0, s1, s2 = shards3
     s1 = copy_of(s1, tmp_path)
     for t in (s1 / "tables").glob("batch_*.json"):
-        edit_table(t, lambda doc: doc.pop("checksums"))
+        edit_table(t, as_older_table)
     out = tmp_path / "merged"
     assert merge_main([str(s0), str(s1), str(s2), "--out", str(out)]) == 0
-    assert "were written before tables carried checksums; their rows were checked" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert re.search(r"checked: .*s1 \(1/3\): batches \[0\]: written before tables carried checksums: rows match", said)
+    assert re.search(r"relabelled: .*s1 \(1/3\): batches \[0\] from their kept series \(analysis rules 1 → 2\)", said)
     for name in ("points.csv", "replicas.csv"):
         assert cells(out / name) == cells(whole / name), name
     sources = json.loads((out / "merge.json").read_text())["sources"]
     assert [s["tables_without_checksums"] for s in sources] == [[], [0], []]
     edit_table(s1 / "tables" / "batch_000.json", _row0(psi6_mean=lambda v: v * 1.01))
-    assert merge_main([str(s0), str(s1), str(s2), "--out", str(tmp_path / "m2")]) == 2
+    assert merge_main([str(s0), str(s1), str(s2), "--out", str(tmp_path / "m2")]) == 0  # recomputed, not used
+    assert cells(tmp_path / "m2" / "points.csv") == cells(whole / "points.csv")
+    edit_table(s1 / "tables" / "batch_000.json", _row0(alpha=lambda v: v * 1.01))
+    assert merge_main([str(s0), str(s1), str(s2), "--out", str(tmp_path / "m3")]) == 2
     err = capsys.readouterr().err
-    assert (
-        "(written before tables carried checksums) has psi6_mean values that differ from those its kept series" in err
+    assert re.search(
+        r"\(written before tables carried checksums\) row 0 \(.*\) has alpha = .* where its trajectory", err
     )
     data = Path(__file__).resolve().parents[1] / "docs" / "data" / "cpu_short_n36"
     shards = [str(data / "shard_0of2"), str(data / "shard_1of2")]
@@ -728,10 +739,10 @@ def snapshot(d: Path) -> dict[str, bytes] | None:
     )
 
 
-def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
-    """Run the merge in a forked child, SIGKILLed right after its n-th file operation — an atomic file write's
-    rename, a directory's rename, swap or removal, what makes a write visible (None: to its end).  Returns the
-    operations it made and whether it was killed."""
+def killed_after(entry, args: list[str], n: int | None) -> tuple[int, bool]:
+    """Run a command line's ``entry(args)`` in a forked child, SIGKILLed right after its n-th file operation — an
+    atomic file write's rename, a directory's rename, swap or removal, a link made: what makes a write visible
+    (None: to its end).  Returns the operations it made and whether it was killed."""
     import os
     import signal
 
@@ -742,7 +753,8 @@ def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
     if pid == 0:  # the child: count what it makes visible, and die as a kill -9 would
         os.close(r)
         try:
-            real = {"replace": os.replace, "rename": os.rename, "rmtree": shutil.rmtree, "exchange": M._exchange}
+            real = {k: getattr(os, k) for k in ("replace", "rename", "link", "symlink")}
+            real.update(rmtree=shutil.rmtree, exchange=M._exchange)
 
             def counted(name):
                 def op(*a, **k):
@@ -756,9 +768,11 @@ def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
                 return op
 
             counted.done = 0
-            os.replace, os.rename, shutil.rmtree = counted("replace"), counted("rename"), counted("rmtree")
-            M._exchange = counted("exchange")
-            merge_main(args)
+            for name in ("replace", "rename", "link", "symlink"):
+                setattr(os, name, counted(name))
+            shutil.rmtree, M._exchange = counted("rmtree"), counted("exchange")
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 2)  # the child's messages are not the test's
+            entry(args)
         finally:
             os._exit(0)
     os.close(w)
@@ -768,6 +782,10 @@ def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
         done += chunk
     os.close(r)
     return len(done), os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL
+
+
+def merge_killed_after(args: list[str], n: int | None) -> tuple[int, bool]:
+    return killed_after(merge_main, args, n)
 
 
 def test_a_killed_merge_leaves_the_earlier_merge_or_none_and_a_rerun_finishes_it(shards3, tmp_path):
@@ -798,9 +816,9 @@ def test_a_killed_merge_leaves_the_earlier_merge_or_none_and_a_rerun_finishes_it
             assert merge_main([*dirs, *RELABEL]) == 0
             assert snapshot(out) == new
             assert sorted(p.name for p in tmp_path.glob(".merged.*")) == [".merged.merge-lock"]
-        # five files (config, the three tables, merge.json) and the rename into place; a re-merge swaps it with
-        # the earlier one instead (one step) and removes that
-        assert kills == (6 if earlier is None else 7), kills
+        # six files (config, the three tables, their seal, merge.json) and the rename into place; a re-merge swaps
+        # it with the earlier one instead (one step) and removes that
+        assert kills == (7 if earlier is None else 8), kills
     shutil.rmtree(out)
     out.mkdir()
     for name in ("config.json", "replicas.csv"):
@@ -846,6 +864,7 @@ def test_a_re_merge_leaves_only_its_own_files(shards3, tmp_path, capsys):
         "merge.json",
         "points.csv",
         "replicas.csv",
+        "seal.json",
     ]
     assert len(pd.read_csv(out / "points.csv")) == 4
     (out / "notes.txt").write_text("mine")
@@ -917,8 +936,8 @@ def test_a_kill_between_the_two_renames_of_a_merge_is_undone_by_the_next_merge_e
     assert merge_main(dirs) == 0
     old = snapshot(out)
     monkeypatch.setattr(M, "_exchange", lambda a, b: False)
-    # five files, the swap tried (there is none here), the earlier merge aside: killed before the rename into place
-    assert merge_killed_after([*dirs, *RELABEL], 7) == (7, True)
+    # six files, the swap tried (there is none here), the earlier merge aside: killed before the rename into place
+    assert merge_killed_after([*dirs, *RELABEL], 8) == (8, True)
     assert not out.exists() and snapshot(tmp_path / ".merged.replaced") == old
     capsys.readouterr()
     assert merge_main([str(shards3[0]), str(shards3[2]), "--out", str(out)]) == 2  # refused: a shard missing
