@@ -76,7 +76,7 @@ from .merge_output import Merged, OutPaths, check_out_contents, recover, write_m
 from .params import ConfigError
 from .paths import FileRefused, is_link_loop, load_json
 from .plan import point_order, read_plan, shard_assignment
-from .tables import aggregate, finished_batch, sort_rows
+from .tables import aggregate, finished_batch, in_point_context, sort_rows
 
 
 def _count(n: int, what: str) -> str:
@@ -288,7 +288,7 @@ def prepare(dirs: list[Path], out: Path, overrides=(), partial: bool = False) ->
                 "relabelled": [{"batches": ids, "changes": json.loads(c)} for c, ids in relabelled.items()],
             }
         )
-    rows = sort_rows(frames)
+    rows = in_point_context(sort_rows(frames), cfg)
     points = aggregate(rows, cfg)
     doc = {
         "config_hash": cfg.config_hash,

@@ -38,14 +38,13 @@ if __name__ == "__main__":  # python -m warp_pf.sweep: SIGTERM during the import
 # (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
 
 import argparse
-import platform
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from ._version import add_version
+from .analysis.rules import rule_set_words
 from .batch import STOP_RESERVE
 from .config import Sweep, load_toml, parse_override, resolve
 from .cost_model import rate_model, shard_table, shards_for, time_estimate
@@ -53,56 +52,18 @@ from .describe import columns_markdown, config_markdown
 from .executors import make_executor
 from .files import atomic_write_json
 from .finished import read_table
-from .identity import BatchSpec, manifest, provenance
+from .identity import BatchSpec, manifest, run_versions
 from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
 from .reports.figures import draw_phase_diagram
-from .resources import check_resources
+from .resources import check_resources, run_device
 from .results import ResultsDir
 from .resumable import check_contents, check_finished_rows, check_results_dir, prepare_results_dir, scan_results
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
-from .warp_runtime import resolve_device
 
 
 # ---------------------------------------------------------------------- driver
-def run_device(cfg: Sweep) -> str:
-    """The device the sweep runs on, checked to exist here."""
-
-    want = cfg.run.device
-    try:
-        device = resolve_device("cuda:0" if want == "cuda" else want)
-    except ConfigError as e:
-        raise ConfigError(f"run.{e}" if str(e).startswith("device") else str(e)) from None
-    if device.startswith("cuda"):
-        import warp as wp
-
-        count = wp.get_cuda_device_count()
-        if int(device.split(":")[1]) >= count:
-            raise ConfigError(
-                f"run.device = {want!r}: this machine has {count} CUDA device(s), cuda:0 … cuda:{count - 1}"
-            )
-    return device
-
-
-def versions(device: str) -> dict:
-    import warp as wp
-
-    try:
-        name = wp.get_device(device).name
-    except (RuntimeError, ValueError):  # a SLURM login node plans for GPUs it does not have
-        name = None
-    return {
-        **provenance(),
-        "numpy": np.__version__,
-        "pandas": pd.__version__,
-        "python": platform.python_version(),
-        "device": device,
-        "device_name": name,
-        "host": platform.node(),
-    }
-
-
 def run_sweep(
     cfg: Sweep,
     device: str,
@@ -171,7 +132,7 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
     try:
         if not (out / "config.json").exists():  # else it is the published set's, replaced with it (finish)
             atomic_write_json(out / "config.json", cfg.raw)
-        atomic_write_json(out / "versions.json", versions(device))
+        atomic_write_json(out / "versions.json", run_versions(device))
         atomic_write_json(out / "plan.json", plan_document(cfg, batches))
         print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)
         results = executor.run(cfg, batches, out, device, deadline)
@@ -209,6 +170,19 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
     return report(cfg, out, batches, results, points)
 
 
+def undecided_lines(points: pd.DataFrame, cfg: Sweep) -> str:
+    """The summary's account of the labels: the rule set, then each undecided point with its reasons."""
+    lines = [f"labels under {rule_set_words(cfg.analysis.rule_set)} (analysis.rule_set; docs/model.md §5)"]
+    und = points[points["undecided"].astype(bool)] if "undecided" in points else points.iloc[:0]
+    for _, r in und.iterrows():
+        why = str(r["why_undecided"]).split("; ")
+        lines.append(f"undecided: N={r['N']} d={r['d']:g} Pe={r['Pe']:g}:")
+        lines += [f"  - {w}" for w in why]
+    if not len(und):
+        lines.append("every label decided (why_undecided in points.csv is empty)")
+    return "\n".join(lines)
+
+
 def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchResult], points: pd.DataFrame) -> int:
     """Print the summary; the exit code says whether everything asked for was computed."""
     rows = pd.read_csv(out / "replicas.csv")
@@ -217,9 +191,10 @@ def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchR
             f"replica N={r['N']} d={r['d']:g} Pe={r['Pe']:g} #{r['replica']}: {r['status']} at step {r['fail_step']}",
             file=sys.stderr,
         )
-    cols = ["N", "d", "Pe", "L", "D_eff", "psi6_mean", "psi6_sem", "label_dynamical", "label_A", "label_B"]
+    cols = ["N", "d", "Pe", "L", "D_eff", "psi6_mean", "psi6_sem", "msd_alpha", "label_dynamical", "label_A", "label_B"]
     if len(points):
         print(points[cols].to_string(index=False))
+        print(undecided_lines(points, cfg))
     print(
         f"results in {out}/ (points.csv, replicas.csv, batches.csv, trajectories/"
         + (", figures/)" if cfg.analysis.figure else ")")

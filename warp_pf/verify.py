@@ -47,7 +47,7 @@ from ._version import add_version
 from .config import reload
 from .finished import checked_lines
 from .identity import code_version
-from .labels import aggregate
+from .labels import aggregate, in_point_context
 from .merge import prepare
 from .params import ConfigError
 from .paths import FileRefused, load_json, read_regular
@@ -149,7 +149,7 @@ def _sweep_expected(out: Path, f: Findings) -> dict[str, bytes] | None:
         f.unchecked.append(f"batches {unfinished} are unfinished (no table): the tables hold the others")
     if len(f.differ) > before:
         return None  # rows that cannot be trusted: the tables made from them would differ for that reason alone
-    rows = sort_rows(frames)
+    rows = in_point_context(sort_rows(frames), cfg)  # as the sweep's tables.finish builds them
     return table_bytes(cfg, rows, aggregate(rows, cfg))
 
 
