@@ -143,9 +143,11 @@ def changes_text(changes: dict) -> str:
 
 #: what each analysis column is re-derived from (for the message that names a row that differs)
 _FROM = {
-    "D_eff": "kept MSD gives",
-    "label_dynamical": "kept MSD gives",
-    **dict.fromkeys(("psi6_mean", "psi6_var", "psi6_n", "psi6_sem", "psi6_first", "psi6_second"), "kept |Ψ6| gives"),
+    **dict.fromkeys(("D_eff", "msd_early", "msd_late", "msd_alpha", "label_dynamical"), "kept MSD gives"),
+    **dict.fromkeys(
+        ("psi6_mean", "psi6_var", "psi6_n", "psi6_sem", "psi6_first", "psi6_second", "psi6_tau", "psi6_spans"),
+        "kept |Ψ6| gives",
+    ),
     **dict.fromkeys(
         ("defects_mean", "n_jumps", "fraction_liquid", "intermittent", "defects_first", "defects_second"),
         "kept defect signal gives",
