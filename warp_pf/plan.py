@@ -166,9 +166,7 @@ def packing_problem(cfg: Sweep, batches: list[BatchSpec]) -> str:
         expected += [(key, tasks[k * size : (k + 1) * size]) for k in range(nb)]
     for b, (key, tasks) in zip(batches, expected, strict=True):
         if (b.n, b.L) != key or list(zip(b.d, b.Pe, b.replica, strict=True)) != tasks:
-            return (
-                f"packs batch {b.id} with other replicas than a packing of this config puts there (re-packed by hand?)"
-            )
+            return f"packs batch {b.id} with other replicas than a packing of this config does (re-packed by hand?)"
     return ""
 
 
