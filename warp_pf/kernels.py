@@ -74,6 +74,10 @@ HELD = layout.HELD_RINGS  # the outermost rings of each subdomain, never written
 # replica status codes (the highest code wins when several cells fail at once)
 OK, AREA_RUNAWAY, LEFT_SUBDOMAIN, NON_FINITE = 0, 1, 2, 3
 NO_FAIL = 2**31 - 1  # fail_step of a healthy replica
+# what a cell's step left for the CPU kernels' ``gather`` (Cells.code), besides the finish's code (OK or a
+# failure): a frozen cell (its replica stopped earlier) adds nothing to h nor to its replica's health; an
+# unfinished one (``measure`` on a stopped replica) adds its φ² to h only
+CELL_FROZEN, CELL_UNFINISHED = -1, -2
 
 # Zero margin around each stored subdomain (the largest re-centring shift applied in one step), and the
 # padded row length: warp_pf.layout, which the planner shares.
@@ -132,7 +136,13 @@ FAULT_SUMS = 6
 
 
 def step_kernels(
-    L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float", lane_fault: str | None = None
+    L: int,
+    laplacian: int,
+    advection: int,
+    precision: str,
+    h_sum: str = "float",
+    lane_fault: str | None = None,
+    cpu: bool = False,
 ) -> dict:
     """The per-cell kernels for one subdomain side, stencil pair, precision and h accumulation.
 
@@ -151,27 +161,33 @@ def step_kernels(
         lane's own value; ``"barrier"`` — the block sums go through per-cell global atomics (columns
         1…5 of a ``sums`` of :data:`FAULT_SUMS` columns) that lane 0 reads, and the cell's new state
         it writes, with no barrier after the other lanes' contributions and reads
+    cpu : the CPU kernels (:func:`_cpu_kernels`: one thread per cell, row loops the compiler
+        vectorises, h gathered by box rows) instead of the CUDA path's thread blocks; for CPU
+        launches of one lane per block (cooperative CPU blocks run the CUDA kernels)
 
     Returns
     -------
     dict with the kernels ``update``, ``predict``, ``correct`` and ``measure``, each
     launched tiled over (B, N) with one thread block per cell, and ``LP``, the side of
-    the stored (padded) subdomain buffer.  They live in a module
-    of their own (``warp_pf_step_L{L}_{laplacian}{advection}_{precision}``, ``…_hfixed``
-    for fixed-point h), compiled on first use.
+    the stored (padded) subdomain buffer; with ``cpu`` the kernels ``update``, ``area_step``
+    (both passes of the area-implicit step), ``measure`` and ``gather`` of :func:`_cpu_kernels`
+    instead.  They live in a module of their own (``warp_pf_step_L{L}_{laplacian}{advection}_{precision}``,
+    ``…_hfixed`` for fixed-point h, ``…_cpu`` for the CPU kernels), compiled on first use.
     """
-    return _step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum), lane_fault)
+    return _step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum), lane_fault, bool(cpu))
 
 
 @functools.cache
-def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str, lane_fault) -> dict:
+def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum: str, lane_fault, cpu=False) -> dict:
     if h_sum not in ("float", "fixed"):
         raise ValueError(f"h_sum = {h_sum!r}: allowed 'float' or 'fixed'")
     if lane_fault is not None and lane_fault not in LANE_FAULTS:
         raise ValueError(f"lane_fault = {lane_fault!r}: allowed None or one of {LANE_FAULTS}")
     if lane_fault == "barrier" and h_sum == "fixed":
         raise ValueError("lane_fault = 'barrier' is planted in the float block sums: use h_sum = 'float'")
-    s = _shared(L, laplacian, advection, precision, h_sum == "fixed", lane_fault)
+    s = _shared(L, laplacian, advection, precision, h_sum == "fixed", lane_fault, cpu)
+    if cpu:
+        return {**_cpu_kernels(s), "Cells": s.Cells, "module": s.module, "LP": s.LP, "h_dtype": s.h_dtype, "cpu": True}
     predict, correct = _area_implicit(s)
     return {
         "update": _euler(s),
@@ -182,10 +198,13 @@ def _step_kernels(L: int, laplacian: int, advection: int, precision: str, h_sum:
         "module": s.module,
         "LP": s.LP,
         "h_dtype": s.h_dtype,
+        "cpu": False,
     }
 
 
-def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool, fault=None) -> SimpleNamespace:
+def _shared(
+    L: int, laplacian: int, advection: int, precision: str, fixed: bool, fault=None, cpu: bool = False
+) -> SimpleNamespace:
     """Compile-time constants, array types, the ``Cells`` struct and the helpers every scheme uses.
 
     The scheme builders unpack what they use into local names: Warp hashes a kernel by the
@@ -194,9 +213,12 @@ def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool,
     T = wp.float32 if precision == "float32" else wp.float64
     module = f"warp_pf_step_L{L}_{laplacian}{advection}_{precision}" + ("_hfixed" if fixed else "")
     module += f"_fault_{fault}" if fault else ""
+    module += "_cpu" if cpu else ""
     s = SimpleNamespace(
         fault=fault,
         fixed=fixed,
+        cpu=cpu,
+        L=L,
         T=T,
         module=module,
         LP=layout.padded_side(L),  # stored row length: a multiple of 4 keeps rows 16-byte aligned
@@ -216,6 +238,7 @@ def _shared(L: int, laplacian: int, advection: int, precision: str, fixed: bool,
     s.Cells = _cells_struct(s)
     vars(s).update(_rate_funcs(s, laplacian == 9, advection == 3))
     vars(s).update(_cell_funcs(s, L, fixed))
+    vars(s).update(_quad_funcs(s))
     NI, stride_fault = s.NI, fault == "stride"
 
     @wp.func
@@ -247,15 +270,38 @@ def _cells_struct(s: SimpleNamespace):
         border_tol: float  # stop past this |φ| on the last evolving ring
         area_lo: float  # stop when ∫φ²/A0 leaves [area_lo, area_hi]
         area_hi: float
+        if s.cpu:
+            # the CPU kernels' per-cell results of a step, read by ``gather``: what the cell adds to h
+            # and to its replica's health (CELL_FROZEN, CELL_UNFINISHED or the finish's code), and its
+            # border maximum
+            code: s.i2
+            border: a2
 
     return wp.struct(Cells, module=s.module)
 
 
 def _rate_funcs(s: SimpleNamespace, nine: bool, upwind: bool) -> dict:
     """The right-hand side of the update: stencil weights, local rate, the area coefficient."""
-    T, a2, vec4 = s.T, s.a2, s.vec4
+    T, a2, vec4, LP = s.T, s.a2, s.vec4, s.LP
     vec5 = wp.types.vector(5, T)
     vec10 = wp.types.vector(10, T)
+
+    if s.cpu:
+        a1 = s.a1
+
+        @wp.func
+        def read(t: a1, i: int, c: int):
+            """φ at row i, column c of a flat field buffer (rows of LP sites, read in place)."""
+            return t[(i * LP + c) & 0x7FFFFFFF]  # never negative: the sign bit cleared drops Warp's wrap
+
+    else:
+
+        @wp.func
+        def read(t: Any, i: int, c: int):
+            """φ at staged row i, column c of a shared-memory tile."""
+            # wp.tile_extract, not t[i]: subscripts wrap negative runtime indices, instructions per
+            # read that cannot matter here
+            return wp.tile_extract(t, i, c)
 
     @wp.func
     def weights(v: T, dt: T):
@@ -273,28 +319,24 @@ def _rate_funcs(s: SimpleNamespace, nine: bool, upwind: bool) -> dict:
     @wp.func
     def stencil(t: Any, i: int, c: int, w: vec10):
         """Linear part Σ W φ of the update at staged row i, column c = j + PAD + shift_x."""
-        # w: centre, x−1, x+1, y−1, y+1, x−2, x+2, y−2, y+2, diagonal.  wp.tile_extract, not t[i]:
-        # subscripts wrap negative runtime indices, instructions per read that cannot matter here
+        # w: centre, x−1, x+1, y−1, y+1, x−2, x+2, y−2, y+2, diagonal
         total = (
-            w[0] * wp.tile_extract(t, i, c)
-            + w[1] * wp.tile_extract(t, i, c - 1)
-            + w[2] * wp.tile_extract(t, i, c + 1)
-            + w[3] * wp.tile_extract(t, i - 1, c)
-            + w[4] * wp.tile_extract(t, i + 1, c)
+            w[0] * read(t, i, c)
+            + w[1] * read(t, i, c - 1)
+            + w[2] * read(t, i, c + 1)
+            + w[3] * read(t, i - 1, c)
+            + w[4] * read(t, i + 1, c)
         )
         if wp.static(upwind):
             total += (
-                w[5] * wp.tile_extract(t, i, c - 2)
-                + w[6] * wp.tile_extract(t, i, c + 2)
-                + w[7] * wp.tile_extract(t, i - 2, c)
-                + w[8] * wp.tile_extract(t, i + 2, c)
+                w[5] * read(t, i, c - 2)
+                + w[6] * read(t, i, c + 2)
+                + w[7] * read(t, i - 2, c)
+                + w[8] * read(t, i + 2, c)
             )
         if wp.static(nine):
             total += w[9] * (
-                wp.tile_extract(t, i - 1, c - 1)
-                + wp.tile_extract(t, i - 1, c + 1)
-                + wp.tile_extract(t, i + 1, c - 1)
-                + wp.tile_extract(t, i + 1, c + 1)
+                read(t, i - 1, c - 1) + read(t, i - 1, c + 1) + read(t, i + 1, c - 1) + read(t, i + 1, c + 1)
             )
         return total
 
@@ -344,7 +386,7 @@ def _rate_funcs(s: SimpleNamespace, nine: bool, upwind: bool) -> dict:
         The local part of Δt μ/γ is α φ(φ² − 3/2 φ0 φ + φ0²/2) + 2ε φ (h − φ²), with
         ``lc`` = (Δt α/γ, 3/2 φ0, φ0²/2, 2 Δt ε/γ).
         """
-        p = wp.tile_extract(t, i, c)
+        p = read(t, i, c)
         return p, p + stencil(t, i, c, w) - p * (lc[0] * (p * (p - lc[1]) + lc[2]) + lc[3] * (hh - p * p))
 
     @wp.func
@@ -482,32 +524,50 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
         else:
             return vec4(T(0.0), T(0.0), T(0.0), T(0.0))
 
+    HT = s.h_dtype  # what a site adds to h: φ² (float h) or its count of H_QUANTUM (fixed-point h)
+
     @wp.func
-    def tally(h_out: ha, hk: int, i: int, j: int, v: T, acc: Acc, border: T):
-        """Scatter φ² of site (i, j) into h (flat index ``hk``); add it to this thread's
+    def h_term(v: T):
+        """What a site of field value v adds to h: v², or with fixed-point h its int64 count of H_QUANTUM."""
+        if wp.static(fixed):
+            # non-negative, and at most H_CAP / H_QUANTUM = 2⁴⁸ (a NaN becomes H_CAP: fmin)
+            return wp.int64(wp.round(wp.min(v * v, T(H_CAP)) * T(H_SCALE)))
+        else:
+            return v * v
+
+    @wp.func
+    def fixed_terms(i: int, j: int, v: T, v2: HT):
+        """Site (i, j)'s (φ², φ, (j − C)φ, (i − C)φ) in counts, with fixed-point h: φ² of H_QUANTUM (``v2``),
+        φ of M_QUANTUM, the moments of M_QUANTUM / 2."""
+        # |φ| capped at √H_CAP = 16: at most 2²⁸ counts, an int32; times the integer weights 2(j − C)
+        # as one widening 32 × 32 → 64-bit multiply each
+        cv = int(wp.round(wp.clamp(v, T(-PHI_CAP), T(PHI_CAP)) * T(M_SCALE)))
+        wv = wp.int64(cv)
+        return ivec4(v2, wv, wv * wp.int64(2 * j - (L - 1)), wv * wp.int64(2 * i - (L - 1)))
+
+    @wp.func
+    def add_sums(i: int, j: int, v: T, v2: HT, acc: Acc, border: T):
+        """Add site (i, j) of value v (h term ``v2``, :func:`h_term`) to a thread's
         (Σφ², Σφ, Σ(j − C)φ, Σ(i − C)φ) and border maximum.
 
         With fixed-point h the four sums are int64 counts too (φ² of H_QUANTUM, φ of
         M_QUANTUM, the moments of M_QUANTUM / 2), so a block's totals do not depend on how
         its sites are split over lanes: the same bits at every block size."""
-        v2 = v * v
-        if wp.static(fixed):
-            # non-negative, and at most H_CAP / H_QUANTUM = 2⁴⁸ (a NaN becomes H_CAP: fmin)
-            c2 = wp.int64(wp.round(wp.min(v2, T(H_CAP)) * T(H_SCALE)))
-            wp.atomic_add(h_out, hk, c2)
-        else:
-            wp.atomic_add(h_out, hk, v2)
         border_out = border
         if i == HELD or j == HELD or i == LAST or j == LAST:
             border_out = wp.max(border, wp.abs(v))
         if wp.static(fixed):
-            # |φ| capped at √H_CAP = 16: at most 2²⁸ counts, an int32; times the integer weights 2(j − C)
-            # as one widening 32 × 32 → 64-bit multiply each
-            cv = int(wp.round(wp.clamp(v, T(-PHI_CAP), T(PHI_CAP)) * T(M_SCALE)))
-            wv = wp.int64(cv)
-            return acc + ivec4(c2, wv, wv * wp.int64(2 * j - (L - 1)), wv * wp.int64(2 * i - (L - 1))), border_out
+            return acc + fixed_terms(i, j, v, v2), border_out
         else:
             return acc + vec4(v2, v, T(float(j) - C) * v, T(float(i) - C) * v), border_out
+
+    @wp.func
+    def tally(h_out: ha, hk: int, i: int, j: int, v: T, acc: Acc, border: T):
+        """Scatter φ² of site (i, j) into h (flat index ``hk``); add it to this thread's sums
+        (:func:`add_sums`)."""
+        v2 = h_term(v)
+        wp.atomic_add(h_out, hk, v2)
+        return add_sums(i, j, v, v2, acc, border)
 
     @wp.func
     def totals(acc: Acc):
@@ -519,7 +579,7 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
         else:
             return acc
 
-    fault = s.fault
+    fault, cpu = s.fault, s.cpu
 
     @wp.func
     def block_sums(acc: Acc, border: T, sums: a3, b: int, n: int, lane: int):
@@ -563,7 +623,12 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
         if advance:
             noise = gauss(cell_seed[b, n], step, T(0.0))
         sums[b, n, S_AREA] = area
-        wp.atomic_max(border_max, b, border)
+        if wp.static(cpu):
+            # the replica's border maximum and health are gathered after the step (``gather``): the
+            # cells of one replica may be finished by several CPU threads at once
+            cells.border[b, n] = border
+        else:
+            wp.atomic_max(border_max, b, border)
         ratio = area / prm[b, AREA0]
         code = OK
         if not wp.isfinite(area) or not wp.isfinite(mass):
@@ -572,10 +637,13 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
             code = LEFT_SUBDOMAIN
         elif ratio < T(area_lo) or ratio > T(area_hi):
             code = AREA_RUNAWAY
+        if wp.static(cpu):
+            cells.code[b, n] = code
         if code != OK:
-            # fail_step first: a block that sees the status also sees a step ≤ this one
-            wp.atomic_min(fail_step, b, step)
-            wp.atomic_max(status, b, code)
+            if wp.static(not cpu):
+                # fail_step first: a block that sees the status also sees a step ≤ this one
+                wp.atomic_min(fail_step, b, step)
+                wp.atomic_max(status, b, code)
             drop_shift(shift, b, n)
             return
         if advance:
@@ -610,6 +678,12 @@ def _cell_funcs(s: SimpleNamespace, L: int, fixed: bool) -> dict:
         "flushed": flushed,
         "acc_zero": acc_zero,
         "tally": tally,
+        "h_term": h_term,
+        "add_sums": add_sums,
+        "fixed_terms": fixed_terms,
+        "totals": totals,
+        "wrapped": wrapped,
+        "h_base": h_base,
         "block_sums": block_sums,
         "finish": finish,
     }
@@ -691,18 +765,9 @@ def _euler(s: SimpleNamespace):
     return update
 
 
-def _area_implicit(s: SimpleNamespace):
-    """``predict`` and ``correct``: the area-implicit step, two launches."""
-    T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
-    a1, a2, a3, ha, i1, i2, vec3, Cells = s.a1, s.a2, s.a3, s.ha, s.i1, s.i2, s.vec3, s.Cells
-    begin, phi_origin, h_origin, stage, frozen, site, unsigned, drop_shift = (
-        s.begin, s.phi_origin, s.h_origin, s.stage, s.frozen, s.site, s.unsigned, s.drop_shift
-    )  # fmt: skip
-    local_coefficients, cell_weights, area_coefficient = s.local_coefficients, s.cell_weights, s.area_coefficient
-    h_index, h_at, explicit, flushed, tally, block_sums, finish = (
-        s.h_index, s.h_at, s.explicit, s.flushed, s.tally, s.block_sums, s.finish
-    )  # fmt: skip
-    acc_zero, fixed = s.acc_zero, s.fixed
+def _quad_funcs(s: SimpleNamespace) -> dict:
+    """The area-implicit step's per-cell quadratic sums and the new area deficit they give."""
+    T, a3, vec3, fixed = s.T, s.a3, s.vec3, s.fixed
     ivec3 = wp.types.vector(3, wp.int64)
     Sq = ivec3 if fixed else vec3
 
@@ -736,6 +801,33 @@ def _area_implicit(s: SimpleNamespace):
             return vec3(T(sq[0]) * q, coef * (T(sq[1]) * q), coef * coef * (T(sq[2]) * q))
         else:
             return sq
+
+    @wp.func
+    def deficit(quad: a3, b: int, n: int, A0: T):
+        """The new area deficit x = 1 − Σφ_new²/A0 with φ_new = a + b x: the root of
+        Σ(a + b x)² = A0 (1 − x) near the old deficit, in the cancellation-free form."""
+        qa = quad[b, n, 2] / A0
+        qb = T(1.0) + T(2.0) * quad[b, n, 1] / A0
+        qc = quad[b, n, 0] / A0 - T(1.0)
+        disc = wp.max(qb * qb - T(4.0) * qa * qc, T(0.0))
+        return -T(2.0) * qc / (qb + wp.sqrt(disc))
+
+    return {"quad_zero": quad_zero, "quad_terms": quad_terms, "quad_totals": quad_totals, "deficit": deficit}
+
+
+def _area_implicit(s: SimpleNamespace):
+    """``predict`` and ``correct``: the area-implicit step, two launches."""
+    T, LP, NI, MAXREG, module = s.T, s.LP, s.NI, s.MAXREG, s.module
+    a1, a2, a3, ha, i1, i2, Cells = s.a1, s.a2, s.a3, s.ha, s.i1, s.i2, s.Cells
+    begin, phi_origin, h_origin, stage, frozen, site, unsigned, drop_shift = (
+        s.begin, s.phi_origin, s.h_origin, s.stage, s.frozen, s.site, s.unsigned, s.drop_shift
+    )  # fmt: skip
+    local_coefficients, cell_weights, area_coefficient = s.local_coefficients, s.cell_weights, s.area_coefficient
+    h_index, h_at, explicit, flushed, tally, block_sums, finish = (
+        s.h_index, s.h_at, s.explicit, s.flushed, s.tally, s.block_sums, s.finish
+    )  # fmt: skip
+    acc_zero = s.acc_zero
+    quad_zero, quad_terms, quad_totals, deficit = s.quad_zero, s.quad_terms, s.quad_totals, s.deficit
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="predict_cells")
     def predict(rows: a2, h: ha, prm: a2, clock: i1, box: wp.vec2i, cells: Cells, phi_out: a1, quad: a3):
@@ -771,16 +863,6 @@ def _area_implicit(s: SimpleNamespace):
             quad[b, n, 0] = tq[0]
             quad[b, n, 1] = tq[1]
             quad[b, n, 2] = tq[2]
-
-    @wp.func
-    def deficit(quad: a3, b: int, n: int, A0: T):
-        """The new area deficit x = 1 − Σφ_new²/A0 with φ_new = a + b x: the root of
-        Σ(a + b x)² = A0 (1 − x) near the old deficit, in the cancellation-free form."""
-        qa = quad[b, n, 2] / A0
-        qb = T(1.0) + T(2.0) * quad[b, n, 1] / A0
-        qc = quad[b, n, 0] / A0 - T(1.0)
-        disc = wp.max(qb * qb - T(4.0) * qa * qc, T(0.0))
-        return -T(2.0) * qc / (qb + wp.sqrt(disc))
 
     @wp.kernel(enable_backward=False, cuda_max_registers=MAXREG, module=module, name="correct_cells")
     def correct(
@@ -865,3 +947,396 @@ def _measure(s: SimpleNamespace):
             finish(b, n, clock[0], tot, bmax, False, prm, cell_seed, cells)
 
     return measure
+
+
+def _cpu_kernels(s: SimpleNamespace) -> dict:
+    """The step on the CPU: one thread per cell, the site loop as row loops the compiler vectorises.
+
+    The CUDA kernels' shape costs a CPU thread more than their arithmetic: a shared-memory copy of
+    the cell's rows, a division and two conditional wraps per site to find (i, j) and the h index,
+    and the h scatter, whose read-modify-write of an address only known at run time keeps the loop
+    scalar.  Here a cell's evolving sites are walked row by row, reading φ in place through the
+    pending shift.  A row is updated in one loop without reductions, which LLVM vectorises (Warp
+    compiles CPU kernels with ``-march=native``: 4 float64 or 8 float32 sites an instruction on
+    AVX2), in whole vectors (see RUN below), reading h from a contiguous run (in place, or the
+    row's two runs copied where the box edge splits it); then summed in a second, scalar loop over
+    the row just written (the float sums in site order, as one CUDA lane adds them).
+
+    h is not scattered by the cells: ``gather`` sums the cells' new φ² into the next h by box rows,
+    in cell order, after all cells are done — the same additions in the same order at every site as
+    the one-lane scatter, bit for bit, and split over rows (and replicas) instead of over cells, so
+    several threads can run one replica at once with no two writing one site.  It also folds each
+    cell's border maximum and health code (``Cells.code``, ``Cells.border``) into its replica's.
+
+    Kernels, launched 1-D with ``wp.launch`` (block_dim 1): ``update`` (forward Euler), ``area_step``
+    (both passes of the area-implicit step, per cell) and ``measure``, each over cells ``k0 …`` of the
+    flat (B·N) order, then ``gather`` over tasks ``t0 …`` of the flat (B, bands) order, a task being
+    rows ``band · Ly / bands …`` of one replica.  A step is a cell kernel over every cell, then
+    ``gather`` over every task; the ranges let several threads split either launch.
+    """
+    T, L, LP, module, fixed = s.T, s.L, s.LP, s.module, s.fixed
+    a1, a2, a3, ha, i1, i2, vec4, Cells = s.a1, s.a2, s.a3, s.ha, s.i1, s.i2, s.vec4, s.Cells
+    phi_origin, h_origin, h_base, frozen, unsigned, drop_shift, wrapped = (
+        s.phi_origin, s.h_origin, s.h_base, s.frozen, s.unsigned, s.drop_shift, s.wrapped
+    )  # fmt: skip
+    local_coefficients, cell_weights, area_coefficient = s.local_coefficients, s.cell_weights, s.area_coefficient
+    h_at, explicit, flushed, h_term, fixed_terms, totals, finish, acc_zero = (
+        s.h_at, s.explicit, s.flushed, s.h_term, s.fixed_terms, s.totals, s.finish, s.acc_zero
+    )  # fmt: skip
+    quad_zero, quad_terms, quad_totals, deficit = s.quad_zero, s.quad_terms, s.quad_totals, s.deficit
+    LAST = L - 1 - HELD
+    C = 0.5 * (L - 1)  # subdomain centre, moments are taken about it
+    # A whole row in whole vectors: the evolving sites rounded up to 8 (AVX2 vectors of float32, two of
+    # float64), so that the row loop has a constant trip count and no scalar remainder (5 float32 sites
+    # of 37 otherwise, as long as the 32 in vectors).  The sites past the last evolving column (held
+    # ring and margin, which stay 0) are computed, discarded and zeroed again; possible where every
+    # read and write of the longer row stays inside the stored row (the input read 2 + PAD columns
+    # right of the site).  h is read in place where the whole row's h columns do not wrap (ox + FIT ≤
+    # Lx), else from a copy of the row's two runs in the spare h buffer (the one no kernel of this step
+    # reads: the last step's, which the next step's gather overwrites), at RUN_END sites a cell.
+    RUN = -(-(L - 2 * HELD) // 8) * 8
+    ROWS = 2 * PAD + HELD + RUN + 2 <= LP  # whole rows possible
+    FIT = HELD + RUN if ROWS else 2**30  # ox + FIT ≤ Lx: whole rows reading h in place (2**30: never)
+    # END: a name, not an expression, in range(): a constant loop, which Warp leaves rolled (37 > max_unroll),
+    # makes a kernel a candidate for Warp's CPU specialisation of contiguous 1-D arrays (unit strides known)
+    END = LAST + 1
+    RUN_END = HELD + RUN
+    HT = s.h_dtype
+    vec10 = wp.types.vector(10, T)
+    ivec3 = wp.types.vector(3, wp.int64)
+    ivec4 = wp.types.vector(4, wp.int64)
+    Sq = ivec3 if fixed else s.vec3
+    Acc = ivec4 if fixed else vec4
+
+    @wp.func
+    def split(ox: int, Lx: int):
+        """The first subdomain column j whose box column ox + j wraps past Lx (LAST + 1: none does)."""
+        return wp.clamp(Lx - ox, HELD, LAST + 1)
+
+    # the row helpers walk j in while loops: Warp's range() in a function is an iterator object whose
+    # loops LLVM does not vectorise
+
+    @wp.func
+    def copy_row(phi: a1, src: int, phi_out: a1, o: int):
+        j = int(HELD)
+        while j < END:
+            phi_out[unsigned(o + j)] = phi[unsigned(src + j)]
+            j += 1
+
+    @wp.func
+    def explicit_run(
+        phi: a1, h: ha, phi_out: a1, r: int, cs: int, o: int, hq: int, j0: int, j1: int, w: vec10, lc: vec4, garea: T
+    ):
+        """Sites j0 … j1 − 1 of staged row r (input columns j + cs) after the forward-Euler step: φ_out at
+        o + j, h read at hq + j."""
+        # LLVM vectorises this loop (4 float64 or 8 float32 sites at a time) and ends it with the sites past
+        # the last whole vector one by one (hence RUN); doing the run's last vector's sites again instead is
+        # slower: LLVM keeps a loop of a constant 4 iterations scalar
+        j = int(j0)
+        while j < j1:
+            p, a = explicit(phi, r, j + cs, w, h_at(h, unsigned(hq + j)), lc)
+            phi_out[unsigned(o + j)] = flushed(a + garea * p)
+            j += 1
+
+    @wp.func
+    def predict_run(
+        phi: a1, h: ha, phi_out: a1, r: int, cs: int, o: int, hq: int, j0: int, j1: int, w: vec10, lc: vec4
+    ):
+        """As :func:`explicit_run` without the area term: the area-implicit predictor a, unflushed."""
+        j = int(j0)
+        while j < j1:
+            p, a = explicit(phi, r, j + cs, w, h_at(h, unsigned(hq + j)), lc)
+            phi_out[unsigned(o + j)] = a
+            j += 1
+
+    @wp.func
+    def copy_h(h: ha, hq: int, j0: int, j1: int, spare: ha, sq: int):
+        """h at hq + j into spare at sq + j, for j0 ≤ j < j1."""
+        j = int(j0)
+        while j < j1:
+            spare[unsigned(sq + j)] = h[unsigned(hq + j)]
+            j += 1
+
+    @wp.func
+    def zero_tail(phi_out: a1, o: int):
+        """The columns a whole-vector row wrote past the last evolving one, zero again."""
+        for j in range(END, RUN_END):
+            phi_out[unsigned(o + j)] = T(0.0)
+
+    @wp.func
+    def row_sums(phi_out: a1, o: int, i: int, acc: Acc, border: T):
+        """Row i's sites (at o + j) added to the cell's sums and border maximum, each in site order:
+        the CUDA :func:`add_sums` of one lane, in two loops (the border only on the ring's sites)."""
+        tot = acc
+        j = int(HELD)
+        if wp.static(fixed):
+            while j < END:
+                v = phi_out[unsigned(o + j)]
+                tot = tot + fixed_terms(i, j, v, h_term(v))
+                j += 1
+        else:
+            ci = T(float(i) - C)
+            cj = T(float(HELD) - C)  # j − C, stepped by 1: exact, the weights add_sums converts
+            while j < END:
+                v = phi_out[unsigned(o + j)]
+                tot = tot + vec4(v * v, v, cj * v, ci * v)
+                cj = cj + T(1.0)
+                j += 1
+        # the ring's sites in row-major order, as add_sums meets them: the same maxima in the same order
+        bmax = border
+        if i == HELD or i == LAST:
+            j = int(HELD)
+            while j < END:
+                bmax = wp.max(bmax, wp.abs(phi_out[unsigned(o + j)]))
+                j += 1
+        else:
+            bmax = wp.max(bmax, wp.abs(phi_out[unsigned(o + HELD)]))
+            bmax = wp.max(bmax, wp.abs(phi_out[unsigned(o + LAST)]))
+        return tot, bmax
+
+    @wp.func
+    def row_quad(phi: a1, src: int, phi_out: a1, o: int, coef: T, sq: Sq):
+        """Row sums of the area-implicit predictor (a at o + j, φ at src + j), in site order."""
+        tot = sq
+        j = int(HELD)
+        while j < END:
+            tot = tot + quad_terms(phi_out[unsigned(o + j)], phi[unsigned(src + j)], coef)
+            j += 1
+        return tot
+
+    @wp.func
+    def correct_row(phi: a1, src: int, phi_out: a1, o: int, x: T):
+        """φ_new = a + x φ over a row (a at o + j, overwritten; φ at src + j)."""
+        j = int(HELD)
+        while j < END:
+            q = unsigned(o + j)
+            old = phi[unsigned(src + j)]
+            phi_out[q] = flushed(phi_out[q] + x * old)
+            j += 1
+
+    @wp.func
+    def start(k: int, N: int, clock: i1, clock_out: i1):
+        """Cell k of the flat order as (b, n), and the step count (advanced in the next clock buffer)."""
+        b = k / N
+        n = k - b * N
+        step = clock[0]
+        if k == 0:
+            clock_out[0] = step + 1
+        return b, n, step
+
+    @wp.func
+    def freeze(phi: a1, row0: int, cs: int, phi_out: a1, out0: int, cells: Cells, b: int, n: int):
+        """A stopped replica's cell: its fields kept, translated by a shift set in the failing step,
+        the shift dropped; nothing for h nor for the replica's health."""
+        for i in range(HELD, END):
+            copy_row(phi, (row0 + i) * LP + cs, phi_out, out0 + i * LP)
+        drop_shift(cells.shift, b, n)
+        cells.code[b, n] = CELL_FROZEN
+
+    @wp.kernel(enable_backward=False, module=module, name="update_cells")
+    def update(
+        phi: a1,
+        h: ha,
+        prm: a2,
+        cell_seed: i2,
+        clock: i1,
+        box: wp.vec2i,
+        phi_out: a1,
+        clock_out: i1,
+        cells: Cells,
+        k0: int,
+        spare: ha,
+    ):
+        """One forward-Euler step of cell k0 + tid, and its finish (the CUDA ``update_cells`` less the h
+        scatter, which ``gather`` does); ``spare``: the h buffer no kernel of the step reads."""
+        shift = cells.shift
+        N = cells.sums.shape[1]
+        b, n, step = start(wp.tid() + k0, N, clock, clock_out)
+        out0 = phi_origin(b, n, N)
+        row0 = (b * N + n) * LP + PAD + shift[b, n, 1]  # the buffer row of staged row 0 (pending shift)
+        cs = PAD + shift[b, n, 0]
+        if frozen(cells.status, cells.fail_step, b, step):
+            freeze(phi, row0, cs, phi_out, out0, cells, b, n)
+            return
+        hb, ox, oy = h_origin(cells.offset, box, b, n)
+        Lx = box[0]
+        js = split(ox, Lx)
+        lc = local_coefficients(prm, b)
+        w = cell_weights(prm, cells.theta, b, n)
+        garea = area_coefficient(prm, b) * (T(1.0) - cells.sums[b, n, S_AREA] / prm[b, AREA0])
+        acc = acc_zero()
+        border = T(0.0)
+        whole = ox + FIT <= Lx
+        copied = wp.static(ROWS) and N * RUN_END <= Lx * box[1]
+        sq = (b * N + n) * RUN_END  # this cell's row in the spare h buffer
+        for i in range(HELD, END):
+            o = out0 + i * LP
+            hq = hb + wrapped(oy + i, box[1]) * Lx + ox
+            if whole:
+                explicit_run(phi, h, phi_out, row0 + i, cs, o, hq, HELD, RUN_END, w, lc, garea)
+                zero_tail(phi_out, o)
+            elif copied:
+                copy_h(h, hq, HELD, js, spare, sq)
+                copy_h(h, hq - Lx, js, END, spare, sq)
+                explicit_run(phi, spare, phi_out, row0 + i, cs, o, sq, HELD, RUN_END, w, lc, garea)
+                zero_tail(phi_out, o)
+            else:
+                explicit_run(phi, h, phi_out, row0 + i, cs, o, hq, HELD, js, w, lc, garea)
+                explicit_run(phi, h, phi_out, row0 + i, cs, o, hq - Lx, js, END, w, lc, garea)
+            acc, border = row_sums(phi_out, o, i, acc, border)
+        finish(b, n, step, totals(acc), border, True, prm, cell_seed, cells)
+
+    @wp.kernel(enable_backward=False, module=module, name="area_step_cells")
+    def area_step(
+        phi: a1,
+        h: ha,
+        prm: a2,
+        cell_seed: i2,
+        quad: a3,
+        clock: i1,
+        box: wp.vec2i,
+        phi_out: a1,
+        clock_out: i1,
+        cells: Cells,
+        k0: int,
+        spare: ha,
+    ):
+        """Both passes of the area-implicit step of cell k0 + tid (the CUDA ``predict_cells`` and
+        ``correct_cells`` of one cell: the second reads only the cell's own first), and its finish."""
+        shift = cells.shift
+        N = cells.sums.shape[1]
+        b, n, step = start(wp.tid() + k0, N, clock, clock_out)
+        out0 = phi_origin(b, n, N)
+        row0 = (b * N + n) * LP + PAD + shift[b, n, 1]
+        cs = PAD + shift[b, n, 0]
+        if frozen(cells.status, cells.fail_step, b, step):
+            freeze(phi, row0, cs, phi_out, out0, cells, b, n)
+            return
+        hb, ox, oy = h_origin(cells.offset, box, b, n)
+        Lx = box[0]
+        js = split(ox, Lx)
+        lc = local_coefficients(prm, b)
+        w = cell_weights(prm, cells.theta, b, n)
+        coef = area_coefficient(prm, b)
+        sq = quad_zero()
+        whole = ox + FIT <= Lx
+        copied = wp.static(ROWS) and N * RUN_END <= Lx * box[1]
+        hs = (b * N + n) * RUN_END  # this cell's row in the spare h buffer
+        for i in range(HELD, END):
+            o = out0 + i * LP
+            hq = hb + wrapped(oy + i, box[1]) * Lx + ox
+            if whole:
+                predict_run(phi, h, phi_out, row0 + i, cs, o, hq, HELD, RUN_END, w, lc)
+                zero_tail(phi_out, o)
+            elif copied:
+                copy_h(h, hq, HELD, js, spare, hs)
+                copy_h(h, hq - Lx, js, END, spare, hs)
+                predict_run(phi, spare, phi_out, row0 + i, cs, o, hs, HELD, RUN_END, w, lc)
+                zero_tail(phi_out, o)
+            else:
+                predict_run(phi, h, phi_out, row0 + i, cs, o, hq, HELD, js, w, lc)
+                predict_run(phi, h, phi_out, row0 + i, cs, o, hq - Lx, js, END, w, lc)
+            sq = row_quad(phi, (row0 + i) * LP + cs, phi_out, o, coef, sq)
+        tq = quad_totals(sq, coef)
+        quad[b, n, 0] = tq[0]
+        quad[b, n, 1] = tq[1]
+        quad[b, n, 2] = tq[2]
+        x = coef * deficit(quad, b, n, prm[b, AREA0])
+        acc = acc_zero()
+        border = T(0.0)
+        for i in range(HELD, END):
+            o = out0 + i * LP
+            correct_row(phi, (row0 + i) * LP + cs, phi_out, o, x)
+            acc, border = row_sums(phi_out, o, i, acc, border)
+        finish(b, n, step, totals(acc), border, True, prm, cell_seed, cells)
+
+    @wp.kernel(enable_backward=False, module=module, name="measure_cells")
+    def measure(phi: a1, prm: a2, cell_seed: i2, clock: i1, cells: Cells, k0: int):
+        """Reductions and the finish (no noise) of cell k0 + tid of a given state (initialisation);
+        ``gather`` then builds h."""
+        N = cells.sums.shape[1]
+        k = wp.tid() + k0
+        b = k / N
+        n = k - b * N
+        out0 = phi_origin(b, n, N)
+        acc = acc_zero()
+        border = T(0.0)
+        for i in range(HELD, END):
+            acc, border = row_sums(phi, out0 + i * LP, i, acc, border)
+        if cells.status[b] == 0:
+            finish(b, n, clock[0], totals(acc), border, False, prm, cell_seed, cells)
+        else:
+            cells.code[b, n] = CELL_UNFINISHED
+
+    @wp.func
+    def add_run(phi_out: a1, o: int, h_out: ha, hq: int, j0: int, j1: int):
+        """h at hq + j += the h term of φ at o + j, for j0 ≤ j < j1."""
+        j = int(j0)
+        while j < j1:
+            q = unsigned(hq + j)
+            h_out[q] = h_out[q] + h_term(phi_out[unsigned(o + j)])
+            j += 1
+
+    @wp.func
+    def replica_health(cells: Cells, b: int, N: int, step: int):
+        """The replica's border maximum, status and failure step with its cells' results of the step
+        (in cell order: the CUDA finish's atomics, one cell after another)."""
+        bmax = cells.border_max[b]
+        status = cells.status[b]
+        fail = cells.fail_step[b]
+        for n in range(N):
+            code = cells.code[b, n]
+            if code >= 0:
+                bmax = wp.max(bmax, cells.border[b, n])
+                if code != OK:
+                    fail = wp.min(fail, step)
+                    status = wp.max(status, code)
+        cells.border_max[b] = bmax
+        cells.fail_step[b] = fail
+        cells.status[b] = status
+
+    @wp.kernel(enable_backward=False, module=module, name="gather_h")
+    def gather(phi_out: a1, h_out: ha, clock: i1, box: wp.vec2i, bands: int, t0: int, cells: Cells):
+        """h of rows band · Ly / bands … of replica b, for task t0 + tid = b · bands + band: zero, then
+        every cell's φ² there in cell order; band 0 also folds the cells' health into the replica's.
+
+        Reads the cells' new fields ``phi_out``, in the frame offset − shift of their finished state
+        (the frame they were updated in), and ``clock`` (the step just done)."""
+        task = wp.tid() + t0
+        b = task / bands
+        band = task - b * bands
+        Lx = box[0]
+        Ly = box[1]
+        y0 = band * Ly / bands
+        y1 = (band + 1) * Ly / bands
+        hb = h_base(box, b)
+        q = hb + y0 * Lx
+        while q < hb + y1 * Lx:
+            h_out[unsigned(q)] = HT(0)
+            q += 1
+        offset = cells.offset
+        shift = cells.shift
+        N = cells.sums.shape[1]
+        for n in range(N):
+            if cells.code[b, n] != CELL_FROZEN:
+                ox = wrap(offset[b, n, 0] - shift[b, n, 0], Lx)
+                oy = wrap(offset[b, n, 1] - shift[b, n, 1], Ly)
+                js = split(ox, Lx)
+                # whole rows (see RUN) add the zeros past the last evolving column too: x + 0 is x, bit for
+                # bit (h ≥ +0), at sites of the same box row, so of this task
+                whole = ox + FIT <= Lx
+                out0 = phi_origin(b, n, N)
+                for i in range(HELD, END):
+                    y = wrapped(oy + i, Ly)
+                    if y >= y0 and y < y1:
+                        o = out0 + i * LP
+                        hq = hb + y * Lx + ox
+                        if whole:
+                            add_run(phi_out, o, h_out, hq, HELD, RUN_END)
+                        else:
+                            add_run(phi_out, o, h_out, hq, HELD, js)
+                            add_run(phi_out, o, h_out, hq - Lx, js, END)
+        if band == 0:
+            replica_health(cells, b, N, clock[0])
+
+    return {"update": update, "area_step": area_step, "measure": measure, "gather": gather}

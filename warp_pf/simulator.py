@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import gc
 import json
+import math
 import os
+import threading
 from collections.abc import Generator
 from dataclasses import replace
 
@@ -71,6 +73,9 @@ def check_rules(model: ModelParams, nm: Numerics, d, Pe, dt, force: bool = False
 
 #: CUDA's threads per cell block (the kernels' lanes); also the CPU's with cooperative blocks on
 CUDA_BLOCK_DIM = 128
+#: CPU launches of one lane per block run the CPU kernels (``kernels.step_kernels(cpu=True)``); False runs the
+#: CUDA kernels there instead, one lane per block (the CPU path before issue 38; tests compare the two)
+CPU_KERNELS = True
 #: environment switch: ``WARP_PF_CPU_BLOCKS=1`` runs CPU launches with CUDA's block size as cooperative
 #: fibers (``wp.config.enable_cpu_blocks``), so the lane split, barriers and block reductions of the
 #: CUDA path run on the CPU too (about 4× slower than one lane per block; docs/performance.md)
@@ -89,6 +94,48 @@ def init_warp() -> None:
             wp.config.enable_cpu_blocks = True
         wp.init()
         _initialised = True
+
+
+#: environment switch: ``WARP_PF_CPU_THREADS`` = n (or ``auto``, see :func:`resolve_threads`) is the default
+#: number of threads a CPU simulator's steps run on (``Simulator(threads=…)``; 1 when unset)
+CPU_THREADS_ENV = "WARP_PF_CPU_THREADS"
+#: ``threads = "auto"`` gives each thread at least this many cell-site updates a step: the threads meet
+#: twice a step, ≈ 30–60 µs of Python barrier, so a share much smaller than this (≈ 0.5 ms of a core)
+#: gains nothing (docs/performance.md)
+SITES_PER_THREAD = 2**16
+
+
+def cpu_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def resolve_threads(device: str, block_dim: int, threads: int | str | None = None, sites: int | None = None) -> int:
+    """Threads one simulator's steps run on: 1 on CUDA and with cooperative CPU blocks (the CUDA kernels,
+    whose h scatter is not thread-safe on the CPU); on the CPU ``threads``, by default
+    :data:`CPU_THREADS_ENV` or 1.  ``"auto"``: every core, but no more than ``sites`` (cell-site updates a
+    step) over :data:`SITES_PER_THREAD`."""
+    asked = threads is not None
+    if threads is None:
+        threads = os.environ.get(CPU_THREADS_ENV, "1").strip() or "1"
+    if threads == "auto":
+        threads = cpu_cores() if sites is None else max(1, min(cpu_cores(), sites // SITES_PER_THREAD))
+    try:
+        p = int(threads)
+    except (TypeError, ValueError):
+        p = 0
+    if p < 1:
+        src = "threads" if asked else CPU_THREADS_ENV
+        raise ConfigError(f"{src} = {threads!r}: allowed a positive integer or 'auto'")
+    if device != "cpu" or block_dim != 1:
+        if asked and p > 1:
+            where = "on CUDA" if device != "cpu" else f"with cooperative CPU blocks (block_dim = {block_dim})"
+            raise ConfigError(f"threads = {p}: several threads run only the CPU kernels, not {where}")
+        return 1
+    return p
 
 
 def cpu_blocks() -> bool:
@@ -159,6 +206,9 @@ class Simulator:
     stream : on CUDA, run on a stream of its own (so that several simulators advancing in turn
         overlap on the card, see :meth:`advancing`); every launch, graph and copy of this
         simulator then goes to that stream and host reads wait for it alone.  No effect on CPU.
+    threads : on the CPU, threads the steps run on (``"auto"``: every core the batch has work for;
+        default ``WARP_PF_CPU_THREADS`` or 1): each step's cells, then its h rows, split between
+        them; the same bits at any number (see :func:`resolve_threads`)
     """
 
     def __init__(
@@ -185,6 +235,7 @@ class Simulator:
         dt=None,
         block_dim: int | None = None,
         stream: bool = False,
+        threads: int | str | None = None,
     ):
         self.model = model or ModelParams()
         self.numerics = numerics or Numerics()
@@ -229,6 +280,9 @@ class Simulator:
         self.B, self.N, self.L = B, N, L
         self.device = resolve_device(device)
         self.block_dim = resolve_block_dim(self.device, block_dim)
+        # one lane per block on the CPU: the CPU kernels (row loops, h gathered by rows), else the CUDA ones
+        self._cpu = CPU_KERNELS and self.device == "cpu" and self.block_dim == 1
+        self.threads = min(resolve_threads(self.device, self.block_dim, threads, B * N * L * L), B * N)
         self.stream = wp.Stream(self.device) if stream and self.device != "cpu" else None
         self._pinned: dict[tuple, object] = {}  # host buffers of the reads on a private stream
         self._steps = int(step)  # the device clock's value, mirrored so reading it needs no sync
@@ -241,7 +295,8 @@ class Simulator:
         self.wdtype = wdt
 
         # stored with a zero margin of K.PAD sites; the K.HELD outer rings are held at 0
-        self._kern = K.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision, nm.h_sum)
+        lap, adv = LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection]
+        self._kern = K.step_kernels(L, lap, adv, nm.precision, nm.h_sum, cpu=self._cpu)
         P, LP, R = K.PAD, self._kern["LP"], K.HELD
         padded = np.zeros((B, N, LP, LP), dtype)
         padded[:, :, P + R : P + L - R, P + R : P + L - R] = phi[:, :, R : L - R, R : L - R]
@@ -263,6 +318,12 @@ class Simulator:
         self.com = wp.zeros((B, N, 2), dtype=wdt, device=dev)
         self.sums = wp.zeros((B, N, K.N_SUMS), dtype=wdt, device=dev)
         self.quad = wp.zeros((B, N, 3), dtype=wdt, device=dev) if nm.integrator == "area_implicit" else None
+        if self._cpu:  # a step's per-cell results for the CPU kernels' h gather (kernels.CELL_FROZEN, …)
+            self.cell_code = wp.zeros((B, N), dtype=wp.int32, device=dev)
+            self.cell_border = wp.zeros((B, N), dtype=wdt, device=dev)
+        # the h rows of a replica split into this many bands, so that B · bands tasks split evenly over the threads
+        self._bands = self.threads // math.gcd(B, self.threads)
+        self._thread_cmds: dict[tuple[int, int, int], tuple] = {}
         st = np.zeros(B, np.int32) if status is None else np.asarray(status, np.int32)
         fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
         self.status_arr = wp.array(st, dtype=wp.int32, device=dev)
@@ -369,6 +430,8 @@ class Simulator:
             c.status, c.fail_step, c.border_max = self.status_arr, self.fail_step_arr, self.border_max_arr
             c.recentre, c.border_tol = float(nm.recentre), float(nm.border_tol)
             c.area_lo, c.area_hi = float(nm.area_range[0]), float(nm.area_range[1])
+            if self._cpu:
+                c.code, c.border = self.cell_code, self.cell_border
             self._cells_struct = c
         return self._cells_struct
 
@@ -378,6 +441,14 @@ class Simulator:
         with wp.ScopedStream(self.stream, sync_enter=False):
             for k in range(3):
                 self.h[k].zero_()
+        if self._cpu:
+            cur = self._cur
+            BN, cells = self.B * self.N, self._cells()
+            inputs = [self._phi_flat[cur], self.prm, self.cell_seed, self._clock[cur], cells, 0]
+            wp.launch(self._kern["measure"], dim=BN, inputs=inputs, block_dim=1, device=self.device)
+            inputs = [self._phi_flat[cur], self._h_flat[q], self._clock[cur], self._box, 1, 0, cells]
+            wp.launch(self._kern["gather"], dim=self.B, inputs=inputs, block_dim=1, device=self.device)
+            return
         wp.launch_tiled(
             self._kern["measure"],
             dim=(self.B, self.N),
@@ -388,13 +459,37 @@ class Simulator:
             stream=self.stream,
         )
 
+    def _cpu_launches(self, src: int, q: int, part: int = 0, parts: int = 1) -> list[tuple]:
+        """The CPU kernels' launches of a step from φ buffer ``src`` and h buffer ``q``, thread ``part`` of
+        ``parts``'s share: (kernel, dim, inputs) of its cells' update, then of its h tasks' gather."""
+        dst, BN, tasks = 1 - src, self.B * self.N, self.B * self._bands
+        k0, k1 = part * BN // parts, (part + 1) * BN // parts
+        t0, t1 = part * tasks // parts, (part + 1) * tasks // parts
+        cells, clock, hout = self._cells(), self._clock[src], self._h_flat[(q + 1) % 3]
+        head = [self._phi_flat[src], self._h_flat[q], self.prm, self.cell_seed]
+        # the third h buffer, which no kernel of this step reads: scratch rows for the cell kernels
+        tail = [clock, self._box, self._phi_flat[dst], self._clock[dst], cells, k0, self._h_flat[(q + 2) % 3]]
+        if self.quad is None:
+            cell = (self._kern["update"], k1 - k0, [*head, *tail])
+        else:
+            cell = (self._kern["area_step"], k1 - k0, [*head, self.quad, *tail])
+        gather = (self._kern["gather"], t1 - t0, [self._phi_flat[dst], hout, clock, self._box, self._bands, t0, cells])
+        return [cell, gather]
+
     def _step(self) -> None:
         """One step from the current buffers into the next ones, which become current.
 
-        The h buffer two ahead is cleared during the step (the next step scatters into it).
+        CUDA kernels: the h buffer two ahead is cleared during the step (the next step scatters into it);
+        CPU kernels: the gather writes the next h whole.
         """
         src, dst = self._cur, 1 - self._cur
         q = self._hq
+        if self._cpu:
+            for kernel, dim, inputs in self._cpu_launches(src, q):
+                wp.launch(kernel, dim=dim, inputs=inputs, block_dim=1, device=self.device)
+            self._cur = dst
+            self._hq = (q + 1) % 3
+            return
         hin, hout, hzero = (self._h_flat[(q + k) % 3] for k in range(3))
         tail_in = [self._clock[src], self._box]
         tail_out = [hout, hzero, self._clock[dst], self._cells()]
@@ -453,6 +548,11 @@ class Simulator:
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         sizes = {chunk, steps % chunk} - {0}
         cur, hq = self._cur, self._hq
+        if self.threads > 1:  # no graphs: each thread replays its recorded launches
+            for t in range(self.threads):
+                for s in range(6):
+                    self._commands(t, (cur + s) % 2, (hq + s) % 3)
+            return
         for k in sizes:
             for self._cur in (0, 1):
                 for self._hq in (0, 1, 2):
@@ -469,6 +569,9 @@ class Simulator:
             raise ConfigError(f"steps = {steps}: must be ≥ 0")
         if self.step + steps > MAX_STEPS:
             raise ConfigError(f"step counter would pass {MAX_STEPS}")
+        if self.threads > 1:
+            self._advance_threads(steps)
+            return
         if not capture:
             for _ in range(steps):
                 self._step()
@@ -483,6 +586,54 @@ class Simulator:
             self._hq = (self._hq + k) % 3
             self._steps += k
             done += k
+
+    def _commands(self, part: int, cur: int, hq: int) -> tuple:
+        """Thread ``part``'s recorded launches of a step from state (``cur``, ``hq``)."""
+        key = (part, cur, hq)
+        if key not in self._thread_cmds:
+            self._thread_cmds[key] = tuple(
+                wp.launch(k, dim=dim, inputs=inputs, block_dim=1, device=self.device, record_cmd=True)
+                for k, dim, inputs in self._cpu_launches(cur, hq, part, self.threads)
+            )
+        return self._thread_cmds[key]
+
+    def _advance_threads(self, steps: int) -> None:
+        """``steps`` steps on :attr:`threads` threads: each runs its share of a step's cells, all wait, each
+        runs its share of the h gather, all wait.  A Warp CPU launch releases the GIL while it runs, so the
+        threads' kernels run at once (the CPU kernels use no tile storage, which Warp keeps per module)."""
+        P, cur, hq = self.threads, self._cur, self._hq
+        cmds = [[self._commands(t, (cur + s) % 2, (hq + s) % 3) for s in range(6)] for t in range(P)]
+        barrier = threading.Barrier(P)
+        errors: list[BaseException] = []
+
+        def run(t: int) -> None:
+            mine = cmds[t]
+            try:
+                for s in range(steps):
+                    cell, gather = mine[s % 6]
+                    cell.launch()
+                    barrier.wait()
+                    gather.launch()
+                    barrier.wait()
+            except threading.BrokenBarrierError:
+                pass
+            except BaseException as e:  # noqa: B036 - passed on to the caller below, with the others stopped
+                errors.append(e)
+                barrier.abort()
+
+        workers = [threading.Thread(target=run, args=(t,), daemon=True) for t in range(1, P)]
+        for w in workers:
+            w.start()
+        try:
+            run(0)
+        finally:
+            for w in workers:
+                w.join()
+        if errors:
+            raise errors[0]
+        self._cur = (cur + steps) % 2
+        self._hq = (hq + steps) % 3
+        self._steps += steps
 
     def synchronize(self) -> None:
         """Wait until this simulator's queued work is done (its own stream only, where it has one)."""

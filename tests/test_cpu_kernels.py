@@ -1,0 +1,141 @@
+"""The CPU kernels (issue 38) against the CUDA kernels at one lane, and one batch on several threads.
+
+On the CPU, launches of one lane per block run :func:`warp_pf.kernels.step_kernels` ``(cpu=True)``: row
+loops that read φ in place and a separate gather of h by box rows, instead of the CUDA path's staged
+tile and per-site h scatter.  Both walk a cell's sites in the same order and add the same terms in the
+same order (h: cell after cell at every site; the per-cell sums: site after site), so they are asked to
+agree bit for bit, in float h as in fixed-point h — any rounding difference is a change of the
+arithmetic, not reduction order.  The NumPy reference (tests/test_reference.py) and the lanes tier
+(tests/test_lanes.py, whose one-lane runs now use these kernels) check the physics.
+
+Threads: a step's cells, then its h rows (and replicas), are split between threads; each site of h is
+still summed by one thread in cell order and each replica's health folded in cell order, so every
+number is the same at any thread count, float h included.  Timing is the bench's business
+(``python -m warp_pf.bench --device cpu --threads 1 2``), not a test's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from warp_pf import ConfigError, Numerics, Simulator
+from warp_pf import simulator as S
+
+POINTS = [(0.3, 20.0), (2.0, 15.0)]  # fast cells: advection and re-centring act within the runs
+STEPS = 150
+
+
+def _run(precision="float64", integrator="euler", h_sum="float", points=POINTS, steps=STEPS, threads=1, **kw):
+    nm = Numerics(precision=precision, integrator=integrator, h_sum=h_sum)
+    seeds = list(range(8, 8 + len(points)))
+    sim = Simulator.lattice(points, n=3, seeds=seeds, numerics=nm, device="cpu", threads=threads, **kw)
+    assert sim.threads == threads
+    sim.advance(steps)
+    return sim
+
+
+def _state(sim) -> dict:
+    s = sim.state_dict()
+    s["com"] = sim.com.numpy()
+    return {k: v for k, v in s.items() if isinstance(v, np.ndarray) and v.dtype != object and k != "meta"}
+
+
+def _assert_bitwise(a: dict, b: dict, what: str) -> None:
+    for k in a:
+        assert np.array_equal(a[k], b[k]), f"{what}: {k} differs"
+
+
+def _cuda_kernels_one_lane(monkeypatch, **kw):
+    with monkeypatch.context() as m:
+        m.setattr(S, "CPU_KERNELS", False)
+        sim = _run(**kw)
+        assert not sim._cpu
+        return _state(sim)
+
+
+FAST = [("float64", "euler", "float"), ("float32", "area_implicit", "fixed")]
+SLOW = [
+    ("float32", "euler", "float"),
+    ("float64", "euler", "fixed"),
+    ("float64", "area_implicit", "float"),
+    ("float32", "area_implicit", "float"),
+]
+
+
+@pytest.mark.parametrize("precision,integrator,h_sum", FAST + [pytest.param(*c, marks=pytest.mark.slow) for c in SLOW])
+def test_cpu_kernels_give_the_cuda_kernels_bits_at_one_lane(monkeypatch, precision, integrator, h_sum):
+    sim = _run(precision, integrator, h_sum)
+    assert sim._cpu
+    _assert_bitwise(_state(sim), _cuda_kernels_one_lane(monkeypatch, precision=precision, integrator=integrator,
+                                                         h_sum=h_sum), "CPU against CUDA kernels")  # fmt: skip
+
+
+def test_a_blow_up_stops_its_replica_at_the_same_step_as_with_the_cuda_kernels(monkeypatch):
+    # d = 0.005 is past forward Euler's local bound (forced): the middle replica fails, is frozen from the next
+    # step on, and its neighbours run on; the health folding of the CPU gather gives the CUDA atomics' result
+    pts = [(0.5, 1.0), (0.005, 1.0), (0.5, 1.0)]
+    sim = _run("float32", points=pts, steps=300, force=True)
+    assert list(sim.status) == ["ok", sim.status[1], "ok"] and sim.status[1] != "ok"
+    assert 0 < sim.fail_step[1] < 300
+    ref = _cuda_kernels_one_lane(monkeypatch, precision="float32", points=pts, steps=300, force=True)
+    _assert_bitwise(_state(sim), ref, "blow-up")
+
+
+@pytest.mark.parametrize(
+    "B,threads,h_sum",
+    [
+        (1, 2, "fixed"),  # one replica: the cells split, the h rows in two bands
+        (1, 2, "float"),  # float h too: a site is still summed by one thread, in cell order
+        (3, 2, "float"),  # replicas and cells split unevenly, two bands per replica
+        pytest.param(2, 3, "fixed", marks=pytest.mark.slow),  # more threads than replicas, three bands
+    ],
+)
+def test_threads_give_the_bits_of_one_thread(B, threads, h_sum):
+    pts = [(0.3, 20.0), (2.0, 15.0), (1.0, 10.0)][:B]
+    one = _state(_run(h_sum=h_sum, points=pts))
+    many = _run(h_sum=h_sum, points=pts, threads=threads)
+    assert many._bands * B % threads == 0  # the gather's tasks split evenly
+    _assert_bitwise(one, _state(many), f"B = {B}, {threads} threads")
+
+
+def test_threads_stop_a_blow_up_as_one_thread_does():
+    # the failing replica's cells are split between the threads: its health is folded once, in cell order
+    pts = [(0.5, 1.0), (0.005, 1.0)]
+    one = _run("float32", points=pts, steps=300, force=True)
+    many = _run("float32", points=pts, steps=300, force=True, threads=2)
+    assert many.status[1] != "ok" and list(many.fail_step) == list(one.fail_step)
+    _assert_bitwise(_state(one), _state(many), "blow-up on 2 threads")
+    frozen = many.fields()[0][1].copy()
+    many.advance(10)
+    np.testing.assert_array_equal(frozen, many.fields()[0][1])  # a stopped replica stays frozen
+
+
+def test_a_checkpoint_of_a_threaded_run_resumes_on_one_thread_bit_for_bit(tmp_path):
+    full = _run(h_sum="float", points=POINTS[:1], steps=100)
+    full.advance(100)
+    part = _run(h_sum="float", points=POINTS[:1], steps=100, threads=2)
+    part.save_checkpoint(tmp_path / "c.npz")
+    res = Simulator.load_checkpoint(tmp_path / "c.npz", device="cpu", threads=1)
+    res.advance(100)
+    _assert_bitwise(_state(full), _state(res), "resumed")
+
+
+def test_the_thread_rules(monkeypatch):
+    monkeypatch.delenv(S.CPU_THREADS_ENV, raising=False)
+    assert S.resolve_threads("cpu", 1) == 1  # default: one thread
+    assert S.resolve_threads("cpu", 1, 3) == 3 and S.resolve_threads("cpu", 1, "auto") == S.cpu_cores()
+    monkeypatch.setenv(S.CPU_THREADS_ENV, "2")
+    assert S.resolve_threads("cpu", 1) == 2
+    # the CUDA kernels' scatter is not thread-safe: one thread with cooperative CPU blocks and on CUDA
+    assert S.resolve_threads("cpu", 128) == 1 and S.resolve_threads("cuda:0", 128) == 1
+    with pytest.raises(ConfigError, match="several threads run only the CPU kernels"):
+        S.resolve_threads("cpu", 128, 2)
+    monkeypatch.setenv(S.CPU_THREADS_ENV, "many")
+    with pytest.raises(ConfigError, match="WARP_PF_CPU_THREADS = 'many'"):
+        S.resolve_threads("cpu", 1)
+    with pytest.raises(ConfigError, match="threads = 0"):
+        S.resolve_threads("cpu", 1, 0)
+    # never more threads than cells
+    monkeypatch.setenv(S.CPU_THREADS_ENV, "64")
+    assert Simulator.lattice([(1.0, 0.0)], n=3, device="cpu").threads == 9
