@@ -23,13 +23,16 @@ def test_rate_counts_every_cell_site_of_the_timed_steps(device, integrator):
     extra = per_step - (2 if integrator == "euler" else 5) * phi_pass
     assert 0 < extra < phi_pass
     assert r["status_ok"]
+    # the profile sees the update kernel(s) and they take time
+    prof = r["kernel_ms_per_step"]
+    names = " ".join(prof)
+    assert ("update_cells" in names) == (integrator == "euler")
     if device.startswith("cuda"):
-        # the profile sees the update kernel(s) and they take device time
-        names = " ".join(r["kernel_ms_per_step"])
-        assert ("update_cells" in names) == (integrator == "euler")
-        assert all(ms > 0 for ms in r["kernel_ms_per_step"].values())
-    else:
-        assert r["kernel_ms_per_step"] == {}
+        assert all(ms > 0 for ms in prof.values())
+    else:  # the CPU kernels: a cell kernel and the h gather, and what issuing them from Python costs
+        assert ("area_step_cells" in names) == (integrator == "area_implicit") and "gather_h" in names
+        assert all(ms > 0 for name, ms in prof.items() if name != "python overhead")
+        assert "python overhead" in prof
 
 
 def test_cli_writes_one_row_per_configuration(tmp_path, capsys):
@@ -40,7 +43,21 @@ def test_cli_writes_one_row_per_configuration(tmp_path, capsys):
     rows = json.loads(out.read_text())
     assert [(r["B"], r["h_sum"]) for r in rows] == [(1, "float"), (2, "float"), (1, "fixed"), (2, "fixed")]
     assert all(0 < r["bandwidth_fraction"] < 1 for r in rows)
-    assert "site-upd/s" in capsys.readouterr().out
+    # per core and per copied byte: the CPU rows' machine-independent rate
+    assert all(r["threads"] == 1 and r["updates_per_copied_byte"] == r["site_updates_per_s"] / r["copy_bytes_per_s"]
+               for r in rows)  # fmt: skip
+    out = capsys.readouterr().out
+    assert "site-upd/s" in out and "upd/B/core" in out
+
+
+def test_cli_times_a_batch_on_several_threads(tmp_path):
+    out = tmp_path / "rows.json"
+    assert bench.main(["--device", "cpu", "--B", "1", "--n", "3", "--steps", "3", "--relax", "2", "--threads", "1", "2",
+                       "--json", str(out)]) == 0  # fmt: skip
+    rows = json.loads(out.read_text())
+    assert [r["threads"] for r in rows] == [1, 2] and all(r["status_ok"] for r in rows)
+    for r in rows:
+        assert r["site_updates_per_s_per_core"] == pytest.approx(r["site_updates_per_s"] / r["threads"], rel=1e-12)
 
 
 def test_concurrent_batches_are_timed_together_and_counted_whole(device):

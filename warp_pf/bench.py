@@ -9,6 +9,14 @@ field (B·Ly·Lx, read + zero + scatter) is small next to B·N·L².  ``--h-sum 
 also times the int64 fixed-point h (``numerics.h_sum = "fixed"``, bitwise reproducible runs).
 ``--concurrent 1 2 4`` times k batches of B replicas advanced in turns, each on its own CUDA
 stream (``run.concurrent``, :mod:`warp_pf.turns`); the rate counts the cells of all k.
+
+On the CPU every row also gives the rate per core (``--threads 1 2``: one batch's steps on that many
+threads, ``Simulator(threads=…)``) and that rate over the copy bandwidth of the same run: cell-site
+updates per copied byte, a machine-independent measure of the step's efficiency (the authors' C
+program, single-threaded double precision, reaches ≈ 6.2e-3 per byte on the 2-core machine of
+docs/performance.md).  ``--profile`` on the CPU gives each kernel's time per step (each launch
+replayed alone) and the Python cost of issuing a step's launches one by one (uncaptured against
+captured steps).
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections import defaultdict
 
 import numpy as np
 import warp as wp
@@ -54,6 +63,45 @@ def profile_kernels(sim: Simulator, steps: int = 20) -> dict[str, float]:
     return out
 
 
+def profile_cpu(sim: Simulator, steps: int = 20) -> dict[str, float]:
+    """Per-kernel time [ms per step] of CPU steps, and ``python overhead`` (issuing a step's launches one by
+    one from Python, less the same steps replayed from a captured graph) and ``threads overhead`` (a
+    threaded step, less its kernels' time over the threads).  Leaves the simulator's state advanced
+    (and its cells' finish replayed: the state is for timing only afterwards)."""
+    sim.prepare(steps, steps)
+    t = time.perf_counter()
+    sim.advance(steps, chunk=steps)
+    graph = (time.perf_counter() - t) / steps
+    out: dict[str, float] = {}
+    if sim.threads == 1:
+        t = time.perf_counter()
+        sim.advance(steps, capture=False)
+        out["python overhead"] = 1e3 * ((time.perf_counter() - t) / steps - graph)
+    # each kernel of one step (every thread's share), recorded once and replayed alone
+    if sim._cpu:
+        P = sim.threads
+        shares = [x for t in range(P) for x in sim._cpu_launches(sim._cur, sim._hq, t, P)]
+        calls = [wp.launch(k, dim=d, inputs=i, block_dim=1, device="cpu", record_cmd=True) for k, d, i in shares]
+    else:  # the CUDA kernels on the CPU: record what a step launches
+        calls = []
+        tiled = wp.launch_tiled
+        wp.launch_tiled = lambda *a, **k: calls.append(tiled(*a, **k, record_cmd=True))
+        try:
+            sim.advance(1, capture=False)
+        finally:
+            wp.launch_tiled = tiled
+    per: dict[str, float] = defaultdict(float)
+    for cmd in calls:
+        t = time.perf_counter()
+        for _ in range(steps):
+            cmd.launch()
+        per[cmd.kernel.key] += 1e3 * (time.perf_counter() - t) / steps
+    out.update(per)
+    if sim.threads > 1:
+        out["threads overhead"] = 1e3 * graph - sum(per.values()) / sim.threads
+    return out
+
+
 def bench_one(
     B: int,
     n: int,
@@ -66,6 +114,7 @@ def bench_one(
     profile: bool = False,
     h_sum: str = "float",
     concurrent: int = 1,
+    threads: int = 1,
 ) -> dict:
     nm = Numerics(precision=precision, integrator=integrator, h_sum=h_sum)
     pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
@@ -78,13 +127,18 @@ def bench_one(
             device=device,
             block_dim=block_dim,
             stream=concurrent > 1,
+            threads=threads if device == "cpu" else None,
         )
         for k in range(concurrent)
     ]
     chunk = min(steps, 100)
     for sim in sims:
         sim.relax(relax)
-        sim.advance(chunk, chunk=chunk)  # capture + warm-up
+        sim.advance(chunk, chunk=chunk)  # compilation + warm-up
+        # every graph the timed steps replay, captured before the clock starts: a capture records each launch
+        # from Python (CPU, N = 100: ≈ 130 ms a graph of 100 steps, half of it the gc.collect before it), which
+        # at --steps 200 would add more than a step's time to each step
+        sim.prepare(steps, chunk)
         sim.synchronize()
     sim = sims[0]
     wp.synchronize_device(sim.device)
@@ -93,7 +147,10 @@ def bench_one(
     interleave([lambda s=s: s.advancing(steps, chunk) for s in sims], concurrent)
     wp.synchronize_device(sim.device)
     dt = time.perf_counter() - t
-    kernels = profile_kernels(sim) if profile and concurrent == 1 and sim.device.startswith("cuda") else {}
+    ok = all(bool(np.all(s.status == "ok")) for s in sims)
+    kernels = {}
+    if profile and concurrent == 1:
+        kernels = profile_kernels(sim) if sim.device.startswith("cuda") else profile_cpu(sim)
     sites = concurrent * B * sim.N * sim.L**2
     rate = sites * steps / dt
     itemsize = np.dtype(nm.np_dtype).itemsize
@@ -112,12 +169,13 @@ def bench_one(
         "h_sum": h_sum,
         "concurrent": concurrent,
         "block_dim": sim.block_dim,
+        "threads": sim.threads,
         "steps": steps,
         "seconds": dt,
         "steps_per_s": steps / dt,
         "site_updates_per_s": rate,
         "implied_bytes_per_s": bytes_per_step * steps / dt,
-        "status_ok": all(bool(np.all(s.status == "ok")) for s in sims),
+        "status_ok": ok,
         "kernel_ms_per_step": kernels,
     }
 
@@ -143,7 +201,10 @@ def main(argv=None) -> int:
     p.add_argument(
         "--concurrent", type=int, nargs="+", default=[1], help="batches of B advanced at once in turns (run.concurrent)"
     )
-    p.add_argument("--profile", action="store_true", help="CUDA: also print device time per kernel (--concurrent 1)")
+    p.add_argument(
+        "--threads", type=int, nargs="+", default=[1], help="CPU: threads one batch's steps run on (Simulator threads)"
+    )
+    p.add_argument("--profile", action="store_true", help="also print the time per kernel (--concurrent 1)")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
     device = resolve_device(a.device)
@@ -158,28 +219,38 @@ def main(argv=None) -> int:
     hdr = f"{'B':>5} {'k':>2} {'N':>5} {'prec':>8} {'integrator':>13} {'h_sum':>5} {'blk':>4} {'steps/s':>9}"
     hdr += f" {'site-upd/s':>11}"
     hdr += f" {'GB/s':>7} {'%copy':>6}"
+    cpu = device == "cpu"
+    if cpu:  # per core, and per byte of the copy bandwidth above
+        hdr += f" {'thr':>3} {'upd/s/core':>10} {'upd/B/core':>10}"
     print(hdr)
     configs = [(i, p, h, bd) for i in a.integrator for p in a.precision for h in a.h_sum for bd in a.block_dim]
-    runs = [(c, B, k) for c in configs for B in a.B for k in a.concurrent]
+    threads = a.threads if cpu else [1]
+    runs = [(c, B, k, th) for c in configs for B in a.B for k in a.concurrent for th in threads]
     L = Numerics().L
     rate = None  # site updates per second of the last row: the next row's estimate
-    for i, ((integ, prec, hs, bd), B, k) in enumerate(runs):
+    for i, ((integ, prec, hs, bd), B, k, th) in enumerate(runs):
         # every step the row runs: relaxation, capture and warm-up chunk, timed steps
         work = k * B * a.n**2 * L**2 * (relax + min(steps, 100) + steps)
         eta = f"≈ {work / rate:.0f} s at the last row's rate" if rate else "the first row (with compilation)"
-        print(f"[row {i + 1}/{len(runs)}] B = {B}, k = {k}, {prec}, {integ}, h {hs}, block {bd}: {eta}",
+        print(f"[row {i + 1}/{len(runs)}] B = {B}, k = {k}, {prec}, {integ}, h {hs}, block {bd}, threads {th}: {eta}",
               file=sys.stderr, flush=True)  # fmt: skip
-        r = bench_one(B, a.n, device, prec, steps, bd, relax, integ, a.profile, hs, k)
+        r = bench_one(B, a.n, device, prec, steps, bd, relax, integ, a.profile, hs, k, th)
         rate = r["site_updates_per_s"]
         r["copy_bytes_per_s"] = bw
         r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
+        r["site_updates_per_s_per_core"] = rate / r["threads"]
+        r["updates_per_copied_byte"] = r["site_updates_per_s_per_core"] / bw  # per core
         rows.append(r)
-        print(
+        line = (
             f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
             f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
-            f"{100 * r['bandwidth_fraction']:>5.1f}%",
-            flush=True,
+            f"{100 * r['bandwidth_fraction']:>5.1f}%"
         )
+        if cpu:
+            line += (
+                f" {r['threads']:>3} {r['site_updates_per_s_per_core']:>10.3e} {r['updates_per_copied_byte']:>10.2e}"
+            )
+        print(line, flush=True)
         for name, ms in r["kernel_ms_per_step"].items():
             print(f"      {name:<40} {ms:9.4f} ms/step")
     if a.json:
