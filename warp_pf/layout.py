@@ -15,9 +15,10 @@ HELD_RINGS = 2
 PAD = 4  # zero margin around each stored subdomain: the largest re-centring shift applied in one step
 H_BUFFERS = 3  # h rotates through three buffers (a step reads one, scatters into the next, clears the third)
 PHI_BUFFERS = 2
-# per cell: offset, shift (2 int32 each), seed; com (2), the area sum, theta, area-implicit quad (3), and a
-# share of the per-replica parameters, counted at 8 B each (float64 at most)
-CELL_BYTES = 4 * 5 + 8 * 8
+# per cell: offset, shift (2 int32 each), seed, the CPU kernels' health code; com (2), the area sum, theta,
+# area-implicit quad (3), the CPU kernels' border maximum, and a share of the per-replica parameters, counted
+# at 8 B each (float64 at most)
+CELL_BYTES = 4 * 6 + 8 * 9
 
 
 def padded_side(L: int) -> int:
