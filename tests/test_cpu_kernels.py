@@ -139,3 +139,19 @@ def test_the_thread_rules(monkeypatch):
     # never more threads than cells
     monkeypatch.setenv(S.CPU_THREADS_ENV, "64")
     assert Simulator.lattice([(1.0, 0.0)], n=3, device="cpu").threads == 9
+
+
+def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller():
+    sim = _run(points=POINTS[:1], steps=2, threads=2)
+    sim.prepare(10)
+
+    class Fails:
+        def launch(self):
+            raise RuntimeError("planted")
+
+    key = next(k for k in sim._thread_cmds if k[0] == 1)  # thread 1's launches of one state
+    sim._thread_cmds[key] = (Fails(), Fails())
+    step = sim.step
+    with pytest.raises(RuntimeError, match="planted"):
+        sim.advance(10)  # the other thread waits at a barrier that is broken, not forever
+    assert sim.step == step  # the steps were not counted as done

@@ -138,6 +138,46 @@ def resolve_threads(device: str, block_dim: int, threads: int | str | None = Non
     return p
 
 
+class _Barrier:
+    """A barrier of ``parties`` threads on plain locks, each thread waiting on a lock of its own that the last
+    to arrive releases: native lock waits (which release the GIL), none of ``threading.Barrier``'s
+    condition variable (a lock made, queued and notified per wait).  :meth:`abort` wakes every waiter
+    with :class:`threading.BrokenBarrierError`, as ``threading.Barrier`` does."""
+
+    def __init__(self, parties: int):
+        self.parties = parties
+        self.count = 0
+        self.broken = False
+        self.mutex = threading.Lock()
+        self.gates = [threading.Lock() for _ in range(parties)]
+        for g in self.gates:
+            g.acquire()
+
+    def wait(self, me: int) -> None:
+        with self.mutex:
+            if self.broken:
+                raise threading.BrokenBarrierError
+            self.count += 1
+            last = self.count == self.parties
+            if last:
+                self.count = 0
+                for t, g in enumerate(self.gates):
+                    if t != me:
+                        g.release()
+        if not last:
+            self.gates[me].acquire()
+            if self.broken:
+                raise threading.BrokenBarrierError
+
+    def abort(self) -> None:
+        with self.mutex:
+            if not self.broken:
+                self.broken = True
+                for g in self.gates:
+                    if g.locked():
+                        g.release()
+
+
 def cpu_blocks() -> bool:
     """Whether CPU launches run CUDA's block semantics (cooperative fibers, Warp ≥ 1.18)."""
     return bool(wp.config.enable_cpu_blocks)
@@ -603,7 +643,7 @@ class Simulator:
         threads' kernels run at once (the CPU kernels use no tile storage, which Warp keeps per module)."""
         P, cur, hq = self.threads, self._cur, self._hq
         cmds = [[self._commands(t, (cur + s) % 2, (hq + s) % 3) for s in range(6)] for t in range(P)]
-        barrier = threading.Barrier(P)
+        barrier = _Barrier(P)
         errors: list[BaseException] = []
 
         def run(t: int) -> None:
@@ -612,9 +652,9 @@ class Simulator:
                 for s in range(steps):
                     cell, gather = mine[s % 6]
                     cell.launch()
-                    barrier.wait()
+                    barrier.wait(t)
                     gather.launch()
-                    barrier.wait()
+                    barrier.wait(t)
             except threading.BrokenBarrierError:
                 pass
             except BaseException as e:  # noqa: B036 - passed on to the caller below, with the others stopped
