@@ -13,6 +13,9 @@ only, never on the CLI.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Protocol
 
@@ -20,6 +23,7 @@ from .batch import BatchResult, batch_turns, run_batch
 from .config import Sweep, reload
 from .progress import Progress
 from .resources import run_processes
+from .simulator import CPU_THREADS_ENV
 from .turns import interleave
 
 
@@ -33,10 +37,27 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
+@contextmanager
+def every_core(device: str) -> Iterator[None]:
+    """On the CPU, simulators made here run their steps on every core they have work for
+    (``WARP_PF_CPU_THREADS = auto``, :func:`warp_pf.simulator.resolve_threads`), unless the variable is
+    set already: batches run in this process one at a time, so one batch may take them all.  The
+    threads give the one-thread results bit for bit."""
+    if device != "cpu" or CPU_THREADS_ENV in os.environ:
+        yield
+        return
+    os.environ[CPU_THREADS_ENV] = "auto"
+    try:
+        yield
+    finally:
+        os.environ.pop(CPU_THREADS_ENV, None)
+
+
 class LocalExecutor:
     """Batches in this process, each with a progress bar: one after the other, or with
     ``run.concurrent = k`` up to k at once in turns (:func:`warp_pf.turns.interleave`), each on a
-    CUDA stream of its own, so batches too small to fill the card share it."""
+    CUDA stream of its own, so batches too small to fill the card share it.  On the CPU a batch's
+    steps run on every core (:func:`every_core`)."""
 
     def __init__(self, concurrent: int = 1):
         self.concurrent = int(concurrent)
@@ -70,7 +91,8 @@ class LocalExecutor:
 
             return turns
 
-        return interleave([task(b) for b in batches], k)
+        with every_core(device):
+            return interleave([task(b) for b in batches], k)
 
 
 def _batch_in_process(raw: dict, spec, out: str, deadline: float | None, n_batches: int) -> BatchResult:
