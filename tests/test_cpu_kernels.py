@@ -116,7 +116,7 @@ def test_a_checkpoint_of_a_threaded_run_resumes_on_one_thread_bit_for_bit(tmp_pa
     full.advance(100)
     part = _run(h_sum="float", points=POINTS[:1], steps=100, threads=2)
     part.save_checkpoint(tmp_path / "c.npz")
-    res = Simulator.load_checkpoint(tmp_path / "c.npz", device="cpu", threads=1)
+    res = Simulator.from_checkpoint(tmp_path / "c.npz", device="cpu", threads=1)
     res.advance(100)
     _assert_bitwise(_state(full), _state(res), "resumed")
 

@@ -19,10 +19,11 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Protocol
 
-from .batch import BatchResult, batch_turns, run_batch
+from .batch import batch_turns, run_batch
 from .config import Sweep, reload
 from .progress import Progress
 from .resources import run_processes
+from .rows import BatchResult
 from .simulator import CPU_THREADS_ENV
 from .turns import interleave
 

@@ -44,25 +44,23 @@ import pandas as pd
 
 from . import config as C
 from ._version import add_version
-from .batch import (  # noqa: F401  (TIMING_COLUMNS: public)
-    STOP_RESERVE,
-    TIMING_COLUMNS,
-    BatchPaths,
-    BatchResult,
-    read_table,
-)
+from .batch import STOP_RESERVE
 from .config import Sweep
 from .cost_model import rate_model, shard_table, shards_for, time_estimate
 from .describe import columns_markdown, config_markdown
 from .executors import make_executor
 from .files import atomic_write_json
+from .finished import read_table
 from .h5md import h5md_manifest
 from .identity import BatchSpec, code_version, manifest, provenance
 from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
+from .reports.figures import draw_phase_diagram
 from .resources import check_resources, existing_ancestor
-from .simulator import resolve_device
+from .results import ResultsDir
+from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
+from .warp_runtime import resolve_device
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
@@ -204,21 +202,22 @@ def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
         return False
 
     rel = lambda p: str(p.relative_to(out))  # noqa: E731
-    for f in sorted(out.glob("tables/batch_*.json")):
+    rd = ResultsDir(out)
+    for f in rd.table_files():
         try:
             man = json.loads(f.read_text())["manifest"]
         except (OSError, ValueError, KeyError, TypeError):
             continue
         if check(rel(f), man):
             mine.add(int(man["batch"]))
-    for f in sorted(out.glob("tables/replicas_batch_*.csv")):
+    for f in rd.legacy_table_files():
         foreign.append(f"{rel(f)} (written by an older warp_pf, without a manifest)")
-    for f in sorted(out.glob("batches/batch_*/manifest.json")):
+    for f in rd.running_manifests():
         try:
             check(rel(f.parent), json.loads(f.read_text()))
         except (OSError, ValueError):
             continue
-    for f in sorted(out.glob("trajectories/batch_*.h5")):
+    for f in rd.trajectory_files():
         try:
             check(rel(f), h5md_manifest(f)["manifest"])
         except ValueError as e:
@@ -314,7 +313,7 @@ def prepare_results_dir(out: Path, cfg: Sweep, new_run: bool, lock: ResultsLock,
         lock.release()
         print(f"moved the previous run to {aside}", file=sys.stderr)
         return new
-    for tmp in [*out.glob(".*.tmp"), *out.glob("tables/.*.tmp"), *out.glob("trajectories/.*.tmp")]:
+    for tmp in ResultsDir(out).temporary_files():
         tmp.unlink(missing_ok=True)  # writes a kill interrupted
     return lock
 
@@ -429,6 +428,8 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         results = executor.run(cfg, batches, out, device, deadline)
         relabel_problems: list[str] = []
         points = finish(cfg, out, batches, relabel_problems)
+        if cfg.analysis.figure and len(points):
+            draw_phase_diagram(points, out / "figures", sweep=cfg)
         results = [*results, *(BatchResult(-1, "relabel", problem=p) for p in relabel_problems)]
     except KeyboardInterrupt as e:
         term = isinstance(e, Terminated)
@@ -477,7 +478,7 @@ def report(cfg: Sweep, out: Path, batches: list[BatchSpec], results: list[BatchR
     missing = []
     for b in batches:
         try:
-            read_table(BatchPaths(out, b.id).table, manifest(cfg, b))
+            read_table(ResultsDir(out).batch(b.id).table, manifest(cfg, b))
         except (ValueError, FileNotFoundError):
             missing.append(b.id)
     failed = points[points["n_ok"] == 0] if len(points) else points
