@@ -155,3 +155,33 @@ def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller():
     with pytest.raises(RuntimeError, match="planted"):
         sim.advance(10)  # the other thread waits at a barrier that is broken, not forever
     assert sim.step == step  # the steps were not counted as done
+
+
+@pytest.mark.parametrize("kind", ["_LockBarrier", "_PthreadBarrier"])
+def test_the_barriers_hold_threads_in_step_and_let_them_go_when_one_stops(kind):
+    import threading
+
+    cls = getattr(S, kind)
+    if kind == "_PthreadBarrier" and not cls.available():
+        pytest.skip("no pthread_barrier_wait in this C library")
+    bar, arrived, late = cls(3), [0, 0, 0], []
+
+    def run(t):
+        for i in range(1, 201):
+            arrived[t] = i
+            if not bar.wait(t):
+                return
+            if min(arrived) < i:  # someone let through before every thread reached this meeting
+                late.append((t, i))
+            if t == 2 and i == 150:
+                bar.abort(t)
+                return
+
+    threads = [threading.Thread(target=run, args=(t,)) for t in range(1, 3)]
+    for th in threads:
+        th.start()
+    run(0)
+    for th in threads:
+        th.join(timeout=10)
+    assert not any(th.is_alive() for th in threads)  # nobody left waiting once one stopped
+    assert not late and arrived[2] == 150 and set(arrived[:2]) <= {150, 151}  # the others stop at the next meeting

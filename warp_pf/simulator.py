@@ -16,6 +16,8 @@ Example
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import json
 import math
@@ -116,11 +118,11 @@ def resolve_threads(device: str, block_dim: int, threads: int | str | None = Non
     return p
 
 
-class _Barrier:
+class _LockBarrier:
     """A barrier of ``parties`` threads on plain locks, each thread waiting on a lock of its own that the last
-    to arrive releases: native lock waits (which release the GIL), none of ``threading.Barrier``'s
-    condition variable (a lock made, queued and notified per wait).  :meth:`abort` wakes every waiter
-    with :class:`threading.BrokenBarrierError`, as ``threading.Barrier`` does."""
+    to arrive releases: native lock waits, none of ``threading.Barrier``'s condition variable (a lock made,
+    queued and notified per wait).  :meth:`wait` returns False once the barrier is broken
+    (:meth:`abort`), whoever waits."""
 
     def __init__(self, parties: int):
         self.parties = parties
@@ -131,10 +133,10 @@ class _Barrier:
         for g in self.gates:
             g.acquire()
 
-    def wait(self, me: int) -> None:
+    def wait(self, me: int) -> bool:
         with self.mutex:
             if self.broken:
-                raise threading.BrokenBarrierError
+                return False
             self.count += 1
             last = self.count == self.parties
             if last:
@@ -144,16 +146,66 @@ class _Barrier:
                         g.release()
         if not last:
             self.gates[me].acquire()
-            if self.broken:
-                raise threading.BrokenBarrierError
+        return not self.broken
 
-    def abort(self) -> None:
+    def abort(self, me: int) -> None:
+        """Break the barrier: every thread waiting now or later goes on, and :meth:`wait` says so."""
         with self.mutex:
             if not self.broken:
                 self.broken = True
                 for g in self.gates:
                     if g.locked():
                         g.release()
+
+
+class _PthreadBarrier:
+    """A POSIX barrier (glibc's ``pthread_barrier_wait`` through ctypes, which releases the GIL): a thread
+    woken in native code, no Python lock on the way (≈ half the cost of :class:`_LockBarrier` a meeting
+    here).  A POSIX barrier cannot be broken, so :meth:`abort` names the meeting after which every thread
+    stops — the next one of the thread that stops, which arrives there once more for itself: every thread
+    meets at the same points, passes that meeting and then sees it."""
+
+    _libc = None
+
+    def __init__(self, parties: int):
+        self.met = [0] * parties  # meetings each thread has come to
+        self.stop_after: int | None = None
+        self.buf = ctypes.create_string_buffer(128)  # a pthread_barrier_t (32 B on x86-64 glibc), room to spare
+        if self._lib().pthread_barrier_init(self.buf, None, ctypes.c_uint(parties)) != 0:
+            raise OSError("pthread_barrier_init failed")
+
+    @classmethod
+    def _lib(cls):
+        if cls._libc is None:
+            cls._libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return cls._libc
+
+    @classmethod
+    def available(cls) -> bool:
+        try:
+            return hasattr(cls._lib(), "pthread_barrier_wait")
+        except OSError:
+            return False
+
+    def wait(self, me: int) -> bool:
+        self.met[me] += 1
+        self._libc.pthread_barrier_wait(self.buf)
+        return self.stop_after is None or self.met[me] < self.stop_after
+
+    def abort(self, me: int) -> None:
+        if self.stop_after is None:
+            self.stop_after = self.met[me] + 1
+        self.met[me] += 1
+        self._libc.pthread_barrier_wait(self.buf)
+
+    def __del__(self):
+        if self._libc is not None:
+            self._libc.pthread_barrier_destroy(self.buf)
+
+
+def _barrier(parties: int):
+    """The threads' meeting point: a POSIX barrier where the C library has one, else one of locks."""
+    return _PthreadBarrier(parties) if _PthreadBarrier.available() else _LockBarrier(parties)
 
 
 def cell_seeds(seed: int, n_cells: int) -> np.ndarray:
@@ -668,10 +720,12 @@ class Simulator:
     def _advance_threads(self, steps: int) -> None:
         """``steps`` steps on :attr:`threads` threads: each runs its share of a step's cells, all wait, each
         runs its share of the h gather, all wait.  A Warp CPU launch releases the GIL while it runs, so the
-        threads' kernels run at once (the CPU kernels use no tile storage, which Warp keeps per module)."""
+        threads' kernels run at once (the CPU kernels use no tile storage, which Warp keeps per module).  An error
+        on one thread (or Ctrl-C on the caller's) breaks the barrier: the others stop at their next meeting
+        and the error reaches the caller, the steps not counted."""
         P, cur, hq = self.threads, self._cur, self._hq
         cmds = [[self._commands(t, (cur + s) % 2, (hq + s) % 3) for s in range(6)] for t in range(P)]
-        barrier = _Barrier(P)
+        barrier = _barrier(P)
         errors: list[BaseException] = []
 
         def run(t: int) -> None:
@@ -680,14 +734,14 @@ class Simulator:
                 for s in range(steps):
                     cell, gather = mine[s % 6]
                     cell.launch()
-                    barrier.wait(t)
+                    if not barrier.wait(t):
+                        return
                     gather.launch()
-                    barrier.wait(t)
-            except threading.BrokenBarrierError:
-                pass
+                    if not barrier.wait(t):
+                        return
             except BaseException as e:  # noqa: B036 - passed on to the caller below, with the others stopped
                 errors.append(e)
-                barrier.abort()
+                barrier.abort(t)
 
         workers = [threading.Thread(target=run, args=(t,), daemon=True) for t in range(1, P)]
         for w in workers:
