@@ -37,18 +37,22 @@ from .turns import interleave
 from .warp_runtime import resolve_device
 
 
-def copy_bandwidth(device: str, nbytes: int = 1 << 30, reps: int = 10) -> float:
-    """Device-to-device copy rate [bytes/s], counting bytes read plus bytes written."""
+def copy_bandwidth(device: str, nbytes: int = 1 << 30, reps: int = 10, trials: int = 1) -> float:
+    """Device-to-device copy rate [bytes/s], counting bytes read plus bytes written: the fastest of
+    ``trials`` timings of ``reps`` copies (other work on the machine only slows a copy down)."""
     n = nbytes // 4
     a = wp.zeros(n, dtype=wp.float32, device=device)
     b = wp.empty(n, dtype=wp.float32, device=device)
     wp.copy(b, a)
     wp.synchronize_device(device)
-    t = time.perf_counter()
-    for _ in range(reps):
-        wp.copy(b, a)
-    wp.synchronize_device(device)
-    return 2.0 * n * 4 * reps / (time.perf_counter() - t)
+    best = 0.0
+    for _ in range(trials):
+        t = time.perf_counter()
+        for _ in range(reps):
+            wp.copy(b, a)
+        wp.synchronize_device(device)
+        best = max(best, 2.0 * n * 4 * reps / (time.perf_counter() - t))
+    return best
 
 
 def profile_kernels(sim: Simulator, steps: int = 20) -> dict[str, float]:
@@ -214,7 +218,9 @@ def main(argv=None) -> int:
     # minutes (the rate of a step does not depend on how relaxed the monolayer is; subnormals are flushed)
     steps = a.steps or (2000 if cuda else 10)
     relax = a.relax if a.relax is not None else (200 if cuda else 10)
-    bw = copy_bandwidth(device, 1 << 30 if device.startswith("cuda") else 1 << 26, 10 if device != "cpu" else 3)
+    # on the CPU the fastest of five (a shared machine's copies ranged 9–16 GB/s in one session; the ratio
+    # upd/B/core divides by it)
+    bw = copy_bandwidth(device, 1 << 30, 10) if cuda else copy_bandwidth(device, 1 << 26, 3, trials=5)
     print(f"device {device} ({wp.get_device(device).name}); copy bandwidth {bw / 1e9:.0f} GB/s (read + write)")
     rows = []
     hdr = f"{'B':>5} {'k':>2} {'N':>5} {'prec':>8} {'integrator':>13} {'h_sum':>5} {'blk':>4} {'steps/s':>9}"
