@@ -57,28 +57,13 @@ from .params import ConfigError
 from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
 from .reports.figures import draw_phase_diagram
 from .resources import check_resources, existing_ancestor
-from .results import ResultsDir
+from .results import RESULTS_DIR_PATHS, ResultsDir, first_foreign
 from .rows import TIMING_COLUMNS, BatchResult  # noqa: F401  (TIMING_COLUMNS: public)
 from .tables import finish
 from .warp_runtime import resolve_device
 
 EXIT_OK, EXIT_ERROR, EXIT_REFUSED, EXIT_INCOMPLETE, EXIT_STOPPED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
-
-# entries that mark a directory as a warp_pf RESULTS_DIR
-RESULT_ENTRIES = {
-    ".lock",
-    "config.json",
-    "versions.json",
-    "plan.json",
-    "tables",
-    "batches",
-    "trajectories",
-    "figures",
-    "replicas.csv",
-    "points.csv",
-    "structure.csv",
-}
 
 
 # ---------------------------------------------------------------------- lock
@@ -153,27 +138,38 @@ def _read_holder(fd: int) -> str:
 
 
 # ---------------------------------------------------------------------- output directory
-def check_output_path(out: Path) -> None:
-    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing)."""
+def check_output_path(out: Path, contents: bool = True) -> None:
+    """Refuse an output path that cannot be a RESULTS_DIR (writes nothing).
+
+    With ``contents``, an existing directory must be empty or a sweep's own: proven by its ``.lock`` (the first
+    thing a sweep writes there, never removed), a ``config.json`` that is a warp_pf config or a batch's directory
+    or table (what :func:`warp_pf.batch.run_batch` writes first and last), and holding nothing but what warp_pf
+    writes there (:data:`warp_pf.results.RESULTS_DIR_PATHS`); otherwise the first foreign entry is named."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"run.output = {str(out)!r} is a file, not a directory")
     anc = existing_ancestor(out)
     if not anc.is_dir():
         raise ConfigError(f"run.output = {str(out)!r}: {anc} is a file, so the directory cannot be created")
+    if contents and out.is_dir():  # before the probe below: nothing is written into a directory that is not ours
+        try:
+            ours = ResultsDir(out).written_by_sweep()
+            foreign = first_foreign(out, lambda rel: ours and RESULTS_DIR_PATHS.fullmatch(rel) is not None)
+        except OSError as e:
+            raise ConfigError(f"run.output = {str(out)!r}: cannot read it ({e.strerror or e})") from None
+        if foreign is not None:
+            why = "which a sweep does not write"
+            if not ours:
+                why = "and is not a warp_pf RESULTS_DIR (no .lock, config, batch)"
+            raise ConfigError(
+                f"run.output = {str(out)!r} holds {foreign}, {why}; the sweep never runs among files it did not "
+                "write: move them away, or choose a new or empty directory"
+            )
     try:  # os.access is not enough (root, read-only mounts, /proc): try it
         fd, probe = tempfile.mkstemp(dir=anc, prefix=".warp_pf-probe-")
         os.close(fd)
         os.unlink(probe)
     except OSError as e:
         raise ConfigError(f"run.output = {str(out)!r}: cannot write in {anc} ({e.strerror or e})") from None
-    if out.is_dir():
-        entries = {e.name for e in out.iterdir()}
-        if entries and not entries & RESULT_ENTRIES:
-            shown = ", ".join(sorted(entries)[:4]) + (" …" if len(entries) > 4 else "")
-            raise ConfigError(
-                f"run.output = {str(out)!r} is a non-empty directory that is not a warp_pf RESULTS_DIR "
-                f"(it holds {shown}); choose a new or empty directory"
-            )
 
 
 def scan_results(out: Path, cfg: Sweep) -> tuple[list[str], set[int]]:
