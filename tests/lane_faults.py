@@ -26,7 +26,9 @@ def faulty_step_kernels(name: str) -> Callable[..., dict]:
     if name not in LANE_FAULTS:
         raise ValueError(f"lane fault {name!r}: allowed one of {LANE_FAULTS}")
 
-    def build(L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float") -> dict:
+    def build(L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float", cpu: bool = False) -> dict:
+        if cpu:  # the CPU kernels have no lanes to plant a fault in: the correct ones
+            return kernels.step_kernels(L, laplacian, advection, precision, h_sum, cpu=True)
         if name == "barrier" and h_sum == "fixed":
             raise ValueError("lane fault 'barrier' is planted in the float block sums: use h_sum = 'float'")
         return kernels._step_kernels(int(L), int(laplacian), int(advection), str(precision), str(h_sum), name)

@@ -36,6 +36,7 @@ import warp as wp
 
 from warp_pf import Numerics, Simulator
 from warp_pf import kernels as K
+from warp_pf import simulator as S
 from warp_pf.warp_runtime import CPU_BLOCKS_ENV, init_warp, resolve_block_dim
 
 from .lane_faults import FAULT_SUMS, LANE_FAULTS, faulty_step_kernels
@@ -193,17 +194,19 @@ def test_a_blow_up_is_flagged_at_the_same_step_with_lanes_and_stays_in_its_repli
 
 
 @pytest.mark.parametrize("name", LANE_FAULTS)
-def test_a_planted_lane_bug_passes_one_lane_and_is_caught_with_lanes(lanes, fault, name):
-    """The tier can fail: each fault leaves a one-lane run bit for bit as it was (so no test at
-    ``block_dim = 1`` can see it) and breaks both checks of this file at CUDA's block size."""
-    fault(None)
-    good = _state(_run(1))
-    fault(name)
-    bad_one = _state(_run(1))
-    bad_one["sums"] = bad_one["sums"][..., : K.S_AREA + 1]  # the barrier fault's scratch columns left out
-    for k in good:
-        assert np.array_equal(bad_one[k], good[k]), (name, k)
-    assert_steps_match_reference("cpu", Numerics(precision="float64"), block_dim=1)  # passes at one lane
+def test_a_planted_lane_bug_passes_one_lane_and_is_caught_with_lanes(lanes, fault, name, monkeypatch):
+    """The tier can fail: each fault leaves a one-lane run of the CUDA kernels bit for bit as it was (so no
+    test at ``block_dim = 1`` can see it) and breaks both checks of this file at CUDA's block size."""
+    with monkeypatch.context() as m:
+        m.setattr(S, "CPU_KERNELS", False)  # the CUDA kernels at one lane, where the faults are planted
+        fault(None)
+        good = _state(_run(1))
+        fault(name)
+        bad_one = _state(_run(1))
+        bad_one["sums"] = bad_one["sums"][..., : K.S_AREA + 1]  # the barrier fault's scratch columns left out
+        for k in good:
+            assert np.array_equal(bad_one[k], good[k]), (name, k)
+        assert_steps_match_reference("cpu", Numerics(precision="float64"), block_dim=1)  # passes at one lane
     with pytest.raises(AssertionError):
         assert_steps_match_reference("cpu", Numerics(precision="float64"), block_dim=128)
     fault(None)

@@ -16,9 +16,13 @@ Example
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import json
+import math
 import os
+import threading
 from collections.abc import Generator
 from dataclasses import replace
 
@@ -69,6 +73,141 @@ def check_rules(model: ModelParams, nm: Numerics, d, Pe, dt, force: bool = False
         check_stability(model, replace(nm, dt=float(dt[b])), d[b], force=force)
 
 
+#: CPU launches of one lane per block run the CPU kernels (``kernels.step_kernels(cpu=True)``); False runs the
+#: CUDA kernels there instead, one lane per block (the CPU path before issue 38; tests compare the two)
+CPU_KERNELS = True
+#: environment switch: ``WARP_PF_CPU_THREADS`` = n (or ``auto``, see :func:`resolve_threads`) is the default
+#: number of threads a CPU simulator's steps run on (``Simulator(threads=…)``; 1 when unset)
+CPU_THREADS_ENV = "WARP_PF_CPU_THREADS"
+#: ``threads = "auto"`` gives each thread at least this many cell-site updates a step: the threads meet
+#: twice a step, ≈ 30–60 µs of Python barrier, so a share much smaller than this (≈ 0.5 ms of a core)
+#: gains nothing (docs/performance.md)
+SITES_PER_THREAD = 2**16
+
+
+def cpu_cores() -> int:
+    """Cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def resolve_threads(device: str, block_dim: int, threads: int | str | None = None, sites: int | None = None) -> int:
+    """Threads one simulator's steps run on: 1 on CUDA and with cooperative CPU blocks (the CUDA kernels,
+    whose h scatter is not thread-safe on the CPU); on the CPU ``threads``, by default
+    :data:`CPU_THREADS_ENV` or 1.  ``"auto"``: every core, but no more than ``sites`` (cell-site updates a
+    step) over :data:`SITES_PER_THREAD`."""
+    asked = threads is not None
+    if threads is None:
+        threads = os.environ.get(CPU_THREADS_ENV, "1").strip() or "1"
+    if threads == "auto":
+        threads = cpu_cores() if sites is None else max(1, min(cpu_cores(), sites // SITES_PER_THREAD))
+    try:
+        p = int(threads)
+    except (TypeError, ValueError):
+        p = 0
+    if p < 1:
+        src = "threads" if asked else CPU_THREADS_ENV
+        raise ConfigError(f"{src} = {threads!r}: allowed a positive integer or 'auto'")
+    if device != "cpu" or block_dim != 1:
+        if asked and p > 1:
+            where = "on CUDA" if device != "cpu" else f"with cooperative CPU blocks (block_dim = {block_dim})"
+            raise ConfigError(f"threads = {p}: several threads run only the CPU kernels, not {where}")
+        return 1
+    return p
+
+
+class _LockBarrier:
+    """A barrier of ``parties`` threads on plain locks, each thread waiting on a lock of its own that the last
+    to arrive releases: native lock waits, none of ``threading.Barrier``'s condition variable (a lock made,
+    queued and notified per wait).  :meth:`wait` returns False once the barrier is broken
+    (:meth:`abort`), whoever waits."""
+
+    def __init__(self, parties: int):
+        self.parties = parties
+        self.count = 0
+        self.broken = False
+        self.mutex = threading.Lock()
+        self.gates = [threading.Lock() for _ in range(parties)]
+        for g in self.gates:
+            g.acquire()
+
+    def wait(self, me: int) -> bool:
+        with self.mutex:
+            if self.broken:
+                return False
+            self.count += 1
+            last = self.count == self.parties
+            if last:
+                self.count = 0
+                for t, g in enumerate(self.gates):
+                    if t != me:
+                        g.release()
+        if not last:
+            self.gates[me].acquire()
+        return not self.broken
+
+    def abort(self, me: int) -> None:
+        """Break the barrier: every thread waiting now or later goes on, and :meth:`wait` says so."""
+        with self.mutex:
+            if not self.broken:
+                self.broken = True
+                for g in self.gates:
+                    if g.locked():
+                        g.release()
+
+
+class _PthreadBarrier:
+    """A POSIX barrier (glibc's ``pthread_barrier_wait`` through ctypes, which releases the GIL): a thread
+    woken in native code, no Python lock on the way (≈ half the cost of :class:`_LockBarrier` a meeting
+    here).  A POSIX barrier cannot be broken, so :meth:`abort` names the meeting after which every thread
+    stops — the next one of the thread that stops, which arrives there once more for itself: every thread
+    meets at the same points, passes that meeting and then sees it."""
+
+    _libc = None
+
+    def __init__(self, parties: int):
+        self.met = [0] * parties  # meetings each thread has come to
+        self.stop_after: int | None = None
+        self.buf = ctypes.create_string_buffer(128)  # a pthread_barrier_t (32 B on x86-64 glibc), room to spare
+        if self._lib().pthread_barrier_init(self.buf, None, ctypes.c_uint(parties)) != 0:
+            raise OSError("pthread_barrier_init failed")
+
+    @classmethod
+    def _lib(cls):
+        if cls._libc is None:
+            cls._libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return cls._libc
+
+    @classmethod
+    def available(cls) -> bool:
+        try:
+            return hasattr(cls._lib(), "pthread_barrier_wait")
+        except OSError:
+            return False
+
+    def wait(self, me: int) -> bool:
+        self.met[me] += 1
+        self._libc.pthread_barrier_wait(self.buf)
+        return self.stop_after is None or self.met[me] < self.stop_after
+
+    def abort(self, me: int) -> None:
+        if self.stop_after is None:
+            self.stop_after = self.met[me] + 1
+        self.met[me] += 1
+        self._libc.pthread_barrier_wait(self.buf)
+
+    def __del__(self):
+        if self._libc is not None:
+            self._libc.pthread_barrier_destroy(self.buf)
+
+
+def _barrier(parties: int):
+    """The threads' meeting point: a POSIX barrier where the C library has one, else one of locks."""
+    return _PthreadBarrier(parties) if _PthreadBarrier.available() else _LockBarrier(parties)
+
+
 def cell_seeds(seed: int, n_cells: int) -> np.ndarray:
     """Per-cell int32 noise keys hashed from a replica's seed (independent of the batch)."""
     ss = np.random.SeedSequence([int(seed), 0x5EED])
@@ -100,6 +239,9 @@ class Simulator:
     stream : on CUDA, run on a stream of its own (so that several simulators advancing in turn
         overlap on the card, see :meth:`advancing`); every launch, graph and copy of this
         simulator then goes to that stream and host reads wait for it alone.  No effect on CPU.
+    threads : on the CPU, threads the steps run on (``"auto"``: every core the batch has work for;
+        default ``WARP_PF_CPU_THREADS`` or 1): each step's cells, then its h rows, split between
+        them; the same bits at any number (see :func:`resolve_threads`)
 
     A run stopped and resumed comes back through :meth:`from_checkpoint` (a file) or :meth:`from_state`
     (the arrays of :meth:`state_dict`), which also restore the step counter, pending shifts, h and the
@@ -122,8 +264,11 @@ class Simulator:
         dt=None,
         block_dim: int | None = None,
         stream: bool = False,
+        threads: int | str | None = None,
     ):
-        self._build(phi, offsets, theta, d, Pe, seeds, box, model, numerics, device, force, dt, block_dim, stream)
+        self._build(
+            phi, offsets, theta, d, Pe, seeds, box, model, numerics, device, force, dt, block_dim, stream, threads
+        )
 
     @classmethod
     def from_state(
@@ -142,6 +287,7 @@ class Simulator:
         dt=None,
         block_dim: int | None = None,
         stream: bool = False,
+        threads: int | str | None = None,
         *,
         step: int = 0,
         shift: np.ndarray | None = None,
@@ -169,7 +315,22 @@ class Simulator:
             step=step, shift=shift, h=h, sums=sums, com=com, status=status, fail_step=fail_step, border_max=border_max
         )
         sim._build(
-            phi, offsets, theta, d, Pe, seeds, box, model, numerics, device, force, dt, block_dim, stream, restore
+            phi,
+            offsets,
+            theta,
+            d,
+            Pe,
+            seeds,
+            box,
+            model,
+            numerics,
+            device,
+            force,
+            dt,
+            block_dim,
+            stream,
+            threads,
+            restore,
         )
         return sim
 
@@ -189,6 +350,7 @@ class Simulator:
         dt,
         block_dim,
         stream,
+        threads=None,
         restore=None,
     ) -> None:
         """The constructor's work; ``restore``: :meth:`from_state`'s saved state (None: a fresh start)."""
@@ -238,6 +400,9 @@ class Simulator:
         self.B, self.N, self.L = B, N, L
         self.device = resolve_device(device)
         self.block_dim = resolve_block_dim(self.device, block_dim)
+        # one lane per block on the CPU: the CPU kernels (row loops, h gathered by rows), else the CUDA ones
+        self._cpu = CPU_KERNELS and self.device == "cpu" and self.block_dim == 1
+        self.threads = min(resolve_threads(self.device, self.block_dim, threads, B * N * L * L), B * N)
         self.stream = wp.Stream(self.device) if stream and self.device != "cpu" else None
         self._pinned: dict[tuple, object] = {}  # host buffers of the reads on a private stream
         self._steps = int(step)  # the device clock's value, mirrored so reading it needs no sync
@@ -250,7 +415,8 @@ class Simulator:
         self.wdtype = wdt
 
         # stored with a zero margin of kernels.PAD sites; the kernels.HELD outer rings are held at 0
-        self._kern = kernels.step_kernels(L, LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection], nm.precision, nm.h_sum)
+        lap, adv = LAPLACIANS[nm.laplacian], ADVECTIONS[nm.advection]
+        self._kern = kernels.step_kernels(L, lap, adv, nm.precision, nm.h_sum, cpu=self._cpu)
         P, LP, R = kernels.PAD, self._kern["LP"], kernels.HELD
         padded = np.zeros((B, N, LP, LP), dtype)
         padded[:, :, P + R : P + L - R, P + R : P + L - R] = phi[:, :, R : L - R, R : L - R]
@@ -272,6 +438,12 @@ class Simulator:
         self.com = wp.zeros((B, N, 2), dtype=wdt, device=dev)
         self.sums = wp.zeros((B, N, kernels.N_SUMS), dtype=wdt, device=dev)
         self.quad = wp.zeros((B, N, 3), dtype=wdt, device=dev) if nm.integrator == "area_implicit" else None
+        if self._cpu:  # a step's per-cell results for the CPU kernels' h gather (kernels.CELL_FROZEN, …)
+            self.cell_code = wp.zeros((B, N), dtype=wp.int32, device=dev)
+            self.cell_border = wp.zeros((B, N), dtype=wdt, device=dev)
+        # the h rows of a replica split into this many bands, so that B · bands tasks split evenly over the threads
+        self._bands = self.threads // math.gcd(B, self.threads)
+        self._thread_cmds: dict[tuple[int, int, int], tuple] = {}
         st = np.zeros(B, np.int32) if status is None else np.asarray(status, np.int32)
         fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
         self.status_arr = wp.array(st, dtype=wp.int32, device=dev)
@@ -378,6 +550,8 @@ class Simulator:
             c.status, c.fail_step, c.border_max = self.status_arr, self.fail_step_arr, self.border_max_arr
             c.recentre, c.border_tol = float(nm.recentre), float(nm.border_tol)
             c.area_lo, c.area_hi = float(nm.area_range[0]), float(nm.area_range[1])
+            if self._cpu:
+                c.code, c.border = self.cell_code, self.cell_border
             self._cells_struct = c
         return self._cells_struct
 
@@ -387,6 +561,14 @@ class Simulator:
         with wp.ScopedStream(self.stream, sync_enter=False):
             for k in range(3):
                 self.h[k].zero_()
+        if self._cpu:
+            cur = self._cur
+            BN, cells = self.B * self.N, self._cells()
+            inputs = [self._phi_flat[cur], self.prm, self.cell_seed, self._clock[cur], cells, 0]
+            wp.launch(self._kern["measure"], dim=BN, inputs=inputs, block_dim=1, device=self.device)
+            inputs = [self._phi_flat[cur], self._h_flat[q], self._clock[cur], self._box, 1, 0, cells]
+            wp.launch(self._kern["gather"], dim=self.B, inputs=inputs, block_dim=1, device=self.device)
+            return
         wp.launch_tiled(
             self._kern["measure"],
             dim=(self.B, self.N),
@@ -397,13 +579,37 @@ class Simulator:
             stream=self.stream,
         )
 
+    def _cpu_launches(self, src: int, q: int, part: int = 0, parts: int = 1) -> list[tuple]:
+        """The CPU kernels' launches of a step from φ buffer ``src`` and h buffer ``q``, thread ``part`` of
+        ``parts``'s share: (kernel, dim, inputs) of its cells' update, then of its h tasks' gather."""
+        dst, BN, tasks = 1 - src, self.B * self.N, self.B * self._bands
+        k0, k1 = part * BN // parts, (part + 1) * BN // parts
+        t0, t1 = part * tasks // parts, (part + 1) * tasks // parts
+        cells, clock, hout = self._cells(), self._clock[src], self._h_flat[(q + 1) % 3]
+        head = [self._phi_flat[src], self._h_flat[q], self.prm, self.cell_seed]
+        # the third h buffer, which no kernel of this step reads: scratch rows for the cell kernels
+        tail = [clock, self._box, self._phi_flat[dst], self._clock[dst], cells, k0, self._h_flat[(q + 2) % 3]]
+        if self.quad is None:
+            cell = (self._kern["update"], k1 - k0, [*head, *tail])
+        else:
+            cell = (self._kern["area_step"], k1 - k0, [*head, self.quad, *tail])
+        gather = (self._kern["gather"], t1 - t0, [self._phi_flat[dst], hout, clock, self._box, self._bands, t0, cells])
+        return [cell, gather]
+
     def _step(self) -> None:
         """One step from the current buffers into the next ones, which become current.
 
-        The h buffer two ahead is cleared during the step (the next step scatters into it).
+        CUDA kernels: the h buffer two ahead is cleared during the step (the next step scatters into it);
+        CPU kernels: the gather writes the next h whole.
         """
         src, dst = self._cur, 1 - self._cur
         q = self._hq
+        if self._cpu:
+            for kernel, dim, inputs in self._cpu_launches(src, q):
+                wp.launch(kernel, dim=dim, inputs=inputs, block_dim=1, device=self.device)
+            self._cur = dst
+            self._hq = (q + 1) % 3
+            return
         hin, hout, hzero = (self._h_flat[(q + k) % 3] for k in range(3))
         tail_in = [self._clock[src], self._box]
         tail_out = [hout, hzero, self._clock[dst], self._cells()]
@@ -462,6 +668,11 @@ class Simulator:
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         sizes = {chunk, steps % chunk} - {0}
         cur, hq = self._cur, self._hq
+        if self.threads > 1:  # no graphs: each thread replays its recorded launches
+            for t in range(self.threads):
+                for s in range(6):
+                    self._commands(t, (cur + s) % 2, (hq + s) % 3)
+            return
         for k in sizes:
             for self._cur in (0, 1):
                 for self._hq in (0, 1, 2):
@@ -478,6 +689,9 @@ class Simulator:
             raise ConfigError(f"steps = {steps}: must be ≥ 0")
         if self.step + steps > MAX_STEPS:
             raise ConfigError(f"step counter would pass {MAX_STEPS}")
+        if self.threads > 1:
+            self._advance_threads(steps)
+            return
         if not capture:
             for _ in range(steps):
                 self._step()
@@ -492,6 +706,56 @@ class Simulator:
             self._hq = (self._hq + k) % 3
             self._steps += k
             done += k
+
+    def _commands(self, part: int, cur: int, hq: int) -> tuple:
+        """Thread ``part``'s recorded launches of a step from state (``cur``, ``hq``)."""
+        key = (part, cur, hq)
+        if key not in self._thread_cmds:
+            self._thread_cmds[key] = tuple(
+                wp.launch(k, dim=dim, inputs=inputs, block_dim=1, device=self.device, record_cmd=True)
+                for k, dim, inputs in self._cpu_launches(cur, hq, part, self.threads)
+            )
+        return self._thread_cmds[key]
+
+    def _advance_threads(self, steps: int) -> None:
+        """``steps`` steps on :attr:`threads` threads: each runs its share of a step's cells, all wait, each
+        runs its share of the h gather, all wait.  A Warp CPU launch releases the GIL while it runs, so the
+        threads' kernels run at once (the CPU kernels use no tile storage, which Warp keeps per module).  An error
+        on one thread (or Ctrl-C on the caller's) breaks the barrier: the others stop at their next meeting
+        and the error reaches the caller, the steps not counted."""
+        P, cur, hq = self.threads, self._cur, self._hq
+        cmds = [[self._commands(t, (cur + s) % 2, (hq + s) % 3) for s in range(6)] for t in range(P)]
+        barrier = _barrier(P)
+        errors: list[BaseException] = []
+
+        def run(t: int) -> None:
+            mine = cmds[t]
+            try:
+                for s in range(steps):
+                    cell, gather = mine[s % 6]
+                    cell.launch()
+                    if not barrier.wait(t):
+                        return
+                    gather.launch()
+                    if not barrier.wait(t):
+                        return
+            except BaseException as e:  # noqa: B036 - passed on to the caller below, with the others stopped
+                errors.append(e)
+                barrier.abort(t)
+
+        workers = [threading.Thread(target=run, args=(t,), daemon=True) for t in range(1, P)]
+        for w in workers:
+            w.start()
+        try:
+            run(0)
+        finally:
+            for w in workers:
+                w.join()
+        if errors:
+            raise errors[0]
+        self._cur = (cur + steps) % 2
+        self._hq = (hq + steps) % 3
+        self._steps += steps
 
     def synchronize(self) -> None:
         """Wait until this simulator's queued work is done (its own stream only, where it has one)."""
