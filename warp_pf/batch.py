@@ -73,6 +73,11 @@ def build(cfg: Sweep, spec: BatchSpec, device: str, stream: bool = False):
     )
 
 
+def _speeds(sim, Pe: np.ndarray) -> np.ndarray:
+    """Each replica's v0 = Pe·D_r·R [δx/δt] at ``Pe`` (B,), as the simulator's parameter table holds it."""
+    return param_table(sim.model, sim.numerics, sim.d, Pe)[:, V0]
+
+
 def _prepare_dir(p: BatchFiles, man: dict, say) -> None:
     """Make the batch directory hold this batch's files only (a stale or partial one is cleared)."""
     bdir = p.bdir
@@ -212,7 +217,7 @@ def _run(
     mid = manifest_id(man)
     ckpts = Checkpoints(p, mid)
     pr = cfg.protocol
-    R, E = pr.relax_steps, pr.equilibrate_steps
+    R = pr.relax_steps
     every, ck, chunk = pr.sample_every, pr.checkpoint_every, cfg.run.chunk
     fe = pr.fields_every or None
     total = pr.total_steps
@@ -237,11 +242,17 @@ def _run(
         report(sim.step)
         return out
 
-    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid (and when time is up)
-    while sim.step < R + E:
+    # relaxation (Pe = 0), a liquid start's melt (at melt_Pe) and equilibration (motile at the point's Pe),
+    # checkpointed on the same grid (and when time is up); each phase's speeds are set from the step alone,
+    # so a run resumed mid-melt melts on (a checkpoint stores the point's Pe, not the phase's)
+    ends, M = pr.phase_ends, pr.melt
+    melt_v0 = _speeds(sim, np.full(sim.B, pr.melt_Pe)) if M else None
+    while sim.step < ends[-1]:
         s = sim.step
-        phase_end = R if s < R else R + E
+        phase_end = next(e for e in ends if s < e)
         target = min(phase_end, (s // ck + 1) * ck)
+        if melt_v0 is not None:
+            sim.set_speeds(melt_v0 if R <= s < R + M else _speeds(sim, sim.Pe))
         sim.set_motility(s >= R)
         while sim.step < target:
             k = min(chunk, target - sim.step)
@@ -251,6 +262,8 @@ def _run(
                 say(f"stopped on time at step {sim.step}; rerun to resume")
                 return False
         save()
+    if melt_v0 is not None:  # quenched: production at the point's own speeds
+        sim.set_speeds(_speeds(sim, sim.Pe))
     sim.set_motility(True)
 
     # production in segments of checkpoint_every steps (shorter where time ran out), each saved before

@@ -45,6 +45,13 @@ CONFIG_DOCS: dict[str, str] = {
     "protocol.msd_every": "positions for the MSD every so many steps (0: every sample); divides `production_steps`",
     "protocol.msd_prefix": "also keep the MSD of the production's first so many steps (`tables.short_run` reads "
     "the run as if it had stopped there)",
+    "protocol.start": 'initial condition: "lattice" (the relaxed triangular lattice; a point is reached by melting) '
+    'or "liquid" (the relaxed lattice melted at `melt_Pe` for `melt_steps`, then quenched to the point\'s Pe for '
+    "`equilibrate_steps`: reached by freezing); in the config hash, recorded in config.json (docs/choices.md)",
+    "protocol.melt_Pe": 'liquid start only: the Péclet number of the melt (under `numerics.L = "auto"` the '
+    "subdomain holds the faster of it and the point's Pe)",
+    "protocol.melt_steps": "liquid start only: steps of the melt, between the relaxation and the equilibration "
+    "(counted in every total: checkpoints, progress, the dry run's cost)",
     "numerics.dt": "Δt [δt]",
     "numerics.precision": "float32 or float64",
     "numerics.laplacian": "9pt (isotropic) or 5pt",
@@ -203,6 +210,16 @@ COLUMN_DOCS: dict[str, dict[str, tuple[str, str]]] = {
 }
 
 
+#: what the tables leave to the config (one value for a whole RESULTS_DIR, so no column repeats it)
+NOT_COLUMNS = (
+    "**Which start a replica used** is not a column: one RESULTS_DIR has one initial condition, "
+    '`protocol.start` ("lattice", reached by melting, or "liquid", reached by freezing) with a liquid '
+    "start's `melt_Pe` and `melt_steps`, recorded in its `config.json` and covered by the config hash every "
+    "table's manifest carries (so shards of a melting and a freezing run never merge). "
+    "`warp_pf.results.ResultsDir(out).sweep().protocol.start` reads it back.",
+)
+
+
 def columns_markdown() -> str:
     """The column guide of the sweep's three tables (docs/outputs.md)."""
     out = []
@@ -210,6 +227,7 @@ def columns_markdown() -> str:
         out += [f"### `{table}`", "", "| column | unit | meaning |", "|---|---|---|"]
         out += [f"| `{c}` | {u or '—'} | {m} |" for c, (u, m) in cols.items()]
         out.append("")
+    out += [*NOT_COLUMNS, ""]
     return "\n".join(out)
 
 

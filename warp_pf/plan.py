@@ -210,7 +210,9 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
     lines += [
         f"      {npts} (N, d, Pe) point{'s' if npts != 1 else ''} × {g.replicas} replicas, N in "
         f"{[n * n for n in sizes]}" + (f"; this is shard {sh[0]}/{sh[1]}: {mine} of the points" if sh else ""),
-        f"protocol: relax {pr.relax_steps}, equilibrate {pr.equilibrate_steps}, produce "
+        f"protocol: relax {pr.relax_steps}, "
+        + (f"melt {pr.melt_steps} at Pe = {pr.melt_Pe:g} (liquid start), " if pr.melt else "")
+        + f"equilibrate {pr.equilibrate_steps}, produce "
         f"{pr.production_steps} steps, sample every {pr.sample_every} "
         f"({pr.production_steps // pr.sample_every} samples), checkpoint every {pr.checkpoint_every}"
         + (f", {cfg.protocol.field_count} field snapshots" if pr.fields_every else ""),

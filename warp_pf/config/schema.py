@@ -11,6 +11,14 @@ from __future__ import annotations
 from ..geometry import BOX_SIDE
 from ..params import ADVECTIONS, H_SUMS, INTEGRATORS, L_RANGE, LAPLACIANS, PRECISIONS, ModelParams, Numerics
 
+#: the initial conditions of ``protocol.start``: the relaxed triangular lattice (the paper's; every point
+#: reached by melting), or a liquid (the lattice melted at ``protocol.melt_Pe``, then quenched: reached by
+#: freezing), so both sides of a first-order transition can be approached
+STARTS = ("lattice", "liquid")
+
+#: the liquid start's melt: Pe and steps (docs/choices.md, measured with scripts/melt_protocol.py)
+MELT_PE, MELT_STEPS = 6.0, 40_000
+
 # Limits checked before a grid is expanded (a typo in a step must not exhaust memory).
 MAX_AXIS_VALUES = 10_000  # values of one grid axis
 
@@ -59,6 +67,11 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "checkpoint_every": ("int", 100_000, 1, 2**31 - 2),
         "msd_every": ("int", 0, 0, 2**31 - 2),
         "msd_prefix": ("int", 0, 0, 2**31 - 2),
+        # the initial condition (issue 35): the relaxed lattice, or a liquid made from it by running at
+        # melt_Pe for melt_steps before the quench to the point's Pe (docs/choices.md: why these defaults)
+        "start": ("choice", "lattice", STARTS, None),
+        "melt_Pe": ("float", MELT_PE, 0.0, 1000.0),
+        "melt_steps": ("int", MELT_STEPS, 1, 2**31 - 2),
     },
     "numerics": {
         "dt": ("float", _NUMERICS.dt, None, None),

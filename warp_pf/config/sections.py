@@ -11,6 +11,7 @@ from types import MappingProxyType
 
 from ..geometry import paper_sides
 from ..params import ModelParams, Numerics, subdomain_for
+from .schema import MELT_PE, MELT_STEPS
 
 
 def model_from(table: dict) -> ModelParams:
@@ -105,7 +106,8 @@ class Grid:
 
 @dataclass(frozen=True)
 class Protocol:
-    """[protocol] [steps]: relaxation at Pe = 0, motile equilibration, sampled production."""
+    """[protocol] [steps]: relaxation at Pe = 0, (a liquid start's melt at ``melt_Pe``,) motile equilibration at
+    the point's Pe, sampled production."""
 
     relax_steps: int
     equilibrate_steps: int
@@ -115,14 +117,33 @@ class Protocol:
     checkpoint_every: int
     msd_every: int
     msd_prefix: int = 0  # also the MSD of the first msd_prefix production steps (a long run read as a short one)
+    start: str = "lattice"  # the initial condition: "lattice", or "liquid" (melted at melt_Pe, then quenched)
+    melt_Pe: float = MELT_PE
+    melt_steps: int = MELT_STEPS
+
+    @property
+    def melt(self) -> int:
+        """Steps at ``melt_Pe`` between the relaxation and the equilibration (0 for the lattice start)."""
+        return self.melt_steps if self.start == "liquid" else 0
+
+    @property
+    def phase_ends(self) -> tuple[int, ...]:
+        """The last step of each phase before production: the relaxation at Pe = 0, the liquid start's melt at
+        ``melt_Pe`` (left out for the lattice start), the equilibration at the point's Pe."""
+        R, M, E = self.relax_steps, self.melt, self.equilibrate_steps
+        return (R, R + M, R + M + E) if M else (R, R + E)
+
+    def sizing_Pe(self, Pe: float) -> float:
+        """The Pe a point's subdomain must hold (``numerics.L = "auto"``): its own, or the melt's if faster."""
+        return max(Pe, self.melt_Pe) if self.start == "liquid" else Pe
 
     @property
     def total_steps(self) -> int:
-        return self.relax_steps + self.equilibrate_steps + self.production_steps
+        return self.relax_steps + self.melt + self.equilibrate_steps + self.production_steps
 
     @property
     def production_start(self) -> int:
-        return self.relax_steps + self.equilibrate_steps
+        return self.relax_steps + self.melt + self.equilibrate_steps
 
     @property
     def samples(self) -> int:

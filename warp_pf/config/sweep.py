@@ -38,15 +38,27 @@ def _non_default(cfg: dict, sections, extra=()) -> dict:
     return json.loads(json.dumps(out))
 
 
+def _with_melt(cfg: dict, key: dict) -> dict:
+    """``key`` with a liquid start's melt (``protocol.melt_Pe``, ``melt_steps``) named even at its defaults, so
+    that a later change of those defaults cannot give an old liquid-start RESULTS_DIR the new sweep's hash
+    (the lattice start, the default, leaves the key as it was)."""
+    pr = cfg.get("protocol", {})
+    if pr.get("start") == "liquid":
+        for k in ("melt_Pe", "melt_steps"):
+            key.setdefault(f"protocol.{k}", pr.get(k, SCHEMA["protocol"][k][1]))
+    return key
+
+
 def simulation_key(cfg: dict) -> dict:
-    """``section.key: value`` of what is simulated, defaults left out: what the config hash covers."""
-    return _non_default(cfg, SIMULATION_SECTIONS)
+    """``section.key: value`` of what is simulated, defaults left out (but a liquid start's melt): what the
+    config hash covers."""
+    return _with_melt(cfg, _non_default(cfg, SIMULATION_SECTIONS))
 
 
 def physics_key(cfg: dict) -> dict:
     """What a RESULTS_DIR must agree on to be resumed: the simulation (:data:`SIMULATION_SECTIONS`), the
     shard it holds and what it keeps (``run.shard``, ``run.keep``); keys at their default left out."""
-    return _non_default(cfg, SIMULATION_SECTIONS, sorted(NOT_HASHED))
+    return _with_melt(cfg, _non_default(cfg, SIMULATION_SECTIONS, sorted(NOT_HASHED)))
 
 
 def config_hash(cfg: dict) -> str:
@@ -88,9 +100,9 @@ class Sweep:
     def from_resolved(cls, cfg: dict) -> Sweep:
         an = cfg["analysis"]
         system, grid, model = System.from_table(cfg["system"]), Grid.from_table(cfg["grid"]), model_from(cfg["model"])
-        L = cfg["numerics"]["L"]
+        L, protocol = cfg["numerics"]["L"], Protocol(**cfg["protocol"])
         L0 = (
-            min(subdomain_side(model, L, d, pe) for n in system.n for d, pe in grid.points_of(n))
+            min(subdomain_side(model, L, d, protocol.sizing_Pe(pe)) for n in system.n for d, pe in grid.points_of(n))
             if L == "auto"
             else None
         )
@@ -98,7 +110,7 @@ class Sweep:
             system=system,
             model=model,
             grid=grid,
-            protocol=Protocol(**cfg["protocol"]),
+            protocol=protocol,
             numerics=numerics_from(cfg["numerics"], L0),
             L=cfg["numerics"]["L"],
             force_unstable=cfg["numerics"]["force_unstable"],
@@ -130,8 +142,9 @@ class Sweep:
         return self.system.box(n)
 
     def L_at(self, d: float, Pe: float) -> int:
-        """Subdomain side of the point (d, Pe): numerics.L, or ``subdomain_for`` when it is 'auto'."""
-        return subdomain_side(self.model, self.L, d, Pe)
+        """Subdomain side of the point (d, Pe): numerics.L, or ``subdomain_for`` when it is 'auto' (for a liquid
+        start at the faster of Pe and the melt's, ``Protocol.sizing_Pe``)."""
+        return subdomain_side(self.model, self.L, d, self.protocol.sizing_Pe(Pe))
 
     def numerics_at(self, L: int) -> Numerics:
         """The Numerics of a batch with subdomain side L."""

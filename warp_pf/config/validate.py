@@ -356,7 +356,9 @@ def _cross_checks(cfg: dict) -> None:
             f"protocol.checkpoint_every = {pr['checkpoint_every']} must be a multiple of "
             f"protocol.sample_every = {pr['sample_every']}"
         )
-    total = pr["relax_steps"] + pr["equilibrate_steps"] + pr["production_steps"]
+    _check_start(pr)
+    protocol = Protocol(**pr)
+    total = protocol.total_steps
     if total > 2**31 - 2:
         raise ConfigError(f"protocol: {total} steps in all exceed the step counter (2^31 - 2)")
     if pr["production_steps"] // pr["sample_every"] < 8:
@@ -364,13 +366,14 @@ def _cross_checks(cfg: dict) -> None:
     if pr["fields_every"]:
         if pr["fields_every"] % pr["sample_every"]:
             raise ConfigError("protocol.fields_every must be a multiple of protocol.sample_every (or 0)")
-        start = pr["relax_steps"] + pr["equilibrate_steps"]
+        start = protocol.production_start
         if start % pr["sample_every"]:
+            melt = " + melt_steps" if protocol.melt else ""
             raise ConfigError(
-                "protocol.fields_every > 0 needs relax_steps + equilibrate_steps to be a multiple of sample_every "
-                "(snapshots are taken at sample steps that are multiples of fields_every)"
+                f"protocol.fields_every > 0 needs relax_steps{melt} + equilibrate_steps to be a multiple of "
+                "sample_every (snapshots are taken at sample steps that are multiples of fields_every)"
             )
-        if Protocol(**cfg["protocol"]).field_count == 0:
+        if protocol.field_count == 0:
             raise ConfigError(
                 f"protocol.fields_every = {pr['fields_every']} gives no snapshot during production "
                 f"(steps {start} to {total}); use a smaller value or 0"
@@ -433,7 +436,7 @@ def _cross_checks(cfg: dict) -> None:
     auto = L_setting == "auto"
     for n in system.n:
         Lx, Ly = system.box(n)
-        for L, (d, pe) in _subdomains(model, L_setting, grid.points_of(n)).items():
+        for L, (d, pe) in _subdomains(model, L_setting, grid.points_of(n), protocol).items():
             where = f"numerics.L = 'auto' gives L = {L} at (d, Pe) = ({d:g}, {pe:g}); " if auto else ""
             name = "L" if auto else "numerics.L"
             if Lx < L or Ly < L:
@@ -450,13 +453,28 @@ def _cross_checks(cfg: dict) -> None:
         for d, pe in grid.points_of(n):
             if d not in checked:
                 checked.add(d)
-                nm = numerics_from(cfg["numerics"], subdomain_side(model, L_setting, d, pe))
+                nm = numerics_from(cfg["numerics"], subdomain_side(model, L_setting, d, protocol.sizing_Pe(pe)))
                 check_stability(model, nm, d, force=cfg["numerics"]["force_unstable"])
 
 
-def _subdomains(model, L_setting, points) -> dict[int, tuple[float, float]]:
-    """The distinct subdomain sides of the points (of one N), each with the first point that uses it."""
+def _subdomains(model, L_setting, points, protocol: Protocol) -> dict[int, tuple[float, float]]:
+    """The distinct subdomain sides of the points (of one N), each with the first point that uses it (a
+    liquid start's sized for the faster of its Pe and the melt's)."""
     out: dict[int, tuple[float, float]] = {}
     for d, pe in points:
-        out.setdefault(subdomain_side(model, L_setting, d, pe), (d, pe))
+        out.setdefault(subdomain_side(model, L_setting, d, protocol.sizing_Pe(pe)), (d, pe))
     return out
+
+
+def _check_start(pr: dict) -> None:
+    """The melt keys belong to the liquid start: set with the lattice start they would change the config hash
+    and nothing else, so they are refused there."""
+    if pr["start"] == "liquid":
+        return
+    given = [k for k in ("melt_Pe", "melt_steps") if pr[k] != SCHEMA["protocol"][k][1]]
+    if given:
+        names = " and ".join(f"protocol.{k} = {pr[k]!r}" for k in given)
+        raise ConfigError(
+            f"{names}: the melt is the liquid start's; allowed only with protocol.start = 'liquid' "
+            f"(protocol.start = {pr['start']!r})"
+        )
