@@ -38,7 +38,7 @@ def intervals(sw: Sweep) -> list[float]:
     and the spacings of snapshots, MSD positions, samples and checkpoints — as in the ensembles' test."""
     pr = sw.protocol
     steps = (pr.production_steps, pr.equilibrate_steps, pr.relax_steps, pr.msd_prefix, pr.fields_every)
-    steps += (pr.msd_every, pr.sample_every, pr.checkpoint_every)
+    steps += (pr.msd_every, pr.sample_every, pr.checkpoint_every, pr.melt)  # the melt: a liquid start's
     return [sw.drt(s) for s in steps if s]
 
 

@@ -206,7 +206,7 @@ def test_the_times_the_ensembles_comments_quote_are_their_configs():
         own = [
             sw.drt(s)
             for s in (pr.production_steps, pr.equilibrate_steps, pr.relax_steps, pr.msd_prefix, pr.fields_every)
-            + (pr.msd_every, pr.sample_every, pr.checkpoint_every)
+            + (pr.msd_every, pr.sample_every, pr.checkpoint_every, pr.melt)
             if s
         ]
         comments = "\n".join(ln for ln in (root / name).read_text().splitlines() if ln.lstrip().startswith("#"))

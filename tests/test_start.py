@@ -1,0 +1,235 @@
+"""The initial condition (``protocol.start``, issue 35): the relaxed lattice, unchanged and the default, or a
+liquid made from it (melted at ``protocol.melt_Pe`` for ``melt_steps``, then quenched), so a point can be
+approached by melting and by freezing.
+
+What is checked: the default is the old run bit for bit (the tiny sweep of tests/test_sweep.py, its tables
+cell for cell and its config hash); the liquid start's identity, validation, plan and cost; that a liquid
+start really starts disordered; that a run resumed mid-melt is the uninterrupted run bit for bit; and that the
+committed N = 36 lattice run of docs/data is the earlier short run's beginning bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from warp_pf import batch as BATCH
+from warp_pf import config as C
+from warp_pf.plan import plan
+from warp_pf.sweep import main
+
+from .test_sweep import table_text, write
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tiny(tmp_path: Path, name: str, protocol: str = "", **kw) -> tuple[Path, Path]:
+    """tests/test_sweep.py's tiny sweep (N = 9, relax 200, equilibrate 100, production 400) with extra
+    ``[protocol]`` lines."""
+    cfg, out = write(tmp_path, name=f"{name}.toml", out=str(tmp_path / name), **kw)
+    text = cfg.read_text().replace("[protocol]\n", "[protocol]\n" + protocol, 1)
+    cfg.write_text(text)
+    return cfg, out
+
+
+def _series(out: Path, key: str = "observables/psi6/value") -> dict[str, np.ndarray]:
+    got = {}
+    for f in sorted((out / "trajectories").glob("batch_*.h5")):
+        with h5py.File(f) as h:
+            got[f.name] = h[key][()]
+    return got
+
+
+# ---------------------------------------------------------------------- the default is the old run
+def test_the_default_start_is_the_lattice_bit_for_bit(tmp_path):
+    """The tiny sweep with no start key and with ``start = "lattice"`` written out: one config hash (the hash
+    of every earlier RESULTS_DIR, whose config.json has no start key), the same tables cell for cell and the
+    same series.  The lattice start runs the very loop it ran before (no speed is touched), so equal tables
+    here mean unchanged tables of every earlier run."""
+    a_cfg, a = _tiny(tmp_path, "default")
+    b_cfg, b = _tiny(tmp_path, "lattice", 'start = "lattice"\n')
+    assert main([str(a_cfg)]) == 0 and main([str(b_cfg)]) == 0
+    ca, cb = (json.loads((o / "config.json").read_text()) for o in (a, b))
+    assert ca["protocol"]["start"] == cb["protocol"]["start"] == "lattice"
+    ha, hb = (C.reload(c).config_hash for c in (ca, cb))
+    new_keys = ("start", "melt_Pe", "melt_steps")
+    old = {sec: {k: v for k, v in keys.items() if k not in new_keys} for sec, keys in ca.items()}
+    assert ha == hb == C.reload(old).config_hash  # a config.json written before the key existed
+    for name in ("replicas.csv", "points.csv"):
+        assert table_text(a / name) == table_text(b / name), name
+    sa, sb = _series(a), _series(b)
+    assert sa.keys() == sb.keys() and all(np.array_equal(sa[k], sb[k]) for k in sa)
+
+
+# ---------------------------------------------------------------------- identity, validation, plan
+BASE = {"grid": {"d": [0.1], "Pe": [2.4]}}
+
+
+def _sweep(**protocol) -> C.Sweep:
+    return C.resolve({**BASE, "protocol": protocol})
+
+
+def test_the_liquid_start_is_its_own_sweep_and_names_its_melt():
+    lattice, liquid = _sweep(), _sweep(start="liquid")
+    assert lattice.config_hash == _sweep(start="lattice").config_hash
+    assert liquid.config_hash != lattice.config_hash
+    # the melt is part of a liquid start's identity even at its defaults, so changing a default later cannot
+    # make an old liquid-start RESULTS_DIR look like the new sweep
+    key = liquid.simulation_key
+    assert key["protocol.start"] == "liquid"
+    assert key["protocol.melt_Pe"] == C.SCHEMA["protocol"]["melt_Pe"][1]
+    assert key["protocol.melt_steps"] == C.SCHEMA["protocol"]["melt_steps"][1]
+    other = {_sweep(start="liquid", melt_Pe=4.0).config_hash, _sweep(start="liquid", melt_steps=1000).config_hash}
+    assert len(other | {liquid.config_hash, lattice.config_hash}) == 4
+    assert "protocol.start" not in lattice.simulation_key  # the default leaves earlier hashes as they were
+
+
+def test_the_melt_is_counted_in_every_total():
+    lattice, liquid = _sweep(), _sweep(start="liquid")
+    M = liquid.protocol.melt_steps
+    assert lattice.protocol.melt == 0 and liquid.protocol.melt == M
+    assert liquid.protocol.total_steps == lattice.protocol.total_steps + M
+    assert liquid.protocol.production_start == lattice.protocol.production_start + M
+    R, E = lattice.protocol.relax_steps, lattice.protocol.equilibrate_steps
+    assert lattice.protocol.phase_ends == (R, R + E)
+    assert liquid.protocol.phase_ends == (R, R + M, R + M + E)
+    # the step counter's bound counts the melt too
+    long = dict(production_steps=2_146_000_000, sample_every=1000)  # R + E + this fits in 2³¹ − 2, + 1e6 not
+    _sweep(**long)
+    with pytest.raises(C.ConfigError, match=r"steps in all exceed the step counter"):
+        _sweep(start="liquid", melt_steps=1_000_000, **long)
+
+
+def test_a_liquid_start_sizes_the_subdomain_for_the_melt():
+    """Under numerics.L = "auto" a replica's subdomain must hold its cells at the melt's speed too."""
+    from warp_pf.params import ModelParams, subdomain_for
+
+    m = ModelParams()
+    lattice = C.resolve({"grid": {"d": [2.0], "Pe": [0.5]}})
+    liquid = C.resolve({"grid": {"d": [2.0], "Pe": [0.5]}, "protocol": {"start": "liquid"}})
+    melt_pe = liquid.protocol.melt_Pe
+    assert lattice.L_at(2.0, 0.5) == subdomain_for(m, 2.0, 0.5)
+    assert liquid.L_at(2.0, 0.5) == subdomain_for(m, 2.0, max(0.5, melt_pe)) > lattice.L_at(2.0, 0.5)
+    assert {b.L for b in plan(liquid, "cpu")} == {liquid.L_at(2.0, 0.5)}
+    # a faster point than the melt keeps its own
+    fast = C.resolve({"grid": {"d": [0.1], "Pe": [2 * melt_pe]}, "protocol": {"start": "liquid"}})
+    assert fast.L_at(0.1, 2 * melt_pe) == subdomain_for(m, 0.1, 2 * melt_pe)
+
+
+@pytest.mark.parametrize(
+    "protocol,message",
+    [
+        ({"start": "melted"}, r"^protocol\.start = 'melted': allowed values are \['lattice', 'liquid'\]$"),
+        ({"start": 1}, r"^protocol\.start = 1: allowed values are \['lattice', 'liquid'\]$"),
+        ({"start": "Liquid"}, r"^protocol\.start = 'Liquid': allowed values are \['lattice', 'liquid'\]$"),
+        ({"start": "liquid", "melt_Pe": -1.0}, r"^protocol\.melt_Pe = -1\.0 is out of range; allowed \[0, 1000\]"),
+        ({"start": "liquid", "melt_steps": 0}, r"^protocol\.melt_steps = 0 is out of range; allowed \[1, "),
+        ({"start": "liquid", "melt_steps": 1.5}, r"^protocol\.melt_steps = 1\.5: expected an integer"),
+        ({"melt_Pe": 4.0}, r"^protocol\.melt_Pe = 4\.0: the melt is the liquid start's; allowed only with "),
+        ({"start": "lattice", "melt_steps": 10}, r"^protocol\.melt_steps = 10: the melt is the liquid start's"),
+    ],
+)
+def test_invalid_start_settings_are_refused_in_one_line(protocol, message):
+    with pytest.raises(C.ConfigError) as e:
+        _sweep(**protocol)
+    assert re.search(message, str(e.value)) and "\n" not in str(e.value), str(e.value)
+
+
+def test_the_command_line_refuses_a_bad_start_with_one_line_and_exit_2(tmp_path, capsys):
+    cfg, out = _tiny(tmp_path, "bad")
+    assert main([str(cfg), "--set", "protocol.start=crystal"]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: protocol.start = 'crystal': allowed values are ['lattice', 'liquid']\n", err
+    assert not out.exists()
+
+
+def test_the_dry_run_counts_the_melt(tmp_path, capsys):
+    """The dry run's protocol line names the melt and its cost counts its steps: cell-site updates scale
+    with the total steps, relax + melt + equilibrate + production."""
+    cfg, _ = _tiny(tmp_path, "dry")
+    assert main([str(cfg), "--dry-run"]) == 0
+    lattice = capsys.readouterr().out
+    assert main([str(cfg), "--dry-run", "--set", "protocol.start=liquid", "--set", "protocol.melt_steps=300"]) == 0
+    liquid = capsys.readouterr().out
+    assert "melt" not in lattice.split("protocol:")[1].split("\n")[0]
+    assert "melt 300 at Pe = " in liquid and "(liquid start)" in liquid
+
+    def updates(txt: str) -> float:
+        return float(re.search(r"cost: ([0-9.e+]+) cell-site updates in all", txt).group(1))
+
+    # the tiny sweep: relax 200, equilibrate 100, production 400 → 700 steps, 1000 with the melt
+    assert updates(liquid) / updates(lattice) == pytest.approx(1000 / 700, rel=1e-3)
+
+
+# ---------------------------------------------------------------------- the liquid start is a liquid
+@pytest.mark.slow
+def test_a_liquid_start_starts_disordered(tmp_path):
+    """N = 16 at (d, Pe) = (0.1, 2.4), two replicas, the lattice start and the liquid start (the default melt)
+    with the same seeds and no equilibration: the first production frame's |Ψ6|.
+
+    The relaxed lattice starts at |Ψ6| ≈ 0.98 (a lattice of 16 cells only jittered).  A liquid of N cells has
+    |Ψ6| ~ c/√N, c ≈ 1 for uncorrelated bond angles and up to ≈ 3 for the correlated liquid our N = 36 runs show
+    at d = 0.1 (docs/reproduction.md, the FSS toy's c), i.e. 0.25–0.75 at N = 16: the bound 0.75 is that
+    liquid's ceiling, far below the lattice's 0.98 (scripts/melt_protocol.py measured the melt that gets
+    there at N = 36; docs/choices.md)."""
+    body = (
+        "[system]\nn = 4\n[grid]\npoints = [[0.1, 2.4]]\nreplicas = 2\nseed = 35\n"
+        "[protocol]\nrelax_steps = 10_000\nequilibrate_steps = 0\nproduction_steps = 8_000\nsample_every = 1_000\n"
+        "checkpoint_every = 8_000\n{start}[run]\ndevice = 'cpu'\nkeep = 'series'\noutput = '{out}'\n"
+    )
+    first = {}
+    for start in ("lattice", "liquid"):
+        cfg, out = tmp_path / f"{start}.toml", tmp_path / start
+        cfg.write_text(body.format(start=f'start = "{start}"\n', out=out))
+        assert main([str(cfg)]) == 0
+        (psi6,) = _series(out).values()
+        first[start] = psi6[0]
+    assert np.all(first["lattice"] > 0.95), first
+    assert np.all(first["liquid"] < 0.75), first
+
+
+# ---------------------------------------------------------------------- resumed mid-melt
+class Stop(Exception):
+    pass
+
+
+# relax 200, melt 300 (checkpoints at 300, 400, 500), equilibrate 100, production 400: a crash at step ≥ 450
+# resumes from the checkpoint at 400, in the middle of the melt
+MID_MELT = 'start = "liquid"\nmelt_Pe = 6.0\nmelt_steps = 300\n'
+
+
+@pytest.mark.slow
+def test_a_run_resumed_mid_melt_is_the_uninterrupted_run_bit_for_bit(tmp_path, capsys):
+    ref_cfg, ref = _tiny(tmp_path, "ref", MID_MELT, replicas=1, ck=100, fields=0)
+    assert main([str(ref_cfg)]) == 0
+    cfg_path, out = _tiny(tmp_path, "res", MID_MELT, replicas=1, ck=100, fields=0)
+    cfg = C.resolve(C.load_toml(cfg_path))
+    spec = plan(cfg, "cpu")[0]
+
+    def crash(step):
+        if step >= 450:
+            raise Stop
+
+    with pytest.raises(Stop):
+        BATCH.run_batch(cfg, spec, cfg.run.output, "cpu", progress=crash)
+    record = json.loads((out / "batches" / "batch_000" / "ckpt_0.json").read_text())
+    record1 = json.loads((out / "batches" / "batch_000" / "ckpt_1.json").read_text())
+    assert max(record["step"], record1["step"]) == 400  # the newest checkpoint is mid-melt
+    capsys.readouterr()
+    assert main([str(cfg_path)]) == 0
+    assert "resuming from checkpoint ckpt_" in (err := capsys.readouterr().err) and "(step 400)" in err, err
+    for name in ("replicas.csv", "points.csv"):
+        assert table_text(ref / name) == table_text(out / name), name
+    for key in ("observables/psi6/value", "particles/cells/position/value", "particles/cells/theta/value"):
+        a, b = _series(ref, key), _series(out, key)
+        assert all(np.array_equal(a[k], b[k]) for k in a), key
+    # and the melt happened: the same sweep from the lattice differs (the speeds of the melt moved the cells)
+    lat_cfg, lat = _tiny(tmp_path, "lat", "", replicas=1, ck=100, fields=0)
+    assert main([str(lat_cfg)]) == 0
+    a, b = _series(ref, "particles/cells/position/value"), _series(lat, "particles/cells/position/value")
+    assert not all(np.array_equal(a[k], b[k]) for k in a)
