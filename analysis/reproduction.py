@@ -93,6 +93,19 @@ PIECES = {
             "cpu_long_n36_sl.toml",
             "CPU run of (0.1, 2.4) (the point the short run could not decide)",
         ),
+        # both sides of the d = 0.1 transition (issue 35): one point from the lattice and from a liquid start
+        PieceSpec(
+            "cpu_n36_from_lattice",
+            "cpu_n36_from_lattice",
+            "cpu_n36_from_lattice.toml",
+            "CPU melting run of (0.1, 2.4) (the lattice start)",
+        ),
+        PieceSpec(
+            "cpu_n36_from_liquid",
+            "cpu_n36_from_liquid",
+            "cpu_n36_from_liquid.toml",
+            "CPU freezing run of (0.1, 2.4) (the liquid start)",
+        ),
     )
 }
 
@@ -640,6 +653,120 @@ def diagram_figure(piece: Piece, figdir: Path) -> list[Path]:
     return made
 
 
+# ---------------------------------------------------------------------------- both sides of a transition
+def _start_of(sw: Sweep) -> str:
+    pr = sw.protocol
+    if pr.start == "lattice":
+        return "lattice (melting)"
+    return f"liquid (freezing): melted at Pe = {_v(pr.melt_Pe)} for D_r t = {_t(sw.drt(pr.melt_steps))}"
+
+
+def _same_but_start(a: Sweep, b: Sweep) -> bool:
+    """Whether two runs simulate the same points, seeds and protocol but for the start (and its melt)."""
+    drop = ("protocol.start", "protocol.melt_Pe", "protocol.melt_steps")
+    ka, kb = ({k: v for k, v in sw.simulation_key.items() if k not in drop} for sw in (a, b))
+    return ka == kb
+
+
+def _stepped(piece: Piece, d: float, pe: float) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(absolute steps, the healthy replicas' |Ψ6| series) of a point (one trajectory's steps: a point's
+    replicas share a batch in these runs)."""
+    for root in piece.dirs:
+        for f in ResultsDir(root).trajectory_files():
+            (steps,) = Trajectory(f).datasets(["observables/psi6/step"])
+            return np.asarray(steps), _series(piece, d, pe, "psi6")
+    return np.zeros(0, int), []
+
+
+def _same_steps_line(short: Piece, melting: Piece, d: float, pe: float) -> str:
+    """Whether the melting run's |Ψ6| equals the short run's bit for bit at every step both sampled: the same
+    seeds and the same dynamics from the lattice on (the noise is keyed by the step), so the lattice start is
+    the run it was before the start key, whatever the equilibration length."""
+    (sa, a), (sb, b) = _stepped(short, d, pe), _stepped(melting, d, pe)
+    common, ia, ib = np.intersect1d(sa, sb, return_indices=True)
+    if not (a and b) or not common.size or len(a) != len(b):
+        return "The melting run and the CPU short run share no sampled step at (0.1, 2.4)."
+    same = all(np.array_equal(x[ia], y[ib]) for x, y in zip(a, b, strict=True))
+    return (
+        f"The melting run's \\|Ψ6\\| at the {common.size} steps it shares with the CPU short run at "
+        f"({_v(d)}, {_v(pe)}) (steps {_steps(int(common[0]))} to {_steps(int(common[-1]))}, every replica) "
+        f"{'equals' if same else 'DIFFERS from'} the short run's bit for bit: the same seeds and the same dynamics "
+        "from the lattice (the noise is keyed by the step), so the lattice start, the default, is the run it was "
+        "before the start key."
+    )
+
+
+def hysteresis_lines(melting: Piece, freezing: Piece, z_max: float = 2.0) -> list[str]:
+    """One point approached from the lattice (melting) and from a liquid start (freezing), side by side: ⟨|Ψ6|⟩
+    and D̄_eff with their errors over the replicas, the first production frame's |Ψ6| (where each start
+    begins), the halves (where it goes), the labels; and whether the two differ by more than ``z_max``
+    combined standard errors (hysteresis over this run) or not."""
+    a, b = melting.sweep, freezing.sweep
+    same = _same_but_start(a, b)
+    lines = [
+        f"Time, from the configs (steps · Δt · D_r): relaxation D_r t = {_t(a.drt(a.protocol.relax_steps))} at "
+        f"Pe = 0; the liquid start then melts at Pe = {_v(b.protocol.melt_Pe)} for D_r t = "
+        f"{_t(b.drt(b.protocol.melt))}; both equilibrate D_r t = {_t(a.drt(a.protocol.equilibrate_steps))} at the "
+        f"point's Pe and produce D_r t = {_t(a.production_drt)} ({a.protocol.samples} samples a replica). "
+        + (
+            "The two runs are one sweep but for the start: the same points, seeds and protocol after it."
+            if same
+            else "**The two runs differ in more than the start**: compare with care."
+        ),
+        "",
+        "| (d, Pe) | start | first frame \\|Ψ6\\| (per replica) | \\|Ψ6\\| first → second half | ⟨\\|Ψ6\\|⟩ ± s.e. "
+        "| D̄_eff ± s.e. | ⟨\\|ΔN_nn\\|⟩ | dynamical / A / B | replicas × samples |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    verdicts_ = []
+    for _, p in melting.points.iterrows():
+        d, pe = float(p["d"]), float(p["Pe"])
+        q = _point(freezing.points, d, pe)
+        if q is None:
+            continue
+        for piece, row in ((melting, p), (freezing, q)):
+            sw = piece.sweep
+            reps = piece.replicas
+            reps = reps[np.isclose(reps["d"], d) & np.isclose(reps["Pe"], pe) & (reps["status"] == "ok")]
+            first = " ".join(f"{x[0]:.2f}" for x in _series(piece, d, pe, "psi6"))
+            halves = f"{reps['psi6_first'].mean():.2f} → {reps['psi6_second'].mean():.2f}"
+            labels = [str(row[c]) for _, c in LABEL_COLS]
+            if not sw.method_b_reachable:
+                labels[2] = "(cannot reach SL)"
+            lines.append(
+                f"| ({_v(d)}, {_v(pe)}) | {_start_of(sw)} | {first} | {halves} | {row['psi6_mean']:.3f} ± "
+                f"{row['psi6_replica_spread']:.3f} | {row['D_eff']:.2e} ± {row['D_eff_se']:.1e} | "
+                f"{row['defects_mean']:.3f} | {' / '.join(labels)} | {int(row['n_ok'])} × "
+                f"{int(reps['psi6_n'].iloc[0]) if len(reps) else 0} |"
+            )
+        parts = []
+        for what, col, se in (("⟨\\|Ψ6\\|⟩", "psi6_mean", "psi6_replica_spread"), ("D̄_eff", "D_eff", "D_eff_se")):
+            diff = float(q[col] - p[col])
+            err = math.hypot(float(p[se]), float(q[se]))
+            z = abs(diff) / err if err > 0 else math.inf
+            parts.append((what, diff, err, z))
+        differ = [w for w, _, _, z in parts if z > z_max]
+        said = "; ".join(f"{w}: liquid − lattice = {x:+.3g} ± {e:.2g} ({z:.1f} s.e.)" for w, x, e, z in parts)
+        verdicts_.append(
+            f"- ({_v(d)}, {_v(pe)}): {said}. "
+            + (
+                f"**{' and '.join(differ)} differ beyond {z_max:g} standard errors: hysteresis** (over this run the "
+                "state depends on the side the point is approached from)."
+                if differ
+                else f"Within {z_max:g} standard errors of each other: **no hysteresis resolved** over this run (the "
+                "two starts reach states these replicas cannot tell apart)."
+            )
+        )
+    lines += ["", *verdicts_, ""]
+    lines += [
+        "± of ⟨\\|Ψ6\\|⟩ is the spread of the replica means (std/√replicas), of D̄_eff the standard error over the "
+        "replicas; a difference is counted beyond its errors when it exceeds "
+        f"{z_max:g} × √(s.e.₁² + s.e.₂²). The first frame is the first production sample, after the equilibration "
+        "at the point's Pe: the liquid start's is where freezing begins."
+    ]
+    return lines
+
+
 def status_line(piece: Piece | None, spec: PieceSpec, plan: Sweep | None) -> str:
     sw = piece.sweep if piece is not None else plan
     title = f"{spec.title}; {run_summary(sw)}" if sw is not None else spec.title
@@ -725,6 +852,17 @@ def report(data: Path, figdir: Path, ensembles: Path = ENSEMBLES) -> str:
         L += ["", "## Shape index and eccentricity (Figs. S5, S6)", ""]
         L += structure_lines(n36)
         L += [""]
+    melting, freezing = (pieces[k] for k in ("cpu_n36_from_lattice", "cpu_n36_from_liquid"))
+    if melting is not None and freezing is not None:
+        L += ["## Both sides of the d = 0.1 transition at N = 36: melting and freezing (CPU)", ""]
+        L += hysteresis_lines(melting, freezing)
+        L += ["", "Its replicas one by one, from the lattice:", ""]
+        L += replica_lines(melting, [(float(d), float(pe)) for d, pe in melting.points[["d", "Pe"]].values])
+        L += ["", "and from the liquid start:", ""]
+        L += replica_lines(freezing, [(float(d), float(pe)) for d, pe in freezing.points[["d", "Pe"]].values])
+        if cpu is not None:  # the same seeds as the short run's (0.1, 2.4), the same dynamics from the lattice
+            L += ["", _same_steps_line(cpu, melting, 0.1, 2.4)]
+        L += ["", "Sources:", *provenance_lines(melting), *provenance_lines(freezing), ""]
     L += ["## Overlap and defects (the SM's KS table, Table S2; Figs. S14–S16)", ""]
     if n100 is None:
         L += [

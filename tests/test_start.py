@@ -233,3 +233,32 @@ def test_a_run_resumed_mid_melt_is_the_uninterrupted_run_bit_for_bit(tmp_path, c
     assert main([str(lat_cfg)]) == 0
     a, b = _series(ref, "particles/cells/position/value"), _series(lat, "particles/cells/position/value")
     assert not all(np.array_equal(a[k], b[k]) for k in a)
+
+
+# ---------------------------------------------------------------------- the report's two sides
+def test_the_reproduction_report_sets_the_two_starts_side_by_side(tmp_path):
+    """With a melting and a freezing run landed (tiny stand-ins: N = 9, one point, two replicas), the report
+    has the section, one row per start with its labels, the difference in standard errors and a verdict."""
+    from analysis.reproduction import report
+
+    body = (
+        "[system]\nn = 3\n[grid]\npoints = [[0.1, 2.4]]\nreplicas = 2\nseed = 2020\n[protocol]\n{start}"
+        "relax_steps = 200\nequilibrate_steps = 100\nproduction_steps = 400\nsample_every = 50\n"
+        "checkpoint_every = 200\n[numerics]\nL = 41\n[run]\ndevice = 'cpu'\nkeep = 'series'\noutput = 'unused'\n"
+        "[analysis]\nfigure = false\n"
+    )
+    data = tmp_path / "data"
+    for name, start in (("lattice", ""), ("liquid", 'start = "liquid"\nmelt_steps = 300\n')):
+        cfg = tmp_path / f"{name}.toml"
+        cfg.write_text(body.format(start=start))
+        assert main([str(cfg), "--out", str(data / f"cpu_n36_from_{name}")]) == 0
+    text = report(data, tmp_path / "figures")
+    part = text.split("## Both sides of the d = 0.1 transition at N = 36: melting and freezing (CPU)")[1]
+    part = part.split("\n## ")[0]
+    assert "melts at Pe = 6.0 for D_r t = 0.015" in part  # 300 steps × 0.5 × 1e-4
+    assert "one sweep but for the start" in part
+    rows = [ln for ln in part.splitlines() if ln.startswith("| (0.1, 2.4) | ")]
+    assert any("| lattice (melting) |" in r for r in rows)
+    assert any("| liquid (freezing): melted at Pe = 6.0 for D_r t = 0.015 |" in r for r in rows)
+    assert re.search(r"liquid − lattice = [-+][0-9.e-]+ ± [0-9.e-]+ \([0-9.]+ s\.e\.\)", part), part
+    assert "hysteresis" in part
