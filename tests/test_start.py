@@ -262,3 +262,46 @@ def test_the_reproduction_report_sets_the_two_starts_side_by_side(tmp_path):
     assert any("| liquid (freezing): melted at Pe = 6.0 for D_r t = 0.015 |" in r for r in rows)
     assert re.search(r"liquid − lattice = [-+][0-9.e-]+ ± [0-9.e-]+ \([0-9.]+ s\.e\.\)", part), part
     assert "hysteresis" in part
+
+
+# ---------------------------------------------------------------------- the committed N = 36 pair
+DATA = ROOT / "docs" / "data"
+
+
+def _committed(name: str) -> tuple[np.ndarray, np.ndarray, C.Sweep]:
+    """(steps, |Ψ6| (S, B)) of a committed run of docs/data (one batch), and its config."""
+    run = DATA / name
+    with h5py.File(run / "trajectories" / "batch_000.h5") as h:
+        steps, psi6 = h["observables/psi6/step"][()], h["observables/psi6/value"][()]
+    return steps, psi6, C.reload(json.loads((run / "config.json").read_text()))
+
+
+def test_the_committed_melting_run_is_the_short_runs_trajectory():
+    """docs/data/cpu_n36_from_lattice has the CPU short run's seeds at (0.1, 2.4) and a shorter equilibration:
+    the noise is keyed by the step, so at every step both sampled the two are one trajectory.  |Ψ6| agrees to
+    the last bit of float64 (2.2e-16 at scattered samples, the host arithmetic of the observables having
+    changed since the short run); a different trajectory would differ by the series' own fluctuations."""
+    steps, psi6, cfg = _committed("cpu_n36_from_lattice")
+    assert cfg.protocol.start == "lattice"
+    short = DATA / "cpu_short_n36" / "shard_0of2"
+    with h5py.File(short / "trajectories" / "batch_000.h5") as h:
+        s0, v0 = h["observables/psi6/step"][()], h["observables/psi6/value"][()]
+        par = {k: h[f"parameters/{k}"][()] for k in ("d", "Pe", "seed")}
+    cols = np.flatnonzero(np.isclose(par["d"], 0.1) & np.isclose(par["Pe"], 2.4))
+    assert len(cols) == psi6.shape[1] == 3
+    common, ia, ib = np.intersect1d(s0, steps, return_indices=True)
+    assert common.size == 90  # steps 6.1e4 … 1.5e5
+    assert np.abs(v0[ia][:, cols] - psi6[ib]).max() <= 4.5e-16
+    assert np.std(np.diff(psi6[:, 0])) > 1e-3  # the series' own fluctuations, far above that
+
+
+def test_the_committed_freezing_run_started_a_liquid():
+    """docs/data/cpu_n36_from_liquid: its first production frame (after the melt and 1/D_r at Pe = 2.4) is a
+    liquid's |Ψ6| in every replica, far below the melting run's (≈ 0.85 there): at N = 36 a liquid's |Ψ6| is
+    c/√N with c ≤ 3 (the correlated liquid at d = 0.1, docs/reproduction.md's FSS toy), i.e. ≤ 0.5, the
+    structural threshold."""
+    _, lattice, _ = _committed("cpu_n36_from_lattice")
+    _, liquid, cfg = _committed("cpu_n36_from_liquid")
+    assert cfg.protocol.start == "liquid" and cfg.protocol.melt == 40_000
+    assert np.all(lattice[0] > 0.8), lattice[0]
+    assert np.all(liquid[0] < 0.5), liquid[0]
