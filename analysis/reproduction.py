@@ -755,7 +755,19 @@ def hysteresis_lines(melting: Piece, freezing: Piece, z_max: float = 2.0) -> lis
             z = abs(diff) / err if err > 0 else math.inf
             parts.append((what, diff, err, z))
         differ = [w for w, _, _, z in parts if z > z_max]
-        said = "; ".join(f"{w}: liquid − lattice = {x:+.3g} ± {e:.2g} ({z:.1f} s.e.)" for w, x, e, z in parts)
+        said = "; ".join(f"{w}: liquid − lattice = {x:+.3g} ± {e:.2g} ({z:.2f} s.e.)" for w, x, e, z in parts)
+        moving = []  # a start whose |Ψ6| still drifts from the first half to the second: not yet stationary
+        for piece, name in ((melting, "melting"), (freezing, "freezing")):
+            reps = piece.replicas
+            reps = reps[np.isclose(reps["d"], d) & np.isclose(reps["Pe"], pe) & (reps["status"] == "ok")]
+            drift = (reps["psi6_second"] - reps["psi6_first"]).to_numpy(float)
+            if drift.size > 1:
+                se = float(np.std(drift, ddof=1) / math.sqrt(drift.size))
+                if abs(drift.mean()) > z_max * se:
+                    moving.append(
+                        f"the {name} run's \\|Ψ6\\| still drifts, {drift.mean():+.2f} ± {se:.2f} from the "
+                        "first half of production to the second"
+                    )
         verdicts_.append(
             f"- ({_v(d)}, {_v(pe)}): {said}. "
             + (
@@ -764,6 +776,12 @@ def hysteresis_lines(melting: Piece, freezing: Piece, z_max: float = 2.0) -> lis
                 if differ
                 else f"Within {z_max:g} standard errors of each other: **no hysteresis resolved** over this run (the "
                 "two starts reach states these replicas cannot tell apart)."
+            )
+            + (
+                f" But {' and '.join(moving)}: the difference may be the transient of the start, not a second "
+                "stationary state; a longer production decides."
+                if moving and differ
+                else ""
             )
         )
     lines += ["", *verdicts_, ""]
