@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _tiny(tmp_path: Path, name: str, protocol: str = "", **kw) -> tuple[Path, Path]:
     """tests/test_sweep.py's tiny sweep (N = 9, relax 200, equilibrate 100, production 400) with extra
     ``[protocol]`` lines."""
+    kw.setdefault("extra", "[analysis]\nfigure = false\n")  # the figure is not what these tests are about
     cfg, out = write(tmp_path, name=f"{name}.toml", out=str(tmp_path / name), **kw)
     text = cfg.read_text().replace("[protocol]\n", "[protocol]\n" + protocol, 1)
     cfg.write_text(text)
@@ -169,26 +170,29 @@ def test_the_dry_run_counts_the_melt(tmp_path, capsys):
 # ---------------------------------------------------------------------- the liquid start is a liquid
 @pytest.mark.slow
 def test_a_liquid_start_starts_disordered(tmp_path):
-    """N = 16 at (d, Pe) = (0.1, 2.4), two replicas, the lattice start and the liquid start (the default melt)
-    with the same seeds and no equilibration: the first production frame's |Ψ6|.
+    """N = 16 at (d, Pe) = (0.1, 2.4), two replicas, the lattice start and a liquid start with the same seeds
+    and no equilibration: the first production frame's |Ψ6|.  The melt is half the default, 2e4 steps (1/D_r)
+    at Pe = 6, still past the 0.85/D_r the slower N = 36 replica needed to reach the liquid
+    (scripts/melt_protocol.py, docs/choices.md): if it starts a liquid, the default does.
 
-    The relaxed lattice starts at |Ψ6| ≈ 0.98 (a lattice of 16 cells only jittered).  A liquid of N cells has
-    |Ψ6| ~ c/√N, c ≈ 1 for uncorrelated bond angles and up to ≈ 3 for the correlated liquid our N = 36 runs show
-    at d = 0.1 (docs/reproduction.md, the FSS toy's c), i.e. 0.25–0.75 at N = 16: the bound 0.75 is that
-    liquid's ceiling, far below the lattice's 0.98 (scripts/melt_protocol.py measured the melt that gets
-    there at N = 36; docs/choices.md)."""
+    The relaxed lattice starts at |Ψ6| ≈ 0.98 (16 cells only jittered).  A liquid of N cells has |Ψ6| ~ c/√N,
+    c ≈ 1 for uncorrelated bond angles and up to ≈ 3 for the correlated liquid our N = 36 runs show at d = 0.1
+    (docs/reproduction.md, the FSS toy's c), i.e. 0.25–0.75 at N = 16: the bound 0.75 is that liquid's
+    ceiling, far below the lattice's 0.95."""
     body = (
         "[system]\nn = 4\n[grid]\npoints = [[0.1, 2.4]]\nreplicas = 2\nseed = 35\n"
         "[protocol]\nrelax_steps = 10_000\nequilibrate_steps = 0\nproduction_steps = 800\nsample_every = 100\n"
         "checkpoint_every = 800\n{start}[run]\ndevice = 'cpu'\nkeep = 'series'\noutput = '{out}'\n"
     )
     first = {}
-    for start in ("lattice", "liquid"):
-        cfg, out = tmp_path / f"{start}.toml", tmp_path / start
-        cfg.write_text(body.format(start=f'start = "{start}"\n', out=out))
+    for start in ('start = "lattice"\n', 'start = "liquid"\nmelt_steps = 20_000\n'):
+        name = "liquid" if "liquid" in start else "lattice"
+        cfg, out = tmp_path / f"{name}.toml", tmp_path / name
+        cfg.write_text(body.format(start=start, out=out))
         assert main([str(cfg)]) == 0
-        (psi6,) = _series(out).values()
-        first[start] = psi6[0]
+        # the batches of the replicas, in order (one per core under run.processes = "auto")
+        first[name] = np.concatenate([v[0] for v in _series(out).values()])
+    assert first["lattice"].shape == first["liquid"].shape == (2,)
     assert np.all(first["lattice"] > 0.95), first
     assert np.all(first["liquid"] < 0.75), first
 
