@@ -6,7 +6,8 @@ Per (N, d, Pe) point, from the kept trajectories (docs/hexatic.md §5):
   the point's healthy replicas and per replica, the Binder cumulant U6, ⟨|ΔN_nn|⟩;
 * where positions are kept (``run.keep = "full"``): on ``--snapshots`` frames per replica, evenly
   spaced over the production and ending at its last sample, g6(r) and C_G(r) pooled over the frames
-  and replicas, their decay fits and the KTHNY phase they imply; the defect clusters of every frame —
+  and replicas, their decay fits with bootstrap error bars and the structural phase
+  (:mod:`warp_pf.analysis.hexatic_phase`: local order, free dislocations, KTHNY); the defect clusters of every frame —
   defect fraction, largest cluster, mean cluster size, the fraction of frames with a wrapping cluster
   and the pooled cluster-size distribution.
 
@@ -31,7 +32,8 @@ import numpy as np
 import pandas as pd
 
 from .._version import add_version
-from ..analysis.hexatic import Correlations, DefectClusters, fit_decay, kthny_phase, order_statistics, size_dependence
+from ..analysis.hexatic import DefectClusters, order_statistics, size_dependence
+from ..analysis.hexatic_phase import StructuralPhase
 from ..analysis.neighbors import bond_order as _bond_order
 from ..analysis.neighbors import periodic_delaunay_bonds_many
 from ..results import ResultsDir, Trajectory, decode_status
@@ -104,16 +106,6 @@ def snapshot_indices(n_samples: int, k: int) -> np.ndarray:
     return np.unique(n_samples - 1 - np.floor(np.arange(k) * n_samples / k).astype(int))
 
 
-def phase_note(phase: str, clusters: list[DefectClusters]) -> str:
-    """A warning where the decays' label cannot be an equilibrium phase: a hexatic or a liquid has free
-    dislocations, so without a single defect in any frame the decay of C_G is elastic (long-wavelength
-    displacements of an intact lattice), the state a crystal past its stability bound, or one not yet
-    relaxed, is in before it melts."""
-    if phase in ("hexatic", "liquid") and not any(c.defect.any() for c in clusters):
-        return "no defect in any frame: the positional decay is elastic, not a hexatic's or a liquid's"
-    return ""
-
-
 def _last(y: np.ndarray) -> float:
     """The value at the largest distance with pairs (NaN if none)."""
     y = y[np.isfinite(y)]
@@ -153,28 +145,22 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
     bonds = periodic_delaunay_bonds_many(P, box)
     bos = [_bond_order(p, box, b) for p, b in zip(P, bonds, strict=True)]
     psi_loc = np.stack([b.psi6_local for b in bos])
-    cor = Correlations(box).compute(P, psi_loc)
+    # frames of one replica are a time series: the bootstrap resamples blocks of them (docs/hexatic.md §3)
+    groups = np.concatenate([np.full(len(f), i) for i, f in enumerate(frames)])
+    sp = StructuralPhase(box).compute(P, psi_loc, np.stack([b.n_nn for b in bos]), bonds, groups)
+    cor = sp.correlations_
     co = cor.coarse()
-    f6 = fit_decay(co["r"], co["g6"])
-    fg = fit_decay(co["r"], co["C_G"])
-    cls = [DefectClusters(box).compute(p, b.n_nn, bd) for p, b, bd in zip(P, bos, bonds, strict=True)]
+    cls = sp.clusters
     smax = max(len(c.size_counts) for c in cls)
     ns = np.zeros(smax)
     for c in cls:
         ns[: len(c.size_counts)] += c.size_counts
+    row["snapshots"] = len(P)
+    row.update(sp.row())
     row.update(
         {
-            "snapshots": len(P),
-            "g6_kind": f6.kind,
-            "eta6": f6.eta,
-            "xi6": f6.xi,
             "g6_far": _last(co["g6"]),
-            "CG_kind": fg.kind,
-            "etaG": fg.eta,
-            "xiG": fg.xi,
             "CG_far": _last(co["C_G"]),
-            "phase_kthny": kthny_phase(f6, fg),
-            "phase_note": phase_note(kthny_phase(f6, fg), cls),
             "defect_fraction": float(np.mean([c.defect.mean() for c in cls])),
             "largest_cluster_fraction": float(np.mean([c.largest / N for c in cls])),
             "mean_cluster_size": float(np.mean([c.mean_cluster_size() for c in cls])),
@@ -191,7 +177,7 @@ def point_analysis(reps: list[dict], snapshots: int = 20) -> tuple[dict, dict]:
         "g6_coarse": co["g6"],
         "C_G_coarse": co["C_G"],
         "cluster_size_counts": ns,
-        "fits": (f6, fg),
+        "fits": (sp.g6, sp.C_G),
         "last": (P[-1], bos[-1].n_nn, bonds[-1], cls[-1], bos[-1].psi6_local),
         "box": box,
         "spacing": cor.spacing,
