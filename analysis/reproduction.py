@@ -883,7 +883,7 @@ def hysteresis_lines(melting: Piece, freezing: Piece, z_max: float = 2.0) -> lis
         ),
         "",
         "| (d, Pe) | start | first frame \\|Ψ6\\| (per replica) | \\|Ψ6\\| first → second half | ⟨\\|Ψ6\\|⟩ ± s.e. "
-        "| D̄_eff ± s.e. | ⟨\\|ΔN_nn\\|⟩ | dynamical / A / B | replicas × samples |",
+        "| D̄_eff ± s.e. | ⟨\\|ΔN_nn\\|⟩ | dynamical / A / B; structural | replicas × samples |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     verdicts_ = []
@@ -901,10 +901,14 @@ def hysteresis_lines(melting: Piece, freezing: Piece, z_max: float = 2.0) -> lis
             labels = [str(row[c]) for _, c in LABEL_COLS]
             if not sw.method_b_reachable:
                 labels[2] = "(cannot reach SL)"
+            ours = " / ".join(labels) + f"; {row['label_structural']}"
+            reasons = reason_heads(row.get("why_undecided")).replace("|", "\\|")  # inside a table cell
+            if reasons:
+                ours += f" — **undecided**: {reasons}"
             lines.append(
                 f"| ({_v(d)}, {_v(pe)}) | {_start_of(sw)} | {first} | {halves} | {row['psi6_mean']:.3f} ± "
                 f"{row['psi6_replica_spread']:.3f} | {row['D_eff']:.2e} ± {row['D_eff_se']:.1e} | "
-                f"{row['defects_mean']:.3f} | {' / '.join(labels)} | {int(row['n_ok'])} × "
+                f"{row['defects_mean']:.3f} | {ours} | {int(row['n_ok'])} × "
                 f"{int(reps['psi6_n'].iloc[0]) if len(reps) else 0} |"
             )
         parts = []
