@@ -328,8 +328,8 @@ def test_nesting_fifos_devices_and_symbolic_link_loops_give_one_line_and_exit_2(
 def test_a_plan_re_packed_into_other_batches_is_refused(tmp_path):
     """Which replicas share a batch is the packing's, not the user's: a replica moved to another batch of its
     group is refused; a different number of batches (another device's packing) is not."""
-    cfg = C.resolve({"system": {"n": 3}, "grid": {"d": [0.1, 2.0], "Pe": [1.0, 3.0], "replicas": 2}, "numerics": {"L": 41},
-                     "run": {"device": "cpu", "max_batch": 3}})  # fmt: skip
+    cfg = C.resolve({"system": {"n": 3}, "grid": {"d": [0.1, 2.0], "Pe": [1.0, 3.0], "replicas": 2},
+                     "numerics": {"L": 41}, "run": {"device": "cpu", "max_batch": 3}})  # fmt: skip
     batches = P.plan(cfg, "cpu")
     assert len(batches) >= 2 and P.packing_problem(cfg, batches) == ""
     path = tmp_path / "plan.json"
