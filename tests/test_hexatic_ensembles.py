@@ -33,5 +33,5 @@ def test_hexatic_ensembles_cut_into_shards_that_fit_a_ten_minute_call(name, shar
     assert worst <= 420.0 and len(lines) == shards
     if name == "hexatic_large.toml":
         one = batch_cost(cfg, 100, cfg.box(100), 41, 1, "cpu")
-        assert cfg.box(100) == (1600, 1385) and one.device == 243_752_000  # 232.5 MiB a replica
+        assert cfg.box(100) == (1600, 1385) and one.device == 243_872_000  # 232.6 MiB a replica
         assert one.trajectory < 40 * 2**20  # ≈ 32 MiB of positions, angles and areas per point

@@ -43,7 +43,7 @@ def test_ten_thousand_cells_run_and_are_analysed(tmp_path, capsys):
     assert sweep_main([str(cfg), "--dry-run"]) == 0
     dry = capsys.readouterr().out
     dev = layout.replica_device_bytes(10_000, 41, (1600, 1385), "float32")
-    assert dev == 243_752_000  # 2 × 10⁴ × 52² × 4 B of φ, 3 × 1600 × 1385 × 4 B of h, 84 B a cell
+    assert dev == 243_872_000  # 2 × 10⁴ × 52² × 4 B of φ, 3 × 1600 × 1385 × 4 B of h, 96 B a cell
     assert "box 1600×1385" in dry and f"{dev / 2**20:.1f} MiB on the device" in dry
     assert sweep_main([str(cfg)]) == 0
     res = tmp_path / "res"

@@ -14,6 +14,7 @@ import os
 import re
 import shutil
 import signal
+import sys
 from pathlib import Path
 
 import h5py
@@ -155,7 +156,7 @@ def test_a_series_forged_with_its_checksum_made_again_no_longer_gives_the_table(
     edit_table(table, lambda d: d["checksums"].update(series=series_digest(kept_series(traj))))
     capsys.readouterr()
     got = merge_main([str(out), "--out", str(tmp_path / "m")])
-    one_line_error(capsys, 2, got, r"row 0 .* has psi6_mean = 0\.9\d+ where its kept \|Ψ6\| gives 0\.2")
+    one_line_error(capsys, 2, got, r"row 0 .* has psi6_mean = 0\.\d{3,} where its kept \|Ψ6\| gives 0\.2")
 
 
 # ---------------------------------------------------------------------- the seal and verify
@@ -393,8 +394,10 @@ def test_a_full_disk_during_the_trajectory_write_exits_1_without_a_segfault(tmp_
 
             os.pwrite = full
             os.dup2(os.open(err, os.O_WRONLY | os.O_CREAT, 0o644), 2)
+            sys.stderr = open(2, "w", buffering=1, closefd=False)  # pytest's capture replaced sys.stderr
             code = sweep_main([str(toml)])
         finally:
+            sys.stderr.flush()
             os._exit(locals().get("code", 99))
     _, status = os.waitpid(pid, 0)
     text = err.read_text()

@@ -246,7 +246,7 @@ def test_deleted_trajectory_is_rebuilt_from_the_batch_segments(tmp_path, capsys,
     (out / "trajectories" / "batch_000.h5").unlink()
     capsys.readouterr()
     assert main([str(cfg)]) == 0
-    assert "batch_000.h5 is missing; rebuilding it from the batch's segments" in capsys.readouterr().err
+    assert re.search(r"batch_000\.h5 is missing; .*; rebuilding it from the batch's segments", capsys.readouterr().err)
     assert_same_results(out, ref_one)
     assert not bdir(out).exists()
 
@@ -343,8 +343,8 @@ def _edit_rows(table: Path, edit, reseal: bool) -> None:
     edit(doc["rows"])
     if reseal:
         doc["checksums"]["rows"] = rows_digest(doc["rows"])
-    elif "checksums" in doc and reseal is None:  # as a warp_pf without checksums wrote it
-        del doc["checksums"]
+    elif "checksums" in doc and reseal is None:  # as a warp_pf without checksums wrote it: no format, no rules
+        del doc["checksums"], doc["format"], doc["analysis"]["rules"]
     table.write_text(json.dumps(doc))
 
 
@@ -353,9 +353,10 @@ def _edit_rows(table: Path, edit, reseal: bool) -> None:
     [
         ("D_eff", False, r"batch_000\.json has rows that differ from what was written \(checksum mismatch"),
         ("Pe", True, r"batch_000\.json row 1 has Pe = 3\.5 where its plan has 3\.0"),
-        ("D_eff", None, r"batch_000\.json \(written before tables carried checksums\) has D_eff values that differ"),
+        # an older table's analysis columns are recomputed under today's rules (not compared); its parameters are
+        ("alpha", None, r"batch_000\.json \(written before tables carried checksums\) row 1 .* has alpha = "),
     ],
-    ids=["number edited", "Pe edited, checksum made again", "number edited in a table without checksums"],
+    ids=["number edited", "Pe edited, checksum made again", "parameter edited in a table without checksums"],
 )
 def test_a_finished_table_that_is_not_what_its_batch_wrote_is_recomputed(
     tmp_path, capsys, ref_one, edit, reseal, message
@@ -364,7 +365,7 @@ def test_a_finished_table_that_is_not_what_its_batch_wrote_is_recomputed(
     of a table without checksums (an older warp_pf's), its trajectory: the batch is recomputed, the tables are
     an uninterrupted run's."""
     cfg, out = _finished_copy(ref_one, tmp_path)
-    bump = {"D_eff": lambda v: v * 1.01, "Pe": lambda v: v + 0.5}[edit]
+    bump = {"D_eff": lambda v: v * 1.01, "Pe": lambda v: v + 0.5, "alpha": lambda v: v * 1.01}[edit]
     _edit_rows(out / "tables" / "batch_000.json", lambda rows: rows[1].update({edit: bump(rows[1][edit])}), reseal)
     capsys.readouterr()
     assert main([str(cfg)]) == 0

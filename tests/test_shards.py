@@ -711,7 +711,12 @@ def test_tables_written_before_checksums_are_checked_against_their_trajectories(
     assert merge_main([str(s0), str(s1), str(s2), "--out", str(out)]) == 0
     said = capsys.readouterr().out
     assert re.search(r"checked: .*s1 \(1/3\): batches \[0\]: written before tables carried checksums: rows match", said)
-    assert re.search(r"relabelled: .*s1 \(1/3\): batches \[0\] from their kept series \(analysis rules 1 → 2\)", said)
+    assert re.search(
+        r"relabelled: .*s1 \(1/3\): batches \[0\] from their kept series \(analysis rules 1 → "
+        + str(C.ANALYSIS_RULES)
+        + r"\)",
+        said,
+    )
     for name in ("points.csv", "replicas.csv"):
         assert cells(out / name) == cells(whole / name), name
     sources = json.loads((out / "merge.json").read_text())["sources"]

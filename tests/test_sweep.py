@@ -568,14 +568,15 @@ def test_device_memory_is_checked_before_anything_runs(tmp_path, monkeypatch):
     """One replica of N = 9, L = 41 takes 213.9 KiB of device memory: two φ buffers of padded 52 × 52
     subdomains, three h buffers of the 48 × 41 box, the per-cell arrays (warp_pf.layout)."""
     cfg = C.resolve(C.load_toml(write(tmp_path, replicas=2)[0]))
-    assert R.bytes_per_replica(cfg, 3, (48, 41), 41) == 2 * 9 * 52 * 52 * 4 + 3 * 48 * 41 * 4 + 9 * 84
+    # φ in two padded 52² buffers a cell, h in three box buffers, 96 B a cell of per-cell arrays (layout.CELL_BYTES)
+    assert R.bytes_per_replica(cfg, 3, (48, 41), 41) == 2 * 9 * 52 * 52 * 4 + 3 * 48 * 41 * 4 + 9 * 96
     stored = P.plan(cfg, "cpu")  # planned elsewhere: one batch of 8
     monkeypatch.setattr(R, "device_free", lambda device: (1 << 20, "Tiny GPU"))
     assert [b.B for b in P.plan(cfg, "cuda:0")] == [2, 2, 2, 2]  # half of 1 MiB holds 2
     with pytest.raises(C.ConfigError, match=r"batch 0 \(8 replicas of N = 9\) needs 1\.7 MiB .*resume there"):
         R.check_resources(cfg, stored, "cuda:0", tmp_path / "res", stored=True)
     monkeypatch.setattr(R, "device_free", lambda device: (100 << 10, "Tiny GPU"))
-    with pytest.raises(C.ConfigError, match=r"one replica of N = 9 with L = 41 needs 213\.9 KiB of device memory; "):
+    with pytest.raises(C.ConfigError, match=r"one replica of N = 9 with L = 41 needs 214\.0 KiB of device memory; "):
         R.check_resources(cfg, P.plan(cfg, "cuda:0"), "cuda:0", tmp_path / "res")
 
 

@@ -144,7 +144,9 @@ def _first_difference(a: dict, b: dict) -> str:
 
 def unfinished(s: Shard) -> list[int]:
     """The batches of a shard without results (a shard stopped on time, or still running)."""
-    return [b.id for b in s.batches if not (s.path / "tables" / f"batch_{b.id:03d}.json").exists()]
+    # lexists: a link that does not resolve (a loop) is a table that is there and refused when read, not a
+    # batch still to run
+    return [b.id for b in s.batches if not os.path.lexists(s.path / "tables" / f"batch_{b.id:03d}.json")]
 
 
 def check_shards(shards: list[Shard]) -> None:
@@ -174,7 +176,7 @@ def check_shards(shards: list[Shard]) -> None:
                 ) from None
             if v is None:
                 v, v_from = ver, s.path
-            elif ver != v:
+            if ver != v:
                 raise _refuse(s.path, f"code_version {ver!r} differs from {v_from}'s {v!r}")
             elif ver != code_version():  # the tables' manifests name the code that computed them
                 raise _refuse(
