@@ -275,10 +275,18 @@ def check_stability(model: ModelParams, numerics: Numerics, d: float, *, force: 
     )
 
 
+#: the one allowed range of a point's deformability d = ε/α and Péclet number Pe, closed at both ends: the API
+#: (:func:`check_point`) and a sweep's grid (:mod:`warp_pf.config.schema`) refuse with the same bounds and words
+#: (d = 0 is an infinitely stiff cell, α = ε/d; past 100 and 1000 no cell of the model stays whole)
+D_RANGE = (1e-6, 100.0)
+PE_RANGE = (0.0, 1000.0)
+
+
 def check_point(d: float, Pe: float, model: ModelParams | None = None) -> None:
-    """A replica's (d, Pe): d > 0, Pe ≥ 0, and with ``model`` a defined speed v0 = Pe·D_r·R."""
-    check_range("d", d, 0.0, None, lo_open=True)
-    check_range("Pe", Pe, 0.0, None)
+    """A replica's (d, Pe) inside :data:`D_RANGE` and :data:`PE_RANGE`, and with ``model`` a defined speed
+    v0 = Pe·D_r·R."""
+    check_range("d", d, *D_RANGE)
+    check_range("Pe", Pe, *PE_RANGE)
     if model is not None and model.Dr == 0 and Pe != 0:
         raise ConfigError(
             "model.Dr = 0 leaves Pe = v0/(D_r R) undefined (every v0 would be 0); allowed > 0 "
