@@ -35,6 +35,9 @@ CONFIG_DOCS: dict[str, str] = {
     "overrides `grid.Pe` for that n; not with `grid.points`",
     "grid.replicas": "independent replicas per point",
     "grid.seed": "base seed; a replica's seed hashes (seed, N, d, Pe, replica), never the batch packing",
+    "protocol.preset": "a named protocol (`warp_pf/config/presets.py`): paper (the SM's: the defaults below) or "
+    "explore (a first look: 5000 + 5000 steps, 30 000 of production sampled every 250, D̄_eff > 2e-3 and the SE "
+    "threshold scaled to its samples); it fills in the [protocol] and threshold keys not given",
     "protocol.relax_steps": "Pe = 0 relaxation of the initial disks [steps]",
     "protocol.equilibrate_steps": "motile, unsampled [steps]",
     "protocol.production_steps": "sampled [steps]; a multiple of `sample_every`, at least 8 samples",
@@ -70,6 +73,8 @@ CONFIG_DOCS: dict[str, str] = {
     "same results, no faster)",
     "run.processes": 'CPU only: batches at once in worker processes of their own; `"auto"`: the cores available, '
     "for batches of ≥ 1e9 cell-site updates (cut so each core has one); 1: one after another in this process",
+    "run.confirm_above_hours": "a run estimated longer than this [hours of wall time] stops before its first step "
+    "(exit 2, with the estimate and how to shorten it) unless `--yes`; `--stop-after` bounds a run itself",
     "analysis.deff_window": "MSD fit window as fractions of the longest lag (the paper: D_r t ∈ [250, 750] of 1000)",
     "analysis.d_eff_threshold": "liquid if D̄_eff is above",
     "analysis.psi6_sem_threshold": "SL by method A if also the standard error of |Ψ6| is above",

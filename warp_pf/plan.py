@@ -18,9 +18,11 @@ import numpy as np
 
 from . import config, resources
 from .config import Sweep
+from .config.presets import PRESETS, decides
 from .identity import PLAN_FORMAT, BatchSpec
 from .params import ConfigError
 from .resources import Resources, batch_cost, fmt_bytes, itemsize, state_bytes
+from .warp_runtime import device_note, resolve_device
 
 
 def batch_capacity(cfg: Sweep, n: int, L: int, device: str, replicas: int = 1) -> int:
@@ -210,13 +212,18 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
     lines += [
         f"      {npts} (N, d, Pe) point{'s' if npts != 1 else ''} × {g.replicas} replicas, N in "
         f"{[n * n for n in sizes]}" + (f"; this is shard {sh[0]}/{sh[1]}: {mine} of the points" if sh else ""),
-        f"protocol: relax {pr.relax_steps}, equilibrate {pr.equilibrate_steps}, produce "
-        f"{pr.production_steps} steps, sample every {pr.sample_every} "
+        f"protocol: {pr.preset} (protocol.preset: {PRESETS[pr.preset].purpose}): relax {pr.relax_steps}, "
+        f"equilibrate {pr.equilibrate_steps}, produce {pr.production_steps} steps (D_r t = "
+        f"{cfg.production_drt:.4g} of production), sample every {pr.sample_every} "
         f"({pr.production_steps // pr.sample_every} samples), checkpoint every {pr.checkpoint_every}"
         + (f", {cfg.protocol.field_count} field snapshots" if pr.fields_every else ""),
+        *decides(cfg).lines(),
         f"{len(batches)} batch(es):",
     ]
     device = cfg.run.device
+    note = device_note(resolve_device(device) if device == "auto" else device)  # said once, here
+    if note:
+        lines.insert(0, note)
     costs = res.costs if res else [batch_cost(cfg, b.n, b.box, b.L, b.B, device) for b in batches]
     for b, c in zip(batches, costs, strict=True):
         lines.append(

@@ -9,7 +9,19 @@ schema is docs/configuration.md (:func:`warp_pf.describe.config_markdown`).
 from __future__ import annotations
 
 from ..geometry import BOX_SIDE
-from ..params import ADVECTIONS, H_SUMS, INTEGRATORS, L_RANGE, LAPLACIANS, PRECISIONS, ModelParams, Numerics
+from ..params import (
+    ADVECTIONS,
+    D_RANGE,
+    H_SUMS,
+    INTEGRATORS,
+    L_RANGE,
+    LAPLACIANS,
+    PE_RANGE,
+    PRECISIONS,
+    ModelParams,
+    Numerics,
+)
+from .presets import DEFAULT_PRESET, PRESETS
 
 # Limits checked before a grid is expanded (a typo in a step must not exhaust memory).
 MAX_AXIS_VALUES = 10_000  # values of one grid axis
@@ -27,6 +39,7 @@ MAX_CONFIG_BYTES = 1 << 20  # a grid.toml is a few hundred bytes
 ANALYSIS_RULES = 2
 
 _MODEL, _NUMERICS = ModelParams(), Numerics()
+_PAPER = PRESETS[DEFAULT_PRESET].protocol  # the paper's protocol: the defaults of its keys
 
 
 # (type, default, lo, hi); lo/hi None = open.  type "int" accepts integral floats (1e5).  The model's and
@@ -43,20 +56,23 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "model": {k: ("float", getattr(_MODEL, k), None, None) for k in ("eps", "phi0", "R", "lam", "gamma", "Dr", "xi")},
     "grid": {
-        "d": ("axis", None, 1e-6, 100.0),
-        "Pe": ("axis", None, 0.0, 1000.0),
-        "points": ("points", None, (1e-6, 100.0), (0.0, 1000.0)),
-        "Pe_for_n": ("axis_table", {}, 0.0, 1000.0),
+        "d": ("axis", None, *D_RANGE),  # the API's range too (params.check_point)
+        "Pe": ("axis", None, *PE_RANGE),
+        "points": ("points", None, D_RANGE, PE_RANGE),
+        "Pe_for_n": ("axis_table", {}, *PE_RANGE),
         "replicas": ("int", 3, 1, 100000),
         "seed": ("int", 0, 0, 2**31 - 1),
     },
     "protocol": {
-        "relax_steps": ("int", 10_000, 0, 2**31 - 2),
-        "equilibrate_steps": ("int", 1_000_000, 0, 2**31 - 2),
-        "production_steps": ("int", 20_000_000, 1, 2**31 - 2),
-        "sample_every": ("int", 1000, 1, 2**31 - 2),
+        # a named protocol (presets.PRESETS) supplies the steps below and the thresholds it needs where a
+        # grid.toml leaves them out; the defaults shown here are the paper's, the default preset
+        "preset": ("choice", DEFAULT_PRESET, tuple(PRESETS), None),
+        "relax_steps": ("int", _PAPER["relax_steps"], 0, 2**31 - 2),
+        "equilibrate_steps": ("int", _PAPER["equilibrate_steps"], 0, 2**31 - 2),
+        "production_steps": ("int", _PAPER["production_steps"], 1, 2**31 - 2),
+        "sample_every": ("int", _PAPER["sample_every"], 1, 2**31 - 2),
         "fields_every": ("int", 0, 0, 2**31 - 2),
-        "checkpoint_every": ("int", 100_000, 1, 2**31 - 2),
+        "checkpoint_every": ("int", _PAPER["checkpoint_every"], 1, 2**31 - 2),
         "msd_every": ("int", 0, 0, 2**31 - 2),
         "msd_prefix": ("int", 0, 0, 2**31 - 2),
     },
@@ -85,6 +101,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "keep": ("choice", "full", ("full", "series"), None),
         "concurrent": ("int", 1, 1, 16),
         "processes": ("L", "auto", 1, 1024),
+        # a run estimated longer than this [hours of wall time] stops before its first step unless --yes
+        "confirm_above_hours": ("float", 2.0, 0.0, None),
     },
     "analysis": {
         "deff_window": ("pair", [0.25, 0.75], 0.0, 1.0),
@@ -111,7 +129,10 @@ RUN_ONLY = {
     "run.chunk",
     "run.concurrent",
     "run.processes",
+    "run.confirm_above_hours",
     "analysis.figure",
+    # a preset only fills in [protocol] and [analysis] values, which are stored and hashed as resolved
+    "protocol.preset",
 }
 
 

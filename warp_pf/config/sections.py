@@ -115,6 +115,7 @@ class Protocol:
     checkpoint_every: int
     msd_every: int
     msd_prefix: int = 0  # also the MSD of the first msd_prefix production steps (a long run read as a short one)
+    preset: str = "paper"  # the named protocol the values above were filled in from (config.presets)
 
     @property
     def total_steps(self) -> int:
@@ -159,6 +160,7 @@ class Run:
     keep: str
     concurrent: int
     processes: int | str  # "auto" or a count (resources.cpu_processes)
+    confirm_above_hours: float = 2.0  # a longer estimate needs --yes before the first step
 
 
 @dataclass(frozen=True)

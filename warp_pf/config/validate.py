@@ -29,6 +29,7 @@ from ..params import (
     check_subdomain,
     range_error,
 )
+from .presets import apply_preset
 from .schema import MAX_AXIS_VALUES, MAX_CONFIG_BYTES, MAX_TASKS, SCHEMA
 from .sections import Grid, Protocol, System, model_from, numerics_from, subdomain_side
 
@@ -290,6 +291,7 @@ def validated(raw: dict, overrides: list[tuple[str, Any]] = ()) -> dict:
         for key, spec in keys.items():
             name = f"{sec}.{key}"
             cfg[sec][key] = _check_value(name, spec, given[key]) if key in given else copy.deepcopy(spec[1])
+    apply_preset(cfg, raw)  # the named protocol's steps and thresholds where none are given
     model_from(cfg["model"])  # the model's own rules (ModelParams)
     # and the numerics' (per L below)
     numerics_from(cfg["numerics"], L_RANGE[1] if cfg["numerics"]["L"] == "auto" else None)

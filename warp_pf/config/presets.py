@@ -1,0 +1,178 @@
+"""Named protocols (``protocol.preset``): one key chooses how long a sweep runs and what it can decide.
+
+* ``paper`` (the default, every ensemble of the paper): the SM's protocol — 10⁴ steps of Pe = 0
+  relaxation, 10⁶ of motile equilibration, 2·10⁷ of production (D_r t = 1000 at Δt = 0.5,
+  D_r = 10⁻⁴), a sample every 1000 steps (2·10⁴ samples) — and the paper's thresholds
+  (D̄_eff > 5·10⁻⁴, SE(|Ψ6|) > 5·10⁻⁴).
+* ``explore``: a first look at a grid of one's own in minutes on a laptop — 5000 + 5000 steps
+  before a production of 3·10⁴ (D_r t = 1.5), a sample every 250 steps (120 samples).  Its
+  thresholds follow from it: the SE(|Ψ6|) threshold scales as 1/√(pooled samples) from the
+  paper's (:func:`psi6_sem_threshold`), the D̄_eff threshold is the one measured for its fit
+  window (:data:`EXPLORE_D_EFF`).
+
+A preset only supplies the values of the keys a grid.toml leaves out: any [protocol] or [analysis]
+key given explicitly wins, and the resolved values are what config.json stores and the config hash
+covers (the preset's name itself changes nothing that is simulated, so it is not hashed).
+:func:`decides` says, for the plan, what a protocol can and cannot decide.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+#: the paper's pooled samples of |Ψ6| per point: 3 replicas × 2·10⁴ samples (SM); its SE threshold 5·10⁻⁴
+#: is meant for that many
+PAPER_POOLED_SAMPLES = 3 * 20_000
+PAPER_PSI6_SEM = 5e-4
+PAPER_D_EFF = 5e-4
+
+#: explore's D̄_eff threshold.  Its fit window (D_r t ≈ 0.37–1.1 of lag, ensembles/demo.toml) lies before a
+#: caged cell's MSD levels off: the demo's solid (d = 0.1, Pe = 1) shows an apparent D̄_eff ≈ 1·10⁻³ there,
+#: its liquid (2.0, 3.0) ≈ 1·10⁻².  The paper's 5·10⁻⁴ is for D_r t ∈ [250, 750], long after the plateau,
+#: and would call that solid liquid; 2·10⁻³ sits between the two (a measured value, not a law: a run with
+#: another fit window needs its own, which the plan says).
+EXPLORE_D_EFF = 2e-3
+#: the fit window explore's D̄_eff threshold was measured for, in D_r t of lag (at the paper's Δt and D_r)
+EXPLORE_WINDOW_DRT = (0.372, 1.116)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named protocol: the [protocol] values it gives keys left out, the D̄_eff threshold meant for it
+    (None: the paper's), whether its SE(|Ψ6|) threshold is scaled to its samples, and what it is for."""
+
+    name: str
+    protocol: dict[str, int] = field(default_factory=dict)
+    d_eff_threshold: float | None = None
+    scale_psi6_sem: bool = False
+    purpose: str = ""
+
+
+PRESETS: dict[str, Preset] = {
+    "paper": Preset(
+        "paper",
+        dict(
+            relax_steps=10_000,
+            equilibrate_steps=1_000_000,
+            production_steps=20_000_000,
+            sample_every=1000,
+            checkpoint_every=100_000,
+        ),
+        purpose="the SM's protocol and thresholds (D_r t = 1000 of production, 2e4 samples a replica)",
+    ),
+    "explore": Preset(
+        "explore",
+        dict(
+            relax_steps=5000,
+            equilibrate_steps=5000,
+            production_steps=30_000,
+            sample_every=250,
+            checkpoint_every=10_000,
+        ),
+        d_eff_threshold=EXPLORE_D_EFF,
+        scale_psi6_sem=True,
+        purpose="a first look: solid or liquid in minutes on a CPU (D_r t = 1.5 of production, 120 samples)",
+    ),
+}
+
+DEFAULT_PRESET = "paper"
+
+
+def psi6_sem_threshold(replicas: int, samples: int) -> float:
+    """The SE(|Ψ6|) threshold for a point of ``replicas`` × ``samples`` pooled samples: the paper's 5·10⁻⁴
+    × √(6·10⁴ / pooled), two significant digits, rounded up.  SE = std/√(samples)
+    (:func:`warp_pf.analysis.phases.pool_psi6`), so the same fluctuations of |Ψ6| give a √ larger SE in
+    a shorter run, and the paper's threshold would call every short liquid run SL."""
+    pooled = max(int(replicas) * int(samples), 1)
+    t = PAPER_PSI6_SEM * math.sqrt(PAPER_POOLED_SAMPLES / pooled)
+    digits = 1 - math.floor(math.log10(t))
+    return math.ceil(t * 10**digits) / 10**digits
+
+
+def apply_preset(cfg: dict, given: dict) -> None:
+    """Fill the keys of ``cfg`` (a table of sections, the schema's defaults filled in) that ``given`` (the
+    grid.toml as written, overrides applied) leaves out with ``cfg``'s preset's values: its [protocol]
+    steps, then its [analysis] thresholds (the SE threshold from the resolved samples and replicas)."""
+    preset = PRESETS[cfg["protocol"]["preset"]]
+    have_p, have_a = given.get("protocol", {}), given.get("analysis", {})
+    for k, v in preset.protocol.items():
+        if k not in have_p:
+            cfg["protocol"][k] = v
+    if preset.d_eff_threshold is not None and "d_eff_threshold" not in have_a:
+        cfg["analysis"]["d_eff_threshold"] = preset.d_eff_threshold
+    if preset.scale_psi6_sem and "psi6_sem_threshold" not in have_a:
+        pr = cfg["protocol"]
+        samples = pr["production_steps"] // max(pr["sample_every"], 1)
+        cfg["analysis"]["psi6_sem_threshold"] = psi6_sem_threshold(cfg["grid"]["replicas"], samples)
+
+
+@dataclass(frozen=True)
+class Decides:
+    """What a protocol can decide, for the plan: ``can`` and ``cannot`` are short clauses."""
+
+    can: list[str]
+    cannot: list[str]
+
+    def lines(self) -> list[str]:
+        out = ["decides: " + "; ".join(self.can)] if self.can else []
+        if self.cannot:
+            out.append("cannot decide: " + "; ".join(self.cannot))
+        return out
+
+
+def decides(sweep) -> Decides:
+    """What ``sweep`` (a :class:`warp_pf.config.Sweep`) can decide with its protocol and thresholds: the
+    fit window of D̄_eff against the window the threshold was meant for, the pooled samples behind
+    SE(|Ψ6|), and whether method B's dwells fit its production (:attr:`Sweep.method_b_reachable`)."""
+    an, pr = sweep.analysis, sweep.protocol
+    a, b = sweep.deff_window_drt
+    preset = PRESETS[pr.preset]
+    can, cannot = [], []
+    pooled = sweep.grid.replicas * pr.samples
+    paper_window = sweep.production_drt >= 1000 * (1 - 1e-9)
+    if an.d_eff_threshold == PAPER_D_EFF and not paper_window:
+        cannot.append(
+            f"solid / liquid for sure: the paper's D̄_eff > {PAPER_D_EFF:g} is meant for a fit window D_r t ∈ "
+            f"[250, 750], this run's is [{a:.3g}, {b:.3g}], where a caged cell's MSD may not have levelled off "
+            "(a solid can read liquid; protocol.preset = 'explore' gives a short run a threshold of its own)"
+        )
+    elif an.d_eff_threshold == EXPLORE_D_EFF and not all(
+        math.isclose(x, y, rel_tol=0.05) for x, y in zip((a, b), EXPLORE_WINDOW_DRT, strict=True)
+    ):
+        lo, hi = EXPLORE_WINDOW_DRT
+        cannot.append(
+            f"solid / liquid for sure: D̄_eff > {an.d_eff_threshold:g} was measured for explore's fit window D_r t ∈ "
+            f"[{lo:.3g}, {hi:.3g}], this run's is [{a:.3g}, {b:.3g}] (check the threshold against a known solid)"
+        )
+    else:
+        can.append(f"solid / liquid by D̄_eff > {an.d_eff_threshold:g} over the fit window D_r t ∈ [{a:.3g}, {b:.3g}]")
+    can.append(
+        f"⟨|Ψ6|⟩ and its SE from {pr.samples} samples × {sweep.grid.replicas} replicas "
+        f"(SE threshold {an.psi6_sem_threshold:g}"
+        + (
+            f" = {PAPER_PSI6_SEM:g} × √({PAPER_POOLED_SAMPLES} / {pooled}), rounded up)"
+            if preset.scale_psi6_sem and an.psi6_sem_threshold == psi6_sem_threshold(sweep.grid.replicas, pr.samples)
+            else ")"
+        )
+    )
+    if an.psi6_sem_threshold == PAPER_PSI6_SEM and pooled < PAPER_POOLED_SAMPLES:
+        cannot.append(
+            f"SL by method A at the paper's SE threshold {PAPER_PSI6_SEM:g}, meant for {PAPER_POOLED_SAMPLES} "
+            f"pooled samples (this run: {pooled}; its SE is √ larger, so liquids read SL)"
+        )
+    dwell = an.min_duration
+    if not sweep.method_b_reachable:
+        need = (an.min_jumps + 1) * dwell
+        cannot.append(
+            f"SL by method B: {pr.samples} samples hold {sweep.method_b_dwells} dwells of {dwell:g}/D_r, "
+            f"{an.min_jumps + 1} needed (a production of D_r t ≥ {need:g}; this one: {sweep.production_drt:.3g})"
+        )
+        if sweep.production_drt < dwell:
+            cannot.append(
+                f"intermittency (SL) at all: the production (D_r t = {sweep.production_drt:.3g}) is shorter than "
+                f"one dwell ({dwell:g}/D_r), so a method-A SL label is only a hint"
+            )
+    else:
+        can.append(f"SL by method B ({sweep.method_b_dwells} dwells of {dwell:g}/D_r fit a replica's production)")
+    return Decides(can, cannot)
