@@ -20,7 +20,18 @@ from .schema import (
     SIMULATION_SECTIONS,
 )
 from .sections import Analysis, Grid, Protocol, Run, System, box_sides, grid_points
-from .sweep import Sweep, config_hash, physics_key, reload, resolve, simulation_key, task_seed
+from .sweep import (
+    TIME_AXIS,
+    TIME_COLUMN,
+    Sweep,
+    config_hash,
+    motile_drt,
+    physics_key,
+    reload,
+    resolve,
+    simulation_key,
+    task_seed,
+)
 from .validate import expand_axis, expand_points, load_toml, parse_override, parse_shard
 
 __all__ = [
@@ -32,6 +43,8 @@ __all__ = [
     "RUN_ONLY",
     "SCHEMA",
     "SIMULATION_SECTIONS",
+    "TIME_AXIS",
+    "TIME_COLUMN",
     "Analysis",
     "ConfigError",
     "Grid",
@@ -45,6 +58,7 @@ __all__ = [
     "expand_points",
     "grid_points",
     "load_toml",
+    "motile_drt",
     "parse_override",
     "parse_shard",
     "physics_key",

@@ -56,6 +56,25 @@ def config_hash(cfg: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+#: the one time axis of every figure, movie frame and table time column: D_r t counted from the step motility is
+#: switched on (the end of the Pe = 0 relaxation, as the SM's movies count), so the production of the paper's
+#: protocol spans D_r t ∈ [50, 1050] and explore's [0.25, 1.75]; a lag (MSD, fit window) is a difference of
+#: times and needs no origin
+TIME_AXIS = "D_r t since motility on"
+#: its column name in the tables (beside ``step``)
+TIME_COLUMN = "Dr_t"
+
+
+def motile_drt(step, cfg: dict):
+    """D_r t since motility on (:data:`TIME_AXIS`) of absolute ``step`` (a number or an array) under a
+    resolved config table (config.json, a trajectory's ``config``): (step − relax_steps) · Δt · D_r."""
+    pr, nm, m = cfg.get("protocol", {}), cfg.get("numerics", {}), cfg.get("model", {})
+    relax = pr.get("relax_steps", SCHEMA["protocol"]["relax_steps"][1])
+    dt = nm.get("dt", SCHEMA["numerics"]["dt"][1])
+    Dr = m.get("Dr", SCHEMA["model"]["Dr"][1])
+    return (np.asarray(step, dtype=np.float64) - relax) * dt * Dr if np.ndim(step) else (float(step) - relax) * dt * Dr
+
+
 def task_seed(base: int, n: int, d: float, Pe: float, replica: int) -> int:
     """A task's seed depends on its own coordinates only, never on batch packing."""
     ss = np.random.SeedSequence([base, n, int(round(d * 1e6)), int(round(Pe * 1e6)), replica])
@@ -161,6 +180,10 @@ class Sweep:
     def drt(self, steps: float) -> float:
         """D_r t of ``steps`` time steps: steps · Δt · D_r (Δt = numerics.dt [δt], D_r = model.Dr [1/δt])."""
         return float(steps) * self.numerics.dt * self.model.Dr
+
+    def motile_drt(self, step):
+        """D_r t since motility on (:data:`TIME_AXIS`) of absolute ``step``."""
+        return motile_drt(step, self.raw)
 
     @property
     def production_drt(self) -> float:

@@ -18,6 +18,7 @@ import pandas as pd
 
 from ..analysis.fss import fit_fss, fit_fss_replicas
 from ..analysis.phases import pdf
+from ..config import TIME_AXIS, motile_drt
 from ..results import ResultsDir, Trajectory, healthy
 from .figures import plt, save_figure
 
@@ -83,12 +84,14 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
             ok = healthy(par["status"])
             hit = np.flatnonzero(np.isclose(par["d"], d) & np.isclose(par["Pe"], pe) & ok)
             if hit.size:
-                b, Dr = hit[0], cfg["model"]["Dr"]
-                (l1,) = ax.plot(Dr * t, psi6[:, b], lw=0.8, color="#0072B2", label=r"$|\Psi_6|$ (left)")
+                b = hit[0]
+                # the one time axis (config.TIME_AXIS): D_r t since motility on, as the movie's frames count it
+                x = motile_drt(np.rint(np.asarray(t) / cfg["numerics"]["dt"]), cfg)
+                (l1,) = ax.plot(x, psi6[:, b], lw=0.8, color="#0072B2", label=r"$|\Psi_6|$ (left)")
                 # the defect fraction is 0 … ~0.5: on its own axis it is not flattened against |Ψ6|'s 0 … 1
                 axd = ax.twinx()
                 (l2,) = axd.plot(
-                    Dr * t, defects[:, b], lw=0.8, color="#D55E00", label=r"$\langle|\Delta N_{nn}|\rangle$ (right)"
+                    x, defects[:, b], lw=0.8, color="#D55E00", label=r"$\langle|\Delta N_{nn}|\rangle$ (right)"
                 )
                 axd.set_ylim(0, max(0.1, 1.1 * float(np.nanmax(defects[:, b]))))
                 axd.set_ylabel(r"$\langle|\Delta N_{nn}|\rangle$", color="#D55E00", fontsize=8)
@@ -112,7 +115,7 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
         axp.set_xlabel(r"PDF of $|\Psi_6|$")
         axp.set_ylabel(r"$|\Psi_6|$", fontsize=8)
         axp.set_ylim(0, 1)
-    axes[-1, 0].set_xlabel(r"time $D_r t$")
+    axes[-1, 0].set_xlabel(TIME_AXIS.replace("D_r t", "$D_r t$"))
     return save_figure(fig, results / "figures", "psi6_series")
 
 

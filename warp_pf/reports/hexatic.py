@@ -34,6 +34,7 @@ from .._version import add_version
 from ..analysis.hexatic import Correlations, DefectClusters, fit_decay, kthny_phase, order_statistics, size_dependence
 from ..analysis.neighbors import bond_order as _bond_order
 from ..analysis.neighbors import periodic_delaunay_bonds_many
+from ..config import TIME_COLUMN, motile_drt
 from ..results import ResultsDir, Trajectory, decode_status
 from .hexatic_figures import draw_figures
 
@@ -239,6 +240,7 @@ def cluster_series(results: list[str | Path]) -> pd.DataFrame:
                     "sweep": r["sweep"],
                     "replica": r["replica"],
                     "step": int(r["step"][k]),
+                    TIME_COLUMN: float(motile_drt(int(r["step"][k]), r["config"])),  # config.TIME_AXIS
                     "defect_fraction": float(cl.defect.mean()),
                     "clusters": len(cl.sizes),
                     "largest": cl.largest,

@@ -39,6 +39,7 @@ from matplotlib.collections import PolyCollection  # noqa: E402
 from .._version import add_version  # noqa: E402
 from ..analysis.neighbors import BondOrder  # noqa: E402
 from ..analysis.structure import field_centres  # noqa: E402
+from ..config import motile_drt  # noqa: E402
 from ..results import ResultsDir, Trajectory  # noqa: E402
 from .structure import NO_FIELDS  # noqa: E402
 
@@ -198,14 +199,14 @@ def draw_frame(ax, rep: Replica, k: int, n_nn: np.ndarray, style: str = "contour
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    m, nm, pr = (rep.config.get(k, {}) for k in ("model", "numerics", "protocol"))
+    m = rep.config.get("model", {})
     scale_bar(ax, float(m.get("R", 12.0)), rep.box)
-    # time since motility was switched on (the end of the Pe = 0 relaxation), as the SM's movies count
-    drt = m.get("Dr", 1e-4) * nm.get("dt", 0.5) * (int(rep.step[k]) - pr.get("relax_steps", 0))
+    # the one time axis of the figures and tables (config.TIME_AXIS): since motility on, as the SM's movies count
+    drt = motile_drt(int(rep.step[k]), rep.config)
     defects = float(np.abs(n_nn[k] - 6).mean())
     ax.set_title(
         f"N = {rep.N}, d = {rep.d:g}, Pe = {rep.Pe:g}, replica {rep.replica}:  "
-        f"$D_r t$ = {drt:.3g} after motility on,  ⟨|ΔN_nn|⟩ = {defects:.2f}",
+        f"$D_r t$ = {drt:.3g} since motility on,  ⟨|ΔN_nn|⟩ = {defects:.2f}",
         fontsize=9,
     )
 
