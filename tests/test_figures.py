@@ -63,14 +63,18 @@ def test_thresholds_are_drawn_on_the_standard_error_panel_and_noted_when_scaled(
     fig, ax = plt.subplots()
     drawn = figures._threshold_lines(ax, pts, th)
     # both cross the grid (SEM 1e-4 … 2e-3, D_eff 1e-5 … 1e-2 around 5e-4): two contour lines
-    assert len(drawn) == 2 and r"s.e. of $|\Psi_6|$ = 0.0005" in drawn[0] and "D̄_eff = 0.0005" in drawn[1]
+    assert drawn == ["s.e. = 0.0005: contour, colour bar", "D̄_eff = 0.0005: contour, dots: white above"]
     plt.close(fig)
     scaled = _sweep(analysis={"d_eff_threshold": 2e-3, "psi6_sem_threshold": 1e-2})
     note = figures.threshold_note(scaled)
     assert "scaled for a short run" in note and "0.002" in note and "0.01" in note
     fig, ax = plt.subplots()
-    assert figures._threshold_lines(ax, pts, figures.label_thresholds(scaled)) == ["D̄_eff = 0.002 (dashed black)"]
-    plt.close(fig)  # a SEM threshold above every point has no contour: it is on the colour bar only
+    # a SEM threshold above every point has no contour: the legend names it and where it is drawn, the colour bar
+    assert figures._threshold_lines(ax, pts, figures.label_thresholds(scaled)) == [
+        "s.e. = 0.01: no point above, colour bar",
+        "D̄_eff = 0.002: contour, dots: white above",
+    ]
+    plt.close(fig)
     paths = figures.draw_phase_diagram(pts, tmp_path / "figures", sweep=scaled)
     assert {p.suffix for p in paths} == {".png", ".pdf"}
     assert (tmp_path / "figures" / "phase_diagram.pdf").read_bytes()[:5] == b"%PDF-"
@@ -191,3 +195,47 @@ def test_undecided_points_are_ringed_per_method_and_a_too_short_run_says_method_
     )
     short["protocol"]["production_steps"] = 500_000  # the long CPU run: 5 dwells
     assert figures.method_b_note(_sweep(**short)) is None and figures.method_b_note(None) is None
+
+
+def test_the_legend_names_both_thresholds_and_both_are_drawn_ticks_readable_markers_off_the_frame(tmp_path, monkeypatch):
+    """The lower panel's legend says "SL (method A): above both": the SE threshold above every point is the
+    colour bar's white line, inside the bar (not on its edge) and labelled; D̄_eff's is drawn by the dots;
+    every tick label is ≥ 9 pt, the log colour bar has at least three, and no marker touches the frame
+    (a one-Pe grid's included)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import PathCollection
+
+    scaled = _sweep(analysis={"d_eff_threshold": 2e-3, "psi6_sem_threshold": 1e-2})
+    for pts in (_points(ds=(0.1, 2.0), pes=(1.0, 3.0)), _points(ds=(0.1, 0.5, 2.0), pes=(2.0,))):
+        drawn = []
+        monkeypatch.setattr(figures, "save_figure", lambda fig, figdir, name: drawn.append(fig) or [])
+        figures.draw_phase_diagram(pts, tmp_path / "figures", sweep=scaled)
+        fig = drawn[0]
+        fig.canvas.draw()
+        panel = next(a for a in fig.axes if "fluctuations" in a.get_title())
+        texts = [t.get_text() for t in panel.get_legend().get_texts()]
+        assert panel.get_legend().get_title().get_text() == "SL (method A): above both"
+        assert texts[0] == "s.e. = 0.01: no point above, colour bar" and texts[1].startswith("D̄_eff = 0.002")
+        bar = next(a for a in fig.axes if a.get_ylabel() == r"standard error of $|\Psi_6|$")
+        lo, hi = bar.get_ylim()
+        lines = [ln.get_ydata()[0] for ln in bar.get_lines()]
+        assert 1e-2 in lines and lo * 1.4 < 1e-2 < hi / 1.4  # inside the bar, clear of its edges
+        labels = [t.get_text() for t in bar.get_yticklabels() if t.get_text()]
+        assert "0.01 threshold" in labels and len(labels) >= 3
+        # D̄_eff's side at every point: white dots above its threshold, black below
+        dots = [c for c in panel.collections if isinstance(c, PathCollection)]
+        colours = {tuple(c.get_facecolor()[0][:3]) for c in dots if len(c.get_offsets())}
+        assert (1.0, 1.0, 1.0) in colours and (0.0, 0.0, 0.0) in colours
+        for ax in fig.axes:
+            for t in ax.get_xticklabels() + ax.get_yticklabels():
+                if t.get_text():
+                    assert t.get_fontsize() >= 9, (ax.get_title(), t.get_text(), t.get_fontsize())
+        for ax in (a for a in fig.axes if a.get_title().startswith("N = ")):
+            frame = ax.get_window_extent()
+            for c in ax.collections:
+                if not isinstance(c, PathCollection) or not len(c.get_offsets()):
+                    continue
+                r = np.sqrt(c.get_sizes().max()) / 2 * fig.dpi / 72  # marker radius [px]
+                for x, y in ax.transData.transform(c.get_offsets()):
+                    assert frame.x0 + r <= x <= frame.x1 - r and frame.y0 + r <= y <= frame.y1 - r, ax.get_title()
+        plt.close(fig)

@@ -20,7 +20,7 @@ from ..analysis.fss import fit_fss, fit_fss_replicas
 from ..analysis.phases import pdf
 from ..config import TIME_AXIS, motile_drt
 from ..results import ResultsDir, Trajectory, healthy
-from .figures import plt, save_figure
+from .figures import TICK_SIZE, plt, save_figure
 
 
 def _load_batches(results: Path):
@@ -95,7 +95,7 @@ def draw_series(results: Path, chosen: list[tuple[float, float]]) -> list[Path]:
                 )
                 axd.set_ylim(0, max(0.1, 1.1 * float(np.nanmax(defects[:, b]))))
                 axd.set_ylabel(r"$\langle|\Delta N_{nn}|\rangle$", color="#D55E00", fontsize=8)
-                axd.tick_params(axis="y", colors="#D55E00", labelsize=7)
+                axd.tick_params(axis="y", colors="#D55E00", labelsize=TICK_SIZE)
                 c, h = pdf(psi6[:, b])
                 axp.plot(h, c, color="#0072B2")
                 ax.legend(handles=[l1, l2], fontsize=7, loc="lower left", framealpha=0.85)

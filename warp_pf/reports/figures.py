@@ -130,9 +130,9 @@ def _heat(ax, pts: pd.DataFrame, col: str, cmap: str, vmin=None, vmax=None, norm
 
 
 def _grid_axes(ax, ds: np.ndarray, pes: np.ndarray) -> None:
-    """Ticks at the grid's values (d on a log axis when it spans a decade, with unlabelled minor
-    ticks at 2…9 × each decade so the scale reads); limits a little beyond the outer points so
-    their markers show."""
+    """Ticks at the grid's values, labelled at :data:`TICK_SIZE` (d on a log axis when it spans a decade,
+    with unlabelled minor ticks at 2…9 × each decade so the scale reads); limits beyond the outer points
+    so their markers never sit on the frame (:func:`marker_margin`)."""
     from matplotlib.ticker import LogLocator, NullFormatter, NullLocator
 
     logx = log_axis(ds)
@@ -146,17 +146,47 @@ def _grid_axes(ax, ds: np.ndarray, pes: np.ndarray) -> None:
             axis.set_minor_formatter(NullFormatter())
         else:
             axis.set_minor_locator(NullLocator())
-        if len(v) == 1:
-            setlim(*tile_edges(v))
-        elif log:
-            f = (v[-1] / v[0]) ** 0.04
-            setlim(v[0] / f, v[-1] * f)
-        else:
-            span = v[-1] - v[0]
-            setlim(v[0] - 0.04 * span, v[-1] + 0.04 * span)
+        setlim(*marker_margin(v, log))
     if len(ds) > 8:
         ax.tick_params(axis="x", labelrotation=90)
-    ax.tick_params(labelsize=7)
+    ax.tick_params(labelsize=TICK_SIZE)
+
+
+#: tick labels of every figure here [pt]: readable at the size a figure is printed (7 pt was not)
+TICK_SIZE = 9
+
+
+def marker_margin(v: np.ndarray, log: bool, frac: float = 0.08) -> tuple[float, float]:
+    """Axis limits around the grid values ``v`` that keep a marker off the frame: ``frac`` of the span (of
+    the log span on a log axis) beyond the outer values, and for a single value ±``frac``·max(|v|, 1) — a
+    tile's half-width would have put a one-Pe grid's markers on the frame once the legend's headroom
+    was added."""
+    v = np.asarray(v, dtype=np.float64)
+    if len(v) == 1:
+        h = frac * max(abs(v[0]), 1.0)
+        return v[0] - h, v[0] + h
+    if log:
+        f = (v[-1] / v[0]) ** frac
+        return v[0] / f, v[-1] * f
+    span = v[-1] - v[0]
+    return v[0] - frac * span, v[-1] + frac * span
+
+
+def log_ticks(lo: float, hi: float, least: int = 3) -> list[float]:
+    """Ticks for a log axis from ``lo`` to ``hi``: 1, 2, 5 × 10^k inside it, or every 1 … 9 × 10^k when
+    those give fewer than ``least`` (a range under a decade labelled at its decades alone shows one or
+    two numbers)."""
+    out: list[float] = []
+    for subs in ((1.0, 2.0, 5.0), tuple(float(k) for k in range(1, 10))):
+        out = [
+            m * 10.0**e
+            for e in range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+            for m in subs
+            if lo * (1 - 1e-9) <= m * 10.0**e <= hi * (1 + 1e-9)
+        ]
+        if len(out) >= least:
+            break
+    return out
 
 
 #: edge of a marker drawn by its structural label (Pe = 0, where D̄_eff and so the dynamical label are undefined)
@@ -243,52 +273,80 @@ def _note(fig, sweep: Sweep | None) -> None:
 #: how the method-A thresholds are drawn on the standard-error panel (white with a black outline
 #: reads on every colour of the map; dashed black for D̄_eff)
 THRESHOLD_STYLE = {
-    "psi6_sem_threshold": dict(colors="white", linestyles="solid", text=r"s.e. of $|\Psi_6|$"),
+    "psi6_sem_threshold": dict(colors="white", linestyles="solid", text=r"s.e."),
     "d_eff_threshold": dict(colors="black", linestyles="dashed", text="D̄_eff"),
 }
+#: the standard-error panel's point markers say on which side of the D̄_eff threshold each point lies, so
+#: that threshold is drawn even where no contour crosses the grid
+D_EFF_SIDE = {True: dict(color="white", label="above"), False: dict(color="black", label="below")}
+
+
+def _side(z: np.ma.MaskedArray, level: float) -> str:
+    """Where the finite values ``z`` lie against ``level``: 'crossed', 'no point above', 'every point above' or
+    'no value'."""
+    if not z.count():
+        return "no value"
+    if z.min() < level < z.max():
+        return "crossed"
+    return "no point above" if level >= z.max() else "every point above"
 
 
 def _threshold_lines(ax, pts: pd.DataFrame, th: dict[str, float]) -> list[str]:
-    """Contours of the method-A thresholds on a (d, Pe) panel; returns the legend texts drawn.
+    """The method-A thresholds on a (d, Pe) panel, with a legend entry for each; returns the entries' texts.
 
-    SL (method A) is the region above both.  A contour needs at least a 2 × 2 grid and a
-    threshold inside the range of the values.
+    SL (method A) is the region above both, so both are always drawn and named: the SE(|Ψ6|) threshold
+    as a contour where it crosses the grid and always as the colour bar's white line (:func:`_sem_norm`
+    keeps it inside the bar); D̄_eff's as a dashed contour where it crosses the grid and always by the
+    points' markers (white above it, black below, :data:`D_EFF_SIDE`).  A contour needs a 2 × 2 grid.
     """
     from matplotlib import patheffects
     from matplotlib.lines import Line2D
 
     ds, pes, sem = _grid(pts, "psi6_sem")
-    drawn, handles = [], []
-    if len(ds) < 2 or len(pes) < 2:
-        return drawn
     de = _grid(pts, "D_eff")[2] if "D_eff" in pts else np.full_like(sem, np.nan)
     outline = [patheffects.withStroke(linewidth=2.6, foreground="black")]
+    drawn, handles = [], []
     for key, z in (("psi6_sem_threshold", sem), ("d_eff_threshold", de)):
         st, level = THRESHOLD_STYLE[key], th[key]
         z = np.ma.masked_invalid(z)
-        if z.count() and z.min() < level < z.max():
+        side = _side(z, level)
+        effects = outline if st["colors"] == "white" else []
+        contour = side == "crossed" and len(ds) >= 2 and len(pes) >= 2
+        if contour:
             cs = ax.contour(
                 ds, pes, z, levels=[level], colors=st["colors"], linestyles=st["linestyles"], linewidths=1.4
             )
-            effects = outline if st["colors"] == "white" else []
             cs.set(path_effects=effects)
-            text = f"{st['text']} = {level:g}"
-            drawn.append(f"{text} ({'solid white' if st['colors'] == 'white' else 'dashed black'})")
-            handles.append(
-                Line2D([], [], color=st["colors"], ls=st["linestyles"], lw=1.4, path_effects=effects, label=text)
-            )
-    if handles:
-        ax.legend(
-            handles=handles,
-            title="SL (method A): above both",
-            title_fontsize=7,
-            fontsize=7,
-            loc="upper center",
-            bbox_to_anchor=(0.5, -0.2),
-            ncol=2,
-            frameon=False,
+        where = ["contour"] if contour else [] if side == "crossed" else [side]
+        where.append("colour bar" if key == "psi6_sem_threshold" else "dots: white above")
+        text = f"{st['text']} = {level:g}"
+        drawn.append(f"{text}: {', '.join(where)}")
+        handles.append(
+            Line2D([], [], color=st["colors"], ls=st["linestyles"], lw=1.4, path_effects=effects, label=drawn[-1])
         )
+    ax.legend(
+        handles=handles,
+        title="SL (method A): above both",
+        title_fontsize=8,
+        fontsize=8,
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.2),
+        ncol=1,
+        frameon=False,
+    )
     return drawn
+
+
+def _sem_norm(sem: np.ndarray, level: float) -> LogNorm | None:
+    """The colour scale of SE(|Ψ6|): log (it spans decades between solid and SL points), over the values and
+    the threshold with a fifth of the log range (at least a factor 1.5) to spare on each side, so the
+    threshold's line never sits on the bar's edge."""
+    pos = sem[np.isfinite(sem) & (sem > 0)]
+    if not len(pos):
+        return None
+    lo, hi = min(pos.min(), level), max(pos.max(), level)
+    pad = max((hi / lo) ** 0.2, 1.5)
+    return LogNorm(lo / pad, hi * pad)
 
 
 def draw_phase_diagram(
@@ -311,31 +369,33 @@ def draw_phase_diagram(
         pts = points[points["N"] == N]
         ax = axes[0, k]
         m = _heat(ax, pts, "psi6_mean", PSI_CMAP, 0.0, 1.0)
-        fig.colorbar(m, ax=ax, label=r"$\langle|\Psi_6|\rangle$")
+        fig.colorbar(m, ax=ax, label=r"$\langle|\Psi_6|\rangle$").ax.tick_params(labelsize=TICK_SIZE)
         _label_markers(ax, shown[shown["N"] == N])
         ax.set_title(f"N = {N}: phases ({label_col.replace('label_', 'method ')})")
         ax.set_xlabel("deformability d = ε/α")
         ax.set_ylabel(r"Péclet number Pe = $v_0/(D_r R)$")
         ax2 = axes[1, k]
-        sem = pts["psi6_sem"].to_numpy(float)
-        pos = sem[np.isfinite(sem) & (sem > 0)]
-        # the standard error spans decades between solid and SL points: a log scale shows both
-        norm = (
-            LogNorm(min(pos.min(), th["psi6_sem_threshold"]), max(pos.max(), th["psi6_sem_threshold"]))
-            if len(pos)
-            else None
-        )
+        level = th["psi6_sem_threshold"]
+        norm = _sem_norm(pts["psi6_sem"].to_numpy(float), level)
         m2 = _heat(ax2, pts, "psi6_sem", SEM_CMAP, norm=norm)
         cb = fig.colorbar(m2, ax=ax2, label=r"standard error of $|\Psi_6|$")
-        cb.ax.axhline(th["psi6_sem_threshold"], color="white", lw=2)
-        cb.ax.axhline(th["psi6_sem_threshold"], color="black", lw=0.8)
-        ax2.scatter(pts["d"], pts["Pe"], s=8, color="white", edgecolor="black", linewidth=0.4, zorder=3)
+        if norm is not None:  # enough labels to read the scale, the threshold among them
+            cb.set_ticks(sorted(set(log_ticks(norm.vmin, norm.vmax)) | {level}))
+            cb.set_ticklabels([f"{t:g}" + (" threshold" if t == level else "") for t in cb.get_ticks()])
+            cb.ax.minorticks_off()
+        cb.ax.tick_params(labelsize=TICK_SIZE)
+        cb.ax.axhline(level, color="black", lw=3.2)
+        cb.ax.axhline(level, color="white", lw=1.6)
+        above = pts["D_eff"].to_numpy(float) > th["d_eff_threshold"] if "D_eff" in pts else np.zeros(len(pts), bool)
+        for side, st in D_EFF_SIDE.items():
+            sel = above == side
+            ax2.scatter(
+                pts["d"][sel], pts["Pe"][sel], s=14, color=st["color"], edgecolor="#777777", linewidth=0.6, zorder=3
+            )
         ax2.set_xlabel("deformability d = ε/α")
-        lines = _threshold_lines(ax2, pts, th)
+        _threshold_lines(ax2, pts, th)
         ax2.set_ylabel("Pe")
         ax2.set_title(f"N = {N}: fluctuations of " + r"$|\Psi_6|$", fontsize=10)
-        if not lines:
-            ax2.set_xlabel("deformability d = ε/α   (thresholds: on the colour bar)")
     _note(fig, sweep)
     figdir.mkdir(parents=True, exist_ok=True)
     shown.to_csv(figdir / "phase_diagram_labels.csv", index=False)
@@ -369,6 +429,6 @@ def draw_sl_methods(points: pd.DataFrame, figdir: str | Path, sweep: Sweep | Non
             ax.set_title(f"N = {N}, {what[col]}", fontsize=9)
             ax.set_xlabel("deformability d")
             ax.set_ylabel("Pe")
-        fig.colorbar(m, ax=axes[r, -1], label=r"$\langle|\Psi_6|\rangle$")
+        fig.colorbar(m, ax=axes[r, -1], label=r"$\langle|\Psi_6|\rangle$").ax.tick_params(labelsize=TICK_SIZE)
     _note(fig, sweep)
     return save_figure(fig, figdir, "phase_diagram_sl")
