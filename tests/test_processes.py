@@ -78,8 +78,9 @@ def _seconds(text: str) -> float:
 @pytest.mark.slow
 def test_the_cpu_estimate_holds_beside_a_cpu_hog(tmp_path, capsys):
     """A busy machine: a busy loop on every core while the dry run calibrates and while the sweep runs.
-    The estimate's range (alone on its cores … at the load measured now) holds the real time within 3×
-    (the calibration times CPU seconds, so the hog changes the load factor, not the rate)."""
+    The estimated wall time (at the load expected: the hogs measured now plus the run's own process) holds
+    the real time within 3× (the calibration times CPU seconds, so the hog changes the load factor, not
+    the rate)."""
     text = TINY_SWEEP.format(out=tmp_path / "res", keep="series").replace(
         "production_steps = 400", "production_steps = 3000"
     )
@@ -90,9 +91,7 @@ def test_the_cpu_estimate_holds_beside_a_cpu_hog(tmp_path, capsys):
         assert main([str(cfg), "--dry-run"]) == 0
         cap = capsys.readouterr()
         line = next(ln for ln in (cap.out + cap.err).splitlines() if ln.startswith("time:"))
-        ends = re.findall(r"≈ ([\d.]+ (?:s|min|h|days))|… ([\d.]+ (?:s|min|h|days))", line)
-        low = _seconds(ends[0][0])
-        high = _seconds(ends[1][1]) if len(ends) > 1 else low
+        wall = _seconds(re.search(r"≈ ([\d.]+ (?:s|min|h|days)) of wall time", line).group(1))
         t = time.perf_counter()
         assert main([str(cfg)]) == 0
         real = time.perf_counter() - t
@@ -100,4 +99,4 @@ def test_the_cpu_estimate_holds_beside_a_cpu_hog(tmp_path, capsys):
         for h in hogs:
             h.kill()
     print(f"\n{line}\nreal: {real:.1f} s")
-    assert low / 3 <= real <= 3 * high, (line, real)
+    assert wall / 3 <= real <= 3 * wall, (line, real)

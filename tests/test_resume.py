@@ -303,7 +303,8 @@ def test_sigkill_at_several_points_then_resume_gives_identical_tables(tmp_path, 
 def test_progress_rate_and_eta_count_only_this_process():
     t = [100.0]
     buf = io.StringIO()
-    bar = Progress(10_000, 1000, "b", stream=buf, tty=False, interval=0.0, clock=lambda: t[0])
+    # (the first line's load and corrected estimate: tests/test_estimates.py)
+    bar = Progress(10_000, 1000, "b", stream=buf, tty=False, interval=0.0, clock=lambda: t[0], first_after=1e9)
     bar(6000)  # resumed at step 6000
     t[0] = 102.0
     bar(6500)

@@ -95,6 +95,10 @@ def _prepare_dir(p: BatchFiles, man: dict, say) -> None:
         atomic_write_json(mpath, man)
 
 
+#: steps of the first chunk a CPU process runs (then twice as many each chunk, up to run.chunk)
+FIRST_CHUNK = 10
+
+
 #: seconds a stop on time keeps in hand beyond twice the next chunk and checkpoint (before they are timed, all
 #: of it): a --stop-after of no more than this can never run a step
 STOP_RESERVE = 5.0
@@ -237,14 +241,19 @@ def _run(
         report(sim.step)
         return out
 
-    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid (and when time is up)
+    # relaxation (Pe = 0) and equilibration (motile), checkpointed on the same grid (and when time is up).
+    # On the CPU the first chunks of a process are short (FIRST_CHUNK, doubling up to run.chunk), so its
+    # progress speaks within seconds even where one chunk of a large batch takes minutes; a step's result
+    # does not depend on the chunk it ran in (run.chunk is a run-only key)
+    ramp = FIRST_CHUNK if device == "cpu" else chunk
     while sim.step < R + E:
         s = sim.step
         phase_end = R if s < R else R + E
         target = min(phase_end, (s // ck + 1) * ck)
         sim.set_motility(s >= R)
         while sim.step < target:
-            k = min(chunk, target - sim.step)
+            k = min(chunk, ramp, target - sim.step)
+            ramp *= 2
             yield from timed(sim.advancing(k, chunk=k))
             if clock.due() and sim.step < target:
                 save()

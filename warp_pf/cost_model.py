@@ -6,8 +6,17 @@ A GPU's rate (cell-site updates per second, B·N·L²·steps / s) comes only fro
 
 * :func:`rate_model` → a :class:`RateModel` (``known``, ``rate(cells)``, ``seconds(cfg, batches)``,
   ``source()``) of this sweep's device or of a named GPU;
-* :func:`time_estimate`: the dry run's one-line estimate;
+* :func:`estimate` → an :class:`Estimate` (wall time with its processes, CPU-core time apart, each
+  batch's share), :func:`time_estimate` its line for the plan, :func:`check_time_bound` the refusal
+  of a run estimated past ``run.confirm_above_hours``;
 * :func:`shard_table` and :func:`shards_for`: each shard's size and time, the shard count that fits.
+
+Two times, never mixed: **wall time** (what a clock on the wall shows: on the CPU with the run's
+processes side by side, each on a core slowed by the load expected) and **CPU-core time** (the
+cores' time the steps consume, the sum over the batches; with 2 processes about twice the wall
+time).  A CPU estimate expects the load its own processes add to the one measured now
+(:func:`expected_load`): planning measures one thread beside whatever else runs, the run then
+adds its own processes.
 
 A new way to time the CPU (or several processes sharing it) changes :func:`calibrate_cpu` and the
 :class:`RateModel` it feeds; nothing outside this module depends on how a rate is obtained.
@@ -16,8 +25,9 @@ A new way to time the CPU (or several processes sharing it) changes :func:`calib
 from __future__ import annotations
 
 import math
+import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,14 +35,19 @@ from . import resources
 from .config import Sweep
 from .geometry import Box, triangular_lattice
 from .identity import BatchSpec
+from .params import ConfigError
 from .plan import plan, point_order, shard_assignment
 from .simulator import Simulator
 
 __all__ = [
     "MEASURED_RATES",
     "CpuRate",
+    "Estimate",
     "RateModel",
     "calibrate_cpu",
+    "check_time_bound",
+    "estimate",
+    "expected_load",
     "makespan",
     "measured_rate",
     "rate_model",
@@ -84,6 +99,23 @@ class CpuRate:
     def now(self) -> float:
         """Cell-site updates per wall-clock second at the load measured now."""
         return self.idle / self.load
+
+
+def expected_load(load_one: float, processes: int, cores: int, loadavg: float | None = None) -> tuple[float, float]:
+    """(wall time / CPU time each of ``processes`` processes should see, the other runnable processes assumed).
+
+    ``load_one`` is the load factor one thread measured now (:class:`CpuRate`).  With ``o`` other
+    runnable processes on ``cores`` cores, fair sharing gives one thread max(1, (o + 1)/cores) — so a
+    measured factor above 1 says o = cores · load_one − 1 — and ``processes`` of the run's own
+    max(1, (o + processes)/cores).  A factor of 1 only says o ≤ cores − 1; then the 1-minute load
+    average (which counts the planning thread itself, so one less) stands for o.  The run's first
+    seconds measure the factor it really gets (:class:`warp_pf.progress.Progress`)."""
+    cores, processes = max(int(cores), 1), max(int(processes), 1)
+    if load_one > 1.02:
+        others = cores * load_one - 1.0
+    else:
+        others = min(cores - 1.0, max(0.0, (loadavg if loadavg is not None else 1.0) - 1.0))
+    return max(1.0, (others + processes) / cores), others
 
 
 def calibrate_cpu(cfg: Sweep, spec: BatchSpec, seconds: float = 0.6, repeats: int = 5) -> CpuRate:
@@ -169,15 +201,27 @@ class RateModel:
         on the CPU one process's rate on an idle core."""
         return measured_rate(self.name, cells / 100) if self.gpu else float(self.cpu.idle)
 
+    def batch_seconds(self, cfg: Sweep, b: BatchSpec, load: float = 1.0) -> float:
+        """Wall time of one batch alone: its steps at the rate of its cells (on the CPU one core slowed by
+        ``load``) and its start-up."""
+        steps = cfg.protocol.total_steps
+        if not self.gpu:
+            return b.B * b.N * b.L**2 * steps / self.rate(b.B * b.N) * load + STARTUP_SECONDS["cpu"]
+        return b.B * b.N * b.L**2 * steps / self.rate(b.B * b.N) + STARTUP_SECONDS["cuda"]
+
+    def core_seconds(self, cfg: Sweep, batches: list[BatchSpec]) -> float:
+        """CPU-core time the batches' steps consume (the CPU only: each batch's steps at the idle rate of
+        one core, summed; its start-ups included), whatever the load and however many processes."""
+        return sum(self.batch_seconds(cfg, b) for b in batches)
+
     def seconds(self, cfg: Sweep, batches: list[BatchSpec], load: float = 1.0) -> float:
-        """Compute and start-up time of the batches; with ``run.concurrent = k`` on a GPU, k batches
+        """Wall time of the batches, start-ups included; with ``run.concurrent = k`` on a GPU, k batches
         at a time share the card at the rate of their cells together (a model: the card's rate at
         that many cells, never measured for concurrent batches), the start-ups one after another.
         On the CPU the batches run ``processes`` at a time, each on a core slowed by ``load``."""
         steps = cfg.protocol.total_steps
         if not self.gpu:
-            each = [b.B * b.N * b.L**2 * steps / self.rate(b.B * b.N) * load + STARTUP_SECONDS["cpu"] for b in batches]
-            return makespan(each, self.processes)
+            return makespan([self.batch_seconds(cfg, b, load) for b in batches], self.processes)
         start = STARTUP_SECONDS["cuda"]
         k = resources.device_share(cfg)
         waves = [batches[i : i + k] for i in range(0, len(batches), k)]
@@ -191,10 +235,9 @@ class RateModel:
                 f"{self.name}'s rates measured at these batch sizes{f' ({what})' if what else ''}, "
                 f"+ {STARTUP_SECONDS['cuda']:g} s start per batch"
             )
-        procs = f", {self.processes} processes at once" if self.processes > 1 else ""
         return (
             f"this CPU's {self.cpu.idle:.2e} cell-site updates per CPU-second of one core, measured just now on a "
-            f"small stand-in of the largest batch{procs}"
+            "small stand-in of the largest batch"
         )
 
 
@@ -212,37 +255,132 @@ def rate_model(cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: boo
     return RateModel("CPU", gpu=False, cpu=cpu, processes=resources.run_processes(cfg, device, batches))
 
 
-def time_estimate(
+@dataclass(frozen=True)
+class Estimate:
+    """How long the batches of a run take, in the units it says.
+
+    wall : seconds of wall time, start-ups included (on the CPU: ``processes`` at once, each at the
+        load expected, :func:`expected_load`)
+    wall_idle : the same with the cores to itself (load 1; equal to ``wall`` on a GPU)
+    core : CPU-core seconds the steps consume (the sum over the batches; None on a GPU)
+    processes, load, others, cores : the CPU's processes at once, the load factor expected, the other
+        runnable processes it assumed, the cores available
+    per_batch : each batch's own wall time at that load (the first progress line of a batch compares its
+        measured time with it)
+    rate : cell-site updates per second of the device (a GPU's mean over the batches; one CPU core's
+        idle rate); source : where the rate comes from; device : the device's name
+    """
+
+    wall: float
+    wall_idle: float
+    core: float | None
+    processes: int
+    load: float
+    others: float
+    cores: int
+    rate: float
+    source: str
+    device: str
+    per_batch: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def gpu(self) -> bool:
+        return self.core is None
+
+    def line(self) -> str:
+        """The plan's ``time:`` line (two lines when the CPU would take more than a day)."""
+        if self.gpu:
+            return (
+                f"time: ≈ {fmt_duration(self.wall)} of wall time at {self.rate:.2e} cell-site updates/s ({self.source})"
+            )
+        procs = f"{self.processes} processes at once" if self.processes > 1 else "one process"
+        load = (
+            f"; {fmt_duration(self.wall_idle)} with its cores to itself, × {self.load:.2f} for the load expected "
+            f"({self.others:.1f} other runnable process(es) now on {self.cores} core(s), plus its own)"
+            if self.wall > 1.05 * self.wall_idle
+            else ""
+        )
+        line = (
+            f"time: ≈ {fmt_duration(self.wall)} of wall time with {procs}{load}; "
+            f"≈ {fmt_duration(self.core)} of CPU-core time ({self.source})"
+        )
+        if self.wall > 86400:
+            line += (
+                f"\nthis is {fmt_duration(self.wall)} of wall time ({fmt_duration(self.core)} of CPU-core time): run "
+                "it on a GPU (--device cuda; --dry-run --for-device H100 estimates it from here), or cut it into "
+                "shards for a cluster (--dry-run --shards K / --shard-seconds S, then --shard i/K per job and "
+                "python -m warp_pf.merge)"
+            )
+        return line
+
+
+def estimate(
     cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None
-) -> str:
-    """The estimated time from a measured rate, or why there is none (one line; two when a CPU would
-    take more than a day).  On the CPU a range: from the run alone on its cores to the run at the load
-    the machine has now."""
+) -> Estimate | str | None:
+    """The :class:`Estimate` of these batches on ``device`` (or at ``for_device``'s measured rate); a line
+    saying why there is none (a GPU without a measured rate); None where the CPU is not to be timed or
+    there is nothing to run."""
     model = rate_model(cfg, batches, device, calibrate, for_device)
     if model is None:
-        return ""
+        return None
     if not model.known:
         return f"time: no measured GPU rate for {model.name}, so no estimate (warp_pf.cost_model.MEASURED_RATES)"
     total = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
-    seconds = model.seconds(cfg, batches)
     if model.gpu:
+        seconds = model.seconds(cfg, batches)
         compute = seconds - len(batches) * STARTUP_SECONDS["cuda"]
-        return f"time: ≈ {fmt_duration(seconds)} at {total / compute:.2e} cell-site updates/s ({model.source()})"
-    busy = model.seconds(cfg, batches, load=model.cpu.load)
-    span = (
-        f"≈ {fmt_duration(seconds)}"
-        if busy < 1.15 * seconds
-        else f"≈ {fmt_duration(seconds)} with its cores to itself … {fmt_duration(busy)} at the load measured now "
-        f"(× {model.cpu.load:.1f})"
+        per = {b.id: model.batch_seconds(cfg, b) for b in batches}
+        return Estimate(seconds, seconds, None, 1, 1.0, 0.0, 0, total / compute, model.source(), model.name, per)
+    cores = resources.cpu_cores()
+    procs = min(model.processes, max(len(batches), 1))
+    try:
+        loadavg = os.getloadavg()[0]
+    except OSError:
+        loadavg = None
+    load, others = expected_load(model.cpu.load, procs, cores, loadavg)
+    return Estimate(
+        wall=model.seconds(cfg, batches, load=load),
+        wall_idle=model.seconds(cfg, batches),
+        core=model.core_seconds(cfg, batches),
+        processes=procs,
+        load=load,
+        others=others,
+        cores=cores,
+        rate=model.cpu.idle,
+        source=model.source(),
+        device="CPU",
+        per_batch={b.id: model.batch_seconds(cfg, b, load) for b in batches},
     )
-    line = f"time: {span} ({model.source()})"
-    if seconds > 86400:
-        line += (
-            f"\nthis is {fmt_duration(seconds)} of CPU time: run it on a GPU (--device cuda; "
-            "--dry-run --for-device H100 estimates it from here), or cut it into shards for a cluster "
-            "(--dry-run --shards K / --shard-seconds S, then --shard i/K per job and python -m warp_pf.merge)"
-        )
-    return line
+
+
+def time_estimate(
+    cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None
+) -> str:
+    """The plan's ``time:`` line from a measured rate (:meth:`Estimate.line`), or why there is none; empty
+    where the CPU is not timed."""
+    est = estimate(cfg, batches, device, calibrate, for_device)
+    return est.line() if isinstance(est, Estimate) else (est or "")
+
+
+def check_time_bound(est: Estimate | str | None, cfg: Sweep, confirmed: bool, stop_after: float | None = None) -> None:
+    """Refuse (``ConfigError``, exit 2) a run whose estimated wall time passes ``run.confirm_above_hours``,
+    with the estimate and how to shorten it, unless ``confirmed`` (``--yes``) or ``stop_after`` bounds it
+    (``--stop-after``: the run checkpoints and stops on time, so it cannot run past what was asked)."""
+    bound = cfg.run.confirm_above_hours * 3600.0
+    if confirmed or stop_after is not None or not isinstance(est, Estimate) or est.wall <= bound:
+        return
+    core = f" ({fmt_duration(est.core)} of CPU-core time)" if est.core is not None else ""
+    shorter = (
+        "protocol.preset = 'explore' (a first look: D_r t = 1.5 of production)"
+        if cfg.protocol.preset != "explore"
+        else "a shorter protocol.production_steps"
+    )
+    raise ConfigError(
+        f"this run is estimated at ≈ {fmt_duration(est.wall)} of wall time on {est.device}{core}, more than "
+        f"run.confirm_above_hours = {cfg.run.confirm_above_hours:g}: start it with --yes (or raise that key), or "
+        f"shorten it: {shorter}, fewer points or replicas (grid), a GPU (--dry-run --for-device H100 estimates "
+        "it), or --stop-after SECONDS to run it in parts (rerun to resume)"
+    )
 
 
 def shard_table(cfg: Sweep, device: str, k: int, model) -> tuple[list[str], float]:

@@ -13,6 +13,7 @@ only, never on the CLI.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Protocol
 
@@ -34,13 +35,24 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
+def _label(spec, n_batches: int) -> str:
+    return f"batch {spec.id} ({spec.id + 1} of {n_batches}; N={spec.n**2}, L={spec.L}, B={spec.B})"
+
+
+#: what a batch's first line says while it is built (the first run of a configuration compiles its kernels)
+START_NOTE = "building its replicas (a first run compiles the kernels: a minute or so on a CPU)"
+
+
 class LocalExecutor:
     """Batches in this process, each with a progress bar: one after the other, or with
     ``run.concurrent = k`` up to k at once in turns (:func:`warp_pf.turns.interleave`), each on a
-    CUDA stream of its own, so batches too small to fill the card share it."""
+    CUDA stream of its own, so batches too small to fill the card share it.  ``planned``: each batch's
+    estimated seconds (:attr:`warp_pf.cost_model.Estimate.per_batch`), which its first progress line
+    corrects."""
 
-    def __init__(self, concurrent: int = 1):
+    def __init__(self, concurrent: int = 1, planned: dict[int, float] | None = None):
         self.concurrent = int(concurrent)
+        self.planned = dict(planned or {})
 
     def open(self) -> None:
         pass
@@ -60,8 +72,15 @@ class LocalExecutor:
                 nonlocal stopped
                 if stopped:
                     return BatchResult(b.id, "not started")
-                label = f"batch {b.id} ({b.id + 1} of {len(batches)}; N={b.n**2}, L={b.L}, B={b.B})"
-                bar = Progress(steps, b.B * b.n**2 * b.L**2, label, position=b.id % k if k > 1 else None)
+                bar = Progress(
+                    steps,
+                    b.B * b.n**2 * b.L**2,
+                    _label(b, len(batches)),
+                    position=b.id % k if k > 1 else None,
+                    planned=self.planned.get(b.id),
+                )
+                if not bar.tty:
+                    bar.start(START_NOTE)
                 try:
                     res = yield from batch_turns(cfg, b, out, device, progress=bar, deadline=deadline, stream=k > 1)
                 finally:
@@ -74,7 +93,9 @@ class LocalExecutor:
         return interleave([task(b) for b in batches], k)
 
 
-def _batch_in_process(raw: dict, spec, out: str, deadline: float | None, n_batches: int) -> BatchResult:
+def _batch_in_process(
+    raw: dict, spec, out: str, deadline: float | None, n_batches: int, planned: float | None = None
+) -> BatchResult:
     """One batch in a worker process, with plain progress lines (bars of several processes would garble).
 
     The sweep travels as its resolved table (``Sweep.raw``, plain JSON types) and is resolved again
@@ -82,8 +103,15 @@ def _batch_in_process(raw: dict, spec, out: str, deadline: float | None, n_batch
     import sys
 
     cfg = reload(raw)
-    label = f"batch {spec.id} ({spec.id + 1} of {n_batches}; N={spec.n**2}, L={spec.L}, B={spec.B})"
-    bar = Progress(cfg.protocol.total_steps, spec.B * spec.n**2 * spec.L**2, label, stream=sys.stderr, tty=False)
+    bar = Progress(
+        cfg.protocol.total_steps,
+        spec.B * spec.n**2 * spec.L**2,
+        _label(spec, n_batches),
+        stream=sys.stderr,
+        tty=False,
+        planned=planned,
+    )
+    bar.start(START_NOTE)
     return run_batch(cfg, spec, out, "cpu", progress=bar, deadline=deadline)
 
 
@@ -94,9 +122,10 @@ class ProcessExecutor:
     and a killed sweep resumes as any other.  Workers are started fresh (``spawn``), never forked
     from a process that has Warp loaded."""
 
-    def __init__(self, processes: int):
+    def __init__(self, processes: int, planned: dict[int, float] | None = None):
         self.processes = int(processes)
         self.pool = None
+        self.planned = dict(planned or {})
 
     def open(self) -> None:
         pass
@@ -118,8 +147,16 @@ class ProcessExecutor:
             # the largest first, so the last to finish is a small one
             order = sorted(batches, key=lambda b: -b.B * b.N * b.L**2)
             futures = {
-                b.id: self.pool.submit(_batch_in_process, cfg.raw, b, str(out), deadline, len(batches)) for b in order
+                b.id: self.pool.submit(
+                    _batch_in_process, cfg.raw, b, str(out), deadline, len(batches), self.planned.get(b.id)
+                )
+                for b in order
             }
+            print(
+                f"started {k} worker process(es) for {len(batches)} batch(es); each says when it starts",
+                file=sys.stderr,
+                flush=True,
+            )
             return [futures[b.id].result() for b in batches]
         except BaseException:
             # Ctrl-C / SIGTERM: the workers (which got Ctrl-C too, or are ended here) keep their last checkpoints
@@ -130,11 +167,14 @@ class ProcessExecutor:
             self.close()
 
 
-def make_executor(cfg: Sweep, device: str = "cuda", batches: list | None = None) -> Executor:
+def make_executor(
+    cfg: Sweep, device: str = "cuda", batches: list | None = None, planned: dict[int, float] | None = None
+) -> Executor:
+    """The executor of ``cfg`` (``planned``: each batch's estimated seconds, for its first progress line)."""
     kind = cfg.run.executor
     if kind == "local":
         p = run_processes(cfg, device, batches or [])
-        return ProcessExecutor(p) if p > 1 else LocalExecutor(cfg.run.concurrent)
+        return ProcessExecutor(p, planned) if p > 1 else LocalExecutor(cfg.run.concurrent, planned)
     if kind == "dask":
         from .dask_executor import DaskExecutor
 
