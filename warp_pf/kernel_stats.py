@@ -16,6 +16,11 @@ uses this to fail when a change makes the update kernels grow.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from ._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.kernel_stats")
+
 import argparse
 import glob
 import os

@@ -5,6 +5,11 @@ prints the ``[grid.Pe_for_n]`` table of the FSS ensemble, centred on each N's dr
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from .._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.reports.fss")
+
 import argparse
 import sys
 

@@ -21,6 +21,11 @@ in red).  ``--out DIR`` writes elsewhere (e.g. for a RESULTS_DIR committed read-
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from .._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.reports.hexatic")
+
 import argparse
 import sys
 import time

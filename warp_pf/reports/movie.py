@@ -24,6 +24,11 @@ found, else GIF.  A progress bar counts the frames.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from .._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.reports.movie")
+
 import argparse
 import sys
 from dataclasses import dataclass

@@ -4,6 +4,11 @@ from the MSD curves its trajectories keep (or their positions), fitted by :func:
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from .._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.reports.msd")
+
 import argparse
 import sys
 from pathlib import Path

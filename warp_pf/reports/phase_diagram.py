@@ -27,6 +27,11 @@ kept with ``run.keep = "series"`` (no positions, no fields) draws the same figur
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from .._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.reports.phase_diagram")
+
 import argparse
 import sys
 from pathlib import Path

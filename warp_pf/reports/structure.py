@@ -7,6 +7,11 @@ contour area and neighbour distance by defect class, with the KS tests of SM Tab
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from .._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.reports.structure")
+
 import argparse
 import sys
 
