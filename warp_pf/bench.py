@@ -22,6 +22,7 @@ import warp as wp
 
 from ._version import add_version
 from .files import atomic_write_json
+from .geometry import paper_sides
 from .params import H_SUMS, Numerics
 from .simulator import Simulator
 from .turns import interleave
@@ -147,6 +148,11 @@ def main(argv=None) -> int:
     p.add_argument("--profile", action="store_true", help="CUDA: also print device time per kernel (--concurrent 1)")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
+    if min(paper_sides(a.n)) < Numerics().L:  # one line, not the simulator's traceback
+        least = next(n for n in range(a.n, 1001) if min(paper_sides(n)) >= Numerics().L)
+        print(f"error: --n {a.n}: the box {'×'.join(map(str, paper_sides(a.n)))} is smaller than the subdomain "
+              f"L = {Numerics().L}; allowed --n ≥ {least}", file=sys.stderr)  # fmt: skip
+        return 2
     device = resolve_device(a.device)
     cuda = device.startswith("cuda")
     # on the CPU a step of B = 256, N = 100 takes about a second: short defaults keep docs/performance.md's command to
