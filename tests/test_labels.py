@@ -157,7 +157,7 @@ def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_whic
     """The defaults a sweep uses (no [analysis] table) are the library's; at the paper's sample count,
     3 runs × 2e4 samples, the default standard-error threshold tells an intermittent point (|Ψ6|
     jumping by 0.4) from a fluctuating liquid; at the demo's 2 × 120 samples it cannot, and the
-    demo's scaled threshold (ensembles/demo.toml, ×√250 rounded up to 1e-2) restores the split."""
+    threshold the explore preset scales to them (ensembles/demo.toml, ×√250: 8e-3) restores the split."""
     from warp_pf.config import resolve
 
     default = resolve({"grid": {"d": [0.1], "Pe": [1.0]}}).thresholds
@@ -173,7 +173,9 @@ def test_a_sweep_without_analysis_settings_labels_with_the_paper_thresholds_whic
 
     assert labels(3, 20_000, default) == {"solid": "solid", "liquid": "liquid", "intermittent": "SL"}
     assert labels(2, 120, default)["liquid"] == "SL"  # unscaled: every fluid point looks intermittent
-    demo = Thresholds(d_eff=2e-3, psi6_sem=1e-2)
+    from warp_pf.config.presets import psi6_sem_threshold
+
+    demo = Thresholds(d_eff=2e-3, psi6_sem=psi6_sem_threshold(2, 120))
     assert labels(2, 120, demo) == {"solid": "solid", "liquid": "liquid", "intermittent": "SL"}
 
 

@@ -130,15 +130,15 @@ def test_the_field_colour_bar_spans_h_from_0_to_two_overlapping_bulks():
 def test_the_readme_demo_keeps_the_snapshots_its_movie_command_renders(tmp_path, capsys):
     """ensembles/demo.toml as the README runs it, cut to the movie's point and 25× shorter in time
     (every protocol length scaled alike): the README's movie command renders one frame per snapshot."""
-    import tomllib
     from pathlib import Path
 
     from PIL import Image
 
+    from warp_pf.config import load_toml, resolve
     from warp_pf.sweep import main as sweep
 
     demo = Path(__file__).parents[1] / "ensembles" / "demo.toml"
-    pr = tomllib.loads(demo.read_text())["protocol"]
+    pr = resolve(load_toml(demo)).raw["protocol"]  # its preset's steps filled in
     assert pr["fields_every"] > 0 and pr["production_steps"] // pr["fields_every"] >= 10
     short = {k: v // 25 for k, v in pr.items() if k.endswith(("_steps", "_every"))}
     sets = [f"protocol.{k}={v}" for k, v in short.items()]

@@ -3,7 +3,8 @@
 ``python -m warp_pf.sweep --describe-config`` prints the configuration reference (docs/configuration.md)
 and ``--describe-columns`` the column guide of ``replicas.csv``, ``points.csv`` and ``batches.csv``
 (docs/outputs.md); ``python -m warp_pf.describe`` writes both into those pages, between their
-``<!-- generated … -->`` markers.  tests/test_describe.py fails when a schema key or a table column has
+``<!-- generated … -->`` markers, and the dry run's numbers into the comments of the GPU ensembles
+(:data:`GENERATED_ENSEMBLES`).  tests/test_describe.py fails when a schema key or a table column has
 no entry here, or when the committed docs are not what these functions print.
 """
 
@@ -231,8 +232,32 @@ def with_generated(page: str, text: str) -> str:
     return page[:a] + text + page[b:]
 
 
+#: the ensembles whose comments carry the dry run's numbers for a GPU (replicas, batches, cell-site updates, the
+#: time at the measured H100 rates) in a generated block: numbers a hand could let go stale
+GENERATED_ENSEMBLES = (
+    "ensembles/demo.toml",
+    "ensembles/paper_n36.toml",
+    "ensembles/paper_n100.toml",
+    "ensembles/repro_n36.toml",
+    "ensembles/repro_n100_points.toml",
+    "ensembles/fss_d0.1.toml",
+    "ensembles/fss_d0.1_pilot.toml",
+    "ensembles/fss_d01.toml",
+)
+
+
+def ensemble_block(path) -> str:
+    """The generated block of an ensemble's comments (:func:`warp_pf.cost_model.gpu_dry_run` of its config), as
+    TOML comment lines; the last line's ``# `` is the one the end marker's line starts with."""
+    from .config import load_toml, resolve
+    from .cost_model import gpu_dry_run
+
+    return "".join(f"# {line}\n" for line in gpu_dry_run(resolve(load_toml(path)))) + "# "
+
+
 def main(argv=None) -> int:
-    """Write the generated blocks of the docs pages (run from the repository's root)."""
+    """Write the generated blocks of the docs pages and of the ensembles' comments (run from the repository's
+    root)."""
     import argparse
     from pathlib import Path
 
@@ -242,6 +267,10 @@ def main(argv=None) -> int:
     for rel, make in GENERATED.items():
         path = Path(a.root) / rel
         path.write_text(with_generated(path.read_text(), make()))
+        print(path)
+    for rel in GENERATED_ENSEMBLES:
+        path = Path(a.root) / rel
+        path.write_text(with_generated(path.read_text(), ensemble_block(path)))
         print(path)
     return 0
 

@@ -25,11 +25,14 @@ from .resources import Resources, batch_cost, fmt_bytes, itemsize, state_bytes
 from .warp_runtime import device_note, resolve_device
 
 
-def batch_capacity(cfg: Sweep, n: int, L: int, device: str, replicas: int = 1) -> int:
+def batch_capacity(cfg: Sweep, n: int, L: int, device: str, replicas: int = 1, machine: bool = True) -> int:
     """Most replicas of (n, L) in one batch: run.max_batch, half the free device memory, the host's share
-    (``replicas``: how many the group holds, which says whether it is cut for the CPU's processes)."""
+    (``replicas``: how many the group holds, which says whether it is cut for the CPU's processes).
+    ``machine=False``: run.max_batch alone, whatever this machine holds (a plan the docs can quote)."""
     box = cfg.box(n)
     cap = cfg.run.max_batch
+    if not machine:
+        return cap
     per = resources.bytes_per_replica(cfg, n, box, L)
     free = resources.device_free(device)
     if free is not None:
@@ -121,18 +124,20 @@ def cpu_parts(cfg: Sweep, device: str, n: int, L: int, replicas: int) -> int:
     return parts
 
 
-def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
+def plan(cfg: Sweep, device: str, machine: bool = True) -> list[BatchSpec]:
     """Deterministic packing of every (n, d, Pe, replica) task (of the shard) into batches of one (n, L):
     as few as fit (:func:`batch_capacity`), and on a CPU with several processes at least
-    :func:`cpu_parts` per group."""
+    :func:`cpu_parts` per group.  ``machine=False`` packs by run.max_batch alone, as a GPU node with the
+    memory for it would (the plan behind the numbers the ensembles' comments quote)."""
     g = cfg.grid
     groups: dict[tuple[int, int], list] = {}
     for n, L, d, pe, r in shard_tasks(cfg):
         groups.setdefault((n, L), []).append((d, pe, r))
     batches: list[BatchSpec] = []
     for (n, L), tasks in groups.items():
-        cap = batch_capacity(cfg, n, L, device, len(tasks))
-        nb = max(math.ceil(len(tasks) / cap), cpu_parts(cfg, device, n, L, len(tasks)))
+        cap = batch_capacity(cfg, n, L, device, len(tasks), machine)
+        parts = cpu_parts(cfg, device, n, L, len(tasks)) if machine else 1
+        nb = max(math.ceil(len(tasks) / cap), parts)
         size = math.ceil(len(tasks) / nb)
         nb = math.ceil(len(tasks) / size)  # no empty batch where the parts do not divide the tasks evenly
         for k in range(nb):
