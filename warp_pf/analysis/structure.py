@@ -14,7 +14,7 @@ import contourpy
 import numpy as np
 
 from .neighbors import BondOrder, minimum_image
-from .stats import class_ks
+from .stats import LatticeSymmetry, class_ks
 
 
 def allowed_wavevectors(box: tuple[float, float], qmax: float) -> np.ndarray:
@@ -187,6 +187,10 @@ KS_PAIRS = (
     ("six_vs_negative", 0, -1),
 )
 
+#: the nulls of :func:`defect_ks`: the lattice's symmetries (the default, valid under spatial correlation)
+#: and every permutation of the cells (exact only for exchangeable cells; the code's earlier default)
+KS_NULLS = ("lattice", "tracks")
+
 
 def defect_ks(
     values: np.ndarray,
@@ -195,6 +199,7 @@ def defect_ks(
     permutations: int = 999,
     boot: int = 500,
     seed: int = 0,
+    null: str = "lattice",
 ) -> dict:
     """KS tests of a per-cell observable (the overlap χ) between defect classes, as SM Table S2.
 
@@ -203,10 +208,14 @@ def defect_ks(
     each defect class with the six-fold cells (:data:`KS_PAIRS`).  So: (1) keep only frames with at
     least one defect (:func:`defect_frames`), all classes, "all cells" included; (2) run the
     comparisons of :func:`warp_pf.analysis.stats.class_ks` on every sample of those frames.  Its
-    p-values come from permutations of whole neighbour-number tracks among the cells of each
-    replica, so they hold although a cell's χ is correlated in time, carries a static offset, and a
-    defect lives for many frames; D has a bootstrap interval over resampled cell tracks.  No
-    frames are thinned: the null distribution accounts for the correlations instead.
+    p-values move whole neighbour-number tracks among the cells of each replica, so they hold
+    although a cell's χ is correlated in time, carries a static offset, and a defect lives for many
+    frames; D has a bootstrap interval over resampled cell tracks.  No frames are thinned: the null
+    distribution accounts for the correlations instead.  ``null = "lattice"`` (the default) moves
+    the tracks by a symmetry of the n × n lattice the cells start on (a translation, a reflection:
+    :class:`warp_pf.analysis.stats.LatticeSymmetry`), which keeps their spatial arrangement, so the
+    null holds although χ is correlated between neighbours and defects sit in clusters or pairs;
+    ``"tracks"`` permutes them arbitrarily, exact only for exchangeable cells (docs/model.md §5).
 
     Which regime the frames come from (intermittent or liquid, as in the SM) is the caller's choice.
 
@@ -216,6 +225,7 @@ def defect_ks(
     n_nn : (F, N) coordination numbers (Delaunay) of the same cells
     groups : (F,) replica of each frame (replicas stacked along the frames); default one replica
     permutations, boot, seed : as :func:`warp_pf.analysis.stats.class_ks`
+    null : one of :data:`KS_NULLS`; "lattice" needs N = n² cells in the simulator's order
 
     Returns
     -------
@@ -224,11 +234,23 @@ def defect_ks(
     """
     v = np.asarray(values, dtype=np.float64)
     n = np.asarray(n_nn)
+    if null not in KS_NULLS:
+        raise ValueError(f"defect_ks: null = {null!r}, not one of {KS_NULLS}")
+    sym = LatticeSymmetry.for_cells(v.shape[1]) if null == "lattice" else None
     keep = defect_frames(n)
     g = np.zeros(len(v), dtype=np.int64) if groups is None else np.asarray(groups)
     out: dict = {"frames": int(keep.sum())}
     out.update(
-        class_ks(v[keep], np.sign(n[keep] - 6), KS_PAIRS, g[keep], permutations=permutations, boot=boot, seed=seed)
+        class_ks(
+            v[keep],
+            np.sign(n[keep] - 6),
+            KS_PAIRS,
+            g[keep],
+            permutations=permutations,
+            boot=boot,
+            seed=seed,
+            symmetry=sym,
+        )
     )
     return out
 

@@ -20,6 +20,7 @@ import pandas as pd
 
 from .._version import add_version
 from ..analysis.structure import (
+    KS_NULLS,
     KS_PAIRS,
     STRUCTURE_COLUMNS,
     by_defect,
@@ -44,7 +45,9 @@ NO_SNAPSHOTS = (
 )
 
 
-def structure_table(results, runs: int | None = None, permutations: int = 999, boot: int = 500, seed: int = 0):
+def structure_table(
+    results, runs: int | None = None, permutations: int = 999, boot: int = 500, seed: int = 0, null: str = "lattice"
+):
     """One row per (N, d, Pe) point: shape, and χ, A, d_nn by defect class with the KS tests of SM Table S2.
 
     Replicas with status 'ok' are pooled by stacking their frames (frames are selected
@@ -55,10 +58,10 @@ def structure_table(results, runs: int | None = None, permutations: int = 999, b
     point, whatever its label; the labels (method A and, if present, B, from points.csv) stand
     beside them ('unknown' without points.csv), so a point the paper calls liquid but we label
     solid still gets its D and p.  Per comparison of :data:`KS_PAIRS`: ``ks_chi_<pair>_D``, its
-    bootstrap interval ``_D_lo`` … ``_D_hi``, the permutation p-value ``_p`` (resolution
-    1/(permutations + 1)), the null's median D ``_D_null``, the sample sizes ``_n`` and, for
-    comparison only, the p-value of a test that takes every sample as independent ``_p_iid``
-    (:func:`defect_ks`).
+    bootstrap interval ``_D_lo`` … ``_D_hi``, the randomisation p-value ``_p`` (resolution
+    1/(permutations + 1); its null ``ks_null``, one of :data:`warp_pf.analysis.structure.KS_NULLS`:
+    :func:`defect_ks`), the null's median D ``_D_null``, the sample sizes ``_n`` and, for comparison
+    only, the p-value of a test that takes every sample as independent ``_p_iid``.
     """
     rd = ResultsDir(results)
     labels: dict = {}
@@ -123,8 +126,9 @@ def structure_table(results, runs: int | None = None, permutations: int = 999, b
                 row[f"{name}_{c}"] = m[c]
             # the SM's relative differences between defect types (≈ 1 % for A, ≈ 12 % for d_nn)
             row[f"{name}_neg_pos_rel"] = (m["negative"] - m["positive"]) / m["all"] if m["all"] else np.nan
-        ks = defect_ks(cat["chi"], cat["n_nn"], group, permutations=permutations, boot=boot, seed=seed)
+        ks = defect_ks(cat["chi"], cat["n_nn"], group, permutations=permutations, boot=boot, seed=seed, null=null)
         row["ks_permutations"] = permutations
+        row["ks_null"] = null
         for pair, _, _ in KS_PAIRS:
             r = ks[pair]
             row[f"ks_chi_{pair}_D"] = r.statistic
@@ -152,6 +156,13 @@ def main(argv=None) -> int:
         help="permutations of the KS tests' null (p-values down to 1/(PERMUTATIONS + 1); default 999)",
     )
     p.add_argument("--boot", type=int, default=500, help="bootstrap resamples of the KS distances' intervals")
+    p.add_argument(
+        "--null",
+        choices=KS_NULLS,
+        default="lattice",
+        help="the KS tests' null: the class tracks moved by the lattice's translations and reflections (default; "
+        "holds under spatial correlation) or by any permutation (exact only for exchangeable cells)",
+    )
     a = p.parse_args(argv)
     if a.runs is not None and a.runs < 1:
         print("error: --runs must be at least 1", file=sys.stderr)
@@ -159,7 +170,7 @@ def main(argv=None) -> int:
     if a.permutations < 0 or a.boot < 0:
         print("error: --permutations and --boot must be at least 0", file=sys.stderr)
         return 2
-    df = structure_table(a.results, a.runs, a.permutations, a.boot)
+    df = structure_table(a.results, a.runs, a.permutations, a.boot, null=a.null)
     if df.empty:
         print("error: " + NO_SNAPSHOTS.format(results=a.results), file=sys.stderr)
         return 2
