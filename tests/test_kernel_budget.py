@@ -14,9 +14,12 @@ before anyone profiles it on a GPU.  Both h accumulations are guarded: float ato
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
-from warp_pf.kernel_stats import kernel_stats, tool
+from warp_pf.describe import with_generated
+from warp_pf.kernel_stats import DOC_PAGE, DOC_VARIANTS, kernel_stats, markdown, tool
 
 # (precision, h_sum) → kernel: (registers, site-loop instructions), 9-point Laplacian + upwind.
 # Measured (site loop, update / predict / correct): float32 97 / 75 / 62, float64 138 / 75 / 106
@@ -37,6 +40,7 @@ BUDGET = {
 def stats():
     if tool("cuobjdump") is None:
         pytest.fail("cuobjdump not found: pip install -e '.[test]' (nvidia-cuda-cuobjdump, nvidia-cuda-nvdisasm)")
+    assert set(DOC_VARIANTS) == set(BUDGET)  # the docs' table is of the kernels guarded here
     return {key: kernel_stats(41, "9pt", "upwind3", *key) for key in BUDGET}
 
 
@@ -54,3 +58,12 @@ def test_update_kernels_stay_within_their_register_and_instruction_budget(stats,
 @pytest.mark.parametrize("h_sum", ["float", "fixed"])
 def test_float32_update_keeps_four_blocks_of_256_per_sm(stats, h_sum):
     assert stats["float32", h_sum]["update_cells"].blocks_per_sm(256) >= 4
+
+
+def test_the_docs_table_of_the_machine_code_is_what_the_kernels_compile_to(stats):
+    """docs/performance.md's table is generated (its fixed-h rows said 106 / 77 / 69 while the kernels
+    compiled to 116 / 99 / 74): after a kernel change, python -m warp_pf.kernel_stats --write-docs."""
+    page = (Path(__file__).resolve().parents[1] / DOC_PAGE).read_text()
+    assert with_generated(page, markdown(stats)) == page, (
+        f"{DOC_PAGE} is stale: run python -m warp_pf.kernel_stats --write-docs"
+    )

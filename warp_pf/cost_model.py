@@ -180,6 +180,12 @@ def fmt_duration(seconds: float) -> str:
     return f"{seconds / 86400:.1f} days"
 
 
+#: below this many cell-site updates a CPU run is not timed before it starts (a second of calibration for a run of
+#: seconds; every test's sweep is this small): even a slow core (SLOW_CPU_RATE, a third of this machine's
+#: 3.5e7) does them in well under a minute
+TIMED_ABOVE = 3e8
+SLOW_CPU_RATE = 1e7
+
 STARTUP_SECONDS = {"cuda": 20.0, "cpu": 2.0}  # per batch: kernel compilation (cached after the first) and capture
 
 
@@ -316,17 +322,29 @@ class Estimate:
 
 
 def estimate(
-    cfg: Sweep, batches: list[BatchSpec], device: str, calibrate: bool, for_device: str | None = None
+    cfg: Sweep,
+    batches: list[BatchSpec],
+    device: str,
+    calibrate: bool,
+    for_device: str | None = None,
+    time_small: bool = True,
 ) -> Estimate | str | None:
     """The :class:`Estimate` of these batches on ``device`` (or at ``for_device``'s measured rate); a line
-    saying why there is none (a GPU without a measured rate); None where the CPU is not to be timed or
-    there is nothing to run."""
+    saying why there is none (a GPU without a measured rate), or, with ``time_small=False``, that a CPU run
+    of fewer than :data:`TIMED_ABOVE` updates is not worth timing (a run's own estimate: a second of
+    calibration before a run of seconds); None where the CPU is not to be timed or there is nothing to run."""
+    total = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
+    small = calibrate and not time_small and not for_device and device == "cpu" and batches and total < TIMED_ABOVE
+    if small:
+        return (
+            f"time: under a minute ({total:.1e} cell-site updates: too few to be worth timing the CPU for; "
+            f"at {SLOW_CPU_RATE:.0e} a core-second they take {fmt_duration(total / SLOW_CPU_RATE)} of CPU-core time)"
+        )
     model = rate_model(cfg, batches, device, calibrate, for_device)
     if model is None:
         return None
     if not model.known:
         return f"time: no measured GPU rate for {model.name}, so no estimate (warp_pf.cost_model.MEASURED_RATES)"
-    total = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
     if model.gpu:
         seconds = model.seconds(cfg, batches)
         compute = seconds - len(batches) * STARTUP_SECONDS["cuda"]

@@ -200,6 +200,16 @@ def read_plan(path: Path, cfg: Sweep) -> tuple[list[BatchSpec] | None, str]:
     return batches, ""
 
 
+def nothing_left(out: Path, batches: list[BatchSpec], finished: set[int]) -> str | None:
+    """The one line a dry run of a finished RESULTS_DIR prints (every batch of its plan finished), else None."""
+    if not batches or not {b.id for b in batches} <= set(finished):
+        return None
+    return (
+        f"nothing left to run: all {len(batches)} batch(es) of this config are finished in {out} (tables and "
+        f"figures written; python -m warp_pf.reports.phase_diagram {out} draws the figures again)"
+    )
+
+
 def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = None, rate_line: str = "") -> str:
     g, pr = cfg.grid, cfg.protocol
     sizes = cfg.sizes
