@@ -119,9 +119,7 @@ def test_a_run_past_the_bound_is_refused_with_its_estimate_and_how_to_shorten_it
 def test_the_first_progress_line_comes_after_seconds_and_corrects_the_estimate_by_the_load_measured():
     t, c = [0.0], [0.0]
     buf = io.StringIO()
-    bar = Progress(
-        10_000, 1000, "b", stream=buf, tty=False, clock=lambda: t[0], cpu_clock=lambda: c[0], planned=20.0
-    )
+    bar = Progress(10_000, 1000, "b", stream=buf, tty=False, clock=lambda: t[0], cpu_clock=lambda: c[0], planned=20.0)
     bar.start("building")
     bar(0)
     t[0], c[0] = 2.0, 1.0

@@ -197,7 +197,9 @@ def test_undecided_points_are_ringed_per_method_and_a_too_short_run_says_method_
     assert figures.method_b_note(_sweep(**short)) is None and figures.method_b_note(None) is None
 
 
-def test_the_legend_names_both_thresholds_and_both_are_drawn_ticks_readable_markers_off_the_frame(tmp_path, monkeypatch):
+def test_the_legend_names_both_thresholds_and_both_are_drawn_ticks_readable_markers_off_the_frame(
+    tmp_path, monkeypatch
+):
     """The lower panel's legend says "SL (method A): above both": the SE threshold above every point is the
     colour bar's white line, inside the bar (not on its edge) and labelled; D̄_eff's is drawn by the dots;
     every tick label is ≥ 9 pt, the log colour bar has at least three, and no marker touches the frame
@@ -208,7 +210,7 @@ def test_the_legend_names_both_thresholds_and_both_are_drawn_ticks_readable_mark
     scaled = _sweep(analysis={"d_eff_threshold": 2e-3, "psi6_sem_threshold": 1e-2})
     for pts in (_points(ds=(0.1, 2.0), pes=(1.0, 3.0)), _points(ds=(0.1, 0.5, 2.0), pes=(2.0,))):
         drawn = []
-        monkeypatch.setattr(figures, "save_figure", lambda fig, figdir, name: drawn.append(fig) or [])
+        monkeypatch.setattr(figures, "save_figure", lambda fig, figdir, name, into=drawn: into.append(fig) or [])
         figures.draw_phase_diagram(pts, tmp_path / "figures", sweep=scaled)
         fig = drawn[0]
         fig.canvas.draw()
