@@ -380,7 +380,8 @@ def draw_phase_diagram(
         m2 = _heat(ax2, pts, "psi6_sem", SEM_CMAP, norm=norm)
         cb = fig.colorbar(m2, ax=ax2, label=r"standard error of $|\Psi_6|$")
         if norm is not None:  # enough labels to read the scale, the threshold among them
-            cb.set_ticks(sorted(set(log_ticks(norm.vmin, norm.vmax)) | {level}))
+            near = [t for t in log_ticks(norm.vmin, norm.vmax) if abs(np.log(t / level)) > np.log(1.5)]
+            cb.set_ticks(sorted({*near, level}))  # no tick label crowding the threshold's
             cb.set_ticklabels([f"{t:g}" + (" threshold" if t == level else "") for t in cb.get_ticks()])
             cb.ax.minorticks_off()
         cb.ax.tick_params(labelsize=TICK_SIZE)
