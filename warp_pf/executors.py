@@ -40,7 +40,7 @@ def _label(spec, n_batches: int) -> str:
 
 
 #: what a batch's first line says while it is built (the first run of a configuration compiles its kernels)
-START_NOTE = "building its replicas (a first run compiles the kernels: a minute or so on a CPU)"
+START_NOTE = "building its replicas (the first run of a subdomain size compiles its kernels first)"
 
 
 class LocalExecutor:
