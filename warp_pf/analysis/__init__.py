@@ -4,7 +4,9 @@ Modules: ``msd`` (rest-frame MSD, D̄_eff), ``neighbors`` (periodic Delaunay, Ψ
 ``phases`` (|Ψ6| standard errors, intermittency, labels), ``structure`` (S(q), shape
 index, eccentricity, overlap χ, KS tests), ``stats`` (correlation times, half means, the
 replica jackknife, KS tests with a permutation null), ``fss`` (finite-size scaling),
-``hexatic`` (g6, C_G, χ6, U6, defect clusters and their percolation, docs/hexatic.md).
+``hexatic`` (g6, C_G, χ6, U6, defect clusters and their percolation, docs/hexatic.md), ``local_order``
+(coarse-grained ψ6: coexistence, grains), ``dislocations`` (Burgers vectors, bound and free) and
+``hexatic_phase`` (bootstrap error bars and the structural phase rule).
 Each takes arrays (positions [δx], fields, series) and returns plain results: no file I/O, no
 figures, no command line, and no import of any other part of warp_pf.  What reads a RESULTS_DIR and
 draws it is :mod:`warp_pf.reports`; the runner labels its rows with these functions.
