@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from . import config, resources
+from .analysis.rules import rule_set_words
 from .config import Sweep
-from .config.presets import PRESETS, decides
+from .config.presets import PRESETS, thresholds_lines
 from .identity import PLAN_FORMAT, BatchSpec
 from .params import ConfigError
 from .resources import Resources, batch_cost, fmt_bytes, itemsize, state_bytes
@@ -232,7 +233,9 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
         f"{cfg.production_drt:.4g} of production), sample every {pr.sample_every} "
         f"({pr.production_steps // pr.sample_every} samples), checkpoint every {pr.checkpoint_every}"
         + (f", {cfg.protocol.field_count} field snapshots" if pr.fields_every else ""),
-        *decides(cfg).lines(),
+        f"labels under {rule_set_words(cfg.analysis.rule_set)} (analysis.rule_set); what this run can decide:",
+        *(f"  {line}" for line in cfg.foresight.lines),
+        *(f"  {line}" for line in thresholds_lines(cfg)),
         f"{len(batches)} batch(es):",
     ]
     device = cfg.run.device

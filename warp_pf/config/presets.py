@@ -13,7 +13,7 @@
 A preset only supplies the values of the keys a grid.toml leaves out: any [protocol] or [analysis]
 key given explicitly wins, and the resolved values are what config.json stores and the config hash
 covers (the preset's name itself changes nothing that is simulated, so it is not hashed).
-:func:`decides` says, for the plan, what a protocol can and cannot decide.
+:func:`thresholds_lines` says, for the plan, which thresholds a run labels with and where they come from.
 """
 
 from __future__ import annotations
@@ -107,72 +107,48 @@ def apply_preset(cfg: dict, given: dict) -> None:
         cfg["analysis"]["psi6_sem_threshold"] = psi6_sem_threshold(cfg["grid"]["replicas"], samples)
 
 
-@dataclass(frozen=True)
-class Decides:
-    """What a protocol can decide, for the plan: ``can`` and ``cannot`` are short clauses."""
-
-    can: list[str]
-    cannot: list[str]
-
-    def lines(self) -> list[str]:
-        out = ["decides: " + "; ".join(self.can)] if self.can else []
-        if self.cannot:
-            out.append("cannot decide: " + "; ".join(self.cannot))
-        return out
-
-
-def decides(sweep) -> Decides:
-    """What ``sweep`` (a :class:`warp_pf.config.Sweep`) can decide with its protocol and thresholds: the
-    fit window of D̄_eff against the window the threshold was meant for, the pooled samples behind
-    SE(|Ψ6|), and whether method B's dwells fit its production (:attr:`Sweep.method_b_reachable`)."""
+def thresholds_lines(sweep) -> list[str]:
+    """The plan's account of the label thresholds of ``sweep`` (a :class:`warp_pf.config.Sweep`): their values
+    and where they come from (the paper's, a preset's derivation, or the grid.toml), and where the paper's
+    are used outside what they are meant for (its fit window D_r t ∈ [250, 750], its 6·10⁴ pooled samples).
+    What the run can decide with them is :attr:`Sweep.foresight` (the fit window, the samples, method B's
+    dwells)."""
     an, pr = sweep.analysis, sweep.protocol
-    a, b = sweep.deff_window_drt
     preset = PRESETS[pr.preset]
-    can, cannot = [], []
+    a, b = sweep.deff_window_drt
     pooled = sweep.grid.replicas * pr.samples
-    paper_window = sweep.production_drt >= 1000 * (1 - 1e-9)
-    if an.d_eff_threshold == PAPER_D_EFF and not paper_window:
-        cannot.append(
-            f"solid / liquid for sure: the paper's D̄_eff > {PAPER_D_EFF:g} is meant for a fit window D_r t ∈ "
-            f"[250, 750], this run's is [{a:.3g}, {b:.3g}], where a caged cell's MSD may not have levelled off "
-            "(a solid can read liquid; protocol.preset = 'explore' gives a short run a threshold of its own)"
+    if an.d_eff_threshold == PAPER_D_EFF:
+        de = "the paper's"
+    elif an.d_eff_threshold == preset.d_eff_threshold:
+        lo, hi = EXPLORE_WINDOW_DRT
+        de = f"{preset.name}'s, measured for a fit window D_r t ∈ [{lo:.3g}, {hi:.3g}]"
+    else:
+        de = "set in the grid.toml"
+    derived = psi6_sem_threshold(sweep.grid.replicas, pr.samples)
+    if an.psi6_sem_threshold == PAPER_PSI6_SEM:
+        se = f"the paper's, for {PAPER_POOLED_SAMPLES} pooled samples"
+    elif preset.scale_psi6_sem and an.psi6_sem_threshold == derived:
+        se = f"{PAPER_PSI6_SEM:g} × √({PAPER_POOLED_SAMPLES} / {pooled} pooled samples), rounded up"
+    else:
+        se = "set in the grid.toml"
+    out = [f"thresholds: D̄_eff > {an.d_eff_threshold:g} ({de}); SE(|Ψ6|) > {an.psi6_sem_threshold:g} ({se})"]
+    if an.d_eff_threshold == PAPER_D_EFF and a < 250 * (1 - 1e-9):
+        out.append(
+            f"the paper's D̄_eff threshold is meant for a fit window D_r t ∈ [250, 750]; this run's, [{a:.3g}, "
+            f"{b:.3g}], may lie before a caged cell's MSD levels off (a solid can read liquid; protocol.preset = "
+            "'explore' gives a short run a threshold of its own)"
         )
     elif an.d_eff_threshold == EXPLORE_D_EFF and not all(
         math.isclose(x, y, rel_tol=0.05) for x, y in zip((a, b), EXPLORE_WINDOW_DRT, strict=True)
     ):
-        lo, hi = EXPLORE_WINDOW_DRT
-        cannot.append(
-            f"solid / liquid for sure: D̄_eff > {an.d_eff_threshold:g} was measured for explore's fit window D_r t ∈ "
-            f"[{lo:.3g}, {hi:.3g}], this run's is [{a:.3g}, {b:.3g}] (check the threshold against a known solid)"
+        out.append(
+            f"D̄_eff > {an.d_eff_threshold:g} was measured for explore's fit window; this run's is [{a:.3g}, {b:.3g}] "
+            "(check the threshold against a known solid)"
         )
-    else:
-        can.append(f"solid / liquid by D̄_eff > {an.d_eff_threshold:g} over the fit window D_r t ∈ [{a:.3g}, {b:.3g}]")
-    can.append(
-        f"⟨|Ψ6|⟩ and its SE from {pr.samples} samples × {sweep.grid.replicas} replicas "
-        f"(SE threshold {an.psi6_sem_threshold:g}"
-        + (
-            f" = {PAPER_PSI6_SEM:g} × √({PAPER_POOLED_SAMPLES} / {pooled}), rounded up)"
-            if preset.scale_psi6_sem and an.psi6_sem_threshold == psi6_sem_threshold(sweep.grid.replicas, pr.samples)
-            else ")"
+    if an.psi6_sem_threshold == PAPER_PSI6_SEM and pooled < PAPER_POOLED_SAMPLES / 2:
+        out.append(
+            f"the paper's SE(|Ψ6|) threshold with {pooled} pooled samples: the same fluctuations give a "
+            f"√({PAPER_POOLED_SAMPLES}/{pooled}) = {math.sqrt(PAPER_POOLED_SAMPLES / pooled):.2g} times larger SE, "
+            "so liquids read SL (protocol.preset = 'explore' scales it)"
         )
-    )
-    if an.psi6_sem_threshold == PAPER_PSI6_SEM and pooled < PAPER_POOLED_SAMPLES:
-        cannot.append(
-            f"SL by method A at the paper's SE threshold {PAPER_PSI6_SEM:g}, meant for {PAPER_POOLED_SAMPLES} "
-            f"pooled samples (this run: {pooled}; its SE is √ larger, so liquids read SL)"
-        )
-    dwell = an.min_duration
-    if not sweep.method_b_reachable:
-        need = (an.min_jumps + 1) * dwell
-        cannot.append(
-            f"SL by method B: {pr.samples} samples hold {sweep.method_b_dwells} dwells of {dwell:g}/D_r, "
-            f"{an.min_jumps + 1} needed (a production of D_r t ≥ {need:g}; this one: {sweep.production_drt:.3g})"
-        )
-        if sweep.production_drt < dwell:
-            cannot.append(
-                f"intermittency (SL) at all: the production (D_r t = {sweep.production_drt:.3g}) is shorter than "
-                f"one dwell ({dwell:g}/D_r), so a method-A SL label is only a hint"
-            )
-    else:
-        can.append(f"SL by method B ({sweep.method_b_dwells} dwells of {dwell:g}/D_r fit a replica's production)")
-    return Decides(can, cannot)
+    return out
