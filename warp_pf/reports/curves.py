@@ -20,7 +20,8 @@ from ..analysis.fss import fit_fss, fit_fss_replicas
 from ..analysis.phases import pdf
 from ..config import TIME_AXIS, motile_drt
 from ..results import ResultsDir, Trajectory, healthy
-from .figures import TICK_SIZE, plt, save_figure
+from .axes import TICK_SIZE
+from .figures import plt, save_figure
 
 
 def _load_batches(results: Path):

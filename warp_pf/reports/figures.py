@@ -36,6 +36,7 @@ from matplotlib.colors import LogNorm  # noqa: E402
 from ..analysis.phases import Thresholds, structural_label, undecided  # noqa: E402
 from ..config import SCHEMA, Sweep  # noqa: E402
 from ..results import ResultsDir  # noqa: E402
+from .axes import TICK_SIZE, log_ticks, marker_margin  # noqa: E402
 
 # Okabe & Ito's palette (distinguishable with every common colour-vision deficiency), one
 # marker shape per label as well, so the labels never rest on colour alone
@@ -152,43 +153,6 @@ def _grid_axes(ax, ds: np.ndarray, pes: np.ndarray) -> None:
     if len(ds) > 8:
         ax.tick_params(axis="x", labelrotation=90)
     ax.tick_params(labelsize=TICK_SIZE)
-
-
-#: tick labels of every figure here [pt]: readable at the size a figure is printed (7 pt was not)
-TICK_SIZE = 9
-
-
-def marker_margin(v: np.ndarray, log: bool, frac: float = 0.08) -> tuple[float, float]:
-    """Axis limits around the grid values ``v`` that keep a marker off the frame: ``frac`` of the span (of
-    the log span on a log axis) beyond the outer values, and for a single value ±``frac``·max(|v|, 1) — a
-    tile's half-width would have put a one-Pe grid's markers on the frame once the legend's headroom
-    was added."""
-    v = np.asarray(v, dtype=np.float64)
-    if len(v) == 1:
-        h = frac * max(abs(v[0]), 1.0)
-        return v[0] - h, v[0] + h
-    if log:
-        f = (v[-1] / v[0]) ** frac
-        return v[0] / f, v[-1] * f
-    span = v[-1] - v[0]
-    return v[0] - frac * span, v[-1] + frac * span
-
-
-def log_ticks(lo: float, hi: float, least: int = 3) -> list[float]:
-    """Ticks for a log axis from ``lo`` to ``hi``: 1, 2, 5 × 10^k inside it, or every 1 … 9 × 10^k when
-    those give fewer than ``least`` (a range under a decade labelled at its decades alone shows one or
-    two numbers)."""
-    out: list[float] = []
-    for subs in ((1.0, 2.0, 5.0), tuple(float(k) for k in range(1, 10))):
-        out = [
-            m * 10.0**e
-            for e in range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
-            for m in subs
-            if lo * (1 - 1e-9) <= m * 10.0**e <= hi * (1 + 1e-9)
-        ]
-        if len(out) >= least:
-            break
-    return out
 
 
 #: edge of a marker drawn by its structural label (Pe = 0, where D̄_eff and so the dynamical label are undefined)
