@@ -48,7 +48,6 @@ __all__ = [
     "check_time_bound",
     "estimate",
     "expected_load",
-    "gpu_dry_run",
     "makespan",
     "measured_rate",
     "rate_model",
@@ -400,30 +399,6 @@ def check_time_bound(est: Estimate | str | None, cfg: Sweep, confirmed: bool, st
         f"shorten it: {shorter}, fewer points or replicas (grid), a GPU (--dry-run --for-device H100 estimates "
         "it), or --stop-after SECONDS to run it in parts (rerun to resume)"
     )
-
-
-def gpu_dry_run(cfg: Sweep, gpu: str = "H100") -> list[str]:
-    """What ``--dry-run --for-device GPU`` says of the whole sweep, as lines the ensembles' comments carry
-    (generated: ``python -m warp_pf.describe``; tests/test_generated.py compares): its replicas, batches and
-    cell-site updates as a GPU node packs them (run.max_batch a batch, :func:`warp_pf.plan.plan` with
-    ``machine=False``) and its time at the GPU's measured rates, naming the kernels they were measured on."""
-    cfg = cfg.with_shard("")
-    batches = plan(cfg, "cuda", machine=False)
-    model = RateModel(gpu, gpu=True)
-    updates = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
-    reps = sum(b.B for b in batches)
-    Ns = sorted({b.N for b in batches})
-    Ls = sorted({b.L for b in batches})
-    lines = [
-        f"{reps} replicas of N = {', '.join(map(str, Ns))} in {len(batches)} batch(es) of at most "
-        f"{max(b.B for b in batches)} (L = {', '.join(map(str, Ls))}); {updates:.2e} cell-site updates"
-    ]
-    if not model.known:
-        return [*lines, f"no measured rate for {gpu} (MEASURED_RATES): no time"]
-    secs = model.seconds(cfg, batches)
-    what = next((v for k, v in MEASURED_KERNELS.items() if k.lower() in gpu.lower()), "")
-    lines.append(f"on one {gpu}: ≈ {fmt_duration(secs)} at its measured rates ({what})")
-    return lines
 
 
 def shard_table(cfg: Sweep, device: str, k: int, model) -> tuple[list[str], float]:

@@ -307,11 +307,37 @@ GENERATED_ENSEMBLES = (
 )
 
 
+def gpu_dry_run(cfg, gpu: str = "H100") -> list[str]:
+    """What ``--dry-run --for-device GPU`` says of the whole sweep, as lines the ensembles' comments carry
+    (generated: ``python -m warp_pf.describe``; tests/test_generated.py compares): its replicas, batches and
+    cell-site updates as a GPU node packs them (run.max_batch a batch, :func:`warp_pf.plan.plan` with
+    ``machine=False``) and its time at the GPU's measured rates, naming the kernels they were measured on."""
+    from .cost_model import MEASURED_KERNELS, RateModel, fmt_duration
+    from .plan import plan
+
+    cfg = cfg.with_shard("")
+    batches = plan(cfg, "cuda", machine=False)
+    model = RateModel(gpu, gpu=True)
+    updates = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
+    reps = sum(b.B for b in batches)
+    Ns = sorted({b.N for b in batches})
+    Ls = sorted({b.L for b in batches})
+    lines = [
+        f"{reps} replicas of N = {', '.join(map(str, Ns))} in {len(batches)} batch(es) of at most "
+        f"{max(b.B for b in batches)} (L = {', '.join(map(str, Ls))}); {updates:.2e} cell-site updates"
+    ]
+    if not model.known:
+        return [*lines, f"no measured rate for {gpu} (MEASURED_RATES): no time"]
+    secs = model.seconds(cfg, batches)
+    what = next((v for k, v in MEASURED_KERNELS.items() if k.lower() in gpu.lower()), "")
+    lines.append(f"on one {gpu}: ≈ {fmt_duration(secs)} at its measured rates ({what})")
+    return lines
+
+
 def ensemble_block(path) -> str:
-    """The generated block of an ensemble's comments (:func:`warp_pf.cost_model.gpu_dry_run` of its config), as
+    """The generated block of an ensemble's comments (:func:`gpu_dry_run` of its config), as
     TOML comment lines; the last line's ``# `` is the one the end marker's line starts with."""
     from .config import load_toml, resolve
-    from .cost_model import gpu_dry_run
 
     return "".join(f"# {line}\n" for line in gpu_dry_run(resolve(load_toml(path)))) + "# "
 
