@@ -47,14 +47,14 @@ from ._version import add_version
 from .analysis.rules import rule_set_words
 from .batch import STOP_RESERVE
 from .config import Sweep, load_toml, parse_override, resolve
-from .cost_model import rate_model, shard_table, shards_for, time_estimate
+from .cost_model import Estimate, check_time_bound, estimate, rate_model, shard_table, shards_for, time_estimate
 from .describe import columns_markdown, config_markdown
 from .executors import make_executor
 from .files import atomic_write_json
 from .finished import read_table
 from .identity import BatchSpec, manifest, run_versions
 from .params import ConfigError
-from .plan import check_shard, describe_plan, plan, plan_document, read_plan, stored_plan
+from .plan import check_shard, describe_plan, nothing_left, plan, plan_document, read_plan, stored_plan
 from .reports.figures import draw_phase_diagram
 from .resources import check_resources, run_device
 from .results import ResultsDir
@@ -72,8 +72,12 @@ def run_sweep(
     executor=None,
     argv=None,
     deadline: float | None = None,
+    time_line: str | None = None,
 ) -> int:
     """Everything after validation: executor, lock, output directory, batches, tables, exit code.
+
+    ``time_line``: the plan's ``time:`` line, estimated by the caller before anything was written (the
+    command line does, to refuse a run past ``run.confirm_above_hours``); None: the uncalibrated one.
 
     The executor connects (or starts its cluster) before the lock is taken, so an unreachable
     scheduler is refused without anything written.
@@ -101,14 +105,14 @@ def run_sweep(
             print(f"error: {e}", file=sys.stderr)
             return EXIT_REFUSED
         try:
-            return _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline)
+            return _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline, time_line)
         finally:
             lock.release()
     finally:
         executor.close()
 
 
-def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=None) -> int:
+def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=None, time_line=None) -> int:
     out = Path(cfg.run.output)
     try:
         lock = prepare_results_dir(out, cfg, new_run, lock, argv)
@@ -132,7 +136,9 @@ def _run_locked(cfg, device, batches, new_run, executor, lock, argv, deadline=No
         atomic_write_json(out / "config.json", cfg.raw)
         atomic_write_json(out / "versions.json", run_versions(device))
         atomic_write_json(out / "plan.json", plan_document(cfg, batches))
-        print(describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, calibrate=False)), file=sys.stderr)
+        if time_line is None:
+            time_line = time_estimate(cfg, batches, device, calibrate=False)
+        print(describe_plan(cfg, batches, res, time_line), file=sys.stderr)
         results = executor.run(cfg, batches, out, device, deadline)
         relabel_problems: list[str] = []
         points = finish(cfg, out, batches, relabel_problems)
@@ -272,6 +278,11 @@ def main(argv=None) -> int:
     p.add_argument("--out", help="override run.output")
     p.add_argument("--new-run", action="store_true", help="move an existing run with another config aside")
     p.add_argument(
+        "--yes",
+        action="store_true",
+        help="start a run estimated past run.confirm_above_hours (default 2 h of wall time) without stopping",
+    )
+    p.add_argument(
         "--stop-after",
         type=float,
         metavar="SECONDS",
@@ -346,11 +357,23 @@ def _main(a, argv, deadline) -> int:
         device, batches, finished = setup(cfg, dry_run=a.dry_run, new_run=a.new_run)
         if a.dry_run:
             return dry_run(cfg, device, Path(cfg.run.output), batches, finished, a)
+        # the time before the first step, of the batches still to run (a resumed run counts what is left):
+        # a run past run.confirm_above_hours stops here, before anything is written, unless --yes or
+        # --stop-after bounds it; a run of seconds is not worth a second of calibrating the CPU
+        left = [b for b in batches if b.id not in finished]
+        est = estimate(cfg, left, device, True, time_small=False) if left else None
+        check_time_bound(est, cfg, a.yes, a.stop_after)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     return run_sweep(
-        cfg, device, batches, a.new_run, argv=["python -m warp_pf.sweep", *(argv or sys.argv[1:])], deadline=deadline
+        cfg,
+        device,
+        batches,
+        a.new_run,
+        argv=["python -m warp_pf.sweep", *(argv or sys.argv[1:])],
+        deadline=deadline,
+        time_line=est.line() if isinstance(est, Estimate) else (est or ""),
     )
 
 
@@ -389,6 +412,10 @@ def dry_run(cfg: Sweep, device: str, out: Path, batches: list[BatchSpec], finish
             raise ConfigError(f"--shards {a.shards}: {str(e).split(': ', 1)[1]}") from None
     stored = stored_plan(out / "plan.json", cfg) if out.is_dir() else None
     batches = stored or batches
+    done = nothing_left(out, batches, finished)
+    if done is not None:  # not the plan of work that is done, "≤ 0 B still to write" and its time
+        print(done)
+        return EXIT_OK
     res = check_resources(cfg, batches, device, out, finished, stored=stored is not None)
     text = describe_plan(cfg, batches, res, time_estimate(cfg, batches, device, True, a.for_device))
     if finished:
