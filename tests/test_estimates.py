@@ -11,7 +11,7 @@ import pytest
 
 from warp_pf import config as C
 from warp_pf import cost_model as CM
-from warp_pf.config.presets import PRESETS, decides, psi6_sem_threshold
+from warp_pf.config.presets import PRESETS, psi6_sem_threshold, thresholds_lines
 from warp_pf.identity import BatchSpec
 from warp_pf.params import ConfigError
 from warp_pf.progress import Progress
@@ -33,10 +33,16 @@ def test_explore_fills_in_a_short_protocol_and_the_thresholds_it_needs():
     assert s.analysis.psi6_sem_threshold == pytest.approx(8.0e-3)
     assert psi6_sem_threshold(3, 20_000) == pytest.approx(5e-4)
     assert s.analysis.d_eff_threshold == 2e-3
-    # what it can and cannot decide, said in the plan
-    text = "\n".join(decides(s).lines())
-    assert "solid / liquid by D̄_eff > 0.002 over the fit window D_r t ∈ [0.372, 1.12]" in text
-    assert "cannot decide: SL by method B: 120 samples hold 0 dwells of 5/D_r, 3 needed" in text
+    # what it can and cannot decide, said in the plan: its thresholds and where they come from, and
+    # (Sweep.foresight) the fit window before 1/D_r, too few correlation times, no room for method B's SL
+    assert thresholds_lines(s) == [
+        "thresholds: D̄_eff > 0.002 (explore's, measured for a fit window D_r t ∈ [0.372, 1.12]); SE(|Ψ6|) > "
+        "0.008 (0.0005 × √(60000 / 240 pooled samples), rounded up)"
+    ]
+    assert s.foresight.lines[0] == "D̄_eff: fit window D_r t [0.37, 1.1] of D_r t 1.5 of production"
+    warn = s.foresight.warnings
+    assert len(warn) == 3 and "starts at D_r t = 0.37, before the persistence time 1/D_r" in warn[0]
+    assert "span ≈ 1.5 correlation times (< 20)" in warn[1] and "method B cannot return SL" in warn[2]
 
 
 def test_a_key_given_explicitly_wins_over_the_preset_and_the_stored_config_reloads_the_same():
@@ -44,7 +50,10 @@ def test_a_key_given_explicitly_wins_over_the_preset_and_the_stored_config_reloa
     assert s.protocol.production_steps == 60_000 and s.protocol.sample_every == 250
     assert s.analysis.psi6_sem_threshold == psi6_sem_threshold(2, 240)  # scaled to the samples it has
     # the fit window moved off the one explore's D̄_eff threshold was measured for: the plan says so
-    assert "cannot decide: solid / liquid for sure" in "\n".join(decides(s).lines())
+    assert thresholds_lines(s)[1] == (
+        "D̄_eff > 0.002 was measured for explore's fit window; this run's is [0.747, 2.24] (check the threshold "
+        "against a known solid)"
+    )
     given = C.resolve({**GRID, "protocol": {"preset": "explore"}, "analysis": {"psi6_sem_threshold": 1e-2}})
     assert given.analysis.psi6_sem_threshold == 1e-2
     assert C.reload(s.raw).raw == s.raw and C.reload(s.raw).config_hash == s.config_hash
@@ -133,3 +142,37 @@ def test_the_first_progress_line_comes_after_seconds_and_corrects_the_estimate_b
         "[b] step 200/10000 50.0 steps/s 5.00e+04 site-upd/s ETA 3 min: ≈ 3 min of steps in all against the "
         "plan's ≈ 20 s, at the load × 2.00 this process measured over its first 4 s"
     )
+
+
+def test_a_finished_directory_s_dry_run_says_only_that_nothing_is_left(tiny_results, capsys):
+    """It used to print the whole plan, "≤ 0 B still to write", a time and "2 of 2 batch(es) already
+    finished"."""
+    from warp_pf.sweep import main
+
+    res = tiny_results("series")
+    capsys.readouterr()
+    assert main([str(res.parent / "grid.toml"), "--dry-run"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1 and out[0].startswith("nothing left to run: all 1 batch(es) of this config are finished"), out
+
+
+def test_a_run_estimated_past_the_bound_stops_before_its_first_step_with_exit_2(tmp_path, capsys, monkeypatch):
+    """Its estimate and how to shorten it on stderr, exit 2, nothing written; ``--yes`` lets it start, and so
+    does ``--stop-after`` (a run bounded by itself).  The CPU is timed here although the sweep is tiny."""
+    from warp_pf import sweep
+
+    from .conftest import TINY_SWEEP
+
+    cfg = tmp_path / "grid.toml"
+    out = tmp_path / "res"
+    cfg.write_text(TINY_SWEEP.format(out=out, keep="series") + "confirm_above_hours = 1e-6\n")
+    monkeypatch.setattr(CM, "TIMED_ABOVE", 0.0)
+    assert sweep.main([str(cfg)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: this run is estimated at ≈ "), err
+    assert "of wall time on CPU" in err[0] and "--yes" in err[0] and "protocol.preset = 'explore'" in err[0]
+    assert not out.exists()
+    started = []
+    monkeypatch.setattr(sweep, "run_sweep", lambda *a, **k: started.append(k) or 0)
+    assert sweep.main([str(cfg), "--yes"]) == 0 and len(started) == 1
+    assert sweep.main([str(cfg), "--stop-after", "600"]) == 0 and len(started) == 2
