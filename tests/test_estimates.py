@@ -176,3 +176,20 @@ def test_a_run_estimated_past_the_bound_stops_before_its_first_step_with_exit_2(
     monkeypatch.setattr(sweep, "run_sweep", lambda *a, **k: started.append(k) or 0)
     assert sweep.main([str(cfg), "--yes"]) == 0 and len(started) == 1
     assert sweep.main([str(cfg), "--stop-after", "600"]) == 0 and len(started) == 2
+
+
+def test_a_run_prints_its_time_before_its_first_step(tmp_path, capsys):
+    """Not only ``--dry-run``: the plan a run prints carries its ``time:`` line, above the first line a batch
+    writes (the tiny sweep's 2e7 updates are not worth timing the CPU for, which the line says)."""
+    from warp_pf import sweep
+
+    from .conftest import TINY_SWEEP
+
+    cfg = tmp_path / "grid.toml"
+    cfg.write_text(TINY_SWEEP.format(out=tmp_path / "res", keep="series"))
+    assert sweep.main([str(cfg)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    times = [i for i, line in enumerate(err) if line.startswith("time: ")]
+    first_batch = next(i for i, line in enumerate(err) if line.startswith("[batch "))
+    assert len(times) == 1 and times[0] < first_batch, err
+    assert err[times[0]].startswith("time: under a minute (2.") and "too few to be worth timing" in err[times[0]]
