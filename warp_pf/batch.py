@@ -108,6 +108,10 @@ def _prepare_dir(p: BatchFiles, man: dict, say) -> None:
         atomic_write_json(mpath, man)
 
 
+#: steps of the first chunk a CPU process runs (then twice as many each chunk, up to run.chunk)
+FIRST_CHUNK = 10
+
+
 #: seconds a stop on time keeps in hand beyond twice the next chunk and checkpoint (before they are timed, all
 #: of it): a --stop-after of no more than this can never run a step
 STOP_RESERVE = 5.0
@@ -252,9 +256,13 @@ def _run(
 
     # relaxation (Pe = 0), a liquid start's melt (at melt_Pe) and equilibration (motile at the point's Pe),
     # checkpointed on the same grid (and when time is up); each phase's speeds are set from the step alone,
-    # so a run resumed mid-melt melts on (a checkpoint stores the point's Pe, not the phase's)
+    # so a run resumed mid-melt melts on (a checkpoint stores the point's Pe, not the phase's).
+    # On the CPU the first chunks of a process are short (FIRST_CHUNK, doubling up to run.chunk), so its
+    # progress speaks within seconds even where one chunk of a large batch takes minutes; a step's result
+    # does not depend on the chunk it ran in (run.chunk is a run-only key)
     ends, M = pr.phase_ends, pr.melt
     melt_v0 = _speeds(sim, np.full(sim.B, pr.melt_Pe)) if M else None
+    ramp = FIRST_CHUNK if device == "cpu" else chunk
     while sim.step < ends[-1]:
         s = sim.step
         phase_end = next(e for e in ends if s < e)
@@ -263,7 +271,8 @@ def _run(
             sim.set_speeds(melt_v0 if R <= s < R + M else _speeds(sim, sim.Pe))
         sim.set_motility(s >= R)
         while sim.step < target:
-            k = min(chunk, target - sim.step)
+            k = min(chunk, ramp, target - sim.step)
+            ramp *= 2
             yield from timed(sim.advancing(k, chunk=k))
             if clock.due() and sim.step < target:
                 save()

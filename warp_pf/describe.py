@@ -3,7 +3,8 @@
 ``python -m warp_pf.sweep --describe-config`` prints the configuration reference (docs/configuration.md)
 and ``--describe-columns`` the column guide of ``replicas.csv``, ``points.csv`` and ``batches.csv``
 (docs/outputs.md); ``python -m warp_pf.describe`` writes both into those pages, between their
-``<!-- generated … -->`` markers.  tests/test_describe.py fails when a schema key or a table column has
+``<!-- generated … -->`` markers, and the dry run's numbers into the comments of the GPU ensembles
+(:data:`GENERATED_ENSEMBLES`).  tests/test_describe.py fails when a schema key or a table column has
 no entry here, or when the committed docs are not what these functions print.
 """
 
@@ -35,6 +36,9 @@ CONFIG_DOCS: dict[str, str] = {
     "overrides `grid.Pe` for that n; not with `grid.points`",
     "grid.replicas": "independent replicas per point",
     "grid.seed": "base seed; a replica's seed hashes (seed, N, d, Pe, replica), never the batch packing",
+    "protocol.preset": "a named protocol (`warp_pf/config/presets.py`): paper (the SM's: the defaults below) or "
+    "explore (a first look: 5000 + 5000 steps, 30 000 of production sampled every 250, D̄_eff > 2e-3 and the SE "
+    "threshold scaled to its samples); it fills in the [protocol] and threshold keys not given",
     "protocol.relax_steps": "Pe = 0 relaxation of the initial disks [steps]",
     "protocol.equilibrate_steps": "motile, unsampled [steps]",
     "protocol.production_steps": "sampled [steps]; a multiple of `sample_every`, at least 8 samples",
@@ -77,6 +81,8 @@ CONFIG_DOCS: dict[str, str] = {
     "same results, no faster)",
     "run.processes": 'CPU only: batches at once in worker processes of their own; `"auto"`: the cores available, '
     "for batches of ≥ 1e9 cell-site updates (cut so each core has one); 1: one after another in this process",
+    "run.confirm_above_hours": "a run estimated longer than this [hours of wall time] stops before its first step "
+    "(exit 2, with the estimate and how to shorten it) unless `--yes`; `--stop-after` bounds a run itself",
     "analysis.deff_window": "MSD fit window as fractions of the longest lag (the paper: D_r t ∈ [250, 750] of 1000)",
     "analysis.d_eff_threshold": "liquid if D̄_eff is above",
     "analysis.psi6_sem_threshold": "SL by method A if also the standard error of |Ψ6| is above",
@@ -306,8 +312,58 @@ def with_generated(page: str, text: str) -> str:
     return page[:a] + text + page[b:]
 
 
+#: the ensembles whose comments carry the dry run's numbers for a GPU (replicas, batches, cell-site updates, the
+#: time at the measured H100 rates) in a generated block: numbers a hand could let go stale
+GENERATED_ENSEMBLES = (
+    "ensembles/demo.toml",
+    "ensembles/paper_n36.toml",
+    "ensembles/paper_n100.toml",
+    "ensembles/repro_n36.toml",
+    "ensembles/repro_n100_points.toml",
+    "ensembles/fss_d0.1.toml",
+    "ensembles/fss_d0.1_pilot.toml",
+    "ensembles/fss_d01.toml",
+)
+
+
+def gpu_dry_run(cfg, gpu: str = "H100") -> list[str]:
+    """What ``--dry-run --for-device GPU`` says of the whole sweep, as lines the ensembles' comments carry
+    (generated: ``python -m warp_pf.describe``; tests/test_generated.py compares): its replicas, batches and
+    cell-site updates as a GPU node packs them (run.max_batch a batch, :func:`warp_pf.plan.plan` with
+    ``machine=False``) and its time at the GPU's measured rates, naming the kernels they were measured on."""
+    from .cost_model import MEASURED_KERNELS, RateModel, fmt_duration
+    from .plan import plan
+
+    cfg = cfg.with_shard("")
+    batches = plan(cfg, "cuda", machine=False)
+    model = RateModel(gpu, gpu=True)
+    updates = sum(b.B * b.N * b.L**2 for b in batches) * cfg.protocol.total_steps
+    reps = sum(b.B for b in batches)
+    Ns = sorted({b.N for b in batches})
+    Ls = sorted({b.L for b in batches})
+    lines = [
+        f"{reps} replicas of N = {', '.join(map(str, Ns))} in {len(batches)} batch(es) of at most "
+        f"{max(b.B for b in batches)} (L = {', '.join(map(str, Ls))}); {updates:.2e} cell-site updates"
+    ]
+    if not model.known:
+        return [*lines, f"no measured rate for {gpu} (MEASURED_RATES): no time"]
+    secs = model.seconds(cfg, batches)
+    what = next((v for k, v in MEASURED_KERNELS.items() if k.lower() in gpu.lower()), "")
+    lines.append(f"on one {gpu}: ≈ {fmt_duration(secs)} at its measured rates ({what})")
+    return lines
+
+
+def ensemble_block(path) -> str:
+    """The generated block of an ensemble's comments (:func:`gpu_dry_run` of its config), as
+    TOML comment lines; the last line's ``# `` is the one the end marker's line starts with."""
+    from .config import load_toml, resolve
+
+    return "".join(f"# {line}\n" for line in gpu_dry_run(resolve(load_toml(path)))) + "# "
+
+
 def main(argv=None) -> int:
-    """Write the generated blocks of the docs pages (run from the repository's root)."""
+    """Write the generated blocks of the docs pages and of the ensembles' comments (run from the repository's
+    root)."""
     import argparse
     from pathlib import Path
 
@@ -317,6 +373,10 @@ def main(argv=None) -> int:
     for rel, make in GENERATED.items():
         path = Path(a.root) / rel
         path.write_text(with_generated(path.read_text(), make()))
+        print(path)
+    for rel in GENERATED_ENSEMBLES:
+        path = Path(a.root) / rel
+        path.write_text(with_generated(path.read_text(), ensemble_block(path)))
         print(path)
     return 0
 

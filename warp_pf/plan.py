@@ -18,17 +18,22 @@ import numpy as np
 from . import config, resources
 from .analysis.rules import rule_set_words
 from .config import Sweep
+from .config.presets import PRESETS, thresholds_lines
 from .identity import PLAN_FORMAT, BatchSpec
 from .params import ConfigError
 from .paths import FileRefused, load_json
 from .resources import Resources, batch_cost, fmt_bytes, itemsize, state_bytes
+from .warp_runtime import device_note, resolve_device
 
 
-def batch_capacity(cfg: Sweep, n: int, L: int, device: str, replicas: int = 1) -> int:
+def batch_capacity(cfg: Sweep, n: int, L: int, device: str, replicas: int = 1, machine: bool = True) -> int:
     """Most replicas of (n, L) in one batch: run.max_batch, half the free device memory, the host's share
-    (``replicas``: how many the group holds, which says whether it is cut for the CPU's processes)."""
+    (``replicas``: how many the group holds, which says whether it is cut for the CPU's processes).
+    ``machine=False``: run.max_batch alone, whatever this machine holds (a plan the docs can quote)."""
     box = cfg.box(n)
     cap = cfg.run.max_batch
+    if not machine:
+        return cap
     per = resources.bytes_per_replica(cfg, n, box, L)
     free = resources.device_free(device)
     if free is not None:
@@ -120,18 +125,20 @@ def cpu_parts(cfg: Sweep, device: str, n: int, L: int, replicas: int) -> int:
     return parts
 
 
-def plan(cfg: Sweep, device: str) -> list[BatchSpec]:
+def plan(cfg: Sweep, device: str, machine: bool = True) -> list[BatchSpec]:
     """Deterministic packing of every (n, d, Pe, replica) task (of the shard) into batches of one (n, L):
     as few as fit (:func:`batch_capacity`), and on a CPU with several processes at least
-    :func:`cpu_parts` per group."""
+    :func:`cpu_parts` per group.  ``machine=False`` packs by run.max_batch alone, as a GPU node with the
+    memory for it would (the plan behind the numbers the ensembles' comments quote)."""
     g = cfg.grid
     groups: dict[tuple[int, int], list] = {}
     for n, L, d, pe, r in shard_tasks(cfg):
         groups.setdefault((n, L), []).append((d, pe, r))
     batches: list[BatchSpec] = []
     for (n, L), tasks in groups.items():
-        cap = batch_capacity(cfg, n, L, device, len(tasks))
-        nb = max(math.ceil(len(tasks) / cap), cpu_parts(cfg, device, n, L, len(tasks)))
+        cap = batch_capacity(cfg, n, L, device, len(tasks), machine)
+        parts = cpu_parts(cfg, device, n, L, len(tasks)) if machine else 1
+        nb = max(math.ceil(len(tasks) / cap), parts)
         size = math.ceil(len(tasks) / nb)
         nb = math.ceil(len(tasks) / size)  # no empty batch where the parts do not divide the tasks evenly
         for k in range(nb):
@@ -224,6 +231,16 @@ def read_plan(path: Path, cfg: Sweep) -> tuple[list[BatchSpec] | None, str]:
     return batches, ""
 
 
+def nothing_left(out: Path, batches: list[BatchSpec], finished: set[int]) -> str | None:
+    """The one line a dry run of a finished RESULTS_DIR prints (every batch of its plan finished), else None."""
+    if not batches or not {b.id for b in batches} <= set(finished):
+        return None
+    return (
+        f"nothing left to run: all {len(batches)} batch(es) of this config are finished in {out} (tables and "
+        f"figures written; python -m warp_pf.reports.phase_diagram {out} draws the figures again)"
+    )
+
+
 def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = None, rate_line: str = "") -> str:
     g, pr = cfg.grid, cfg.protocol
     sizes = cfg.sizes
@@ -241,17 +258,21 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
     lines += [
         f"      {npts} (N, d, Pe) point{'s' if npts != 1 else ''} × {g.replicas} replicas, N in "
         f"{[n * n for n in sizes]}" + (f"; this is shard {sh[0]}/{sh[1]}: {mine} of the points" if sh else ""),
-        f"protocol: relax {pr.relax_steps}, "
+        f"protocol: {pr.preset} (protocol.preset: {PRESETS[pr.preset].purpose}): relax {pr.relax_steps}, "
         + (f"melt {pr.melt_steps} at Pe = {pr.melt_Pe:g} (liquid start), " if pr.melt else "")
-        + f"equilibrate {pr.equilibrate_steps}, produce "
-        f"{pr.production_steps} steps, sample every {pr.sample_every} "
+        + f"equilibrate {pr.equilibrate_steps}, produce {pr.production_steps} steps (D_r t = "
+        f"{cfg.production_drt:.4g} of production), sample every {pr.sample_every} "
         f"({pr.production_steps // pr.sample_every} samples), checkpoint every {pr.checkpoint_every}"
         + (f", {cfg.protocol.field_count} field snapshots" if pr.fields_every else ""),
         f"labels under {rule_set_words(cfg.analysis.rule_set)} (analysis.rule_set); what this run can decide:",
         *(f"  {line}" for line in cfg.foresight.lines),
+        *(f"  {line}" for line in thresholds_lines(cfg)),
         f"{len(batches)} batch(es):",
     ]
     device = cfg.run.device
+    note = device_note(resolve_device(device) if device == "auto" else device)  # said once, here
+    if note:
+        lines.insert(0, note)
     costs = res.costs if res else [batch_cost(cfg, b.n, b.box, b.L, b.B, device) for b in batches]
     for b, c in zip(batches, costs, strict=True):
         lines.append(

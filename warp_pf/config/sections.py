@@ -120,6 +120,7 @@ class Protocol:
     start: str = "lattice"  # the initial condition: "lattice", or "liquid" (melted at melt_Pe, then quenched)
     melt_Pe: float = MELT_PE
     melt_steps: int = MELT_STEPS
+    preset: str = "paper"  # the named protocol the values above were filled in from (config.presets)
 
     @property
     def melt(self) -> int:
@@ -180,6 +181,7 @@ class Run:
     keep: str
     concurrent: int
     processes: int | str  # "auto" or a count (resources.cpu_processes)
+    confirm_above_hours: float = 2.0  # a longer estimate needs --yes before the first step
 
 
 @dataclass(frozen=True)

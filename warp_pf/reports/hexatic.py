@@ -22,6 +22,11 @@ in red).  ``--out DIR`` writes elsewhere (e.g. for a RESULTS_DIR committed read-
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # --version answered before the imports below (seconds: SciPy, matplotlib, Warp)
+    from .._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.reports.hexatic")
+
 import argparse
 import sys
 import time
@@ -36,6 +41,7 @@ from ..analysis.hexatic import DefectClusters, order_statistics, size_dependence
 from ..analysis.hexatic_phase import StructuralPhase
 from ..analysis.neighbors import bond_order as _bond_order
 from ..analysis.neighbors import periodic_delaunay_bonds_many
+from ..config import TIME_COLUMN, motile_drt
 from ..results import ResultsDir, Trajectory, decode_status
 from .hexatic_figures import draw_figures
 
@@ -225,6 +231,7 @@ def cluster_series(results: list[str | Path]) -> pd.DataFrame:
                     "sweep": r["sweep"],
                     "replica": r["replica"],
                     "step": int(r["step"][k]),
+                    TIME_COLUMN: float(motile_drt(int(r["step"][k]), r["config"])),  # config.TIME_AXIS
                     "defect_fraction": float(cl.defect.mean()),
                     "clusters": len(cl.sizes),
                     "largest": cl.largest,
