@@ -140,7 +140,8 @@ def test_the_readme_demo_keeps_the_snapshots_its_movie_command_renders(tmp_path,
     demo = Path(__file__).parents[1] / "ensembles" / "demo.toml"
     pr = resolve(load_toml(demo)).raw["protocol"]  # its preset's steps filled in
     assert pr["fields_every"] > 0 and pr["production_steps"] // pr["fields_every"] >= 10
-    short = {k: v // 25 for k, v in pr.items() if k.endswith(("_steps", "_every"))}
+    # (the melt is the liquid start's: the demo starts from the lattice, so its melt_steps stay as they are)
+    short = {k: v // 25 for k, v in pr.items() if k.endswith(("_steps", "_every")) and not k.startswith("melt")}
     sets = [f"protocol.{k}={v}" for k, v in short.items()]
     sets += ["grid.d=[2.0]", "grid.Pe=[3.0]", "grid.replicas=1", "run.device='cpu'"]
     out = tmp_path / "demo"

@@ -91,7 +91,8 @@ def test_a_plan_that_cannot_fit_an_address_space_limit_is_refused_before_anythin
     assert time.perf_counter() - t < 60
     # without the limit the dry run sizes it from a small stand-in, in seconds, and says it is for a GPU
     dry = run_cli(cfg, "--dry-run", "--device", "cpu")
-    assert dry.returncode == 0 and "days of CPU time: run it on a GPU" in dry.stdout and "--shard" in dry.stdout
+    said = re.search(r"this is [0-9.]+ (h|days) of wall time \(.* of CPU-core time\): run it on a GPU", dry.stdout)
+    assert dry.returncode == 0 and said and "--shard" in dry.stdout
     assert not out.exists()
 
 

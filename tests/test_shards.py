@@ -247,6 +247,8 @@ def stop_after_checks(monkeypatch, n: int) -> None:
         return calls["n"] >= n
 
     monkeypatch.setattr(BATCH.Deadline, "due", due)
+    # chunks of run.chunk from the first: the CPU's short first chunks (FIRST_CHUNK, doubling) would shift the count
+    monkeypatch.setattr(BATCH, "FIRST_CHUNK", 1 << 30)
 
 
 def test_stopped_run_copied_elsewhere_resumes_to_the_uninterrupted_tables(whole, tmp_path, capsys, monkeypatch):

@@ -63,10 +63,11 @@ def test_passive_cell_relaxes_to_tanh_profile_and_target_area(device, d):
 
 
 def test_motile_cell_moves_at_v0_across_the_periodic_edge(device):
-    # D_r tiny so the direction stays put (angle std over the run ≈ 0.006 rad).
-    m = ModelParams(Dr=1e-8)
+    # D_r = 0: the direction stays put (frozen angles), the speed set directly (Pe = v0/(D_r R) is undefined)
     v0, th = 0.01, 0.3
-    sim = _isolated(device, 1.0, Pe=v0 / (m.Dr * m.R), model=m, box=Box(48, 48), centre=(30.0, 30.0), theta=th)
+    sim = _isolated(device, 1.0, model=ModelParams(Dr=0.0), box=Box(48, 48), centre=(30.0, 30.0), theta=th)
+    sim.set_speeds(v0)
+    sim.set_motility(True)
     sim.advance(400)  # let the interface settle into its moving profile
     tr = sim.run(4000, sample_every=200)
     x = tr["position"][:, 0, 0]

@@ -10,7 +10,9 @@ no entry here, or when the committed docs are not what these functions print.
 
 from __future__ import annotations
 
-from .config import SCHEMA
+from .config import SCHEMA, load_toml, resolve
+from .cost_model import MEASURED_KERNELS, RateModel, fmt_duration
+from .plan import plan
 
 #: per configuration key: its meaning (units in brackets; δx the grid spacing, δt the time unit)
 CONFIG_DOCS: dict[str, str] = {
@@ -331,9 +333,6 @@ def gpu_dry_run(cfg, gpu: str = "H100") -> list[str]:
     (generated: ``python -m warp_pf.describe``; tests/test_generated.py compares): its replicas, batches and
     cell-site updates as a GPU node packs them (run.max_batch a batch, :func:`warp_pf.plan.plan` with
     ``machine=False``) and its time at the GPU's measured rates, naming the kernels they were measured on."""
-    from .cost_model import MEASURED_KERNELS, RateModel, fmt_duration
-    from .plan import plan
-
     cfg = cfg.with_shard("")
     batches = plan(cfg, "cuda", machine=False)
     model = RateModel(gpu, gpu=True)
@@ -356,8 +355,6 @@ def gpu_dry_run(cfg, gpu: str = "H100") -> list[str]:
 def ensemble_block(path) -> str:
     """The generated block of an ensemble's comments (:func:`gpu_dry_run` of its config), as
     TOML comment lines; the last line's ``# `` is the one the end marker's line starts with."""
-    from .config import load_toml, resolve
-
     return "".join(f"# {line}\n" for line in gpu_dry_run(resolve(load_toml(path)))) + "# "
 
 

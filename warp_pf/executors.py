@@ -24,6 +24,7 @@ from .batch import batch_turns, run_batch
 from .config import Sweep, reload
 from .progress import Progress
 from .resources import run_processes
+from .results import ResultsDir
 from .rows import BatchResult
 from .simulator import CPU_THREADS_ENV
 from .turns import interleave
@@ -63,6 +64,13 @@ def _label(spec, n_batches: int) -> str:
 START_NOTE = "building its replicas (the first run of a subdomain size compiles its kernels first)"
 
 
+def _announce(bar: Progress, out, spec) -> None:
+    """The first line of a batch that will be built: not of one whose finished table is there (reused once
+    checked; a table that fails its checks is recomputed without this line)."""
+    if not ResultsDir(out).batch(spec.id).table.exists():
+        bar.start(START_NOTE)
+
+
 class LocalExecutor:
     """Batches in this process, each with a progress bar: one after the other, or with
     ``run.concurrent = k`` up to k at once in turns (:func:`warp_pf.turns.interleave`), each on a
@@ -100,7 +108,7 @@ class LocalExecutor:
                     planned=self.planned.get(b.id),
                 )
                 if not bar.tty:
-                    bar.start(START_NOTE)
+                    _announce(bar, out, b)
                 try:
                     res = yield from batch_turns(cfg, b, out, device, progress=bar, deadline=deadline, stream=k > 1)
                 finally:
@@ -132,7 +140,7 @@ def _batch_in_process(
         tty=False,
         planned=planned,
     )
-    bar.start(START_NOTE)
+    _announce(bar, out, spec)
     return run_batch(cfg, spec, out, "cpu", progress=bar, deadline=deadline)
 
 

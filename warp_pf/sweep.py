@@ -372,15 +372,9 @@ def _main(a, argv, deadline) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
-    return run_sweep(
-        cfg,
-        device,
-        batches,
-        a.new_run,
-        argv=["python -m warp_pf.sweep", *(argv or sys.argv[1:])],
-        deadline=deadline,
-        time_line=est.line() if isinstance(est, Estimate) else (est or ""),
-    )
+    command = ["python -m warp_pf.sweep", *(argv or sys.argv[1:])]
+    line = est.line() if isinstance(est, Estimate) else (est or "")
+    return run_sweep(cfg, device, batches, a.new_run, argv=command, deadline=deadline, time_line=line)
 
 
 def load_sweep(path: str, sets: list[str], overrides=()) -> Sweep:
