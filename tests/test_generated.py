@@ -30,3 +30,28 @@ def test_an_ensemble_that_quotes_a_gpu_time_carries_the_generated_block():
         hand = re.search(r"≈ [\d.]+ (?:h|min) of one (?:GPU|H100)", comments)
         if hand:
             assert f"ensembles/{path.name}" in D.GENERATED_ENSEMBLES, (path.name, hand.group(0))
+
+
+def test_the_readme_s_own_grid_plans_what_the_readme_quotes(tmp_path, capsys):
+    """README "Your own grid": its mine.toml, dry-run, prints every line the README quotes of its plan (the
+    parts between the README's "…"), so the section cannot go stale when a preset or the plan changes.  The
+    time line is this machine's and is left out."""
+    import re
+
+    from warp_pf.sweep import main as sweep_main
+
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Your own grid") :]
+    toml = re.search(r"```toml\n(.*?)```", section, re.S).group(1)
+    quoted = re.search(r"```\n(protocol: .*?)```", section, re.S).group(1).splitlines()
+    mine = tmp_path / "mine.toml"
+    mine.write_text(toml.replace('output = "results/mine"', f'output = "{tmp_path / "mine"}"'))
+    capsys.readouterr()
+    assert sweep_main([str(mine), "--dry-run"]) == 0
+    said = capsys.readouterr()
+    printed = said.out + said.err
+    for line in quoted:
+        if line.startswith("time:"):
+            continue
+        for part in filter(None, (p.strip(" ;,") for p in line.split("…"))):
+            assert part in printed, part
