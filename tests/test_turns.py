@@ -91,7 +91,7 @@ def test_the_step_counter_mirrors_the_device_clock_through_relax_run_and_checkpo
     assert back.step == 57 == int(back._clock[back._cur].numpy()[0])
 
 
-def test_once_a_batch_stops_on_time_no_other_batch_starts(monkeypatch):
+def test_once_a_batch_stops_on_time_no_other_batch_starts(monkeypatch, tmp_path):
     """--stop-after: a batch that has not started when another one stopped on time is left for the resume
     (a fresh batch knows nothing of how long its first chunk takes, which on a GPU includes compiling)."""
     from types import SimpleNamespace
@@ -111,6 +111,6 @@ def test_once_a_batch_stops_on_time_no_other_batch_starts(monkeypatch):
     batches = [SimpleNamespace(id=i, n=3, L=41, B=1) for i in range(4)]
     for k in (1, 2):
         started.clear()
-        got = EX.LocalExecutor(k).run(cfg, batches, None, "cpu", deadline=1.0)
+        got = EX.LocalExecutor(k).run(cfg, batches, tmp_path, "cpu", deadline=1.0)
         assert [r.action for r in got][:k] == ["stopped", "computed"][:k]
         assert started == list(range(k)) and all(r.action == "not started" for r in got[k:])

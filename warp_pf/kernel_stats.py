@@ -29,8 +29,10 @@ import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 from ._version import add_version
+from .describe import with_generated
 from .kernels import step_kernels
 from .params import ADVECTIONS, H_SUMS, LAPLACIANS
 from .warp_runtime import init_warp
@@ -189,10 +191,6 @@ def markdown(stats: dict[tuple[str, str], dict[str, KernelStats]], block_dim: in
 
 def write_docs(root: str = ".") -> str:
     """Compile the four variants, write their table into docs/performance.md's generated block; its path."""
-    from pathlib import Path
-
-    from .describe import with_generated
-
     stats = {key: kernel_stats(41, "9pt", "upwind3", *key) for key in DOC_VARIANTS}
     path = Path(root) / DOC_PAGE
     path.write_text(with_generated(path.read_text(), markdown(stats)))
