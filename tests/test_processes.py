@@ -81,11 +81,22 @@ def test_the_cpu_estimate_holds_beside_a_cpu_hog(tmp_path, capsys):
     The estimated wall time (at the load expected: the hogs measured now plus the run's own process) holds
     the real time within 3× (the calibration times CPU seconds, so the hog changes the load factor, not
     the rate)."""
-    text = TINY_SWEEP.format(out=tmp_path / "res", keep="series").replace(
-        "production_steps = 400", "production_steps = 3000"
-    )
+    # steps enough, and samples, snapshots and checkpoints few enough, to outweigh what the estimate does not
+    # count: a run's fixed costs (plan, tables, re-deriving its rows) and its host work per sample
+    text = TINY_SWEEP.format(out=tmp_path / "res", keep="series")
+    for key, was, now in (("production_steps", 400, 30000), ("sample_every", 50, 500),
+                          ("checkpoint_every", 400, 10000), ("fields_every", 100, 0)):  # fmt: skip
+        text = text.replace(f"{key} = {was}", f"{key} = {now}")
+    text = text.replace("[2.0, 3.0]", "[0.1, 1.0]")  # soft fast cells leave an L = 41 subdomain over this run
     cfg = tmp_path / "grid.toml"
-    cfg.write_text(text + "processes = 1\n")
+    # the estimate counts the steps and each batch's start-up, not the phase-diagram figure a run ends with
+    # (≈ 2 s here, more than this run's steps take): left out, as a run that wants only its tables would
+    cfg.write_text(text + "processes = 1\n[analysis]\nfigure = false\n")
+    # the estimate is of the steps, not of compiling kernels a first run of this subdomain size does on the way
+    # (seconds, more than the run, on a cold kernel cache: CI's, where another worker may not have built them yet)
+    warm = tmp_path / "warm.toml"
+    warm.write_text(TINY_SWEEP.format(out=tmp_path / "warm", keep="series") + "processes = 1\n")
+    assert main([str(warm)]) == 0
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(R.cpu_cores())]
     try:
         assert main([str(cfg), "--dry-run"]) == 0

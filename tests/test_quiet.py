@@ -63,6 +63,7 @@ def test_other_lines_of_warps_start_up_are_passed_on(capfd):
     [
         "warp_pf.sweep",
         "warp_pf.merge",
+        "warp_pf.verify",
         "warp_pf.kernel_stats",
         "warp_pf.reports.phase_diagram",
         "warp_pf.reports.movie",

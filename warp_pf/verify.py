@@ -35,6 +35,10 @@ from .cli import (
 
 if __name__ == "__main__":  # python -m warp_pf.verify: SIGTERM during the imports below gets its message too
     exit_early_on_sigterm("anything was verified")
+    # --version answered before NumPy, pandas and Warp are imported (seconds), as the other command lines do
+    from ._version import exit_early_on_version
+
+    exit_early_on_version("python -m warp_pf.verify")
 # (the imports below follow that handler on purpose: pyproject's per-file E402 exception)
 
 import argparse
