@@ -193,3 +193,22 @@ def test_a_run_prints_its_time_before_its_first_step(tmp_path, capsys):
     first_batch = next(i for i, line in enumerate(err) if line.startswith("[batch "))
     assert len(times) == 1 and times[0] < first_batch, err
     assert err[times[0]].startswith("time: under a minute (2.") and "too few to be worth timing" in err[times[0]]
+
+
+def test_a_batch_s_first_progress_line_sets_its_projection_beside_the_plan_s(tmp_path, capsys):
+    """A run worth timing (≥ 3e8 cell-site updates): its estimate's seconds per batch reach the executor, so
+    the batch's first progress line (after 3 s of steps) says what it projects against what the plan said."""
+    from warp_pf import sweep
+
+    from .conftest import TINY_SWEEP
+
+    text = TINY_SWEEP.format(out=tmp_path / "res", keep="series").replace("[2.0, 3.0]", "[0.1, 1.0]")
+    for key, was, now in (("production_steps", 400, 40000), ("sample_every", 50, 1000),
+                          ("checkpoint_every", 400, 20000), ("fields_every", 100, 0)):  # fmt: skip
+        text = text.replace(f"{key} = {was}", f"{key} = {now}")
+    cfg = tmp_path / "grid.toml"
+    cfg.write_text(text + "processes = 1\n[analysis]\nfigure = false\n")
+    assert sweep.main([str(cfg)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert any(line.startswith("time: ≈ ") for line in err), err  # an estimate, not "under a minute"
+    assert any(line.startswith("[batch 0") and "against the plan's ≈" in line for line in err), err

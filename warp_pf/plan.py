@@ -18,7 +18,7 @@ import numpy as np
 from . import config, resources
 from .analysis.rules import rule_set_words
 from .config import Sweep
-from .config.presets import PRESETS, thresholds_lines
+from .config.presets import preset_words, thresholds_lines
 from .identity import PLAN_FORMAT, BatchSpec
 from .params import ConfigError
 from .paths import FileRefused, load_json
@@ -258,7 +258,7 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
     lines += [
         f"      {npts} (N, d, Pe) point{'s' if npts != 1 else ''} × {g.replicas} replicas, N in "
         f"{[n * n for n in sizes]}" + (f"; this is shard {sh[0]}/{sh[1]}: {mine} of the points" if sh else ""),
-        f"protocol: {pr.preset} (protocol.preset: {PRESETS[pr.preset].purpose}): relax {pr.relax_steps}, "
+        f"protocol: {preset_words(pr)}: relax {pr.relax_steps}, "
         + (f"melt {pr.melt_steps} at Pe = {pr.melt_Pe:g} (liquid start), " if pr.melt else "")
         + f"equilibrate {pr.equilibrate_steps}, produce {pr.production_steps} steps (D_r t = "
         f"{cfg.production_drt:.4g} of production), sample every {pr.sample_every} "

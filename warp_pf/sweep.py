@@ -77,11 +77,13 @@ def run_sweep(
     argv=None,
     deadline: float | None = None,
     time_line: str | None = None,
+    planned: dict[int, float] | None = None,
 ) -> int:
     """Everything after validation: executor, lock, output directory, batches, tables, exit code.
 
     ``time_line``: the plan's ``time:`` line, estimated by the caller before anything was written (the
     command line does, to refuse a run past ``run.confirm_above_hours``); None: the uncalibrated one.
+    ``planned``: that estimate's seconds per batch, which each batch's first progress line sets beside its own.
 
     The executor connects (or starts its cluster) before the lock is taken, so an unreachable
     scheduler is refused without anything written.
@@ -96,7 +98,7 @@ def run_sweep(
         )
         return EXIT_REFUSED
     if executor is None:
-        executor = make_executor(cfg, device, batches)
+        executor = make_executor(cfg, device, batches, planned)
     try:
         executor.open()
     except ConfigError as e:
@@ -373,8 +375,8 @@ def _main(a, argv, deadline) -> int:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_REFUSED
     command = ["python -m warp_pf.sweep", *(argv or sys.argv[1:])]
-    line = est.line() if isinstance(est, Estimate) else (est or "")
-    return run_sweep(cfg, device, batches, a.new_run, argv=command, deadline=deadline, time_line=line)
+    line, per = (est.line(), est.per_batch) if isinstance(est, Estimate) else (est or "", None)
+    return run_sweep(cfg, device, batches, a.new_run, argv=command, deadline=deadline, time_line=line, planned=per)
 
 
 def load_sweep(path: str, sets: list[str], overrides=()) -> Sweep:

@@ -79,6 +79,17 @@ PRESETS: dict[str, Preset] = {
 DEFAULT_PRESET = "paper"
 
 
+def preset_words(protocol) -> str:
+    """How the plan names a run's preset (``protocol``: a :class:`warp_pf.config.sections.Protocol`): with
+    what it is for where the run keeps its steps, and the keys the grid.toml set instead where it does not
+    (its purpose would then quote another production's D_r t and samples)."""
+    preset = PRESETS[protocol.preset]
+    own = [k for k, v in preset.protocol.items() if getattr(protocol, k) != v]
+    if own:
+        return f"{preset.name} (protocol.preset), with {', '.join(own)} of its own"
+    return f"{preset.name} (protocol.preset: {preset.purpose})"
+
+
 def psi6_sem_threshold(replicas: int, samples: int) -> float:
     """The SE(|Ψ6|) threshold for a point of ``replicas`` × ``samples`` pooled samples: the paper's 5·10⁻⁴
     × √(6·10⁴ / pooled), two significant digits, rounded up.  SE = std/√(samples)
