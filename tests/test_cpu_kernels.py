@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import warp as wp
 
-from warp_pf import ConfigError, Numerics, Simulator
+from warp_pf import ConfigError, Numerics, Simulator, kernels
 from warp_pf import simulator as S
 
 POINTS = [(0.3, 20.0), (2.0, 15.0)]  # fast cells: advection and re-centring act within the runs
@@ -83,19 +84,26 @@ def test_a_blow_up_stops_its_replica_at_the_same_step_as_with_the_cuda_kernels(m
 
 
 @pytest.mark.parametrize(
-    "B,threads,h_sum",
+    "B,threads,h_sum,native",
     [
-        (1, 2, "fixed"),  # one replica: the cells split, the h rows in two bands
-        (1, 2, "float"),  # float h too: a site is still summed by one thread, in cell order
-        (3, 2, "float"),  # replicas and cells split unevenly, two bands per replica
-        pytest.param(2, 3, "fixed", marks=pytest.mark.slow),  # more threads than replicas, three bands
+        (1, 2, "fixed", True),  # one replica: the cells split, the h rows in two bands
+        (1, 2, "float", True),  # float h too: a site is still summed by one thread, in cell order
+        (3, 2, "float", True),  # replicas and cells split unevenly, two bands per replica
+        (3, 2, "float", False),  # the same, the threads meeting in Python (where no native meeting is)
+        pytest.param(2, 3, "fixed", True, marks=pytest.mark.slow),  # more threads than replicas, three bands
     ],
 )
-def test_threads_give_the_bits_of_one_thread(B, threads, h_sum):
+def test_threads_give_the_bits_of_one_thread(monkeypatch, B, threads, h_sum, native):
+    monkeypatch.setattr(S, "NATIVE_THREADS", native)
+    if native and S._native_meeting() is None:
+        pytest.skip("no native meeting on this system")
     pts = [(0.3, 20.0), (2.0, 15.0), (1.0, 10.0)][:B]
     one = _state(_run(h_sum=h_sum, points=pts))
+    # launches of a few steps: the threads go in and out of their drives, meeting across launches
+    monkeypatch.setattr(S, "DRIVE_SITES", 3 * B * 9 * 41**2)
     many = _run(h_sum=h_sum, points=pts, threads=threads)
     assert many._bands * B % threads == 0  # the gather's tasks split evenly
+    assert many._drives() == native
     _assert_bitwise(one, _state(many), f"B = {B}, {threads} threads")
 
 
@@ -141,19 +149,39 @@ def test_the_thread_rules(monkeypatch):
     assert Simulator.lattice([(1.0, 0.0)], n=3, device="cpu").threads == 9
 
 
-def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller():
+@pytest.mark.parametrize("native", [True, False])
+def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller(monkeypatch, native):
+    monkeypatch.setattr(S, "NATIVE_THREADS", native)
+    if native and S._native_meeting() is None:
+        pytest.skip("no native meeting on this system")
+    monkeypatch.setattr(S, "DRIVE_SITES", 2 * 9 * 41**2)  # native: launches of 4 steps (2 threads)
     sim = _run(points=POINTS[:1], steps=2, threads=2)
     sim.prepare(10)
 
     class Fails:
-        def launch(self):
-            raise RuntimeError("planted")
+        """Thread 1's launches: the recorded ones until launch ``fail_at`` raises (native: the second, when
+        its partner is inside a launch, at a meeting that thread 1 will never come to)."""
 
-    key = next(k for k in sim._thread_cmds if k[0] == 1)  # thread 1's launches of one state
-    sim._thread_cmds[key] = (Fails(), Fails())
+        def __init__(self, cmd, fail_at):
+            self.cmd, self.calls, self.fail_at = cmd, 0, fail_at
+
+        def set_param_by_name(self, name, value):
+            self.cmd.set_param_by_name(name, value)
+
+        def launch(self):
+            self.calls += 1
+            if self.calls == self.fail_at:
+                raise RuntimeError("planted")
+            self.cmd.launch()
+
+    if native:
+        sim._thread_cmds[("drive", 1)] = Fails(sim._thread_cmds[("drive", 1)], 2)
+    else:
+        key = next(k for k in sim._thread_cmds if k[0] == 1)  # thread 1's launches of one state
+        sim._thread_cmds[key] = (Fails(None, 1), Fails(None, 1))
     step = sim.step
     with pytest.raises(RuntimeError, match="planted"):
-        sim.advance(10)  # the other thread waits at a barrier that is broken, not forever
+        sim.advance(10)  # the other thread waits at a meeting that is stopped, not forever
     assert sim.step == step  # the steps were not counted as done
 
 
@@ -185,3 +213,58 @@ def test_the_barriers_hold_threads_in_step_and_let_them_go_when_one_stops(kind):
         th.join(timeout=10)
     assert not any(th.is_alive() for th in threads)  # nobody left waiting once one stopped
     assert not late and arrived[2] == 150 and set(arrived[:2]) <= {150, 151}  # the others stop at the next meeting
+
+
+ROUNDS, STOP_AT = 1000, 700
+
+
+@wp.kernel(enable_backward=False, module="test_native_meeting")
+def meet_rounds(
+    meeting: wp.array(dtype=wp.int32),
+    arrived: wp.array(dtype=wp.int32),
+    late: wp.array(dtype=wp.int32),
+    me: int,
+    parties: int,
+    spin: int,
+    sysfn: wp.int64,
+    futex: int,
+):
+    """Thread ``me`` meets the others ROUNDS times, counting those found behind it after a meeting; thread 2
+    sets the stop slot after meeting STOP_AT and leaves."""
+    for i in range(1, ROUNDS + 1):
+        arrived[me] = i
+        if kernels.meet(meeting, parties, spin, sysfn, futex) < 0:
+            return
+        for t in range(parties):
+            if arrived[t] < i:  # someone let through before every thread reached this meeting
+                late[me] = late[me] + 1
+        if me == 2 and i == STOP_AT:
+            meeting[3] = 1  # the stop slot
+            return
+
+
+@pytest.mark.parametrize("spin", [kernels.MEET_SPIN, 0])  # 0: every wait sleeps on the futex
+def test_the_native_meeting_holds_threads_in_step_and_lets_them_go_when_one_stops(spin):
+    import threading
+
+    native = S._native_meeting()
+    if native is None:
+        pytest.skip("no native meeting on this system")
+    meeting, arrived, late = (wp.zeros(n, dtype=wp.int32, device="cpu") for n in (kernels.MEET_SLOTS, 3, 3))
+
+    def run(t, parties=3):
+        wp.launch(meet_rounds, dim=1, inputs=[meeting, arrived, late, t, parties, spin, *native], device="cpu")
+
+    run(0, 1)  # compiled before the threads start; alone, it never waits
+    assert arrived.numpy()[0] == ROUNDS and not late.numpy().any()
+    arrived.zero_()
+    threads = [threading.Thread(target=run, args=(t,)) for t in range(1, 3)]
+    for th in threads:
+        th.start()
+    run(0)
+    for th in threads:
+        th.join(timeout=10)
+    assert not any(th.is_alive() for th in threads)  # nobody left waiting once one stopped
+    a = arrived.numpy()
+    # the others stop at the meeting they are leaving or at the next one, never later
+    assert not late.numpy().any() and a[2] == STOP_AT and set(a[:2]) <= {STOP_AT, STOP_AT + 1}

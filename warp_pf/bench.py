@@ -157,6 +157,15 @@ def bench_one(
     kernels = {}
     if profile and concurrent == 1:
         kernels = profile_kernels(sim) if sim.device.startswith("cuda") else profile_cpu(sim)
+    return {**_row(sim, B, precision, integrator, h_sum, concurrent, steps, dt, kernels), "status_ok": ok}
+
+
+def _row(
+    sim: Simulator, B: int, precision: str, integrator: str, h_sum: str, concurrent: int, steps: int, dt: float,
+    kernels: dict,
+) -> dict:  # fmt: skip
+    """A bench row: ``concurrent`` batches like ``sim`` advanced ``steps`` steps in ``dt`` seconds."""
+    nm = sim.numerics
     sites = concurrent * B * sim.N * sim.L**2
     rate = sites * steps / dt
     itemsize = np.dtype(nm.np_dtype).itemsize
@@ -181,9 +190,51 @@ def bench_one(
         "steps_per_s": steps / dt,
         "site_updates_per_s": rate,
         "implied_bytes_per_s": bytes_per_step * steps / dt,
-        "status_ok": ok,
+        "status_ok": bool(np.all(sim.status == "ok")),
         "kernel_ms_per_step": kernels,
     }
+
+
+def bench_threads(
+    B: int,
+    n: int,
+    precision: str,
+    steps: int,
+    relax: int,
+    integrator: str,
+    h_sum: str,
+    threads: list[int],
+    rounds: int,
+) -> list[dict]:
+    """One CPU batch on each thread count of ``threads``, from the same state, timed in ``rounds``
+    interleaved rounds of ``steps`` steps (thread counts in turn, so that a shared machine's slow minutes
+    fall on every count alike).  One row each, as :func:`bench_one`'s, at the median time of a round, with
+    ``speedup``: the median over rounds of the first count's time over this count's (the first count's
+    own is 1)."""
+    nm = Numerics(precision=precision, integrator=integrator, h_sum=h_sum)
+    pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
+    seeds = list(range(B))
+    sims = [Simulator.lattice(pts, n=n, seeds=seeds, numerics=nm, device="cpu", threads=th) for th in threads]
+    for sim in sims:
+        sim.relax(relax)
+        sim.prepare(steps)
+        sim.advance(min(steps, 100))  # warm-up
+    times = np.zeros((rounds, len(sims)))
+    for r in range(rounds):
+        for i, sim in enumerate(sims):
+            t = time.perf_counter()
+            sim.advance(steps)
+            times[r, i] = time.perf_counter() - t
+    rows = []
+    for i, sim in enumerate(sims):
+        dt = float(np.median(times[:, i]))
+        rows.append({
+            **_row(sim, B, precision, integrator, h_sum, 1, steps, dt, {}),
+            "rounds": rounds,
+            "speedup": float(np.median(times[:, 0] / times[:, i])),
+            "speedup_quartiles": [float(q) for q in np.percentile(times[:, 0] / times[:, i], [25, 75])],
+        })  # fmt: skip
+    return rows
 
 
 def main(argv=None) -> int:
@@ -210,6 +261,13 @@ def main(argv=None) -> int:
     p.add_argument(
         "--threads", type=int, nargs="+", default=[1], help="CPU: threads one batch's steps run on (Simulator threads)"
     )
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="CPU: time the --threads counts of a row in this many interleaved rounds, each at its median, with "
+        "its speed-up over the first count",
+    )
     p.add_argument("--profile", action="store_true", help="also print the time per kernel (--concurrent 1)")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
@@ -235,40 +293,58 @@ def main(argv=None) -> int:
     cpu = device == "cpu"
     if cpu:  # per core, and per byte of the copy bandwidth above
         hdr += f" {'thr':>3} {'upd/s/core':>10} {'upd/B/core':>10}"
-    print(hdr)
     configs = [(i, p, h, bd) for i in a.integrator for p in a.precision for h in a.h_sum for bd in a.block_dim]
     threads = a.threads if cpu else [1]
-    runs = [(c, B, k, th) for c in configs for B in a.B for k in a.concurrent for th in threads]
+    rounds = max(1, a.rounds) if cpu else 1
+    if rounds > 1:  # a row's thread counts timed together
+        hdr += f" {'speed-up':>8} {'(quartiles)':>13}"
+        runs = [(c, B, k, tuple(threads)) for c in configs for B in a.B for k in a.concurrent]
+    else:
+        runs = [(c, B, k, (th,)) for c in configs for B in a.B for k in a.concurrent for th in threads]
+    print(hdr)
     L = Numerics().L
     rate = None  # site updates per second of the last row: the next row's estimate
-    for i, ((integ, prec, hs, bd), B, k, th) in enumerate(runs):
+    for i, ((integ, prec, hs, bd), B, k, ths) in enumerate(runs):
         # every step the row runs: relaxation, capture and warm-up chunk, timed steps
-        work = k * B * a.n**2 * L**2 * (relax + min(steps, 100) + steps)
+        work = k * B * a.n**2 * L**2 * (relax + min(steps, 100) + steps * rounds) * len(ths)
         eta = f"≈ {work / rate:.0f} s at the last row's rate" if rate else "the first row (with compilation)"
+        th = " ".join(map(str, ths))
         print(f"[row {i + 1}/{len(runs)}] B = {B}, k = {k}, {prec}, {integ}, h {hs}, block {bd}, threads {th}: {eta}",
               file=sys.stderr, flush=True)  # fmt: skip
-        r = bench_one(B, a.n, device, prec, steps, bd, relax, integ, a.profile, hs, k, th)
-        rate = r["site_updates_per_s"]
-        r["copy_bytes_per_s"] = bw
-        r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
-        r["site_updates_per_s_per_core"] = rate / r["threads"]
-        r["updates_per_copied_byte"] = r["site_updates_per_s_per_core"] / bw  # per core
-        rows.append(r)
-        line = (
-            f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
-            f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
-            f"{100 * r['bandwidth_fraction']:>5.1f}%"
-        )
-        if cpu:
-            line += (
-                f" {r['threads']:>3} {r['site_updates_per_s_per_core']:>10.3e} {r['updates_per_copied_byte']:>10.2e}"
-            )
-        print(line, flush=True)
-        for name, ms in r["kernel_ms_per_step"].items():
-            print(f"      {name:<40} {ms:9.4f} ms/step")
+        if rounds > 1:
+            got = bench_threads(B, a.n, prec, steps, relax, integ, hs, list(ths), rounds)
+        else:
+            got = [bench_one(B, a.n, device, prec, steps, bd, relax, integ, a.profile, hs, k, ths[0])]
+        for r in got:
+            _print_row(r, bw, cpu)
+            rows.append(r)
+        rate = got[0]["site_updates_per_s"]
     if a.json:
         atomic_write_json(a.json, rows)
     return 0
+
+
+def _print_row(r: dict, bw: float, cpu: bool) -> None:
+    """One row of the table, with its rate per core and per copied byte (``bw``) on the CPU."""
+    B, k, prec, integ, hs = r["B"], r["concurrent"], r["precision"], r["integrator"], r["h_sum"]
+    rate = r["site_updates_per_s"]
+    r["copy_bytes_per_s"] = bw
+    r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
+    r["site_updates_per_s_per_core"] = rate / r["threads"]
+    r["updates_per_copied_byte"] = r["site_updates_per_s_per_core"] / bw  # per core
+    line = (
+        f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
+        f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
+        f"{100 * r['bandwidth_fraction']:>5.1f}%"
+    )
+    if cpu:
+        line += f" {r['threads']:>3} {r['site_updates_per_s_per_core']:>10.3e} {r['updates_per_copied_byte']:>10.2e}"
+    if "speedup" in r:
+        lo, hi = r["speedup_quartiles"]
+        line += f" {r['speedup']:>7.2f}x {lo:>6.2f}–{hi:<6.2f}"
+    print(line, flush=True)
+    for name, ms in r["kernel_ms_per_step"].items():
+        print(f"      {name:<40} {ms:9.4f} ms/step")
 
 
 if __name__ == "__main__":

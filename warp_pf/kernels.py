@@ -127,6 +127,51 @@ def gauss(seed: wp.int32, step: wp.int32, like: Any):
     return r * wp.cos(two_pi * type(like)(u2))
 
 
+#: The threads' meeting in native code (:data:`MEET_SNIPPET`): spin this many rounds (≈ 30 ns each on
+#: the 2-core AMD EPYC VM this was measured on, so ≈ 0.12 ms) before sleeping on a futex.  A thread woken
+#: from a futex there takes ≈ 0.2 ms, a spinning one ≈ 0.1 µs, and the threads of one step arrive within
+#: a few tens of µs of each other; a thread that spins past this is waiting for one the system put off,
+#: and gives its core up
+MEET_SPIN = 4096
+#: int32 slots of a meeting's state: arrivals, generation, sleepers, stop
+MEET_SLOTS = 4
+
+MEET_SNIPPET = r"""
+int* c = (int*)meeting.data;  // arrivals, generation, sleepers, stop
+if (parties <= 1) return __atomic_load_n(c + 3, __ATOMIC_ACQUIRE) ? -1 : 0;
+typedef long (*syscall_fn)(long, ...);
+const int g = __atomic_load_n(c + 1, __ATOMIC_ACQUIRE);  // cannot move on before this thread arrives
+if (__atomic_add_fetch(c, 1, __ATOMIC_ACQ_REL) == parties) {
+    __atomic_store_n(c, 0, __ATOMIC_RELAXED);  // before the new generation lets anyone arrive again
+    __atomic_store_n(c + 1, g + 1, __ATOMIC_SEQ_CST);
+    if (__atomic_load_n(c + 2, __ATOMIC_SEQ_CST) > 0)
+        ((syscall_fn)sysfn)((long)futex, c + 1, 129L /* FUTEX_WAKE_PRIVATE */, 0x7fffffffL, 0L, 0L, 0L);
+    return __atomic_load_n(c + 3, __ATOMIC_ACQUIRE) ? -1 : 0;
+}
+for (int i = 0; i < spin; ++i) {
+    if (__atomic_load_n(c + 1, __ATOMIC_ACQUIRE) != g) return __atomic_load_n(c + 3, __ATOMIC_ACQUIRE) ? -1 : 0;
+    if (__atomic_load_n(c + 3, __ATOMIC_ACQUIRE)) return -1;
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#endif
+}
+struct { long sec; long nsec; } limit = {0, 10000000L};  // a lost wake costs 10 ms, not a hang
+__atomic_add_fetch(c + 2, 1, __ATOMIC_SEQ_CST);
+while (__atomic_load_n(c + 1, __ATOMIC_SEQ_CST) == g && !__atomic_load_n(c + 3, __ATOMIC_ACQUIRE))
+    ((syscall_fn)sysfn)((long)futex, c + 1, 128L /* FUTEX_WAIT_PRIVATE */, (long)g, &limit, 0L, 0L);
+__atomic_sub_fetch(c + 2, 1, __ATOMIC_SEQ_CST);
+return __atomic_load_n(c + 3, __ATOMIC_ACQUIRE) ? -1 : 0;
+"""
+
+
+@wp.func_native(MEET_SNIPPET)
+def meet(meeting: wp.array(dtype=wp.int32), parties: int, spin: int, sysfn: wp.int64, futex: int) -> int:
+    """Wait until ``parties`` threads have arrived at this meeting (a barrier of atomics: spin ``spin``
+    rounds, then sleep on a futex through ``sysfn``, the C library's ``syscall``, with the futex call's
+    number ``futex``).  Returns 0, or −1 once a thread has set the stop slot (``meeting[3]``)."""
+    ...
+
+
 def step_kernels(
     L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float", cpu: bool = False
 ) -> dict:
@@ -995,6 +1040,19 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
         """The first subdomain column j whose box column ox + j wraps past Lx (LAST + 1: none does)."""
         return wp.clamp(Lx - ox, HELD, LAST + 1)
 
+    @wp.func
+    def unit(a: a1):
+        """``a`` viewed with its unit stride known to the compiler.  Warp's CPU launch knows it only for a
+        kernel's own 1-D arguments, and only in code inlined into the kernel: the cell and task functions
+        below, called from a kernel and from a thread's drive (:func:`_drive`), view their buffers so
+        themselves, which keeps their row loops in vectors wherever they are compiled."""
+        return wp.array(ptr=a.ptr, shape=(a.shape[0],), dtype=T)
+
+    @wp.func
+    def unit_h(a: ha):
+        """An h buffer viewed as :func:`unit` views φ."""
+        return wp.array(ptr=a.ptr, shape=(a.shape[0],), dtype=HT)
+
     # the row helpers walk j in while loops: Warp's range() in a function is an iterator object whose
     # loops LLVM does not vectorise
 
@@ -1115,8 +1173,9 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
         drop_shift(cells.shift, b, n)
         cells.code[b, n] = CELL_FROZEN
 
-    @wp.kernel(enable_backward=False, module=module, name="update_cells")
-    def update(
+    @wp.func
+    def euler_cell(
+        k: int,
         phi: a1,
         h: ha,
         prm: a2,
@@ -1126,14 +1185,14 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
         phi_out: a1,
         clock_out: i1,
         cells: Cells,
-        k0: int,
         spare: ha,
     ):
-        """One forward-Euler step of cell k0 + tid, and its finish (the CUDA ``update_cells`` less the h
-        scatter, which ``gather`` does); ``spare``: the h buffer no kernel of the step reads."""
+        """One forward-Euler step of cell k of the flat order, and its finish (the CUDA ``update_cells``
+        less the h scatter, which ``gather`` does); ``spare``: the h buffer no kernel of the step reads."""
+        phi, h, phi_out, spare = unit(phi), unit_h(h), unit(phi_out), unit_h(spare)
         shift = cells.shift
         N = cells.sums.shape[1]
-        b, n, step = start(wp.tid() + k0, N, clock, clock_out)
+        b, n, step = start(k, N, clock, clock_out)
         out0 = phi_origin(b, n, N)
         row0 = (b * N + n) * LP + PAD + shift[b, n, 1]  # the buffer row of staged row 0 (pending shift)
         cs = PAD + shift[b, n, 0]
@@ -1168,8 +1227,9 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
             acc, border = row_sums(phi_out, o, i, acc, border)
         finish(b, n, step, totals(acc), border, True, prm, cell_seed, cells)
 
-    @wp.kernel(enable_backward=False, module=module, name="area_step_cells")
-    def area_step(
+    @wp.func
+    def area_cell(
+        k: int,
         phi: a1,
         h: ha,
         prm: a2,
@@ -1180,14 +1240,14 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
         phi_out: a1,
         clock_out: i1,
         cells: Cells,
-        k0: int,
         spare: ha,
     ):
-        """Both passes of the area-implicit step of cell k0 + tid (the CUDA ``predict_cells`` and
+        """Both passes of the area-implicit step of cell k (the CUDA ``predict_cells`` and
         ``correct_cells`` of one cell: the second reads only the cell's own first), and its finish."""
+        phi, h, phi_out, spare = unit(phi), unit_h(h), unit(phi_out), unit_h(spare)
         shift = cells.shift
         N = cells.sums.shape[1]
-        b, n, step = start(wp.tid() + k0, N, clock, clock_out)
+        b, n, step = start(k, N, clock, clock_out)
         out0 = phi_origin(b, n, N)
         row0 = (b * N + n) * LP + PAD + shift[b, n, 1]
         cs = PAD + shift[b, n, 0]
@@ -1277,14 +1337,14 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
         cells.fail_step[b] = fail
         cells.status[b] = status
 
-    @wp.kernel(enable_backward=False, module=module, name="gather_h")
-    def gather(phi_out: a1, h_out: ha, clock: i1, box: wp.vec2i, bands: int, t0: int, cells: Cells):
-        """h of rows band · Ly / bands … of replica b, for task t0 + tid = b · bands + band: zero, then
-        every cell's φ² there in cell order; band 0 also folds the cells' health into the replica's.
+    @wp.func
+    def gather_task(task: int, phi_out: a1, h_out: ha, clock: i1, box: wp.vec2i, bands: int, cells: Cells):
+        """h of rows band · Ly / bands … of replica b, for task = b · bands + band: zero, then every
+        cell's φ² there in cell order; band 0 also folds the cells' health into the replica's.
 
         Reads the cells' new fields ``phi_out``, in the frame offset − shift of their finished state
         (the frame they were updated in), and ``clock`` (the step just done)."""
-        task = wp.tid() + t0
+        phi_out, h_out = unit(phi_out), unit_h(h_out)
         b = task / bands
         band = task - b * bands
         Lx = box[0]
@@ -1321,4 +1381,128 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
         if band == 0:
             replica_health(cells, b, N, clock[0])
 
-    return {"update": update, "area_step": area_step, "measure": measure, "gather": gather}
+    # The kernels a thread launches from Python, one cell (or h task) a tid; :func:`_drive` runs a thread's
+    # share of many steps in one launch instead
+
+    @wp.kernel(enable_backward=False, module=module, name="update_cells")
+    def update(
+        phi: a1,
+        h: ha,
+        prm: a2,
+        cell_seed: i2,
+        clock: i1,
+        box: wp.vec2i,
+        phi_out: a1,
+        clock_out: i1,
+        cells: Cells,
+        k0: int,
+        spare: ha,
+    ):
+        """:func:`euler_cell` of cell k0 + tid."""
+        euler_cell(wp.tid() + k0, phi, h, prm, cell_seed, clock, box, phi_out, clock_out, cells, spare)
+
+    @wp.kernel(enable_backward=False, module=module, name="area_step_cells")
+    def area_step(
+        phi: a1,
+        h: ha,
+        prm: a2,
+        cell_seed: i2,
+        quad: a3,
+        clock: i1,
+        box: wp.vec2i,
+        phi_out: a1,
+        clock_out: i1,
+        cells: Cells,
+        k0: int,
+        spare: ha,
+    ):
+        """:func:`area_cell` of cell k0 + tid."""
+        area_cell(wp.tid() + k0, phi, h, prm, cell_seed, quad, clock, box, phi_out, clock_out, cells, spare)
+
+    @wp.kernel(enable_backward=False, module=module, name="gather_h")
+    def gather(phi_out: a1, h_out: ha, clock: i1, box: wp.vec2i, bands: int, t0: int, cells: Cells):
+        """:func:`gather_task` of task t0 + tid."""
+        gather_task(wp.tid() + t0, phi_out, h_out, clock, box, bands, cells)
+
+    def drive_kernel(implicit: bool):
+        """The drive of one scheme: the area-implicit step's cells (``implicit``) or forward Euler's."""
+
+        @wp.kernel(enable_backward=False, module=module, name="drive_area" if implicit else "drive_euler")
+        def drive_steps(
+            phi0: a1,
+            phi1: a1,
+            h0: ha,
+            h1: ha,
+            h2: ha,
+            clock0: i1,
+            clock1: i1,
+            prm: a2,
+            cell_seed: i2,
+            quad: a3,
+            box: wp.vec2i,
+            cells: Cells,
+            k0: int,
+            k1: int,
+            t0: int,
+            t1: int,
+            bands: int,
+            cur: int,
+            hq: int,
+            steps: int,
+            meeting: i1,
+            parties: int,
+            spin: int,
+            sysfn: wp.int64,
+            futex: int,
+        ):
+            """``steps`` steps of one thread's share: cells k0 … k1 − 1, meet, h tasks t0 … t1 − 1, meet,
+            from φ buffer ``cur`` and h buffer ``hq`` (the buffers rotate as :meth:`Simulator._step`'s).
+            Stops at the first meeting after another thread gave up (:func:`meet` < 0).
+
+            The shares are fixed: a thread's cells are the same every step, so their fields stay in its
+            core's caches (claiming cells one by one from a shared counter instead, which evens out a
+            thread slowed by the system, ran N = 100, B = 1 on two threads 1.2–1.3× slower here)."""
+            for s in range(steps):
+                phi = phi0
+                phi_out = phi1
+                clock = clock0
+                clock_out = clock1
+                if (cur + s) % 2 == 1:
+                    phi = phi1
+                    phi_out = phi0
+                    clock = clock1
+                    clock_out = clock0
+                r = (hq + s) % 3
+                h = h0
+                h_out = h1
+                spare = h2
+                if r == 1:
+                    h = h1
+                    h_out = h2
+                    spare = h0
+                if r == 2:
+                    h = h2
+                    h_out = h0
+                    spare = h1
+                for k in range(k0, k1):
+                    if wp.static(implicit):
+                        area_cell(k, phi, h, prm, cell_seed, quad, clock, box, phi_out, clock_out, cells, spare)
+                    else:
+                        euler_cell(k, phi, h, prm, cell_seed, clock, box, phi_out, clock_out, cells, spare)
+                if meet(meeting, parties, spin, sysfn, futex) < 0:
+                    break
+                for t in range(t0, t1):
+                    gather_task(t, phi_out, h_out, clock, box, bands, cells)
+                if meet(meeting, parties, spin, sysfn, futex) < 0:
+                    break
+
+        return drive_steps
+
+    return {
+        "update": update,
+        "area_step": area_step,
+        "measure": measure,
+        "gather": gather,
+        "drive": drive_kernel(False),
+        "drive_area": drive_kernel(True),
+    }

@@ -22,6 +22,8 @@ import gc
 import json
 import math
 import os
+import platform
+import sys
 import threading
 from collections.abc import Generator
 from dataclasses import replace
@@ -83,6 +85,13 @@ CPU_THREADS_ENV = "WARP_PF_CPU_THREADS"
 #: twice a step, ≈ 30–60 µs of Python barrier, so a share much smaller than this (≈ 0.5 ms of a core)
 #: gains nothing (docs/performance.md)
 SITES_PER_THREAD = 2**16
+#: The threads' steps run in native code (one launch a thread for many steps, meeting in the kernel:
+#: ``kernels.meet``) where the system allows it (:func:`_native_meeting`); False: one launch a thread
+#: for each half step, meeting in Python (the path elsewhere; tests compare the two)
+NATIVE_THREADS = True
+#: cell-site updates a thread's native launch runs (then it returns to Python, where Ctrl-C is seen):
+#: ≈ 0.1 s of a core
+DRIVE_SITES = 2**24
 
 
 def cpu_cores() -> int:
@@ -116,6 +125,27 @@ def resolve_threads(device: str, block_dim: int, threads: int | str | None = Non
             raise ConfigError(f"threads = {p}: several threads run only the CPU kernels, not {where}")
         return 1
     return p
+
+
+def _native_meeting() -> tuple[int, int] | None:
+    """(address of the C library's ``syscall``, the futex call's number) where the threads of one batch can
+    meet in native code (:func:`warp_pf.kernels.meet`): Linux on x86-64 or aarch64.  Else None, and they
+    meet in Python between launches."""
+    global _MEETING
+    if _MEETING is None:
+        futex = {"x86_64": 202, "aarch64": 98}.get(platform.machine())
+        found: tuple[int, int] | tuple[()] = ()
+        if sys.platform.startswith("linux") and futex is not None:
+            try:
+                libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+                found = (int(ctypes.cast(libc.syscall, ctypes.c_void_p).value), futex)
+            except (OSError, AttributeError):
+                pass
+        _MEETING = found
+    return _MEETING or None
+
+
+_MEETING: tuple[int, int] | tuple[()] | None = None
 
 
 class _LockBarrier:
@@ -443,7 +473,10 @@ class Simulator:
             self.cell_border = wp.zeros((B, N), dtype=wdt, device=dev)
         # the h rows of a replica split into this many bands, so that B · bands tasks split evenly over the threads
         self._bands = self.threads // math.gcd(B, self.threads)
-        self._thread_cmds: dict[tuple[int, int, int], tuple] = {}
+        self._thread_cmds: dict[tuple, object] = {}
+        # the threads' native meeting (kernels.MEET_SLOTS counters), and a 3-D stand-in for quad
+        self._meeting = wp.zeros(kernels.MEET_SLOTS, dtype=wp.int32, device=dev) if self._cpu else None
+        self._no_quad = wp.zeros((0, 0, 0), dtype=wdt, device=dev) if self._cpu else None
         st = np.zeros(B, np.int32) if status is None else np.asarray(status, np.int32)
         fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
         self.status_arr = wp.array(st, dtype=wp.int32, device=dev)
@@ -579,12 +612,17 @@ class Simulator:
             stream=self.stream,
         )
 
+    def _share(self, part: int, parts: int) -> tuple[int, int, int, int]:
+        """Thread ``part`` of ``parts``'s cells k0 … k1 − 1 of the flat (B·N) order and h tasks t0 … t1 − 1
+        of the flat (B, bands) order, as (k0, k1, t0, t1)."""
+        BN, tasks = self.B * self.N, self.B * self._bands
+        return part * BN // parts, (part + 1) * BN // parts, part * tasks // parts, (part + 1) * tasks // parts
+
     def _cpu_launches(self, src: int, q: int, part: int = 0, parts: int = 1) -> list[tuple]:
         """The CPU kernels' launches of a step from φ buffer ``src`` and h buffer ``q``, thread ``part`` of
         ``parts``'s share: (kernel, dim, inputs) of its cells' update, then of its h tasks' gather."""
-        dst, BN, tasks = 1 - src, self.B * self.N, self.B * self._bands
-        k0, k1 = part * BN // parts, (part + 1) * BN // parts
-        t0, t1 = part * tasks // parts, (part + 1) * tasks // parts
+        dst = 1 - src
+        k0, k1, t0, t1 = self._share(part, parts)
         cells, clock, hout = self._cells(), self._clock[src], self._h_flat[(q + 1) % 3]
         head = [self._phi_flat[src], self._h_flat[q], self.prm, self.cell_seed]
         # the third h buffer, which no kernel of this step reads: scratch rows for the cell kernels
@@ -668,6 +706,10 @@ class Simulator:
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         sizes = {chunk, steps % chunk} - {0}
         cur, hq = self._cur, self._hq
+        if self._drives():  # no graphs: each thread launches its drive
+            for t in range(self.threads):
+                self._drive_cmd(t)
+            return
         if self.threads > 1:  # no graphs: each thread replays its recorded launches
             for t in range(self.threads):
                 for s in range(6):
@@ -680,22 +722,26 @@ class Simulator:
         self._cur, self._hq = cur, hq
 
     def advance(self, steps: int, chunk: int = 100, capture: bool = True) -> None:
-        """Advance every replica by ``steps`` time steps (replayed graphs, no host work per step).
+        """Advance every replica by ``steps`` time steps, with no host work per step: replayed graphs on
+        CUDA, each thread's drive on the CPU (:meth:`_drive`).
 
-        ``capture=False`` issues the same launches one by one instead (for per-kernel profiling).
+        ``capture=False`` issues a step's launches one by one instead (for per-kernel profiling; one thread).
         """
         steps = int(steps)
         if steps < 0:
             raise ConfigError(f"steps = {steps}: must be ≥ 0")
         if self.step + steps > MAX_STEPS:
             raise ConfigError(f"step counter would pass {MAX_STEPS}")
-        if self.threads > 1:
-            self._advance_threads(steps)
-            return
-        if not capture:
+        if not capture and self.threads == 1:
             for _ in range(steps):
                 self._step()
             self._steps += steps
+            return
+        if self._drives():
+            self._drive(steps)
+            return
+        if self.threads > 1:
+            self._advance_threads(steps)
             return
         chunk = max(1, min(int(chunk), steps)) if steps else 1
         done = 0
@@ -716,6 +762,73 @@ class Simulator:
                 for k, dim, inputs in self._cpu_launches(cur, hq, part, self.threads)
             )
         return self._thread_cmds[key]
+
+    def _drives(self) -> bool:
+        """Whether the steps run in the CPU kernels' drives (:meth:`_drive`): one thread, or several that
+        can meet in native code (:func:`_native_meeting`)."""
+        return self._cpu and (self.threads == 1 or (NATIVE_THREADS and _native_meeting() is not None))
+
+    def _drive_cmd(self, part: int):
+        """Thread ``part``'s recorded launch of ``kernels`` ``drive`` (its share of many steps, meeting the
+        other threads in the kernel); each launch sets ``cur``, ``hq`` and ``steps``."""
+        key = ("drive", part)
+        if key not in self._thread_cmds:
+            sysfn, futex = _native_meeting() or (0, 0)  # one thread never sleeps
+            P = self.threads
+            kern = self._kern["drive" if self.quad is None else "drive_area"]
+            quad = self._no_quad if self.quad is None else self.quad
+            head = [*self._phi_flat, *self._h_flat, *self._clock, self.prm, self.cell_seed, quad, self._box]
+            inputs = [*head, self._cells(), *self._share(part, P), self._bands, 0, 0, 0]
+            inputs += [self._meeting, P, kernels.MEET_SPIN, sysfn, futex]
+            self._thread_cmds[key] = wp.launch(
+                kern, dim=1, inputs=inputs, block_dim=1, device=self.device, record_cmd=True
+            )
+        return self._thread_cmds[key]
+
+    def _drive(self, steps: int) -> None:
+        """``steps`` steps on :attr:`threads` threads, each running its share of every step in native code
+        (``kernels`` ``drive``), in launches of about :data:`DRIVE_SITES` updates, the threads meeting twice
+        a step inside the kernel.  An error on one thread (or Ctrl-C on the caller's) sets the meeting's stop
+        slot: the others stop at their next meeting and the error reaches the caller, the steps not
+        counted."""
+        P, cur, hq = self.threads, self._cur, self._hq
+        chunk = max(1, DRIVE_SITES * P // (self.B * self.N * self.L**2))
+        cmds = [self._drive_cmd(t) for t in range(P)]
+        meeting = self._meeting.numpy()  # a view: the stop slot is seen by the kernels at once
+        meeting[:] = 0
+        errors: list[BaseException] = []
+
+        def run(t: int) -> None:
+            cmd, done = cmds[t], 0
+            try:
+                while done < steps and not meeting[3]:
+                    k = min(chunk, steps - done)
+                    cmd.set_param_by_name("cur", (cur + done) % 2)
+                    cmd.set_param_by_name("hq", (hq + done) % 3)
+                    cmd.set_param_by_name("steps", k)
+                    cmd.launch()
+                    done += k
+            except BaseException as e:  # noqa: B036 - passed on to the caller below, with the others stopped
+                errors.append(e)
+                meeting[3] = 1
+
+        self._run_threads(run)
+        if errors:
+            raise errors[0]
+        self._cur = (cur + steps) % 2
+        self._hq = (hq + steps) % 3
+        self._steps += steps
+
+    def _run_threads(self, run) -> None:
+        """``run(t)`` on threads 1 … P − 1 and ``run(0)`` on the caller's, then wait for all."""
+        workers = [threading.Thread(target=run, args=(t,), daemon=True) for t in range(1, self.threads)]
+        for w in workers:
+            w.start()
+        try:
+            run(0)
+        finally:
+            for w in workers:
+                w.join()
 
     def _advance_threads(self, steps: int) -> None:
         """``steps`` steps on :attr:`threads` threads: each runs its share of a step's cells, all wait, each
@@ -743,14 +856,7 @@ class Simulator:
                 errors.append(e)
                 barrier.abort(t)
 
-        workers = [threading.Thread(target=run, args=(t,), daemon=True) for t in range(1, P)]
-        for w in workers:
-            w.start()
-        try:
-            run(0)
-        finally:
-            for w in workers:
-                w.join()
+        self._run_threads(run)
         if errors:
             raise errors[0]
         self._cur = (cur + steps) % 2
