@@ -22,6 +22,11 @@ def _devices() -> list[str]:
 
 DEVICES = _devices()
 
+# pytest-xdist's workers share the machine's cores: each takes one, so a sweep's in-process batches (which
+# take every core, ``executors.every_core``) do not run two threads a worker; tests of the threads set them
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("WARP_PF_CPU_THREADS", "1")
+
 
 @pytest.fixture(params=DEVICES)
 def device(request) -> str:

@@ -60,6 +60,23 @@ def test_cli_times_a_batch_on_several_threads(tmp_path):
         assert r["site_updates_per_s_per_core"] == pytest.approx(r["site_updates_per_s"] / r["threads"], rel=1e-12)
 
 
+def test_rounds_time_the_thread_counts_in_turns_and_give_the_median_speed_up(tmp_path, capsys):
+    out = tmp_path / "rows.json"
+    assert bench.main(["--device", "cpu", "--B", "1", "--n", "3", "--steps", "3", "--relax", "2", "--threads", "1", "2",
+                       "--rounds", "3", "--json", str(out)]) == 0  # fmt: skip
+    rows = json.loads(out.read_text())
+    assert [r["threads"] for r in rows] == [1, 2] and all(r["rounds"] == 3 and r["status_ok"] for r in rows)
+    assert rows[0]["speedup"] == 1.0 and rows[0]["speedup_quartiles"] == [1.0, 1.0]  # its own time over itself
+    lo, hi = rows[1]["speedup_quartiles"]
+    assert 0 < lo <= rows[1]["speedup"] <= hi
+    for r in rows:  # the median round's time, for the steps of one round
+        assert r["site_updates_per_s"] * r["seconds"] == pytest.approx(9 * 41**2 * 3, rel=1e-12)
+    assert "speed-up" in capsys.readouterr().out
+    for extra in (["--profile"], ["--concurrent", "2"], ["--rounds", "0"]):  # what --rounds does not time
+        assert bench.main(["--device", "cpu", "--n", "3", "--rounds", "2", *extra]) == 2
+        assert "--rounds" in capsys.readouterr().err
+
+
 def test_concurrent_batches_are_timed_together_and_counted_whole(device):
     B, n, steps, k = 2, 3, 6, 3
     r = bench.bench_one(B, n, device, "float32", steps, 64, relax=4, concurrent=k)

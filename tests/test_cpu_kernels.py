@@ -99,11 +99,13 @@ def test_threads_give_the_bits_of_one_thread(monkeypatch, B, threads, h_sum, nat
         pytest.skip("no native meeting on this system")
     pts = [(0.3, 20.0), (2.0, 15.0), (1.0, 10.0)][:B]
     one = _state(_run(h_sum=h_sum, points=pts))
-    # launches of a few steps: the threads go in and out of their drives, meeting across launches
-    monkeypatch.setattr(S, "DRIVE_SITES", 3 * B * 9 * 41**2)
+    # launches of 7 steps (then 3: STEPS = 150): the threads go in and out of their drives, meeting across
+    # launches that begin at every state of the buffers' rotation (7 is prime to 2 and 3)
+    sites = B * 9 * 41**2
+    monkeypatch.setattr(S, "DRIVE_SITES", -(-7 * sites // threads))
     many = _run(h_sum=h_sum, points=pts, threads=threads)
     assert many._bands * B % threads == 0  # the gather's tasks split evenly
-    assert many._drives() == native
+    assert many._drives() == native and (not native or many._drive_chunk() == 7)
     _assert_bitwise(one, _state(many), f"B = {B}, {threads} threads")
 
 
@@ -149,18 +151,41 @@ def test_the_thread_rules(monkeypatch):
     assert Simulator.lattice([(1.0, 0.0)], n=3, device="cpu").threads == 9
 
 
+def _in_thread(fn, timeout=60):
+    """``fn()`` on a thread of its own, waited for at most ``timeout`` s (a test that would hang fails
+    instead); its exception, if any."""
+    import threading
+
+    box: list = []
+
+    def go():
+        try:
+            fn()
+        except BaseException as e:  # noqa: B036 - handed to the test
+            box.append(e)
+
+    th = threading.Thread(target=go, daemon=True)
+    th.start()
+    th.join(timeout)
+    assert not th.is_alive(), "still running: a thread waits at a meeting nobody comes to"
+    return box[0] if box else None
+
+
 @pytest.mark.parametrize("native", [True, False])
 def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller(monkeypatch, native):
+    import time
+
     monkeypatch.setattr(S, "NATIVE_THREADS", native)
     if native and S._native_meeting() is None:
         pytest.skip("no native meeting on this system")
     monkeypatch.setattr(S, "DRIVE_SITES", 2 * 9 * 41**2)  # native: launches of 4 steps (2 threads)
     sim = _run(points=POINTS[:1], steps=2, threads=2)
     sim.prepare(10)
+    waited = []
 
     class Fails:
-        """Thread 1's launches: the recorded ones until launch ``fail_at`` raises (native: the second, when
-        its partner is inside a launch, at a meeting that thread 1 will never come to)."""
+        """Thread 1's launches: the recorded ones until launch ``fail_at`` raises — natively the second, once
+        its partner waits inside its own second launch, at a meeting that thread 1 will never come to."""
 
         def __init__(self, cmd, fail_at):
             self.cmd, self.calls, self.fail_at = cmd, 0, fail_at
@@ -171,6 +196,12 @@ def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller(monkey
         def launch(self):
             self.calls += 1
             if self.calls == self.fail_at:
+                if native:
+                    arrivals = sim._meeting.numpy()
+                    t = time.monotonic()
+                    while arrivals[0] < 1 and time.monotonic() - t < 10:
+                        time.sleep(1e-4)
+                    waited.append(arrivals[0] >= 1)
                 raise RuntimeError("planted")
             self.cmd.launch()
 
@@ -180,9 +211,42 @@ def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller(monkey
         key = next(k for k in sim._thread_cmds if k[0] == 1)  # thread 1's launches of one state
         sim._thread_cmds[key] = (Fails(None, 1), Fails(None, 1))
     step = sim.step
-    with pytest.raises(RuntimeError, match="planted"):
-        sim.advance(10)  # the other thread waits at a meeting that is stopped, not forever
+    err = _in_thread(lambda: sim.advance(10))  # the other thread waits at a meeting that is stopped, not forever
+    assert isinstance(err, RuntimeError) and "planted" in str(err)
+    assert waited == ([True] if native else [])  # natively, the partner was inside its launch, waiting
     assert sim.step == step  # the steps were not counted as done
+    # and the state, no step's, is not used: not advanced, sampled nor saved
+    for use in (lambda: sim.advance(1), sim.sample, sim.state_dict):
+        with pytest.raises(RuntimeError, match="no step's"):
+            use()
+
+
+def test_one_thread_stopped_between_launches_counts_the_steps_it_did(monkeypatch):
+    # Ctrl-C reaches one thread between its launches: the state is that of the steps done, and counted
+    monkeypatch.setattr(S, "DRIVE_SITES", 5 * 9 * 41**2)  # launches of 5 steps
+    sim = _run(points=POINTS[:1], steps=0)
+    cmd = sim._drive_cmd(0)
+
+    class Interrupted:
+        def __init__(self):
+            self.calls = 0
+
+        def set_param_by_name(self, name, value):
+            cmd.set_param_by_name(name, value)
+
+        def launch(self):
+            self.calls += 1
+            if self.calls == 3:
+                raise KeyboardInterrupt
+            cmd.launch()
+
+    sim._thread_cmds[("drive", 0)] = Interrupted()
+    with pytest.raises(KeyboardInterrupt):
+        sim.advance(40)
+    assert sim.step == 10  # two launches of 5
+    sim._thread_cmds[("drive", 0)] = cmd
+    sim.advance(STEPS - 10)
+    _assert_bitwise(_state(_run(points=POINTS[:1])), _state(sim), "interrupted at 10 steps, then on to 150")
 
 
 @pytest.mark.parametrize("kind", ["_LockBarrier", "_PthreadBarrier"])
@@ -258,13 +322,40 @@ def test_the_native_meeting_holds_threads_in_step_and_lets_them_go_when_one_stop
     run(0, 1)  # compiled before the threads start; alone, it never waits
     assert arrived.numpy()[0] == ROUNDS and not late.numpy().any()
     arrived.zero_()
-    threads = [threading.Thread(target=run, args=(t,)) for t in range(1, 3)]
+    threads = [threading.Thread(target=run, args=(t,), daemon=True) for t in range(3)]
     for th in threads:
         th.start()
-    run(0)
     for th in threads:
-        th.join(timeout=10)
+        th.join(timeout=30)
     assert not any(th.is_alive() for th in threads)  # nobody left waiting once one stopped
     a = arrived.numpy()
     # the others stop at the meeting they are leaving or at the next one, never later
     assert not late.numpy().any() and a[2] == STOP_AT and set(a[:2]) <= {STOP_AT, STOP_AT + 1}
+
+
+def test_the_futex_calls_the_meeting_makes_do_what_it_expects():
+    # the meeting sleeps and wakes through libc's syscall with these numbers: a wrong one would make every
+    # wait a 10 ms poll or a busy loop, which the meeting tests above would not see
+    import ctypes
+    import errno
+    import time
+
+    native = S._native_meeting()
+    if native is None:
+        pytest.skip("no native meeting on this system")
+    addr, futex = native
+    call = ctypes.CFUNCTYPE(ctypes.c_long, ctypes.c_long, ctypes.c_void_p, ctypes.c_long, ctypes.c_long,
+                            ctypes.c_void_p, ctypes.c_long, ctypes.c_long, use_errno=True)(addr)  # fmt: skip
+    word = ctypes.c_int(7)
+
+    class Limit(ctypes.Structure):  # the snippet's { long sec; long nsec; }
+        _fields_ = [("sec", ctypes.c_long), ("nsec", ctypes.c_long)]
+
+    limit = Limit(0, 2_000_000)  # 2 ms
+    wait, wake = 128, 129  # FUTEX_WAIT_PRIVATE, FUTEX_WAKE_PRIVATE
+    assert call(futex, ctypes.addressof(word), wait, 6, ctypes.addressof(limit), 0, 0) == -1
+    assert ctypes.get_errno() == errno.EAGAIN  # the word is not the value waited on, no sleep
+    t = time.perf_counter()
+    assert call(futex, ctypes.addressof(word), wait, 7, ctypes.addressof(limit), 0, 0) == -1
+    assert ctypes.get_errno() == errno.ETIMEDOUT and time.perf_counter() - t >= 1.9e-3  # after the limit
+    assert call(futex, ctypes.addressof(word), wake, 0x7FFFFFFF, None, 0, 0) == 0  # nobody to wake

@@ -15,8 +15,9 @@ threads, ``Simulator(threads=…)``) and that rate over the copy bandwidth of th
 updates per copied byte, a machine-independent measure of the step's efficiency (the authors' C
 program, single-threaded double precision, reaches ≈ 6.2e-3 per byte on the 2-core machine of
 docs/performance.md).  ``--profile`` on the CPU gives each kernel's time per step (each launch
-replayed alone) and the Python cost of issuing a step's launches one by one (uncaptured against
-captured steps).
+replayed alone) and the Python cost of issuing a step's launches one by one (against the drive's
+steps).  ``--rounds R`` times a row's ``--threads`` counts in R interleaved rounds, each at its median,
+with the median speed-up over the first count (a shared machine's speed drifts within minutes).
 """
 
 from __future__ import annotations
@@ -71,8 +72,8 @@ def profile_kernels(sim: Simulator, steps: int = 20) -> dict[str, float]:
 
 def profile_cpu(sim: Simulator, steps: int = 20) -> dict[str, float]:
     """Per-kernel time [ms per step] of CPU steps, and ``python overhead`` (issuing a step's launches one by
-    one from Python, less the same steps replayed from a captured graph) and ``threads overhead`` (a
-    threaded step, less its kernels' time over the threads).  Leaves the simulator's state advanced
+    one from Python, less the same steps in the simulator's drive) and ``threads overhead`` (a threaded
+    step, less its kernels' time over the threads).  Leaves the simulator's state advanced
     (and its cells' finish replayed: the state is for timing only afterwards)."""
     sim.prepare(steps, steps)
     t = time.perf_counter()
@@ -278,6 +279,13 @@ def main(argv=None) -> int:
         return 2
     device = resolve_device(a.device)
     cuda = device.startswith("cuda")
+    if a.rounds > 1 and (cuda or a.profile or a.concurrent != [1] or len(a.block_dim) > 1):
+        print("error: --rounds times CPU thread counts only: not with CUDA, --profile, --concurrent or several "
+              "--block-dim", file=sys.stderr)  # fmt: skip
+        return 2
+    if a.rounds < 1:
+        print(f"error: --rounds {a.rounds}: allowed ≥ 1", file=sys.stderr)
+        return 2
     # on the CPU a step of B = 256, N = 100 takes about a second: short defaults keep docs/performance.md's command to
     # minutes (the rate of a step does not depend on how relaxed the monolayer is; subnormals are flushed)
     steps = a.steps or (2000 if cuda else 10)
@@ -295,7 +303,7 @@ def main(argv=None) -> int:
         hdr += f" {'thr':>3} {'upd/s/core':>10} {'upd/B/core':>10}"
     configs = [(i, p, h, bd) for i in a.integrator for p in a.precision for h in a.h_sum for bd in a.block_dim]
     threads = a.threads if cpu else [1]
-    rounds = max(1, a.rounds) if cpu else 1
+    rounds = a.rounds
     if rounds > 1:  # a row's thread counts timed together
         hdr += f" {'speed-up':>8} {'(quartiles)':>13}"
         runs = [(c, B, k, tuple(threads)) for c in configs for B in a.B for k in a.concurrent]

@@ -143,7 +143,7 @@ typedef long (*syscall_fn)(long, ...);
 const int g = __atomic_load_n(c + 1, __ATOMIC_ACQUIRE);  // cannot move on before this thread arrives
 if (__atomic_add_fetch(c, 1, __ATOMIC_ACQ_REL) == parties) {
     __atomic_store_n(c, 0, __ATOMIC_RELAXED);  // before the new generation lets anyone arrive again
-    __atomic_store_n(c + 1, g + 1, __ATOMIC_SEQ_CST);
+    __atomic_store_n(c + 1, (int)((unsigned)g + 1u), __ATOMIC_SEQ_CST);  // wraps, defined
     if (__atomic_load_n(c + 2, __ATOMIC_SEQ_CST) > 0)
         ((syscall_fn)sysfn)((long)futex, c + 1, 129L /* FUTEX_WAKE_PRIVATE */, 0x7fffffffL, 0L, 0L, 0L);
     return __atomic_load_n(c + 3, __ATOMIC_ACQUIRE) ? -1 : 0;
@@ -153,6 +153,8 @@ for (int i = 0; i < spin; ++i) {
     if (__atomic_load_n(c + 3, __ATOMIC_ACQUIRE)) return -1;
 #if defined(__x86_64__) || defined(__i386__)
     __builtin_ia32_pause();
+#elif defined(__aarch64__)
+    __builtin_arm_yield();
 #endif
 }
 struct { long sec; long nsec; } limit = {0, 10000000L};  // a lost wake costs 10 ms, not a hang

@@ -1,4 +1,5 @@
-"""Batched simulator: state on the device, steps in captured graphs, samples to NumPy.
+"""Batched simulator: state on the device, steps in captured graphs (CUDA) or in each CPU thread's native
+drive, samples to NumPy.
 
 A :class:`Simulator` advances ``B`` independent replicas of ``N`` cells in one
 set of launches.  Replicas may differ in every per-replica parameter (d, Pe,
@@ -81,10 +82,11 @@ CPU_KERNELS = True
 #: environment switch: ``WARP_PF_CPU_THREADS`` = n (or ``auto``, see :func:`resolve_threads`) is the default
 #: number of threads a CPU simulator's steps run on (``Simulator(threads=…)``; 1 when unset)
 CPU_THREADS_ENV = "WARP_PF_CPU_THREADS"
-#: ``threads = "auto"`` gives each thread at least this many cell-site updates a step: the threads meet
-#: twice a step, ≈ 30–60 µs of Python barrier, so a share much smaller than this (≈ 0.5 ms of a core)
-#: gains nothing (docs/performance.md)
-SITES_PER_THREAD = 2**16
+#: ``threads = "auto"`` gives each thread at least this many cell-site updates a step (≈ 0.04 ms of a
+#: core): the threads meet twice a step, and a much smaller share is lost to the meetings and to the
+#: system's putting one thread off while the other waits.  N = 16 at L = 41 (26 896 a step) gets two
+#: threads, 1.35× one thread (median of 15 rounds, docs/performance.md); N = 9 (15 129) keeps one
+SITES_PER_THREAD = 2**13
 #: The threads' steps run in native code (one launch a thread for many steps, meeting in the kernel:
 #: ``kernels.meet``) where the system allows it (:func:`_native_meeting`); False: one launch a thread
 #: for each half step, meeting in Python (the path elsewhere; tests compare the two)
@@ -133,9 +135,9 @@ def _native_meeting() -> tuple[int, int] | None:
     meet in Python between launches."""
     global _MEETING
     if _MEETING is None:
-        futex = {"x86_64": 202, "aarch64": 98}.get(platform.machine())
+        futex = {"x86_64": 202, "aarch64": 98}.get(platform.machine())  # the kernel's; a 64-bit process:
         found: tuple[int, int] | tuple[()] = ()
-        if sys.platform.startswith("linux") and futex is not None:
+        if sys.platform.startswith("linux") and futex is not None and ctypes.sizeof(ctypes.c_void_p) == 8:
             try:
                 libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
                 found = (int(ctypes.cast(libc.syscall, ctypes.c_void_p).value), futex)
@@ -474,6 +476,7 @@ class Simulator:
         # the h rows of a replica split into this many bands, so that B · bands tasks split evenly over the threads
         self._bands = self.threads // math.gcd(B, self.threads)
         self._thread_cmds: dict[tuple, object] = {}
+        self._broken: str | None = None  # why the state is no step's (see _whole)
         # the threads' native meeting (kernels.MEET_SLOTS counters), and a 3-D stand-in for quad
         self._meeting = wp.zeros(kernels.MEET_SLOTS, dtype=wp.int32, device=dev) if self._cpu else None
         self._no_quad = wp.zeros((0, 0, 0), dtype=wdt, device=dev) if self._cpu else None
@@ -698,7 +701,8 @@ class Simulator:
         return self._graphs[key]
 
     def prepare(self, steps: int, chunk: int = 100) -> None:
-        """Compile and capture every graph that ``advance(steps, chunk)`` will replay, without running it.
+        """Compile and capture every graph that ``advance(steps, chunk)`` will replay, without running it
+        (on the CPU: compile and record each thread's drive).
 
         Timings that call this first measure stepping only (capture does not execute work).
         """
@@ -726,12 +730,14 @@ class Simulator:
         CUDA, each thread's drive on the CPU (:meth:`_drive`).
 
         ``capture=False`` issues a step's launches one by one instead (for per-kernel profiling; one thread).
+        ``chunk``: steps a CUDA graph holds (the CPU's drives run about :data:`DRIVE_SITES` a launch).
         """
         steps = int(steps)
         if steps < 0:
             raise ConfigError(f"steps = {steps}: must be ≥ 0")
         if self.step + steps > MAX_STEPS:
             raise ConfigError(f"step counter would pass {MAX_STEPS}")
+        self._whole()
         if not capture and self.threads == 1:
             for _ in range(steps):
                 self._step()
@@ -785,50 +791,87 @@ class Simulator:
             )
         return self._thread_cmds[key]
 
+    def _drive_chunk(self) -> int:
+        """Steps a thread's drive runs a launch: about :data:`DRIVE_SITES` cell-site updates a thread."""
+        return max(1, DRIVE_SITES * self.threads // (self.B * self.N * self.L**2))
+
     def _drive(self, steps: int) -> None:
         """``steps`` steps on :attr:`threads` threads, each running its share of every step in native code
-        (``kernels`` ``drive``), in launches of about :data:`DRIVE_SITES` updates, the threads meeting twice
-        a step inside the kernel.  An error on one thread (or Ctrl-C on the caller's) sets the meeting's stop
-        slot: the others stop at their next meeting and the error reaches the caller, the steps not
-        counted."""
+        (``kernels`` ``drive``), in launches of :meth:`_drive_chunk` steps, the threads meeting twice a step
+        inside the kernel.
+
+        An error on one thread (or Ctrl-C on the caller's) sets the meeting's stop slot: the others stop at
+        their next meeting and the error reaches the caller.  One thread stops between launches, so its
+        state is that of the steps done, and counted; several threads stop in different steps, so their
+        state is no step's, and the simulator refuses to go on (:meth:`_whole`)."""
         P, cur, hq = self.threads, self._cur, self._hq
-        chunk = max(1, DRIVE_SITES * P // (self.B * self.N * self.L**2))
+        chunk = self._drive_chunk()
         cmds = [self._drive_cmd(t) for t in range(P)]
         meeting = self._meeting.numpy()  # a view: the stop slot is seen by the kernels at once
         meeting[:] = 0
         errors: list[BaseException] = []
+        done = [0] * P
 
         def run(t: int) -> None:
-            cmd, done = cmds[t], 0
+            cmd = cmds[t]
             try:
-                while done < steps and not meeting[3]:
-                    k = min(chunk, steps - done)
-                    cmd.set_param_by_name("cur", (cur + done) % 2)
-                    cmd.set_param_by_name("hq", (hq + done) % 3)
+                while done[t] < steps and not meeting[3]:
+                    k = min(chunk, steps - done[t])
+                    cmd.set_param_by_name("cur", (cur + done[t]) % 2)
+                    cmd.set_param_by_name("hq", (hq + done[t]) % 3)
                     cmd.set_param_by_name("steps", k)
                     cmd.launch()
-                    done += k
+                    done[t] += k
             except BaseException as e:  # noqa: B036 - passed on to the caller below, with the others stopped
                 errors.append(e)
-                meeting[3] = 1
+                stop()
 
-        self._run_threads(run)
+        def stop() -> None:
+            meeting[3] = 1
+
+        try:
+            self._run_threads(run, stop)
+        finally:
+            if P == 1:  # the steps the device did: a Ctrl-C may come between a launch and its count
+                n = max(int(c.numpy()[0]) for c in self._clock) - self._steps
+            else:
+                n = steps if not errors and not meeting[3] else 0
+            if P > 1 and n != steps:
+                self._broken = "a step on several threads stopped part-way"
+            self._cur = (cur + n) % 2
+            self._hq = (hq + n) % 3
+            self._steps += n
         if errors:
             raise errors[0]
-        self._cur = (cur + steps) % 2
-        self._hq = (hq + steps) % 3
-        self._steps += steps
+        if P > 1 and meeting[3]:  # nobody raised, yet a thread stopped: not a run to count
+            raise RuntimeError("the threads' steps stopped with no error")
 
-    def _run_threads(self, run) -> None:
-        """``run(t)`` on threads 1 … P − 1 and ``run(0)`` on the caller's, then wait for all."""
-        workers = [threading.Thread(target=run, args=(t,), daemon=True) for t in range(1, self.threads)]
-        for w in workers:
-            w.start()
+    def _run_threads(self, run, stop=None) -> None:
+        """``run(t)`` on threads 1 … P − 1 and ``run(0)`` on the caller's, then wait for all.  On an exception
+        here (Ctrl-C), ``stop()`` first; a second Ctrl-C while the threads are waited for stops them again and
+        is raised once every thread has ended, so that none is left running in this simulator's buffers."""
+        workers: list[threading.Thread] = []
+        interrupted: BaseException | None = None
         try:
+            for t in range(1, self.threads):
+                workers.append(threading.Thread(target=run, args=(t,), daemon=True))
+                workers[-1].start()
             run(0)
+        except BaseException:
+            if stop is not None:
+                stop()
+            raise
         finally:
             for w in workers:
-                w.join()
+                while w.is_alive():
+                    try:
+                        w.join()
+                    except KeyboardInterrupt as e:
+                        interrupted = e
+                        if stop is not None:
+                            stop()
+        if interrupted is not None:
+            raise interrupted
 
     def _advance_threads(self, steps: int) -> None:
         """``steps`` steps on :attr:`threads` threads: each runs its share of a step's cells, all wait, each
@@ -856,12 +899,24 @@ class Simulator:
                 errors.append(e)
                 barrier.abort(t)
 
-        self._run_threads(run)
+        try:
+            self._run_threads(run)
+        except BaseException:
+            self._broken = "a step on several threads stopped part-way"
+            raise
         if errors:
+            self._broken = "a step on several threads stopped part-way"
             raise errors[0]
         self._cur = (cur + steps) % 2
         self._hq = (hq + steps) % 3
         self._steps += steps
+
+    def _whole(self) -> None:
+        """Refuse to go on from a state that is no step's (threads stopped in different steps by an error or
+        Ctrl-C): its fields, h and cells are partly advanced, so a sample or a checkpoint of it would be
+        wrong.  Start again from the last checkpoint."""
+        if self._broken:
+            raise RuntimeError(f"this simulator's state is no step's ({self._broken}): resume from a checkpoint")
 
     def synchronize(self) -> None:
         """Wait until this simulator's queued work is done (its own stream only, where it has one)."""
@@ -981,6 +1036,7 @@ class Simulator:
 
     def sample(self) -> dict:
         """The recorded quantities now (one small device-to-host copy)."""
+        self._whole()
         off, com, sums, theta = self._hosts(self.offset, self.com, self.sums, self.theta)
         return {
             "step": self.step,
@@ -991,6 +1047,7 @@ class Simulator:
 
     def fields(self) -> tuple[np.ndarray, np.ndarray]:
         """Current fields (B, N, L, L) and the (x, y) offsets of the frame they are in."""
+        self._whole()
         off, shift = self._hosts(self.offset, self.shift)
         return self._window(self.phi[self._cur]), off - shift
 
@@ -1061,6 +1118,7 @@ class Simulator:
         ``h`` is saved as the buffers hold it: with ``numerics.h_sum = "fixed"`` the int64
         counts, exact, so a resumed run continues bit for bit.
         """
+        self._whole()
         meta = {
             "model": self.model.to_dict(),
             "numerics": self.numerics.to_dict(),
