@@ -69,6 +69,8 @@ def test_rounds_time_the_thread_counts_in_turns_and_give_the_median_speed_up(tmp
     assert rows[0]["speedup"] == 1.0 and rows[0]["speedup_quartiles"] == [1.0, 1.0]  # its own time over itself
     lo, hi = rows[1]["speedup_quartiles"]
     assert 0 < lo <= rows[1]["speedup"] <= hi
+    # two one-thread copies side by side: what the machine gives two threads; the threads' share of it
+    assert "capacity" not in rows[0] and 0 < rows[1]["capacity"] <= 2.5 and rows[1]["efficiency"] > 0
     for r in rows:  # the median round's time, for the steps of one round
         assert r["site_updates_per_s"] * r["seconds"] == pytest.approx(9 * 41**2 * 3, rel=1e-12)
     assert "speed-up" in capsys.readouterr().out

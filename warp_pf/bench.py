@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 from collections import defaultdict
 
@@ -211,30 +212,58 @@ def bench_threads(
     interleaved rounds of ``steps`` steps (thread counts in turn, so that a shared machine's slow minutes
     fall on every count alike).  One row each, as :func:`bench_one`'s, at the median time of a round, with
     ``speedup``: the median over rounds of the first count's time over this count's (the first count's
-    own is 1)."""
+    own is 1).
+
+    With one thread first, each count P > 1 also gets ``capacity``: what P independent one-thread copies
+    of the batch, run side by side, do in a round over what one does alone (the median over rounds, timed
+    in the same rounds) — what the machine gives P threads at that moment (a VM's cores may share a
+    physical core, a neighbour's load, a lower clock) — and ``efficiency``: speedup over capacity, the
+    threads' own loss."""
     nm = Numerics(precision=precision, integrator=integrator, h_sum=h_sum)
     pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
     seeds = list(range(B))
-    sims = [Simulator.lattice(pts, n=n, seeds=seeds, numerics=nm, device="cpu", threads=th) for th in threads]
-    for sim in sims:
+
+    def batch(th: int) -> Simulator:
+        sim = Simulator.lattice(pts, n=n, seeds=seeds, numerics=nm, device="cpu", threads=th)
         sim.relax(relax)
         sim.prepare(steps)
         sim.advance(min(steps, 100))  # warm-up
+        return sim
+
+    sims = [batch(th) for th in threads]
+    copies = [batch(1) for _ in range(max(threads) - 1)] if threads[0] == 1 else []
     times = np.zeros((rounds, len(sims)))
+    side = np.full((rounds, len(sims)), np.nan)  # P one-thread copies side by side
     for r in range(rounds):
         for i, sim in enumerate(sims):
             t = time.perf_counter()
             sim.advance(steps)
             times[r, i] = time.perf_counter() - t
+            if copies and threads[i] > 1:
+                together = [sims[0], *copies[: threads[i] - 1]]
+                workers = [threading.Thread(target=c.advance, args=(steps,)) for c in together[1:]]
+                t = time.perf_counter()
+                for w in workers:
+                    w.start()
+                together[0].advance(steps)
+                for w in workers:
+                    w.join()
+                side[r, i] = time.perf_counter() - t
     rows = []
     for i, sim in enumerate(sims):
         dt = float(np.median(times[:, i]))
-        rows.append({
+        speedup = times[:, 0] / times[:, i]
+        row = {
             **_row(sim, B, precision, integrator, h_sum, 1, steps, dt, {}),
             "rounds": rounds,
-            "speedup": float(np.median(times[:, 0] / times[:, i])),
-            "speedup_quartiles": [float(q) for q in np.percentile(times[:, 0] / times[:, i], [25, 75])],
-        })  # fmt: skip
+            "speedup": float(np.median(speedup)),
+            "speedup_quartiles": [float(q) for q in np.percentile(speedup, [25, 75])],
+        }
+        if not np.isnan(side[0, i]):
+            capacity = threads[i] * times[:, 0] / side[:, i]
+            row["capacity"] = float(np.median(capacity))
+            row["efficiency"] = float(np.median(speedup / capacity))
+        rows.append(row)
     return rows
 
 
@@ -305,7 +334,7 @@ def main(argv=None) -> int:
     threads = a.threads if cpu else [1]
     rounds = a.rounds
     if rounds > 1:  # a row's thread counts timed together
-        hdr += f" {'speed-up':>8} {'(quartiles)':>13}"
+        hdr += f" {'speed-up':>8} {'(quartiles)':>13} {'capacity':>8} {'effic.':>6}"
         runs = [(c, B, k, tuple(threads)) for c in configs for B in a.B for k in a.concurrent]
     else:
         runs = [(c, B, k, (th,)) for c in configs for B in a.B for k in a.concurrent for th in threads]
@@ -350,6 +379,8 @@ def _print_row(r: dict, bw: float, cpu: bool) -> None:
     if "speedup" in r:
         lo, hi = r["speedup_quartiles"]
         line += f" {r['speedup']:>7.2f}x {lo:>6.2f}–{hi:<6.2f}"
+        if "capacity" in r:
+            line += f" {r['capacity']:>7.2f}x {r['efficiency']:>6.2f}"
     print(line, flush=True)
     for name, ms in r["kernel_ms_per_step"].items():
         print(f"      {name:<40} {ms:9.4f} ms/step")

@@ -174,6 +174,24 @@ def meet(meeting: wp.array(dtype=wp.int32), parties: int, spin: int, sysfn: wp.i
     ...
 
 
+CLAIM_SNIPPET = r"""
+long long* c = (long long*)claims.data + slot;
+long long v = __atomic_load_n(c, __ATOMIC_RELAXED);
+while (v < base + n) {
+    if (__atomic_compare_exchange_n(c, &v, v + 1, true, __ATOMIC_RELAXED, __ATOMIC_RELAXED)) return (int)(v - base);
+}
+return -1;
+"""
+
+
+@wp.func_native(CLAIM_SNIPPET)
+def claim(claims: wp.array(dtype=wp.int64), slot: int, base: wp.int64, n: wp.int64) -> int:
+    """The next of ``n`` items of counter ``claims[slot]`` in the round that began at count ``base``
+    (0 … n − 1), or −1 when all n are taken: the count goes up by one a claim and never past
+    ``base + n``, so round g of a counter whose rounds all hold n items begins at g · n."""
+    ...
+
+
 def step_kernels(
     L: int, laplacian: int, advection: int, precision: str, h_sum: str = "float", cpu: bool = False
 ) -> dict:
@@ -1443,14 +1461,16 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
             quad: a3,
             box: wp.vec2i,
             cells: Cells,
-            k0: int,
-            k1: int,
-            t0: int,
-            t1: int,
+            n_cells: int,
+            n_tasks: int,
             bands: int,
             cur: int,
             hq: int,
+            first: int,
             steps: int,
+            part: int,
+            steal: int,
+            claims: wp.array(dtype=wp.int64),
             meeting: i1,
             parties: int,
             spin: int,
@@ -1486,15 +1506,30 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
                     h = h2
                     h_out = h0
                     spare = h1
-                for k in range(k0, k1):
-                    if wp.static(implicit):
-                        area_cell(k, phi, h, prm, cell_seed, quad, clock, box, phi_out, clock_out, cells, spare)
-                    else:
-                        euler_cell(k, phi, h, prm, cell_seed, clock, box, phi_out, clock_out, cells, spare)
+                g = wp.int64(first + s)
+                for j in range(wp.where(steal != 0, parties, 1)):
+                    o = (part + j) % parties
+                    lo = o * n_cells / parties
+                    n = (o + 1) * n_cells / parties - lo
+                    k = claim(claims, o, g * wp.int64(n), wp.int64(n))
+                    while k >= 0:
+                        if wp.static(implicit):
+                            area_cell(
+                                lo + k, phi, h, prm, cell_seed, quad, clock, box, phi_out, clock_out, cells, spare
+                            )
+                        else:
+                            euler_cell(lo + k, phi, h, prm, cell_seed, clock, box, phi_out, clock_out, cells, spare)
+                        k = claim(claims, o, g * wp.int64(n), wp.int64(n))
                 if meet(meeting, parties, spin, sysfn, futex) < 0:
                     break
-                for t in range(t0, t1):
-                    gather_task(t, phi_out, h_out, clock, box, bands, cells)
+                for j in range(wp.where(steal != 0, parties, 1)):
+                    o = (part + j) % parties
+                    lo = o * n_tasks / parties
+                    n = (o + 1) * n_tasks / parties - lo
+                    t = claim(claims, parties + o, g * wp.int64(n), wp.int64(n))
+                    while t >= 0:
+                        gather_task(lo + t, phi_out, h_out, clock, box, bands, cells)
+                        t = claim(claims, parties + o, g * wp.int64(n), wp.int64(n))
                 if meet(meeting, parties, spin, sysfn, futex) < 0:
                     break
 

@@ -94,6 +94,8 @@ NATIVE_THREADS = True
 #: cell-site updates a thread's native launch runs (then it returns to Python, where Ctrl-C is seen):
 #: ≈ 0.1 s of a core
 DRIVE_SITES = 2**24
+#: a thread done with its share of a step's cells (h tasks) takes the rest of the others' shares
+DRIVE_STEAL = 1
 
 
 def cpu_cores() -> int:
@@ -479,6 +481,8 @@ class Simulator:
         self._broken: str | None = None  # why the state is no step's (see _whole)
         # the threads' native meeting (kernels.MEET_SLOTS counters), and a 3-D stand-in for quad
         self._meeting = wp.zeros(kernels.MEET_SLOTS, dtype=wp.int32, device=dev) if self._cpu else None
+        # each thread's share's claim counters, cells' then h tasks' (kernels.claim)
+        self._claims = wp.zeros(2 * self.threads, dtype=wp.int64, device=dev) if self._cpu else None
         self._no_quad = wp.zeros((0, 0, 0), dtype=wdt, device=dev) if self._cpu else None
         st = np.zeros(B, np.int32) if status is None else np.asarray(status, np.int32)
         fs = np.full(B, NO_FAIL, np.int32) if fail_step is None else np.asarray(fail_step, np.int32)
@@ -784,8 +788,8 @@ class Simulator:
             kern = self._kern["drive" if self.quad is None else "drive_area"]
             quad = self._no_quad if self.quad is None else self.quad
             head = [*self._phi_flat, *self._h_flat, *self._clock, self.prm, self.cell_seed, quad, self._box]
-            inputs = [*head, self._cells(), *self._share(part, P), self._bands, 0, 0, 0]
-            inputs += [self._meeting, P, kernels.MEET_SPIN, sysfn, futex]
+            tasks = [self.B * self.N, self.B * self._bands, self._bands, 0, 0, 0, 0, part, DRIVE_STEAL, self._claims]
+            inputs = [*head, self._cells(), *tasks, self._meeting, P, kernels.MEET_SPIN, sysfn, futex]
             self._thread_cmds[key] = wp.launch(
                 kern, dim=1, inputs=inputs, block_dim=1, device=self.device, record_cmd=True
             )
@@ -809,6 +813,7 @@ class Simulator:
         cmds = [self._drive_cmd(t) for t in range(P)]
         meeting = self._meeting.numpy()  # a view: the stop slot is seen by the kernels at once
         meeting[:] = 0
+        self._claims.zero_()
         errors: list[BaseException] = []
         done = [0] * P
 
@@ -819,6 +824,7 @@ class Simulator:
                     k = min(chunk, steps - done[t])
                     cmd.set_param_by_name("cur", (cur + done[t]) % 2)
                     cmd.set_param_by_name("hq", (hq + done[t]) % 3)
+                    cmd.set_param_by_name("first", done[t])
                     cmd.set_param_by_name("steps", k)
                     cmd.launch()
                     done[t] += k
