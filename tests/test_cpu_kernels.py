@@ -109,6 +109,31 @@ def test_threads_give_the_bits_of_one_thread(monkeypatch, B, threads, h_sum, nat
     _assert_bitwise(one, _state(many), f"B = {B}, {threads} threads")
 
 
+def test_a_thread_that_comes_late_leaves_its_cells_to_the_other_with_the_same_bits(monkeypatch):
+    # thread 1 sleeps before each launch: thread 0 does its own share of the first steps, then thread 1's
+    # (kernels.claim), and thread 1 joins in part-way through a step; every cell once a step, same bits
+    import time
+
+    if S._native_meeting() is None:
+        pytest.skip("no native meeting on this system")
+    one = _state(_run(points=POINTS[:1]))
+    monkeypatch.setattr(S, "DRIVE_SITES", -(-7 * 9 * 41**2 // 2))  # launches of 7 steps
+    sim = _run(points=POINTS[:1], steps=0, threads=2)
+    cmd = sim._drive_cmd(1)
+
+    class Late:
+        def set_param_by_name(self, name, value):
+            cmd.set_param_by_name(name, value)
+
+        def launch(self):
+            time.sleep(0.02)  # a 7-step launch takes ≈ 2 ms here
+            cmd.launch()
+
+    sim._thread_cmds[("drive", 1)] = Late()
+    sim.advance(STEPS)
+    _assert_bitwise(one, _state(sim), "thread 1 late at every launch")
+
+
 def test_threads_stop_a_blow_up_as_one_thread_does():
     # the failing replica's cells are split between the threads: its health is folded once, in cell order
     pts = [(0.5, 1.0), (0.005, 1.0)]
