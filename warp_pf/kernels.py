@@ -1477,13 +1477,15 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
             sysfn: wp.int64,
             futex: int,
         ):
-            """``steps`` steps of one thread's share: cells k0 … k1 − 1, meet, h tasks t0 … t1 − 1, meet,
-            from φ buffer ``cur`` and h buffer ``hq`` (the buffers rotate as :meth:`Simulator._step`'s).
-            Stops at the first meeting after another thread gave up (:func:`meet` < 0).
+            """Steps ``first`` … ``first + steps − 1`` of a run of ``parties`` threads (``part`` is this one),
+            from φ buffer ``cur`` and h buffer ``hq`` (the buffers rotate as :meth:`Simulator._step`'s): in
+            each, cells, a meeting, h tasks, a meeting.  Stops at the first meeting after another thread gave
+            up (:func:`meet` < 0).
 
-            The shares are fixed: a thread's cells are the same every step, so their fields stay in its
-            core's caches (claiming cells one by one from a shared counter instead, which evens out a
-            thread slowed by the system, ran N = 100, B = 1 on two threads 1.2–1.3× slower here)."""
+            The cells (tasks) are split in ``parties`` contiguous shares with a counter each (``claims``:
+            cells' then tasks'); a thread takes its own share's first, keeping its cells in its core's
+            caches, then (``steal``) what is left of the others', so that one the system slows does not
+            hold the step.  Every cell and task is computed once a step, whoever takes it: the same bits."""
             for s in range(steps):
                 phi = phi0
                 phi_out = phi1
