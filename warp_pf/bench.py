@@ -15,14 +15,16 @@ threads, ``Simulator(threads=…)``) and that rate over the copy bandwidth of th
 updates per copied byte, a machine-independent measure of the step's efficiency (the authors' C
 program, single-threaded double precision, reaches ≈ 6.2e-3 per byte on the 2-core machine of
 docs/performance.md).  ``--profile`` on the CPU gives each kernel's time per step (each launch
-replayed alone) and the Python cost of issuing a step's launches one by one (uncaptured against
-captured steps).
+replayed alone) and the Python cost of issuing a step's launches one by one (against the drive's
+steps).  ``--rounds R`` times a row's ``--threads`` counts in R interleaved rounds, each at its median,
+with the median speed-up over the first count (a shared machine's speed drifts within minutes).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import threading
 import time
 from collections import defaultdict
 
@@ -71,8 +73,8 @@ def profile_kernels(sim: Simulator, steps: int = 20) -> dict[str, float]:
 
 def profile_cpu(sim: Simulator, steps: int = 20) -> dict[str, float]:
     """Per-kernel time [ms per step] of CPU steps, and ``python overhead`` (issuing a step's launches one by
-    one from Python, less the same steps replayed from a captured graph) and ``threads overhead`` (a
-    threaded step, less its kernels' time over the threads).  Leaves the simulator's state advanced
+    one from Python, less the same steps in the simulator's drive) and ``threads overhead`` (a threaded
+    step, less its kernels' time over the threads).  Leaves the simulator's state advanced
     (and its cells' finish replayed: the state is for timing only afterwards)."""
     sim.prepare(steps, steps)
     t = time.perf_counter()
@@ -157,6 +159,15 @@ def bench_one(
     kernels = {}
     if profile and concurrent == 1:
         kernels = profile_kernels(sim) if sim.device.startswith("cuda") else profile_cpu(sim)
+    return {**_row(sim, B, precision, integrator, h_sum, concurrent, steps, dt, kernels), "status_ok": ok}
+
+
+def _row(
+    sim: Simulator, B: int, precision: str, integrator: str, h_sum: str, concurrent: int, steps: int, dt: float,
+    kernels: dict,
+) -> dict:  # fmt: skip
+    """A bench row: ``concurrent`` batches like ``sim`` advanced ``steps`` steps in ``dt`` seconds."""
+    nm = sim.numerics
     sites = concurrent * B * sim.N * sim.L**2
     rate = sites * steps / dt
     itemsize = np.dtype(nm.np_dtype).itemsize
@@ -181,9 +192,79 @@ def bench_one(
         "steps_per_s": steps / dt,
         "site_updates_per_s": rate,
         "implied_bytes_per_s": bytes_per_step * steps / dt,
-        "status_ok": ok,
+        "status_ok": bool(np.all(sim.status == "ok")),
         "kernel_ms_per_step": kernels,
     }
+
+
+def bench_threads(
+    B: int,
+    n: int,
+    precision: str,
+    steps: int,
+    relax: int,
+    integrator: str,
+    h_sum: str,
+    threads: list[int],
+    rounds: int,
+) -> list[dict]:
+    """One CPU batch on each thread count of ``threads``, from the same state, timed in ``rounds``
+    interleaved rounds of ``steps`` steps (thread counts in turn, so that a shared machine's slow minutes
+    fall on every count alike).  One row each, as :func:`bench_one`'s, at the median time of a round, with
+    ``speedup``: the median over rounds of the first count's time over this count's (the first count's
+    own is 1).
+
+    With one thread first, each count P > 1 also gets ``capacity``: what P independent one-thread copies
+    of the batch, run side by side, do in a round over what one does alone (the median over rounds, timed
+    in the same rounds) — what the machine gives P threads at that moment (a VM's cores may share a
+    physical core, a neighbour's load, a lower clock) — and ``efficiency``: speedup over capacity, the
+    threads' own loss."""
+    nm = Numerics(precision=precision, integrator=integrator, h_sum=h_sum)
+    pts = [(0.1 + 1.9 * (b % 4) / 3.0, 1.0) for b in range(B)]
+    seeds = list(range(B))
+
+    def batch(th: int) -> Simulator:
+        sim = Simulator.lattice(pts, n=n, seeds=seeds, numerics=nm, device="cpu", threads=th)
+        sim.relax(relax)
+        sim.prepare(steps)
+        sim.advance(min(steps, 100))  # warm-up
+        return sim
+
+    sims = [batch(th) for th in threads]
+    copies = [batch(1) for _ in range(max(threads) - 1)] if threads[0] == 1 else []
+    times = np.zeros((rounds, len(sims)))
+    side = np.full((rounds, len(sims)), np.nan)  # P one-thread copies side by side
+    for r in range(rounds):
+        for i, sim in enumerate(sims):
+            t = time.perf_counter()
+            sim.advance(steps)
+            times[r, i] = time.perf_counter() - t
+            if copies and threads[i] > 1:
+                together = [sims[0], *copies[: threads[i] - 1]]
+                workers = [threading.Thread(target=c.advance, args=(steps,)) for c in together[1:]]
+                t = time.perf_counter()
+                for w in workers:
+                    w.start()
+                together[0].advance(steps)
+                for w in workers:
+                    w.join()
+                side[r, i] = time.perf_counter() - t
+    rows = []
+    for i, sim in enumerate(sims):
+        dt = float(np.median(times[:, i]))
+        speedup = times[:, 0] / times[:, i]
+        row = {
+            **_row(sim, B, precision, integrator, h_sum, 1, steps, dt, {}),
+            "rounds": rounds,
+            "speedup": float(np.median(speedup)),
+            "speedup_quartiles": [float(q) for q in np.percentile(speedup, [25, 75])],
+        }
+        if not np.isnan(side[0, i]):
+            capacity = threads[i] * times[:, 0] / side[:, i]
+            row["capacity"] = float(np.median(capacity))
+            row["efficiency"] = float(np.median(speedup / capacity))
+        rows.append(row)
+    return rows
 
 
 def main(argv=None) -> int:
@@ -210,6 +291,13 @@ def main(argv=None) -> int:
     p.add_argument(
         "--threads", type=int, nargs="+", default=[1], help="CPU: threads one batch's steps run on (Simulator threads)"
     )
+    p.add_argument(
+        "--rounds",
+        type=int,
+        default=1,
+        help="CPU: time the --threads counts of a row in this many interleaved rounds, each at its median, with "
+        "its speed-up over the first count",
+    )
     p.add_argument("--profile", action="store_true", help="also print the time per kernel (--concurrent 1)")
     p.add_argument("--json", default=None, help="also write the rows to this JSON file")
     a = p.parse_args(argv)
@@ -220,6 +308,13 @@ def main(argv=None) -> int:
         return 2
     device = resolve_device(a.device)
     cuda = device.startswith("cuda")
+    if a.rounds > 1 and (cuda or a.profile or a.concurrent != [1] or len(a.block_dim) > 1):
+        print("error: --rounds times CPU thread counts only: not with CUDA, --profile, --concurrent or several "
+              "--block-dim", file=sys.stderr)  # fmt: skip
+        return 2
+    if a.rounds < 1:
+        print(f"error: --rounds {a.rounds}: allowed ≥ 1", file=sys.stderr)
+        return 2
     # on the CPU a step of B = 256, N = 100 takes about a second: short defaults keep docs/performance.md's command to
     # minutes (the rate of a step does not depend on how relaxed the monolayer is; subnormals are flushed)
     steps = a.steps or (2000 if cuda else 10)
@@ -235,40 +330,60 @@ def main(argv=None) -> int:
     cpu = device == "cpu"
     if cpu:  # per core, and per byte of the copy bandwidth above
         hdr += f" {'thr':>3} {'upd/s/core':>10} {'upd/B/core':>10}"
-    print(hdr)
     configs = [(i, p, h, bd) for i in a.integrator for p in a.precision for h in a.h_sum for bd in a.block_dim]
     threads = a.threads if cpu else [1]
-    runs = [(c, B, k, th) for c in configs for B in a.B for k in a.concurrent for th in threads]
+    rounds = a.rounds
+    if rounds > 1:  # a row's thread counts timed together
+        hdr += f" {'speed-up':>8} {'(quartiles)':>13} {'capacity':>8} {'effic.':>6}"
+        runs = [(c, B, k, tuple(threads)) for c in configs for B in a.B for k in a.concurrent]
+    else:
+        runs = [(c, B, k, (th,)) for c in configs for B in a.B for k in a.concurrent for th in threads]
+    print(hdr)
     L = Numerics().L
     rate = None  # site updates per second of the last row: the next row's estimate
-    for i, ((integ, prec, hs, bd), B, k, th) in enumerate(runs):
+    for i, ((integ, prec, hs, bd), B, k, ths) in enumerate(runs):
         # every step the row runs: relaxation, capture and warm-up chunk, timed steps
-        work = k * B * a.n**2 * L**2 * (relax + min(steps, 100) + steps)
+        work = k * B * a.n**2 * L**2 * (relax + min(steps, 100) + steps * rounds) * len(ths)
         eta = f"≈ {work / rate:.0f} s at the last row's rate" if rate else "the first row (with compilation)"
+        th = " ".join(map(str, ths))
         print(f"[row {i + 1}/{len(runs)}] B = {B}, k = {k}, {prec}, {integ}, h {hs}, block {bd}, threads {th}: {eta}",
               file=sys.stderr, flush=True)  # fmt: skip
-        r = bench_one(B, a.n, device, prec, steps, bd, relax, integ, a.profile, hs, k, th)
-        rate = r["site_updates_per_s"]
-        r["copy_bytes_per_s"] = bw
-        r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
-        r["site_updates_per_s_per_core"] = rate / r["threads"]
-        r["updates_per_copied_byte"] = r["site_updates_per_s_per_core"] / bw  # per core
-        rows.append(r)
-        line = (
-            f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
-            f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
-            f"{100 * r['bandwidth_fraction']:>5.1f}%"
-        )
-        if cpu:
-            line += (
-                f" {r['threads']:>3} {r['site_updates_per_s_per_core']:>10.3e} {r['updates_per_copied_byte']:>10.2e}"
-            )
-        print(line, flush=True)
-        for name, ms in r["kernel_ms_per_step"].items():
-            print(f"      {name:<40} {ms:9.4f} ms/step")
+        if rounds > 1:
+            got = bench_threads(B, a.n, prec, steps, relax, integ, hs, list(ths), rounds)
+        else:
+            got = [bench_one(B, a.n, device, prec, steps, bd, relax, integ, a.profile, hs, k, ths[0])]
+        for r in got:
+            _print_row(r, bw, cpu)
+            rows.append(r)
+        rate = got[0]["site_updates_per_s"]
     if a.json:
         atomic_write_json(a.json, rows)
     return 0
+
+
+def _print_row(r: dict, bw: float, cpu: bool) -> None:
+    """One row of the table, with its rate per core and per copied byte (``bw``) on the CPU."""
+    B, k, prec, integ, hs = r["B"], r["concurrent"], r["precision"], r["integrator"], r["h_sum"]
+    rate = r["site_updates_per_s"]
+    r["copy_bytes_per_s"] = bw
+    r["bandwidth_fraction"] = r["implied_bytes_per_s"] / bw
+    r["site_updates_per_s_per_core"] = rate / r["threads"]
+    r["updates_per_copied_byte"] = r["site_updates_per_s_per_core"] / bw  # per core
+    line = (
+        f"{B:>5} {k:>2} {r['N']:>5} {prec:>8} {integ:>13} {hs:>5} {r['block_dim']:>4} {r['steps_per_s']:>9.1f} "
+        f"{r['site_updates_per_s']:>11.3e} {r['implied_bytes_per_s'] / 1e9:>7.0f} "
+        f"{100 * r['bandwidth_fraction']:>5.1f}%"
+    )
+    if cpu:
+        line += f" {r['threads']:>3} {r['site_updates_per_s_per_core']:>10.3e} {r['updates_per_copied_byte']:>10.2e}"
+    if "speedup" in r:
+        lo, hi = r["speedup_quartiles"]
+        line += f" {r['speedup']:>7.2f}x {lo:>6.2f}–{hi:<6.2f}"
+        if "capacity" in r:
+            line += f" {r['capacity']:>7.2f}x {r['efficiency']:>6.2f}"
+    print(line, flush=True)
+    for name, ms in r["kernel_ms_per_step"].items():
+        print(f"      {name:<40} {ms:9.4f} ms/step")
 
 
 if __name__ == "__main__":
