@@ -160,24 +160,77 @@ def test_the_planned_memory_is_what_the_simulator_allocates_on_the_cpu(precision
     assert 0 <= est - used <= 8 * 100 * layout.CELL_BYTES, (est, used)
 
 
-def test_the_planned_device_memory_is_what_the_simulator_allocates(cuda_device):
-    """The planner's estimate (warp_pf.layout) against the memory Warp reports taken on the GPU.
+def _device_bytes_taken(dev) -> int:
+    """Device memory the application holds now [B]: with Warp's CUDA memory pool (on by default) the pool's
+    count of bytes handed out to live allocations, else what the driver reports taken (total − free).
 
-    GPU only: the CPU has no allocator to ask for its free memory; the test above checks the same
-    layout against the simulator's allocations there, this one what the CUDA allocator adds."""
+    Not the pool's reservation: the pool reserves device memory in large chunks (on the H200 of 2026-12-20
+    the first 1 MiB allocation of a process took 32 MiB of free memory, a following 20 MiB took none), so a
+    difference of free memory measures the pool's growth, not the arrays (that is how this test failed
+    there: 33 554 432 B "used" for a plan of 19 502 080 B)."""
+    import gc
+
+    import warp as wp
+
+    gc.collect()  # temporaries of the construction (relaxation, staging) are freed, not counted
+    wp.synchronize_device(dev)  # frees on a stream settle before the counter is read
+    if wp.is_mempool_enabled(dev):
+        return int(wp.get_mempool_used_mem_current(dev))
+    return int(dev.total_memory - dev.free_memory)
+
+
+def test_the_planned_device_memory_is_what_the_simulator_allocates(cuda_device):
+    """The planner's estimate (warp_pf.layout) against the device memory the simulator's construction
+    takes on the GPU: the arrays the simulator holds, and what the CUDA allocator adds to each.
+
+    GPU only: on the CPU there is no allocator to ask (the test above checks the same layout against the
+    simulator's own arrays there; this one also counts the allocator's rounding and any device array the
+    simulator holds outside ``allocated_bytes``).  Without a GPU the fixture skips it.
+
+    The allocator's rounding is measured, not assumed: two probe allocations (1 B and 2 MiB + 1 B) give
+    the most a single allocation is rounded up by (``g``), so the simulator's arrays (19 here) may take at
+    most 19·g beyond their own bytes.  The tolerance is that rounding plus 256 KiB for Warp's own small
+    buffers: where the allocator rounds finely (the pool's counter), a plan that forgot one φ buffer (8.7 MB
+    here) or one h buffer (0.7 MB) fails it; without a pool the driver's free memory moves in 2 MiB pages and
+    the check is as coarse as that."""
     import warp as wp
 
     from warp_pf import Numerics, Simulator, layout
 
     dev = wp.get_device(cuda_device)
-    wp.synchronize_device(dev)
-    before = dev.free_memory
+    pool = wp.is_mempool_enabled(dev)
+    # the first allocation of a process makes the pool (or the driver) reserve its first chunk: take it
+    # with the probes, before anything is measured
+    rounding = 0
+    for size in (1, (2 << 20) + 1):
+        start = _device_bytes_taken(dev)
+        probe = wp.empty(size, dtype=wp.uint8, device=dev)
+        rounding = max(rounding, _device_bytes_taken(dev) - start - size)
+        del probe
+    if not pool:  # the driver's free memory moves in pages of 2 MiB (and may not move at all for a probe)
+        rounding = max(rounding, 2 << 20)
+
+    before = _device_bytes_taken(dev)
     sim = Simulator.lattice([(0.1, 1.0)] * 8, n=10, seeds=list(range(8)), numerics=Numerics(L=41), device=cuda_device)
-    wp.synchronize_device(dev)
-    used = before - dev.free_memory
+    used = _device_bytes_taken(dev) - before
+    held = sim.allocated_bytes()
+    arrays, todo = set(), list(vars(sim).values())  # its distinct Warp arrays (19 here: φ ×2, h ×3, 14 per cell)
+    while todo:
+        v = todo.pop()
+        if isinstance(v, wp.array):
+            arrays.add(v.ptr)
+        elif isinstance(v, list | tuple):
+            todo.extend(v)
+        elif isinstance(v, dict):
+            todo.extend(v.values())
     est = 8 * layout.replica_device_bytes(100, 41, (sim.box.Lx, sim.box.Ly), "float32")
-    # allocations are rounded to the allocator's 2 MiB pages; the graphs and staging add little
-    assert est <= used + (2 << 20) and used <= 1.2 * est + (8 << 20), (est, used)
+    info = dict(est=est, used=used, held=held, arrays=len(arrays), rounding=rounding, pool=pool)
+    # the plan covers the arrays the simulator holds (per-cell arrays counted at 8 B a value: an upper bound)
+    assert 0 <= est - held <= 8 * 100 * layout.CELL_BYTES, info
+    # the allocator took at least the arrays, and no more than their rounding and Warp's small buffers
+    if pool:
+        assert held <= used, info
+    assert used <= est + len(arrays) * rounding + (256 << 10), info
 
 
 @pytest.mark.parametrize("cli", ["sweep", "merge"])
