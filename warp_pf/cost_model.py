@@ -40,6 +40,7 @@ from .plan import plan, point_order, shard_assignment
 from .simulator import Simulator
 
 __all__ = [
+    "MEASURED_KERNELS",
     "MEASURED_RATES",
     "CpuRate",
     "Estimate",
@@ -63,11 +64,19 @@ __all__ = [
 # docs/performance.md gives the card, Warp version and command of each number.
 MEASURED_RATES: dict[str, float | dict[int, float]] = {
     # NVIDIA H100 80GB HBM3, Warp 1.19.0, 2026-12-14, the first rewrite of the step (commit fbeb9c8:
-    # B = 1, 8 at block 256, B = 64, 256 at block 128); the final kernels do less per step (docs/performance.md)
+    # B = 1, 8 at block 256, B = 64, 256 at block 128); not yet measured with the final kernels
     "H100": {1: 9.1e9, 8: 4.4e10, 64: 9.8e10, 256: 1.16e11},
+    # NVIDIA H200 (141 GB HBM3e, 132 SMs like the H100), Warp 1.19.0, 2026-12-20, the final kernels (main at
+    # commit 2624406), one run each, block 128 (docs/data/gpu_h200_2026-12-20/: bench_f32.json, B = 21 of
+    # bench_conc_n100.json at k = 1, bench_b432.json).  Not monotonic in B: B = 64 is 6.06 waves of blocks
+    # (the seventh nearly empty), B = 21 two full ones (docs/performance.md)
+    "H200": {1: 1.45e10, 8: 8.64e10, 21: 1.05e11, 64: 1.04e11, 256: 1.14e11, 432: 1.15e11},
 }
 # which kernels each entry measured (the dry run says so beside its estimate)
-MEASURED_KERNELS = {"H100": "the first rewrite of the step, fbeb9c8; the final kernels are unmeasured"}
+MEASURED_KERNELS = {
+    "H100": "the first rewrite of the step, fbeb9c8; the final kernels are measured on an H200 only",
+    "H200": "the final kernels, 2624406",
+}
 
 
 def measured_rate(device_name: str, B: float | None = None) -> float | None:
@@ -223,7 +232,9 @@ class RateModel:
     def seconds(self, cfg: Sweep, batches: list[BatchSpec], load: float = 1.0) -> float:
         """Wall time of the batches, start-ups included; with ``run.concurrent = k`` on a GPU, k batches
         at a time share the card at the rate of their cells together (a model: the card's rate at
-        that many cells, never measured for concurrent batches), the start-ups one after another.
+        that many cells in one batch; on the H200, 2026-12-20, k = 2 and 4 ran 9–11 % faster than it,
+        likely as one batch's stream fills the other's last wave of blocks, so the estimate errs long), the
+        start-ups one after another.
         On the CPU the batches run ``processes`` at a time, each on a core slowed by ``load``."""
         steps = cfg.protocol.total_steps
         if not self.gpu:
