@@ -77,6 +77,8 @@ def test_rounds_time_the_thread_counts_in_turns_and_give_the_median_speed_up(tmp
     for extra in (["--profile"], ["--concurrent", "2"], ["--rounds", "0"]):  # what --rounds does not time
         assert bench.main(["--device", "cpu", "--n", "3", "--rounds", "2", *extra]) == 2
         assert "--rounds" in capsys.readouterr().err
+    assert bench.main(["--device", "cpu", "--n", "3", "--threads", "1", "0"]) == 2  # before any compute
+    assert "--threads 0: allowed ≥ 1" in capsys.readouterr().err
 
 
 def test_concurrent_batches_are_timed_together_and_counted_whole(device):

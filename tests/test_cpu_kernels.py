@@ -171,6 +171,9 @@ def test_the_thread_rules(monkeypatch):
         S.resolve_threads("cpu", 1)
     with pytest.raises(ConfigError, match="threads = 0"):
         S.resolve_threads("cpu", 1, 0)
+    with pytest.raises(ConfigError, match="threads = 2.7: allowed a positive integer"):
+        S.resolve_threads("cpu", 1, 2.7)
+    assert S.resolve_threads("cpu", 1, 2.0) == 2
     # never more threads than cells
     monkeypatch.setenv(S.CPU_THREADS_ENV, "64")
     assert Simulator.lattice([(1.0, 0.0)], n=3, device="cpu").threads == 9
@@ -244,6 +247,30 @@ def test_an_error_on_one_thread_stops_every_thread_and_reaches_the_caller(monkey
     for use in (lambda: sim.advance(1), sim.sample, sim.state_dict):
         with pytest.raises(RuntimeError, match="no step's"):
             use()
+
+
+def test_ctrl_c_stops_every_thread_at_one_step_and_counts_it(monkeypatch):
+    # SIGINT while two threads run: held until the launch every thread is in ends, then raised; the steps
+    # done are counted and the run goes on from them as if never stopped
+    import os
+    import signal
+    import threading
+
+    if S._native_meeting() is None:
+        pytest.skip("no native meeting on this system")
+    monkeypatch.setattr(S, "DRIVE_SITES", -(-7 * 9 * 41**2 // 2))  # launches of 7 steps
+    sim = _run(points=POINTS[:1], steps=0, threads=2)
+    sim.prepare(7)
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        sim.advance(10**7)
+    timer.join()
+    n = sim.step
+    assert 0 < n < 10**7 and n % 7 == 0  # at the end of a launch of every thread
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is back
+    sim.advance(5)
+    _assert_bitwise(_state(_run(points=POINTS[:1], steps=n + 5)), _state(sim), f"interrupted at {n} steps")
 
 
 def test_one_thread_stopped_between_launches_counts_the_steps_it_did(monkeypatch):

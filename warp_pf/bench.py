@@ -315,6 +315,9 @@ def main(argv=None) -> int:
     if a.rounds < 1:
         print(f"error: --rounds {a.rounds}: allowed ≥ 1", file=sys.stderr)
         return 2
+    if min(a.threads) < 1:
+        print(f"error: --threads {min(a.threads)}: allowed ≥ 1 (threads one CPU batch's steps run on)", file=sys.stderr)
+        return 2
     # on the CPU a step of B = 256, N = 100 takes about a second: short defaults keep docs/performance.md's command to
     # minutes (the rate of a step does not depend on how relaxed the monolayer is; subnormals are flushed)
     steps = a.steps or (2000 if cuda else 10)
@@ -334,7 +337,8 @@ def main(argv=None) -> int:
     threads = a.threads if cpu else [1]
     rounds = a.rounds
     if rounds > 1:  # a row's thread counts timed together
-        hdr += f" {'speed-up':>8} {'(quartiles)':>13} {'capacity':>8} {'effic.':>6}"
+        hdr += f" {'speed-up':>8} {'(quartiles)':>13} {'capacity':>8} {'effic.':>6}"  # over the first count
+        print(f"speed-up: over --threads {threads[0]} in the same rounds", file=sys.stderr)
         runs = [(c, B, k, tuple(threads)) for c in configs for B in a.B for k in a.concurrent]
     else:
         runs = [(c, B, k, (th,)) for c in configs for B in a.B for k in a.concurrent for th in threads]

@@ -133,7 +133,7 @@ def calibrate_cpu(cfg: Sweep, spec: BatchSpec, seconds: float = 0.6, repeats: in
     Two replicas of the batch's first points, L and numerics, but only as many cells as a box that
     holds the subdomain needs (the step costs ∝ N·L² per replica, so the rate carries over to any
     N): a second or so and a few MB, whatever the sweep's size.  The steps are timed in CPU time of
-    this thread (Warp runs a CPU launch on the calling thread), in ``repeats`` rounds whose median
+    this thread (one thread, whose Warp CPU launches run on it), in ``repeats`` rounds whose median
     is taken, so other processes on the machine change the load factor, not the rate: a busy
     machine no longer makes a sweep look 20 times longer than it runs.  Ten steps a launch, as a
     run's chunks amortise their launches too."""
@@ -152,8 +152,9 @@ def calibrate_cpu(cfg: Sweep, spec: BatchSpec, seconds: float = 0.6, repeats: in
         jitter=cfg.system.jitter,
         device="cpu",
         force=True,
+        threads=1,  # one thread's CPU time is what is timed, whatever WARP_PF_CPU_THREADS says
     )
-    sim.advance(10, chunk=10)  # compile and capture
+    sim.advance(10, chunk=10)  # compile
     sites = sim.B * sim.N * sim.L**2
     rates, loads = [], []
     for _ in range(repeats):
@@ -249,8 +250,9 @@ class RateModel:
         if self.gpu:
             what = next((v for k, v in MEASURED_KERNELS.items() if k.lower() in self.name.lower()), "")
             return (
-                f"{self.name}'s rates measured at these batch sizes{f' ({what})' if what else ''}, "
-                f"+ {STARTUP_SECONDS['cuda']:g} s start per batch"
+                f"{self.name}'s bench rates at N = 100, by cells a batch{f' ({what})' if what else ''}, "
+                f"+ {STARTUP_SECONDS['cuda']:g} s start per batch; batches of a few hundred cells or fewer "
+                "run slower in a sweep (its sampling and launches: the demo, N = 16, B = 8, ran at 2.8e9 on the H200)"
             )
         return (
             f"this CPU's {self.cpu.idle:.2e} cell-site updates per CPU-second of one core, measured just now on a "

@@ -131,6 +131,8 @@ def _batch_in_process(
     here: the typed Sweep holds read-only mappings that do not pickle."""
     import sys
 
+    # one thread a worker: the workers share the cores (a WARP_PF_CPU_THREADS of the parent is not theirs)
+    os.environ[CPU_THREADS_ENV] = "1"
     cfg = reload(raw)
     bar = Progress(
         cfg.protocol.total_steps,
@@ -145,8 +147,8 @@ def _batch_in_process(
 
 
 class ProcessExecutor:
-    """Batches on the CPU in ``processes`` worker processes at once (Warp runs a CPU launch on one
-    thread, so one process uses one core).  Each worker runs :func:`warp_pf.batch.run_batch`, which
+    """Batches on the CPU in ``processes`` worker processes at once, each on one thread (one core).
+    Each worker runs :func:`warp_pf.batch.run_batch`, which
     writes its batch's files itself, atomically: the tables are bitwise those of a sequential run,
     and a killed sweep resumes as any other.  Workers are started fresh (``spawn``), never forked
     from a process that has Warp loaded."""

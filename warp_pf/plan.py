@@ -319,7 +319,7 @@ def describe_plan(cfg: Sweep, batches: list[BatchSpec], res: Resources | None = 
         how = "the cores available" if cfg.run.processes == "auto" else f"run.processes = {cfg.run.processes}"
         lines.append(
             f"run: {len(batches)} batch(es), {at_once} at once in processes of their own on the CPU ({how}: "
-            f"{res.processes}; Warp runs a CPU launch on one core; run.processes = 1 runs them one after another)"
+            f"{res.processes}, one thread each; run.processes = 1 runs them one after another, each on every core)"
         )
     if rate_line:
         lines.append(rate_line)

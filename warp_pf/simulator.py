@@ -24,6 +24,7 @@ import json
 import math
 import os
 import platform
+import signal
 import sys
 import threading
 from collections.abc import Generator
@@ -118,6 +119,8 @@ def resolve_threads(device: str, block_dim: int, threads: int | str | None = Non
         threads = cpu_cores() if sites is None else max(1, min(cpu_cores(), sites // SITES_PER_THREAD))
     try:
         p = int(threads)
+        if isinstance(threads, float) and threads != p:  # 2.7 threads is no count
+            p = 0
     except (TypeError, ValueError):
         p = 0
     if p < 1:
@@ -150,6 +153,38 @@ def _native_meeting() -> tuple[int, int] | None:
 
 
 _MEETING: tuple[int, int] | tuple[()] | None = None
+
+
+class _DeferredSignals:
+    """While active (and in the main thread, where Python runs signal handlers), SIGINT and SIGTERM are
+    noted instead of acted on; on leaving, the handlers in place before come back and the first signal
+    noted is passed to its own (Ctrl-C then raises KeyboardInterrupt there), unless an exception is
+    already on its way.  The threads of one batch use this to stop together at a step that is every
+    thread's (:meth:`Simulator._drive`)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, active: bool = True):
+        self.active = active and threading.current_thread() is threading.main_thread()
+        self.pending: list[int] = []
+        self.saved: dict[int, object] = {}
+
+    def __enter__(self):
+        if self.active:
+            for sig in self.SIGNALS:
+                self.saved[sig] = signal.signal(sig, lambda num, frame: self.pending.append(num))
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        for sig, handler in self.saved.items():
+            signal.signal(sig, handler)
+        if self.pending and kind is None:
+            sig = self.pending[0]
+            handler = self.saved.get(sig)
+            if callable(handler):
+                handler(sig, None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), sig)
 
 
 class _LockBarrier:
@@ -804,10 +839,12 @@ class Simulator:
         (``kernels`` ``drive``), in launches of :meth:`_drive_chunk` steps, the threads meeting twice a step
         inside the kernel.
 
-        An error on one thread (or Ctrl-C on the caller's) sets the meeting's stop slot: the others stop at
-        their next meeting and the error reaches the caller.  One thread stops between launches, so its
-        state is that of the steps done, and counted; several threads stop in different steps, so their
-        state is no step's, and the simulator refuses to go on (:meth:`_whole`)."""
+        Ctrl-C (or SIGTERM) stops the run where every thread has ended the same launch: one thread sees it
+        between launches; several threads hold it (:class:`_DeferredSignals`) and meet before each launch
+        (a Python barrier, once every ≈ 0.1 s), where the caller's thread says whether they go on.  The
+        steps done are counted and the signal then takes effect.  An error on one thread sets the meeting's
+        stop slot instead: the others stop at their next meeting, in different steps, and the simulator
+        refuses to go on (:meth:`_whole`); the error reaches the caller."""
         P, cur, hq = self.threads, self._cur, self._hq
         chunk = self._drive_chunk()
         cmds = [self._drive_cmd(t) for t in range(P)]
@@ -816,41 +853,56 @@ class Simulator:
         self._claims.zero_()
         errors: list[BaseException] = []
         done = [0] * P
+        signals = _DeferredSignals(P > 1)
+        barrier = threading.Barrier(P)
+        go = [True]
+
+        def launch(t: int) -> None:
+            k = min(chunk, steps - done[t])
+            cmd = cmds[t]
+            cmd.set_param_by_name("cur", (cur + done[t]) % 2)
+            cmd.set_param_by_name("hq", (hq + done[t]) % 3)
+            cmd.set_param_by_name("first", done[t])
+            cmd.set_param_by_name("steps", k)
+            cmd.launch()
+            done[t] += k
 
         def run(t: int) -> None:
-            cmd = cmds[t]
             try:
-                while done[t] < steps and not meeting[3]:
-                    k = min(chunk, steps - done[t])
-                    cmd.set_param_by_name("cur", (cur + done[t]) % 2)
-                    cmd.set_param_by_name("hq", (hq + done[t]) % 3)
-                    cmd.set_param_by_name("first", done[t])
-                    cmd.set_param_by_name("steps", k)
-                    cmd.launch()
-                    done[t] += k
+                while True:
+                    if t == 0:  # the caller's thread decides for all, before they meet
+                        go[0] = done[0] < steps and not signals.pending and not meeting[3]
+                    if P > 1:
+                        barrier.wait()
+                    if not go[0]:
+                        return
+                    launch(t)
+            except threading.BrokenBarrierError:
+                return
             except BaseException as e:  # noqa: B036 - passed on to the caller below, with the others stopped
                 errors.append(e)
                 stop()
 
         def stop() -> None:
             meeting[3] = 1
+            barrier.abort()
 
-        try:
-            self._run_threads(run, stop)
-        finally:
-            if P == 1:  # the steps the device did: a Ctrl-C may come between a launch and its count
-                n = max(int(c.numpy()[0]) for c in self._clock) - self._steps
-            else:
-                n = steps if not errors and not meeting[3] else 0
-            if P > 1 and n != steps:
-                self._broken = "a step on several threads stopped part-way"
-            self._cur = (cur + n) % 2
-            self._hq = (hq + n) % 3
-            self._steps += n
-        if errors:
-            raise errors[0]
-        if P > 1 and meeting[3]:  # nobody raised, yet a thread stopped: not a run to count
-            raise RuntimeError("the threads' steps stopped with no error")
+        with signals:
+            try:
+                self._run_threads(run, stop)
+            finally:
+                if P == 1:  # the steps the device did: a Ctrl-C may come between a launch and its count
+                    n = max(int(c.numpy()[0]) for c in self._clock) - self._steps
+                elif errors or meeting[3]:
+                    n = 0
+                    self._broken = "a step on several threads stopped part-way"
+                else:  # every thread ended the same launches
+                    n = done[0]
+                self._cur = (cur + n) % 2
+                self._hq = (hq + n) % 3
+                self._steps += n
+            if errors:
+                raise errors[0]
 
     def _run_threads(self, run, stop=None) -> None:
         """``run(t)`` on threads 1 … P − 1 and ``run(0)`` on the caller's, then wait for all.  On an exception
