@@ -409,7 +409,7 @@ def test_dry_run_prints_plan_limits_and_writes_nothing(tmp_path, capsys, monkeyp
         "time: no measured GPU rate for NVIDIA H100 80GB HBM3, so no estimate (warp_pf.cost_model.MEASURED_RATES)"
     )
     monkeypatch.setitem(CM.MEASURED_RATES, "H100", 1e10)
-    assert "at 1.00e+10 cell-site updates/s (NVIDIA H100 80GB HBM3's rates measured" in CM.time_estimate(
+    assert "at 1.00e+10 cell-site updates/s (NVIDIA H100 80GB HBM3's bench rates at N = 100" in CM.time_estimate(
         cfgd, P.plan(cfgd, "cpu"), "cuda:0", True
     )
 
