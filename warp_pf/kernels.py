@@ -1469,7 +1469,6 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
             first: int,
             steps: int,
             part: int,
-            steal: int,
             claims: wp.array(dtype=wp.int64),
             meeting: i1,
             parties: int,
@@ -1484,7 +1483,7 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
 
             The cells (tasks) are split in ``parties`` contiguous shares with a counter each (``claims``:
             cells' then tasks'); a thread takes its own share's first, keeping its cells in its core's
-            caches, then (``steal``) what is left of the others', so that one the system slows does not
+            caches, then what is left of the others', so that one the system slows does not
             hold the step.  Every cell and task is computed once a step, whoever takes it: the same bits."""
             for s in range(steps):
                 phi = phi0
@@ -1509,7 +1508,7 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
                     h_out = h0
                     spare = h1
                 g = wp.int64(first + s)
-                for j in range(wp.where(steal != 0, parties, 1)):
+                for j in range(parties):
                     o = (part + j) % parties
                     lo = o * n_cells / parties
                     n = (o + 1) * n_cells / parties - lo
@@ -1524,7 +1523,7 @@ def _cpu_kernels(s: SimpleNamespace) -> dict:
                         k = claim(claims, o, g * wp.int64(n), wp.int64(n))
                 if meet(meeting, parties, spin, sysfn, futex) < 0:
                     break
-                for j in range(wp.where(steal != 0, parties, 1)):
+                for j in range(parties):
                     o = (part + j) % parties
                     lo = o * n_tasks / parties
                     n = (o + 1) * n_tasks / parties - lo

@@ -86,7 +86,7 @@ CPU_THREADS_ENV = "WARP_PF_CPU_THREADS"
 #: ``threads = "auto"`` gives each thread at least this many cell-site updates a step (≈ 0.04 ms of a
 #: core): the threads meet twice a step, and a much smaller share is lost to the meetings and to the
 #: system's putting one thread off while the other waits.  N = 16 at L = 41 (26 896 a step) gets two
-#: threads, 1.35× one thread (median of 15 rounds, docs/performance.md); N = 9 (15 129) keeps one
+#: threads, 1.48× one thread (median of 15 rounds, docs/performance.md); N = 9 (15 129) keeps one
 SITES_PER_THREAD = 2**13
 #: The threads' steps run in native code (one launch a thread for many steps, meeting in the kernel:
 #: ``kernels.meet``) where the system allows it (:func:`_native_meeting`); False: one launch a thread
@@ -95,8 +95,6 @@ NATIVE_THREADS = True
 #: cell-site updates a thread's native launch runs (then it returns to Python, where Ctrl-C is seen):
 #: ≈ 0.1 s of a core
 DRIVE_SITES = 2**24
-#: a thread done with its share of a step's cells (h tasks) takes the rest of the others' shares
-DRIVE_STEAL = 1
 
 
 def cpu_cores() -> int:
@@ -823,7 +821,7 @@ class Simulator:
             kern = self._kern["drive" if self.quad is None else "drive_area"]
             quad = self._no_quad if self.quad is None else self.quad
             head = [*self._phi_flat, *self._h_flat, *self._clock, self.prm, self.cell_seed, quad, self._box]
-            tasks = [self.B * self.N, self.B * self._bands, self._bands, 0, 0, 0, 0, part, DRIVE_STEAL, self._claims]
+            tasks = [self.B * self.N, self.B * self._bands, self._bands, 0, 0, 0, 0, part, self._claims]
             inputs = [*head, self._cells(), *tasks, self._meeting, P, kernels.MEET_SPIN, sysfn, futex]
             self._thread_cmds[key] = wp.launch(
                 kern, dim=1, inputs=inputs, block_dim=1, device=self.device, record_cmd=True
